@@ -16,6 +16,8 @@ pub mod dynamics;
 pub mod error;
 pub mod irl;
 pub mod ocp;
+pub mod output;
+pub mod plot;
 pub mod study;
 
 pub use cost::Feature;

@@ -1,4 +1,5 @@
 //! Writing results whole or not at all: a temporary file in the target folder, then a rename.
+//! Every file moirl writes (results, tables, figures) goes through here.
 
 use std::io::Write;
 use std::path::Path;
@@ -14,7 +15,10 @@ pub fn write_atomically(path: &Path, contents: &[u8]) -> Result<(), String> {
         .file_name()
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_else(|| "out".into());
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    // Unique per process and per call, so parallel writers never share a temporary file.
+    static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = dir.join(format!(".{name}.tmp-{}-{n}", std::process::id()));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(contents)?;

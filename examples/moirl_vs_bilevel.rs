@@ -56,14 +56,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..base.clone()
         };
         let start = Instant::now();
-        let result = study::run_cases(
-            &cases,
-            &demos,
-            &models,
-            &settings,
-            solver.as_ref(),
-            &|_, _| {},
-        );
+        let result = study::run_cases(&cases, &demos, &models, &settings, solver.as_ref(), &());
         runs.push((name, result, start.elapsed().as_secs_f64()));
     }
     let refs: Vec<_> = runs.iter().map(|(n, r, w)| (*n, r, *w)).collect();

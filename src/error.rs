@@ -220,3 +220,45 @@ pub enum IrlError {
         status: String,
     },
 }
+
+/// A run folder (`run.json`, `recordings.json`, `cases/`) that cannot be read, written, resumed
+/// or merged.
+#[derive(Debug, Error)]
+pub enum ResultsError {
+    /// A file that cannot be read or written.
+    #[error("{file}: {reason}")]
+    Io {
+        /// The file.
+        file: String,
+        /// What went wrong.
+        reason: String,
+    },
+    /// A file whose content is not what moirl writes.
+    #[error("{file}: not a moirl results file: {reason}")]
+    Format {
+        /// The file.
+        file: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Two runs (a folder and the requested run, or two shards) that are not the same run.
+    #[error("{file}: field '{field}' differs from {other}: this folder holds another run (use a new --out, or --force to discard it)")]
+    Mismatch {
+        /// The run file.
+        file: String,
+        /// The first field that differs.
+        field: String,
+        /// What it was compared with.
+        other: String,
+    },
+    /// Cases of the plan without a result.
+    #[error("{dir}: {} of {total} cases have no result yet: {}", .missing.len(), .missing.join(", "))]
+    Incomplete {
+        /// The folder(s).
+        dir: String,
+        /// Planned cases.
+        total: usize,
+        /// The missing case ids.
+        missing: Vec<String>,
+    },
+}

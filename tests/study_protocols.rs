@@ -45,7 +45,7 @@ fn moirl_beats_the_initial_weights_and_nears_the_oracle_on_held_out_trials() {
         &models,
         &settings,
         solver.as_ref(),
-        &|_, _| {},
+        &(),
     );
     assert_eq!(result.fits.len(), 2, "one fit per subject × posture");
     for f in &result.fits {
@@ -103,7 +103,7 @@ fn moirl_beats_the_initial_weights_and_nears_the_oracle_on_held_out_trials() {
         &models,
         &settings,
         solver.as_ref(),
-        &|_, _| {},
+        &(),
     );
     assert_eq!(sdpi.fits.len(), 1);
     let fit = &sdpi.fits[0];
@@ -159,7 +159,7 @@ fn protocol_results_do_not_depend_on_the_thread_count() {
                 &models,
                 &settings,
                 solver.as_ref(),
-                &|_, _| {},
+                &(),
             )
         })
     };

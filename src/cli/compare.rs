@@ -4,12 +4,16 @@
 //! (`algorithm,fit,iteration,ocp_solves,time_s,merit`) and, per algorithm, `rmse_<algorithm>.csv`.
 
 use super::learn::load;
-use super::output::write_atomically;
+use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::Args;
-use moirl::irl::{BilevelSettings, MoIrlSettings};
+use moirl::irl::{BilevelSettings, IrlIteration, MoIrlSettings};
 use moirl::ocp::solver_by_name;
-use moirl::study::{self, compare_report, Algorithm, Protocol, StudyResult, StudySettings};
+use moirl::output::write_atomically;
+use moirl::study::{
+    self, compare_report, Algorithm, CaseResult, FitCase, Protocol, RunObserver, StudyResult,
+    StudySettings,
+};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -33,18 +37,27 @@ pub struct CompareArgs {
     /// Seed of the random choice of training demonstrations.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    jobs: Option<usize>,
+    #[command(flatten)]
+    control: RunControl,
+}
+
+/// Progress of one algorithm's fits.
+struct Watch<'a>(&'a Progress);
+
+impl RunObserver for Watch<'_> {
+    fn iteration(&self, case: &FitCase, it: &IrlIteration) {
+        self.0.detail(&format!(
+            "{}: merit {:.4e} after {} solves",
+            case.id, it.merit, it.ocp_solves
+        ));
+    }
+    fn finished(&self, result: &CaseResult, _: usize, _: usize) {
+        self.0.inc(&result.outcome.case.id);
+    }
 }
 
 pub fn run(args: CompareArgs) -> CliResult {
-    if let Some(n) = args.jobs {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
-            .build_global()
-            .map_err(|e| format!("--jobs: {e}"))?;
-    }
+    args.control.init_threads()?;
     let protocol: Protocol = args
         .protocol
         .parse()
@@ -76,14 +89,16 @@ pub fn run(args: CompareArgs) -> CliResult {
             ..base.clone()
         };
         let start = Instant::now();
+        let progress = Progress::new(name, cases.len(), &args.control);
         let result = study::run_cases(
             &cases,
             &demos,
             &models,
             &settings,
             solver.as_ref(),
-            &|done, total| eprintln!("{name}: fit {done}/{total}"),
+            &Watch(&progress),
         );
+        progress.finish();
         let wall = start.elapsed().as_secs_f64();
         write_atomically(
             &args.out.join(format!("rmse_{name}.csv")),
@@ -101,6 +116,8 @@ pub fn run(args: CompareArgs) -> CliResult {
     );
     write_atomically(&args.out.join("compare.md"), text.as_bytes())?;
     write_atomically(&args.out.join("curves.csv"), curves.as_bytes())?;
-    println!("{text}");
+    if !args.control.quiet {
+        println!("{text}");
+    }
     Ok(())
 }

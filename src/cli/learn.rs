@@ -1,17 +1,25 @@
 //! `moirl learn` and `moirl evaluate`: protocols over a dataset, and a fixed schedule applied to
-//! every trial. Output folder: `weights.json`, `rmse.csv`, `summary.md`, `history.json` (each
-//! written atomically).
+//! every trial.
+//!
+//! `learn` writes a run folder ([`moirl::study::results`]): `run.json`, `recordings.json`, one
+//! `cases/<id>.json` per finished fit (so an interrupted run resumes, and `--shard i/n` runs a
+//! part), then, once every case has a result, `rmse.csv`, `weights.json`, `history.json`,
+//! `summary.md` (and `compare.md`, `curves.csv` with SDPI and the baseline) and `figures/`.
+//! Every file is written atomically.
 
-use super::output::write_atomically;
+use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::Args;
 use moirl::cost::WeightSchedule;
 use moirl::data::{Dataset, Demonstration};
 use moirl::dynamics::Model;
-use moirl::irl::{BilevelSettings, MoIrlSettings, PartitionSamples};
+use moirl::irl::{BilevelSettings, IrlIteration, MoIrlSettings, PartitionSamples};
 use moirl::ocp::solver_by_name;
-use moirl::study::{self, Algorithm, Protocol, StudySettings};
-use serde_json::json;
+use moirl::output::write_atomically;
+use moirl::study::{
+    self, Algorithm, CaseResult, FitCase, LoadedRun, Protocol, Recordings, RunDir, RunManifest,
+    RunObserver, Shard, StudySettings, TrialError,
+};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -21,19 +29,20 @@ pub struct LearnArgs {
     /// The dataset folder (with manifest.toml).
     #[arg(long)]
     dataset: PathBuf,
-    /// sdpd, sdpi or sipi.
-    #[arg(long)]
-    protocol: String,
-    /// moirl or bilevel.
+    /// Protocols, comma-separated: sdpd, sdpi, sipi, baseline.
+    #[arg(long, value_delimiter = ',', required = true)]
+    protocol: Vec<String>,
+    /// moirl or bilevel (the baseline is always bilevel with N_w = 1).
     #[arg(long, default_value = "moirl")]
     algorithm: String,
     /// ddp or sqp.
     #[arg(long, default_value = "ddp")]
     solver: String,
-    /// Output folder.
+    /// Output folder: run.json, recordings.json, cases/, the tables and figures/.
     #[arg(long)]
     out: PathBuf,
-    /// Also fit the fixed-weight subject-dependent bilevel baseline.
+    /// Also fit the fixed-weight subject-dependent bilevel baseline (= adding `baseline` to
+    /// --protocol).
     #[arg(long)]
     baseline: bool,
     /// Number of weight windows N_w (default ⌊min T_d / 2⌋).
@@ -48,12 +57,16 @@ pub struct LearnArgs {
     /// Seed of the random choice of training demonstrations.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Worker threads (default: all cores).
+    /// Run only shard i of n of the planned cases (1-based, round robin), e.g. for a Slurm
+    /// job array `--shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT`; combine with
+    /// `moirl merge`.
     #[arg(long)]
-    jobs: Option<usize>,
-    /// No progress output.
+    shard: Option<Shard>,
+    /// Discard an earlier run in --out instead of resuming it.
     #[arg(long)]
-    quiet: bool,
+    force: bool,
+    #[command(flatten)]
+    control: RunControl,
 }
 
 #[derive(Args, Debug)]
@@ -74,9 +87,8 @@ pub struct EvaluateArgs {
     /// Require v_T = 0 in every DOC.
     #[arg(long)]
     rest: bool,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    jobs: Option<usize>,
+    #[command(flatten)]
+    control: RunControl,
 }
 
 /// The arm model of each subject, by subject id.
@@ -93,22 +105,183 @@ pub fn load(dir: &Path) -> Result<(Vec<Demonstration>, SubjectModels), Box<dyn s
     Ok((demos, models))
 }
 
-fn threads(jobs: Option<usize>) -> Result<(), String> {
-    if let Some(n) = jobs {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
-            .build_global()
-            .map_err(|e| format!("--jobs: {e}"))?;
+/// A study run to carry out: `moirl learn`, and the protocol part of `moirl demo`.
+pub struct StudyRequest<'a> {
+    /// Dataset folder.
+    pub dataset: &'a Path,
+    /// Protocols in order.
+    pub protocols: Vec<Protocol>,
+    /// Settings of every fit.
+    pub settings: StudySettings,
+    /// Solver name.
+    pub solver: &'a str,
+    /// Output (run) folder.
+    pub out: &'a Path,
+    /// The part of the cases to run here.
+    pub shard: Shard,
+    /// Discard an earlier run in `out`.
+    pub discard: bool,
+    /// Progress flags.
+    pub control: RunControl,
+}
+
+/// Writes every finished case and reports progress.
+struct CaseWriter<'a> {
+    dir: &'a RunDir,
+    progress: &'a Progress,
+    failures: std::sync::Mutex<Vec<String>>,
+}
+
+impl RunObserver for CaseWriter<'_> {
+    fn iteration(&self, case: &FitCase, it: &IrlIteration) {
+        self.progress.detail(&format!(
+            "{}: merit {:.4e}, step {:.2e}, {}, {} solves",
+            case.id,
+            it.merit,
+            it.step,
+            if it.accepted { "accepted" } else { "rejected" },
+            it.ocp_solves
+        ));
+    }
+
+    fn finished(&self, result: &CaseResult, _done: usize, _total: usize) {
+        if let Err(e) = self.dir.write_case(result) {
+            if let Ok(mut f) = self.failures.lock() {
+                f.push(e.to_string());
+            }
+        }
+        let o = &result.outcome;
+        let what = match &o.error {
+            Some(e) => format!("{} failed: {e}", o.case.id),
+            None => format!(
+                "{}: merit {:.3e}, {} solves, {:.1} s",
+                o.case.id,
+                o.history.last().map_or(f64::NAN, |h| h.merit),
+                o.ocp_solves,
+                o.time_s
+            ),
+        };
+        self.progress.inc(&what);
+    }
+}
+
+/// Runs (or resumes) a study into `out`: plans every case of every protocol, skips the cases
+/// whose result file exists, fits this shard's remaining cases (writing each result as it
+/// finishes), and, once every planned case has a result, writes the tables and figures.
+/// Returns the run when it is complete.
+pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn std::error::Error>> {
+    let solver = solver_by_name(request.solver).map_err(|e| format!("--solver: {e}"))?;
+    let (demos, models) = load(request.dataset)?;
+    let mut cases = Vec::new();
+    for &p in &request.protocols {
+        cases.extend(study::plan(p, &demos, &request.settings));
+    }
+    let manifest = RunManifest {
+        generator: format!("moirl {}", env!("CARGO_PKG_VERSION")),
+        dataset: request.dataset.display().to_string(),
+        solver: request.solver.to_string(),
+        protocols: request.protocols.clone(),
+        settings: request.settings.clone(),
+        trials: demos.iter().map(|d| d.id()).collect(),
+        cases,
+    };
+    let dir = RunDir::open(
+        request.out,
+        &manifest,
+        &Recordings::of(&demos),
+        request.discard,
+    )?;
+    let finished = dir.finished(&manifest)?;
+    let todo: Vec<FitCase> = manifest
+        .cases
+        .iter()
+        .enumerate()
+        .filter(|(k, c)| request.shard.contains(*k) && !finished.contains_key(&c.id))
+        .map(|(_, c)| c.clone())
+        .collect();
+    let mine = (0..manifest.cases.len())
+        .filter(|&k| request.shard.contains(k))
+        .count();
+    let label = if request.shard == Shard::ALL {
+        "fits".to_string()
+    } else {
+        format!("shard {}", request.shard)
+    };
+    let progress = Progress::new(&label, todo.len(), &request.control);
+    if mine > todo.len() {
+        progress.note(&format!(
+            "{}: resuming, {} of {mine} cases already done",
+            request.out.display(),
+            mine - todo.len()
+        ));
+    }
+    let writer = CaseWriter {
+        dir: &dir,
+        progress: &progress,
+        failures: std::sync::Mutex::new(Vec::new()),
+    };
+    study::run_cases(
+        &todo,
+        &demos,
+        &models,
+        &request.settings,
+        solver.as_ref(),
+        &writer,
+    );
+    progress.finish();
+    let failures = writer.failures.into_inner().unwrap_or_default();
+    if !failures.is_empty() {
+        return Err(failures.join("\n").into());
+    }
+    let run = study::load_run(request.out)?;
+    let missing = run.missing();
+    if !missing.is_empty() {
+        progress.note(&format!(
+            "{}: {} of {} cases still without a result (other shards); when every shard has finished, run `moirl merge --out DIR {}` (or point it at every shard's folder)",
+            request.out.display(),
+            missing.len(),
+            manifest.cases.len(),
+            request.out.display()
+        ));
+        return Ok(None);
+    }
+    finish_run(request.out, &run, &request.control)?;
+    Ok(Some(run))
+}
+
+/// Tables into `out`, figures into `out/figures`.
+pub fn finish_run(out: &Path, run: &LoadedRun, control: &RunControl) -> CliResult {
+    let tables = study::write_tables(out, run)?;
+    let figures = study::write_figures(&out.join("figures"), run)?;
+    if control.verbose {
+        for f in tables.iter().chain(&figures) {
+            eprintln!("wrote {}", f.display());
+        }
     }
     Ok(())
 }
 
+/// The protocols of `--protocol` (and `--baseline`), in order, without repeats.
+pub fn parse_protocols(names: &[String], baseline: bool) -> Result<Vec<Protocol>, String> {
+    let mut protocols: Vec<Protocol> = Vec::new();
+    for n in names {
+        let p: Protocol = n.trim().parse().map_err(|e| format!("--protocol: {e}"))?;
+        if p == Protocol::Fixed {
+            return Err("--protocol: 'fixed' is `moirl evaluate`".into());
+        }
+        if !protocols.contains(&p) {
+            protocols.push(p);
+        }
+    }
+    if baseline && !protocols.contains(&Protocol::Baseline) {
+        protocols.push(Protocol::Baseline);
+    }
+    Ok(protocols)
+}
+
 pub fn run_learn(args: LearnArgs) -> CliResult {
-    threads(args.jobs)?;
-    let protocol: Protocol = args
-        .protocol
-        .parse()
-        .map_err(|e| format!("--protocol: {e}"))?;
+    args.control.init_threads()?;
+    let protocols = parse_protocols(&args.protocol, args.baseline)?;
     let algorithm = match args.algorithm.as_str() {
         "moirl" => Algorithm::Moirl(MoIrlSettings {
             partition: if args.all_samples {
@@ -125,8 +298,6 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
             )
         }
     };
-    let solver = solver_by_name(&args.solver).map_err(|e| format!("--solver: {e}"))?;
-    let (demos, models) = load(&args.dataset)?;
     let settings = StudySettings {
         algorithm,
         n_windows: args.windows,
@@ -134,64 +305,22 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
         seed: args.seed,
         ..Default::default()
     };
-    let quiet = args.quiet;
-    let progress = |label: &'static str| {
-        move |done: usize, total: usize| {
-            if !quiet {
-                eprintln!("{label}: fit {done}/{total}");
-            }
-        }
+    let request = StudyRequest {
+        dataset: &args.dataset,
+        protocols,
+        settings,
+        solver: &args.solver,
+        out: &args.out,
+        shard: args.shard.unwrap_or(Shard::ALL),
+        discard: args.force,
+        control: args.control,
     };
-    let mut result = study::run_protocol(
-        protocol,
-        &demos,
-        &models,
-        &settings,
-        solver.as_ref(),
-        &progress(protocol.name()),
-    );
-    if args.baseline {
-        let base = study::run_protocol(
-            Protocol::Baseline,
-            &demos,
-            &models,
-            &settings,
-            solver.as_ref(),
-            &progress("baseline"),
-        );
-        result.fits.extend(base.fits);
-        result.errors.extend(base.errors);
+    if let Some(run) = run_study(&request)? {
+        if !args.control.quiet {
+            let result = run.study_result();
+            println!("{}", study::summary_markdown(&result.fits, &result.errors));
+        }
     }
-    write_results(&args.out, &demos, &result)?;
-    if !quiet {
-        println!("{}", study::summary_markdown(&result.fits, &result.errors));
-    }
-    Ok(())
-}
-
-fn write_results(out: &Path, demos: &[Demonstration], result: &study::StudyResult) -> CliResult {
-    let ids: Vec<String> = demos.iter().map(|d| d.id()).collect();
-    let history: Vec<_> = result
-        .fits
-        .iter()
-        .map(|f| json!({"protocol": f.case.protocol.name(), "fit": f.case.id, "history": f.history, "ocp_solves": f.ocp_solves, "time_s": f.time_s}))
-        .collect();
-    write_atomically(
-        &out.join("weights.json"),
-        serde_json::to_string_pretty(&study::weights_json(&result.fits, &ids))?.as_bytes(),
-    )?;
-    write_atomically(
-        &out.join("rmse.csv"),
-        study::rmse_csv(&result.errors).as_bytes(),
-    )?;
-    write_atomically(
-        &out.join("history.json"),
-        serde_json::to_string_pretty(&history)?.as_bytes(),
-    )?;
-    write_atomically(
-        &out.join("summary.md"),
-        study::summary_markdown(&result.fits, &result.errors).as_bytes(),
-    )?;
     Ok(())
 }
 
@@ -214,7 +343,7 @@ fn read_schedule(path: &Path) -> Result<WeightSchedule, Box<dyn std::error::Erro
 }
 
 pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
-    threads(args.jobs)?;
+    args.control.init_threads()?;
     let schedule = read_schedule(&args.weights)?;
     let names = moirl::cost::FeatureSet::reaching_study().names();
     schedule
@@ -222,12 +351,30 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         .map_err(|e| format!("{}: {e}", args.weights.display()))?;
     let solver = solver_by_name(&args.solver).map_err(|e| format!("--solver: {e}"))?;
     let (demos, models) = load(&args.dataset)?;
-    let errors = study::evaluate_schedule(&schedule, &demos, &models, args.rest, solver.as_ref());
-    let result = study::StudyResult {
-        fits: Vec::new(),
-        errors,
-    };
-    write_results(&args.out, &demos, &result)?;
-    println!("{}", study::summary_markdown(&result.fits, &result.errors));
+    let progress = Progress::new("trials", demos.len(), &args.control);
+    let errors = study::evaluate_schedule(
+        &schedule,
+        &demos,
+        &models,
+        args.rest,
+        solver.as_ref(),
+        &|e: &TrialError| {
+            progress.inc(&format!(
+                "{}/{}/{}: {:.2}°, {:.2}°",
+                e.subject, e.posture, e.trial, e.rmse_q1_deg, e.rmse_q2_deg
+            ))
+        },
+    );
+    progress.finish();
+    let summary = study::summary_markdown(&[], &errors);
+    for (name, text) in [
+        ("rmse.csv", study::rmse_csv(&errors)),
+        ("summary.md", summary.clone()),
+    ] {
+        write_atomically(&args.out.join(name), text.as_bytes())?;
+    }
+    if !args.control.quiet {
+        println!("{summary}");
+    }
     Ok(())
 }

@@ -1,9 +1,12 @@
 //! Command-line interface: argument parsing and dispatch.
 
 mod compare;
+mod demo;
 mod dynamics;
 mod learn;
-mod output;
+mod merge;
+mod plot;
+mod progress;
 mod robot;
 mod simulate;
 mod solve;
@@ -20,6 +23,9 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// The whole study on a small synthetic dataset: simulate, SDPD/SDPI/SIPI with MO-IRL and
+    /// the bilevel baseline, tables and figures in ./moirl-out.
+    Demo(demo::DemoArgs),
     /// Rigid-body quantities of a URDF model at given samples, as JSON on stdout.
     Dynamics(dynamics::DynamicsArgs),
     /// Generate robot models.
@@ -35,6 +41,10 @@ enum Command {
     Compare(compare::CompareArgs),
     /// Write a Berret-protocol synthetic dataset with a known ground truth.
     Simulate(simulate::SimulateArgs),
+    /// Combine the run folders of `learn --shard i/n` into one, with tables and figures.
+    Merge(merge::MergeArgs),
+    /// Redraw the figures of a run folder from its saved results.
+    Plot(plot::PlotArgs),
 }
 
 /// Errors of the command-line tool: a message that names the file and field at fault.
@@ -50,5 +60,8 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Evaluate(args) => learn::run_evaluate(args),
         Command::Compare(args) => compare::run(args),
         Command::Simulate(args) => simulate::run(args),
+        Command::Demo(args) => demo::run(args),
+        Command::Merge(args) => merge::run(args),
+        Command::Plot(args) => plot::run(args),
     }
 }

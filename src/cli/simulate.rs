@@ -6,12 +6,12 @@
 //! Settings come from the defaults of [`SimulationConfig`], then `--config FILE` (TOML, every
 //! key optional), then the flags given on the command line.
 
+use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::{Args, ValueEnum};
 use moirl::data::simulate::{
     default_postures, simulate, OutputFormat, SimulateOptions, SimulationConfig,
 };
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -54,15 +54,11 @@ pub struct SimulateArgs {
     /// Number of weight windows of the default profile [default: 10].
     #[arg(long)]
     windows: Option<usize>,
-    /// Worker threads (0 = one per CPU); the output does not depend on it.
-    #[arg(long, default_value_t = 0)]
-    jobs: usize,
     /// Replace a non-empty output folder (only once the new dataset is complete).
     #[arg(long)]
     force: bool,
-    /// No progress on stderr.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    control: RunControl,
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     print_config: bool,
@@ -121,31 +117,20 @@ pub fn run(args: SimulateArgs) -> super::CliResult {
     }
     let out = args.out.clone().ok_or("--out is required")?;
     let options = SimulateOptions {
-        jobs: args.jobs,
+        jobs: args.control.jobs.unwrap_or(0),
         overwrite: args.force,
     };
-    let interactive = std::io::stderr().is_terminal();
-    let quiet = args.quiet;
-    let mut last_reported = 0;
-    let mut progress = |done: usize, total: usize| {
-        if quiet {
-            return;
-        }
-        if interactive {
-            eprint!("\rsimulate: {done}/{total} trials");
-            if done == total {
-                eprintln!();
-            }
-        } else {
-            // Every 10 % when stderr is a file or a pipe.
-            let step = (total / 10).max(1);
-            if done == total || done >= last_reported + step {
-                last_reported = done;
-                eprintln!("simulate: {done}/{total} trials");
-            }
+    let total = config.subjects * config.postures.len() * config.trials;
+    let bar = Progress::new("simulate", total, &args.control);
+    let mut seen = 0;
+    let mut progress = |done: usize, _total: usize| {
+        while seen < done {
+            seen += 1;
+            bar.inc("trial");
         }
     };
     let summary = simulate(&config, &out, &options, &mut progress)?;
+    bar.finish();
     for f in &summary.failed {
         eprintln!(
             "warning: {}/{}/{} left out after {} solves: {}",

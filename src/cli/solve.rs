@@ -2,10 +2,10 @@
 //! `status`, `iterations`, `cost`, `kkt` (stationarity, dynamics, constraints), `xs` (rows
 //! `[q…, v…]`, knots 0…T), `us` (rows, knots 0…T−1), `time_s` (wall time of the solve).
 
-use super::output::write_atomically;
 use super::CliResult;
 use clap::Args;
 use moirl::ocp::{solver_by_name, OcpProblem};
+use moirl::output::write_atomically;
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;

@@ -19,7 +19,7 @@ use crate::error::IrlError;
 use crate::ocp::{OcpProblem, OcpSolver};
 
 /// One outer iteration of a fit.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct IrlIteration {
     /// Merit after the iteration.
     pub merit: f64,

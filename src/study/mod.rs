@@ -10,6 +10,8 @@
 //!   subject × posture; it predicts every trial.
 //! - **Baseline**: a subject-dependent fixed-weight (N_w = 1) bilevel fit from one random
 //!   demonstration per posture, predicting every trial of the subject (as the study's baseline).
+//!   It learns from the same demonstrations as SDPI under the same seed, so the two fits of a
+//!   subject differ only in the algorithm and in N_w.
 //!
 //! A trial's prediction is the DOC of the trial's own problem — the subject's arm model, the
 //! trial's recorded start posture, the subject's target, its T_d knots — under the learned
@@ -19,9 +21,15 @@
 //! The random choices come from one seed, drawn before any fit runs; fits run in parallel
 //! (rayon) and their results do not depend on the thread count.
 
+mod figures;
 mod report;
+pub mod results;
 
-pub use report::{compare_report, rmse_csv, summary_markdown, weights_json};
+pub use figures::write_figures;
+pub use report::{
+    compare_report, history_json, rmse_csv, summary_markdown, weights_json, write_tables,
+};
+pub use results::{load_run, merge, LoadedRun, Recordings, RunDir, RunManifest, Shard};
 
 use crate::cost::{FeatureSet, WeightSchedule};
 use crate::data::Demonstration as Recorded;
@@ -31,7 +39,7 @@ use crate::irl::{
     Bilevel, BilevelSettings, Demonstration, IrlAlgorithm, IrlIteration, MoIrl, MoIrlSettings,
 };
 use crate::ocp::{Bounds, OcpProblem, OcpSolver, SolveStatus, TerminalConstraint};
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
@@ -151,9 +159,13 @@ pub struct FitCase {
 /// The fits of `protocol` over `demos`, with training demonstrations drawn from `seed`.
 /// Groups without enough demonstrations use what they have (at least one).
 pub fn plan(protocol: Protocol, demos: &[Recorded], settings: &StudySettings) -> Vec<FitCase> {
-    let mut rng = StdRng::seed_from_u64(
-        settings.seed ^ (protocol as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-    );
+    // The baseline draws as SDPI does: the same demonstrations per subject.
+    let stream = match protocol {
+        Protocol::Baseline => Protocol::Sdpi,
+        p => p,
+    };
+    let mut rng =
+        StdRng::seed_from_u64(settings.seed ^ (stream as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let mut by_subject: BTreeMap<&str, BTreeMap<&str, Vec<usize>>> = BTreeMap::new();
     for (i, d) in demos.iter().enumerate() {
         by_subject
@@ -276,7 +288,7 @@ pub fn irl_demonstration(demo: &Recorded) -> Demonstration {
 }
 
 /// The outcome of one fit.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FitOutcome {
     /// The case.
     pub case: FitCase,
@@ -315,6 +327,38 @@ pub struct TrialError {
     pub rmse_q2_deg: f64,
 }
 
+/// A converged prediction of one trial under a fit: the joint angles `q[k] = (q1, q2)` (rad)
+/// at knots 0…T_d.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct TrialPrediction {
+    /// Subject id.
+    pub subject: String,
+    /// Posture label.
+    pub posture: String,
+    /// Trial number.
+    pub trial: u32,
+    /// Joint angles per knot (rad).
+    pub q: Vec<[f64; 2]>,
+}
+
+/// Everything one fit case produced: the unit a run stores (one file per case), resumes,
+/// shards and merges.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CaseResult {
+    /// The fit.
+    pub outcome: FitOutcome,
+    /// One row per covered trial.
+    pub errors: Vec<TrialError>,
+    /// The converged predictions of the covered trials.
+    pub predictions: Vec<TrialPrediction>,
+    /// Each feature's share of the cost per window, `W_si Φ_si / Σ_j W_sj Φ_sj`, averaged over
+    /// the converged predictions (N_w rows of N_Φ; empty when there is none).
+    pub window_shares: Vec<Vec<f64>>,
+    /// Each feature's total `Σ_k dt φ_i(k)` (raw units), averaged over the converged
+    /// predictions: the scale that makes the learned weights comparable across features.
+    pub feature_totals: Vec<f64>,
+}
+
 /// Everything a protocol run produced.
 #[derive(Clone, Debug, Serialize)]
 pub struct StudyResult {
@@ -323,6 +367,35 @@ pub struct StudyResult {
     /// One row per (fit, covered trial).
     pub errors: Vec<TrialError>,
 }
+
+impl StudyResult {
+    /// The fits and error rows of `cases`, in order.
+    pub fn from_cases<'a>(cases: impl IntoIterator<Item = &'a CaseResult>) -> Self {
+        let mut fits = Vec::new();
+        let mut errors = Vec::new();
+        for c in cases {
+            fits.push(c.outcome.clone());
+            errors.extend(c.errors.iter().cloned());
+        }
+        StudyResult { fits, errors }
+    }
+}
+
+/// Sees a protocol run as it goes; every method defaults to doing nothing. Methods are called
+/// from the worker threads.
+pub trait RunObserver: Sync {
+    /// After each outer IRL iteration of `case`.
+    fn iteration(&self, case: &FitCase, iteration: &IrlIteration) {
+        let _ = (case, iteration);
+    }
+    /// After each finished case: `done` of `total` cases have finished.
+    fn finished(&self, result: &CaseResult, done: usize, total: usize) {
+        let _ = (result, done, total);
+    }
+}
+
+/// The observer that watches nothing.
+impl RunObserver for () {}
 
 /// RMSE (deg) of q1 and q2 of a prediction against a recording.
 pub fn joint_rmse_deg(demo: &Recorded, xs: &[DVector<f64>]) -> [f64; 2] {
@@ -337,55 +410,71 @@ pub fn joint_rmse_deg(demo: &Recorded, xs: &[DVector<f64>]) -> [f64; 2] {
 }
 
 /// Runs `protocol` on `demos`: plans the fits, fits each (in parallel), and predicts every
-/// covered trial. `models[subject]` is the subject's arm model. `progress` is called after each
-/// finished fit with (done, total).
+/// covered trial. `models[subject]` is the subject's arm model.
 pub fn run_protocol(
     protocol: Protocol,
     demos: &[Recorded],
     models: &BTreeMap<String, Arc<Model>>,
     settings: &StudySettings,
     solver: &dyn OcpSolver,
-    progress: &(dyn Fn(usize, usize) + Sync),
+    observer: &dyn RunObserver,
 ) -> StudyResult {
     let cases = plan(protocol, demos, settings);
-    run_cases(&cases, demos, models, settings, solver, progress)
+    run_cases(&cases, demos, models, settings, solver, observer)
 }
 
-/// Fits and evaluates planned cases (see [`run_protocol`]).
+/// Fits and evaluates planned cases in parallel (see [`run_protocol`] and [`fit_case`]); the
+/// result lists them in the order of `cases`. Worker threads (rayon's pool) take the cases
+/// largest first (by training demonstrations, then covered trials), so one long fit — SIPI's —
+/// does not start last.
 pub fn run_cases(
     cases: &[FitCase],
     demos: &[Recorded],
     models: &BTreeMap<String, Arc<Model>>,
     settings: &StudySettings,
     solver: &dyn OcpSolver,
-    progress: &(dyn Fn(usize, usize) + Sync),
+    observer: &dyn RunObserver,
 ) -> StudyResult {
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    let outcomes: Vec<(FitOutcome, Vec<TrialError>)> = cases
-        .par_iter()
-        .map(|case| {
-            let out = fit_and_evaluate(case, demos, models, settings, solver);
-            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            progress(n, cases.len());
-            out
-        })
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let mut order: Vec<usize> = (0..cases.len()).collect();
+    order.sort_by_key(|&k| std::cmp::Reverse((cases[k].training.len(), cases[k].covered.len())));
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let slots: Vec<std::sync::Mutex<Option<CaseResult>>> =
+        cases.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    let workers = rayon::current_num_threads().min(cases.len()).max(1);
+    rayon::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|_| loop {
+                let j = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&k) = order.get(j) else { break };
+                let out = fit_case(&cases[k], demos, models, settings, solver, observer);
+                let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                observer.finished(&out, n, cases.len());
+                if let Ok(mut slot) = slots[k].lock() {
+                    *slot = Some(out);
+                }
+            });
+        }
+    });
+    let results: Vec<CaseResult> = slots
+        .into_iter()
+        .filter_map(|m| m.into_inner().ok().flatten())
         .collect();
-    let mut fits = Vec::new();
-    let mut errors = Vec::new();
-    for (f, e) in outcomes {
-        fits.push(f);
-        errors.extend(e);
-    }
-    StudyResult { fits, errors }
+    StudyResult::from_cases(&results)
 }
 
-fn fit_and_evaluate(
+/// One case: fits its training demonstrations, then predicts every covered trial with the
+/// learned schedule (RMSE, predicted angles, cost shares per window). A failed fit is an
+/// outcome with `error` set, never a panic.
+pub fn fit_case(
     case: &FitCase,
     demos: &[Recorded],
     models: &BTreeMap<String, Arc<Model>>,
     settings: &StudySettings,
     solver: &dyn OcpSolver,
-) -> (FitOutcome, Vec<TrialError>) {
+    observer: &dyn RunObserver,
+) -> CaseResult {
     let start = std::time::Instant::now();
     let (algorithm, n_windows) = match case.protocol {
         Protocol::Baseline => (Algorithm::Bilevel(BilevelSettings::default()), Some(1)),
@@ -396,8 +485,8 @@ fn fit_and_evaluate(
         n_windows.unwrap_or_else(|| (train.iter().map(|d| d.t_d()).min().unwrap_or(2) / 2).max(1));
     let names = FeatureSet::reaching_study().names();
     let initial = WeightSchedule::constant(names.clone(), &vec![1.0; names.len()], n_w);
-    let failed = |error: String| {
-        let outcome = FitOutcome {
+    let failed = |error: String| CaseResult {
+        outcome: FitOutcome {
             case: case.clone(),
             schedule: None,
             initial_schedule: None,
@@ -405,8 +494,11 @@ fn fit_and_evaluate(
             history: Vec::new(),
             ocp_solves: 0,
             time_s: start.elapsed().as_secs_f64(),
-        };
-        (outcome, Vec::new())
+        },
+        errors: Vec::new(),
+        predictions: Vec::new(),
+        window_shares: Vec::new(),
+        feature_totals: Vec::new(),
     };
     let model_of = |d: &Recorded| models.get(&d.subject).cloned();
     let mut problems = Vec::with_capacity(train.len());
@@ -422,26 +514,35 @@ fn fit_and_evaluate(
     let irl_demos: Vec<Demonstration> = train.iter().map(|d| irl_demonstration(d)).collect();
     let fit = algorithm
         .boxed()
-        .fit(&irl_demos, &mut problems, solver, &mut |_| {});
+        .fit(&irl_demos, &mut problems, solver, &mut |it| {
+            observer.iteration(case, it)
+        });
     let result = match fit {
         Ok(r) => r,
         Err(e) => return failed(e.to_string()),
     };
     let time_s = start.elapsed().as_secs_f64();
     let mut errors = Vec::with_capacity(case.covered.len());
+    let mut predictions = Vec::new();
+    let mut shares = CostShares::new(result.schedule.n_windows(), names.len());
     for &i in &case.covered {
         let d = &demos[i];
-        let rmse = model_of(d)
-            .and_then(|m| trial_problem(d, m, result.schedule.clone(), settings.rest).ok())
-            .map(|p| {
-                let sol = solver.solve(&p, None, &mut |_| {});
-                if sol.status == SolveStatus::Converged {
-                    joint_rmse_deg(d, &sol.trajectory.xs)
-                } else {
-                    [f64::NAN; 2]
-                }
-            })
-            .unwrap_or([f64::NAN; 2]);
+        let mut rmse = [f64::NAN; 2];
+        let problem = model_of(d)
+            .and_then(|m| trial_problem(d, m, result.schedule.clone(), settings.rest).ok());
+        if let Some(p) = problem {
+            let sol = solver.solve(&p, None, &mut |_| {});
+            if sol.status == SolveStatus::Converged {
+                rmse = joint_rmse_deg(d, &sol.trajectory.xs);
+                shares.add(&p, &sol.trajectory.xs, &sol.trajectory.us);
+                predictions.push(TrialPrediction {
+                    subject: d.subject.clone(),
+                    posture: d.posture.clone(),
+                    trial: d.trial,
+                    q: sol.trajectory.xs.iter().map(|x| [x[0], x[1]]).collect(),
+                });
+            }
+        }
         errors.push(TrialError {
             protocol: case.protocol,
             fit: case.id.clone(),
@@ -453,25 +554,89 @@ fn fit_and_evaluate(
             rmse_q2_deg: rmse[1],
         });
     }
-    let outcome = FitOutcome {
-        case: case.clone(),
-        schedule: Some(result.schedule),
-        initial_schedule: Some(result.initial_schedule),
-        error: None,
-        history: result.history,
-        ocp_solves: result.ocp_solves,
-        time_s,
-    };
-    (outcome, errors)
+    let (window_shares, feature_totals) = shares.means();
+    CaseResult {
+        outcome: FitOutcome {
+            case: case.clone(),
+            schedule: Some(result.schedule),
+            initial_schedule: Some(result.initial_schedule),
+            error: None,
+            history: result.history,
+            ocp_solves: result.ocp_solves,
+            time_s,
+        },
+        errors,
+        predictions,
+        window_shares,
+        feature_totals,
+    }
+}
+
+/// Running sums of per-window cost shares and feature totals over predictions.
+struct CostShares {
+    shares: DMatrix<f64>,
+    totals: DVector<f64>,
+    count: usize,
+}
+
+impl CostShares {
+    fn new(n_windows: usize, n_features: usize) -> Self {
+        Self {
+            shares: DMatrix::zeros(n_windows, n_features),
+            totals: DVector::zeros(n_features),
+            count: 0,
+        }
+    }
+
+    /// Adds one prediction of `problem` (a trajectory whose features cannot be evaluated is
+    /// left out).
+    fn add(&mut self, problem: &OcpProblem, xs: &[DVector<f64>], us: &[DVector<f64>]) {
+        let xs: Vec<&[f64]> = xs.iter().map(|x| x.as_slice()).collect();
+        let us: Vec<&[f64]> = us.iter().map(|u| u.as_slice()).collect();
+        let Ok(totals) = problem.features.totals(
+            problem.dynamics.model(),
+            problem.dynamics.dt(),
+            &xs,
+            &us,
+            &problem.u_init,
+            problem.weights.n_windows(),
+        ) else {
+            return;
+        };
+        if totals.per_window.shape() != self.shares.shape() {
+            return;
+        }
+        self.shares += problem.weights.window_shares(&totals.per_window);
+        for (i, t) in self.totals.iter_mut().enumerate() {
+            *t += totals.per_window.column(i).sum();
+        }
+        self.count += 1;
+    }
+
+    /// Means as rows (empty when nothing was added).
+    fn means(&self) -> (Vec<Vec<f64>>, Vec<f64>) {
+        if self.count == 0 {
+            return (Vec::new(), Vec::new());
+        }
+        let n = self.count as f64;
+        let rows = self
+            .shares
+            .row_iter()
+            .map(|r| r.iter().map(|v| v / n).collect())
+            .collect();
+        (rows, self.totals.iter().map(|v| v / n).collect())
+    }
 }
 
 /// Predicts every demonstration with one fixed schedule (no fitting): `moirl evaluate`.
+/// `progress` sees each trial's row as it is computed (from the worker threads).
 pub fn evaluate_schedule(
     schedule: &WeightSchedule,
     demos: &[Recorded],
     models: &BTreeMap<String, Arc<Model>>,
     rest: bool,
     solver: &dyn OcpSolver,
+    progress: &(dyn Fn(&TrialError) + Sync),
 ) -> Vec<TrialError> {
     demos
         .par_iter()
@@ -488,7 +653,7 @@ pub fn evaluate_schedule(
                     }
                 })
                 .unwrap_or([f64::NAN; 2]);
-            TrialError {
+            let row = TrialError {
                 protocol: Protocol::Fixed,
                 fit: "evaluate".into(),
                 subject: d.subject.clone(),
@@ -497,7 +662,9 @@ pub fn evaluate_schedule(
                 held_out: true,
                 rmse_q1_deg: rmse[0],
                 rmse_q2_deg: rmse[1],
-            }
+            };
+            progress(&row);
+            row
         })
         .collect()
 }

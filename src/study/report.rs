@@ -183,3 +183,79 @@ pub fn compare_report(runs: &[(&str, &StudyResult, f64)]) -> (String, String) {
     }
     (table, curves)
 }
+
+/// Writes the tables of a run into `out`, each atomically: `rmse.csv`, `weights.json`,
+/// `history.json` (per fit: protocol, id, history, OCP solves, time), `summary.md`, and, when
+/// the run has both SDPI (MO-IRL) and the baseline — which learn from the same demonstrations —
+/// `compare.md` and `curves.csv` ([`compare_report`], wall time = summed fit times). Returns
+/// the paths written.
+pub fn write_tables(
+    out: &std::path::Path,
+    run: &super::results::LoadedRun,
+) -> Result<Vec<std::path::PathBuf>, crate::error::ResultsError> {
+    let result = run.study_result();
+    let mut files: Vec<(&str, String)> = vec![
+        ("rmse.csv", rmse_csv(&result.errors)),
+        (
+            "weights.json",
+            pretty(&weights_json(&result.fits, &run.manifest.trials)),
+        ),
+        ("history.json", pretty(&history_json(&result.fits))),
+        ("summary.md", summary_markdown(&result.fits, &result.errors)),
+    ];
+    let of = |p: Protocol| {
+        let cases: Vec<_> = run
+            .cases
+            .iter()
+            .filter(|c| c.outcome.case.protocol == p)
+            .collect();
+        let result = StudyResult::from_cases(cases.iter().copied());
+        let time: f64 = result.fits.iter().map(|f| f.time_s).sum();
+        (result, time)
+    };
+    let (sdpi, baseline) = (of(Protocol::Sdpi), of(Protocol::Baseline));
+    if !sdpi.0.fits.is_empty() && !baseline.0.fits.is_empty() {
+        let name = match run.manifest.settings.algorithm {
+            super::Algorithm::Moirl(_) => "sdpi (moirl)",
+            super::Algorithm::Bilevel(_) => "sdpi (bilevel)",
+        };
+        let runs = [
+            (name, &sdpi.0, sdpi.1),
+            ("baseline (bilevel, N_w = 1)", &baseline.0, baseline.1),
+        ];
+        let (table, curves) = compare_report(&runs);
+        files.push((
+            "compare.md",
+            format!(
+                "# SDPI against the bilevel baseline (same demonstrations, solver {})\n\nWall time: fit times summed over fits.\n\n{table}",
+                run.manifest.solver
+            ),
+        ));
+        files.push(("curves.csv", curves));
+    }
+    let mut written = Vec::new();
+    for (name, text) in files {
+        let path = out.join(name);
+        crate::output::write_atomically(&path, text.as_bytes()).map_err(|reason| {
+            crate::error::ResultsError::Io {
+                file: path.display().to_string(),
+                reason,
+            }
+        })?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+fn pretty(v: &Value) -> String {
+    serde_json::to_string_pretty(v).unwrap_or_else(|_| v.to_string())
+}
+
+/// Per fit: protocol, id, per-iteration history, OCP solves and time.
+pub fn history_json(fits: &[FitOutcome]) -> Value {
+    Value::Array(
+        fits.iter()
+            .map(|f| json!({"protocol": f.case.protocol.name(), "fit": f.case.id, "history": f.history, "ocp_solves": f.ocp_solves, "time_s": f.time_s}))
+            .collect(),
+    )
+}

@@ -1,0 +1,128 @@
+//! `moirl demo`: the whole study in one command, on a small synthetic dataset.
+//!
+//! 1. Simulates a Berret-protocol dataset into `OUT/data` (reused when it exists with the same
+//!    configuration).
+//! 2. Runs SDPD, SDPI and SIPI with MO-IRL and the fixed-weight bilevel baseline into the run
+//!    folder `OUT` (resumable: an interrupted demo picks up the finished fits).
+//! 3. Writes the tables (`summary.md`, `compare.md`, `rmse.csv`, …) and `OUT/figures/`, and
+//!    prints the summary.
+
+use super::learn::{run_study, StudyRequest};
+use super::progress::{Progress, RunControl};
+use super::CliResult;
+use clap::Args;
+use moirl::data::simulate::{
+    default_postures, read_truth_index, simulate, SimulateOptions, SimulationConfig,
+};
+use moirl::study::{self, Protocol, Shard, StudySettings};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Output folder: data/ (the dataset), the run's tables and figures/.
+    #[arg(long, default_value = "moirl-out")]
+    out: PathBuf,
+    /// Simulated subjects.
+    #[arg(long, default_value_t = 5)]
+    subjects: usize,
+    /// Start postures (the first N of P1…P5).
+    #[arg(long, default_value_t = 5)]
+    postures: usize,
+    /// Trials per subject and posture (SDPD learns from 3 of them).
+    #[arg(long, default_value_t = 6)]
+    trials: usize,
+    /// ddp or sqp.
+    #[arg(long, default_value = "ddp")]
+    solver: String,
+    /// Seed of the dataset and of the choice of training demonstrations.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Start afresh: re-simulate the dataset and discard finished fits.
+    #[arg(long)]
+    force: bool,
+    #[command(flatten)]
+    control: RunControl,
+}
+
+pub fn run(args: DemoArgs) -> CliResult {
+    args.control.init_threads()?;
+    let start = Instant::now();
+    let all = default_postures();
+    if !(1..=all.len()).contains(&args.postures) {
+        return Err(format!("--postures: {} must lie in 1…{}", args.postures, all.len()).into());
+    }
+    let config = SimulationConfig {
+        subjects: args.subjects,
+        postures: all[..args.postures].to_vec(),
+        trials: args.trials,
+        seed: args.seed,
+        ..SimulationConfig::default()
+    };
+    config.validate()?;
+    let data = args.out.join("data");
+    let reuse = !args.force
+        && read_truth_index(&data)
+            .map(|index| index.config == config)
+            .unwrap_or(false);
+    let fresh_run = args.force || !reuse;
+    if reuse {
+        if !args.control.quiet {
+            eprintln!("demo: reusing the dataset in {}", data.display());
+        }
+    } else {
+        let total = config.subjects * config.postures.len() * config.trials;
+        let progress = Progress::new("simulate", total, &args.control);
+        let mut seen = 0;
+        let options = SimulateOptions {
+            jobs: args.control.jobs.unwrap_or(0),
+            overwrite: true,
+        };
+        let summary = simulate(&config, &data, &options, &mut |done, _| {
+            while seen < done {
+                seen += 1;
+                progress.inc("trial");
+            }
+        })?;
+        progress.finish();
+        for f in &summary.failed {
+            eprintln!(
+                "warning: {}/{}/{} left out: {}",
+                f.subject, f.posture, f.trial, f.reason
+            );
+        }
+    }
+    let request = StudyRequest {
+        dataset: &data,
+        protocols: vec![
+            Protocol::Sdpd,
+            Protocol::Sdpi,
+            Protocol::Sipi,
+            Protocol::Baseline,
+        ],
+        settings: StudySettings {
+            seed: args.seed,
+            ..StudySettings::default()
+        },
+        solver: &args.solver,
+        out: &args.out,
+        shard: Shard::ALL,
+        // a new dataset makes earlier fits meaningless
+        discard: fresh_run,
+        control: args.control,
+    };
+    let run = run_study(&request)?.ok_or("demo: some fits have no result")?;
+    if !args.control.quiet {
+        let result = run.study_result();
+        println!("{}", study::summary_markdown(&result.fits, &result.errors));
+        if let Ok(compare) = std::fs::read_to_string(args.out.join("compare.md")) {
+            println!("{compare}");
+        }
+        println!(
+            "Tables in {0}/ (summary.md, compare.md, rmse.csv, weights.json, history.json), figures in {0}/figures/; {1:.0} s in all.",
+            args.out.display(),
+            start.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}

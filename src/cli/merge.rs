@@ -1,0 +1,55 @@
+//! `moirl merge`: combines the run folders of one run's shards (`moirl learn --shard i/n`) into
+//! one run folder with the tables and figures, as an unsharded run would have written them.
+
+use super::learn::finish_run;
+use super::progress::RunControl;
+use super::CliResult;
+use clap::Args;
+use moirl::error::ResultsError;
+use moirl::study;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct MergeArgs {
+    /// The shards' run folders (one folder if every shard wrote into the same one).
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
+    /// Output run folder (may be one of the inputs).
+    #[arg(long)]
+    out: PathBuf,
+    /// Write the tables over the cases finished so far instead of failing on missing ones.
+    #[arg(long)]
+    allow_partial: bool,
+    #[command(flatten)]
+    control: RunControl,
+}
+
+pub fn run(args: MergeArgs) -> CliResult {
+    let run = study::merge(&args.dirs)?;
+    let missing = run.missing();
+    if !missing.is_empty() {
+        let error = ResultsError::Incomplete {
+            dir: args
+                .dirs
+                .iter()
+                .map(|d| d.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            total: run.manifest.cases.len(),
+            missing,
+        };
+        if !args.allow_partial {
+            return Err(error.into());
+        }
+        if !args.control.quiet {
+            eprintln!("warning: {error}");
+        }
+    }
+    study::results::write_run(&args.out, &run)?;
+    finish_run(&args.out, &run, &args.control)?;
+    if !args.control.quiet {
+        let result = run.study_result();
+        println!("{}", study::summary_markdown(&result.fits, &result.errors));
+    }
+    Ok(())
+}

@@ -1,0 +1,33 @@
+//! `moirl plot RUN_DIR`: redraws the figures of a run folder from its saved results.
+
+use super::CliResult;
+use clap::Args;
+use moirl::study;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct PlotArgs {
+    /// A run folder of `moirl learn`, `moirl merge` or `moirl demo`.
+    dir: PathBuf,
+    /// Figure folder [default: RUN_DIR/figures].
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+pub fn run(args: PlotArgs) -> CliResult {
+    let run = study::load_run(&args.dir)?;
+    let missing = run.missing();
+    if !missing.is_empty() {
+        eprintln!(
+            "warning: {}: {} of {} cases have no result yet; drawing the finished ones",
+            args.dir.display(),
+            missing.len(),
+            run.manifest.cases.len()
+        );
+    }
+    let out = args.out.unwrap_or_else(|| args.dir.join("figures"));
+    for f in study::write_figures(&out, &run)? {
+        println!("{}", f.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,299 @@
+//! The figures of a run, from its case files alone (see [`crate::plot`] for the drawing).
+//!
+//! - `weights_<protocol>`: learned weights and cost shares over normalised time, averaged over
+//!   the fits of each panel — per posture for SDPD, per subject for SDPI and the baseline (one
+//!   "all subjects" panel beyond six subjects), one panel for SIPI. A fit's weights are shown
+//!   as `w_si Φ̄_i / max_sj w_sj Φ̄_j`, where `Φ̄_i` is feature i's mean total over the fit's
+//!   predictions: the raw weights multiply features of different units, and this scaling makes
+//!   them comparable (what window s's weights would cost on a whole typical reach, relative to
+//!   the largest). Fits with different N_w are averaged on a common grid of windows.
+//! - `rmse_by_posture`, `rmse_by_subject`: boxplots of the held-out trials' RMSE (mean of q1 and
+//!   q2, degrees), one box per protocol.
+//! - `trial_<subject>_<posture>_<trial>`: the trial held out by the most protocols, recorded
+//!   against each protocol's prediction.
+//! - `merit`: merit against OCP solves of every fit, coloured by protocol and algorithm.
+
+use super::results::LoadedRun;
+use super::{Algorithm, CaseResult, Protocol};
+use crate::plot::{self, BoxSeries, JointTrace, MeritCurve, PlotError, ProfilePanel};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Subjects beyond which SDPI / baseline weight figures show one averaged panel.
+const MAX_SUBJECT_PANELS: usize = 6;
+
+/// Writes every figure of `run` into `dir` (PNG and SVG); returns the files written.
+pub fn write_figures(dir: &Path, run: &LoadedRun) -> Result<Vec<PathBuf>, PlotError> {
+    let mut written = Vec::new();
+    let features = crate::cost::FeatureSet::reaching_study().names();
+    let protocols: Vec<Protocol> = run
+        .manifest
+        .protocols
+        .iter()
+        .copied()
+        .filter(|p| *p != Protocol::Fixed)
+        .collect();
+    for &p in &protocols {
+        let panels = profile_panels(run, p);
+        if panels.is_empty() {
+            continue;
+        }
+        let title = format!(
+            "{}: learned weights and cost shares over normalised time",
+            label(run, p)
+        );
+        written.extend(plot::profile_figure(
+            &dir.join(format!("weights_{}", p.name())),
+            &title,
+            &features,
+            &panels,
+        )?);
+    }
+    for (stem, key, what) in [
+        ("rmse_by_posture", Key::Posture, "posture"),
+        ("rmse_by_subject", Key::Subject, "subject"),
+    ] {
+        let (groups, series) = rmse_groups(run, &protocols, key);
+        if groups.is_empty() {
+            continue;
+        }
+        written.extend(plot::box_figure(
+            &dir.join(stem),
+            &format!("RMSE of held-out trials per {what}"),
+            "RMSE, mean of q1 and q2 (deg)",
+            &groups,
+            &series,
+        )?);
+    }
+    if let Some((trial, traces)) = trial_traces(run, &protocols) {
+        let stem = format!("trial_{}", trial.replace('/', "_"));
+        written.extend(plot::joint_figure(
+            &dir.join(stem),
+            &format!("Trial {trial}: recorded and predicted joint angles"),
+            &traces,
+        )?);
+    }
+    let curves = merit_curves(run, &protocols);
+    if !curves.is_empty() {
+        written.extend(plot::merit_figure(
+            &dir.join("merit"),
+            "IRL merit against OCP solves, per fit",
+            &curves,
+        )?);
+    }
+    Ok(written)
+}
+
+/// `sdpd (moirl)`, `baseline (bilevel)`.
+fn label(run: &LoadedRun, p: Protocol) -> String {
+    let algorithm = match (p, &run.manifest.settings.algorithm) {
+        (Protocol::Baseline, _) | (_, Algorithm::Bilevel(_)) => "bilevel",
+        (_, Algorithm::Moirl(_)) => "moirl",
+    };
+    format!("{} ({algorithm})", p.name())
+}
+
+/// `(subject, posture)` of a manifest trial id `subject/posture/trial`.
+fn subject_posture(id: &str) -> (String, String) {
+    let mut parts = id.split('/');
+    let s = parts.next().unwrap_or_default().to_string();
+    let p = parts.next().unwrap_or_default().to_string();
+    (s, p)
+}
+
+fn profile_panels(run: &LoadedRun, protocol: Protocol) -> Vec<ProfilePanel> {
+    let cases: Vec<&CaseResult> = run
+        .cases
+        .iter()
+        .filter(|c| c.outcome.case.protocol == protocol && c.outcome.schedule.is_some())
+        .filter(|c| !c.window_shares.is_empty())
+        .collect();
+    let first_trial = |c: &CaseResult| {
+        c.outcome
+            .case
+            .covered
+            .first()
+            .and_then(|&i| run.manifest.trials.get(i))
+            .map(|id| subject_posture(id))
+            .unwrap_or_default()
+    };
+    let subjects: std::collections::BTreeSet<String> =
+        cases.iter().map(|c| first_trial(c).0).collect();
+    let mut groups: BTreeMap<String, Vec<&CaseResult>> = BTreeMap::new();
+    for c in cases {
+        let (subject, posture) = first_trial(c);
+        let key = match protocol {
+            Protocol::Sdpd => posture,
+            Protocol::Sdpi | Protocol::Baseline if subjects.len() <= MAX_SUBJECT_PANELS => subject,
+            _ => "all subjects".to_string(),
+        };
+        groups.entry(key).or_default().push(c);
+    }
+    groups
+        .into_iter()
+        .filter_map(|(title, cases)| average_profile(title, &cases))
+        .collect()
+}
+
+/// The mean scaled weights and mean shares of `cases` on a grid of `max N_w` windows.
+fn average_profile(title: String, cases: &[&CaseResult]) -> Option<ProfilePanel> {
+    let grid = cases
+        .iter()
+        .filter_map(|c| c.outcome.schedule.as_ref().map(|s| s.n_windows()))
+        .max()?;
+    let n_features = cases.first()?.feature_totals.len();
+    let mut weights = vec![vec![0.0; n_features]; grid];
+    let mut shares = vec![vec![0.0; n_features]; grid];
+    let mut count = 0.0;
+    for c in cases {
+        let Some(schedule) = &c.outcome.schedule else {
+            continue;
+        };
+        let n_w = schedule.n_windows();
+        if c.feature_totals.len() != n_features || c.window_shares.len() != n_w {
+            continue;
+        }
+        let scaled: Vec<Vec<f64>> = (0..n_w)
+            .map(|s| {
+                (0..n_features)
+                    .map(|i| schedule.windows[s][i] * c.feature_totals[i])
+                    .collect()
+            })
+            .collect();
+        let max = scaled.iter().flatten().cloned().fold(0.0, f64::max);
+        let scale = if max > 0.0 { 1.0 / max } else { 0.0 };
+        for b in 0..grid {
+            // the window of this fit that holds the grid window's centre
+            let s = (((b as f64 + 0.5) / grid as f64) * n_w as f64) as usize;
+            let s = s.min(n_w - 1);
+            for i in 0..n_features {
+                weights[b][i] += scaled[s][i] * scale;
+                shares[b][i] += c.window_shares[s][i];
+            }
+        }
+        count += 1.0;
+    }
+    if count == 0.0 {
+        return None;
+    }
+    for row in weights.iter_mut().chain(shares.iter_mut()) {
+        for v in row.iter_mut() {
+            *v /= count;
+        }
+    }
+    Some(ProfilePanel {
+        title: format!("{title} ({} fits)", count as usize),
+        weights,
+        shares,
+    })
+}
+
+#[derive(Clone, Copy)]
+enum Key {
+    Posture,
+    Subject,
+}
+
+fn rmse_groups(run: &LoadedRun, protocols: &[Protocol], key: Key) -> (Vec<String>, Vec<BoxSeries>) {
+    let result = run.study_result();
+    let key_of = |e: &super::TrialError| match key {
+        Key::Posture => e.posture.clone(),
+        Key::Subject => e.subject.clone(),
+    };
+    let mut groups: Vec<String> = result.errors.iter().map(key_of).collect();
+    groups.sort();
+    groups.dedup();
+    let series = protocols
+        .iter()
+        .map(|&p| BoxSeries {
+            name: label(run, p),
+            values: groups
+                .iter()
+                .map(|g| {
+                    result
+                        .errors
+                        .iter()
+                        .filter(|e| e.protocol == p && e.held_out && &key_of(e) == g)
+                        .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
+                        .filter(|v| v.is_finite())
+                        .collect()
+                })
+                .collect(),
+        })
+        .collect();
+    (groups, series)
+}
+
+/// The recorded trial that the most protocols hold out (the first such, in dataset order),
+/// with every protocol's prediction of it; a prediction of a trial the fit learned from is
+/// labelled so.
+fn trial_traces(run: &LoadedRun, protocols: &[Protocol]) -> Option<(String, Vec<JointTrace>)> {
+    let mut best: Option<(usize, usize, String, Vec<JointTrace>)> = None;
+    for rec in &run.recordings.trials {
+        let mut traces = vec![JointTrace {
+            name: "recorded".into(),
+            dt: rec.dt,
+            q_deg: degrees(&rec.q),
+        }];
+        let mut held = 0;
+        for &p in protocols {
+            let found = run
+                .cases
+                .iter()
+                .filter(|c| c.outcome.case.protocol == p)
+                .find_map(|c| {
+                    let pred = c.predictions.iter().find(|t| {
+                        t.subject == rec.subject && t.posture == rec.posture && t.trial == rec.trial
+                    })?;
+                    let held_out = c.errors.iter().any(|e| {
+                        e.held_out
+                            && e.subject == rec.subject
+                            && e.posture == rec.posture
+                            && e.trial == rec.trial
+                    });
+                    Some((pred, held_out))
+                });
+            if let Some((t, held_out)) = found {
+                held += usize::from(held_out);
+                let name = if held_out {
+                    label(run, p)
+                } else {
+                    format!("{} (trained on it)", label(run, p))
+                };
+                traces.push(JointTrace {
+                    name,
+                    dt: rec.dt,
+                    q_deg: degrees(&t.q),
+                });
+            }
+        }
+        let key = (held, traces.len());
+        if traces.len() > 1 && best.as_ref().is_none_or(|b| key > (b.0, b.1)) {
+            best = Some((held, traces.len(), rec.id.clone(), traces));
+        }
+    }
+    best.map(|(_, _, id, traces)| (id, traces))
+}
+
+fn degrees(q: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    q.iter()
+        .map(|q| [q[0].to_degrees(), q[1].to_degrees()])
+        .collect()
+}
+
+fn merit_curves(run: &LoadedRun, protocols: &[Protocol]) -> Vec<MeritCurve> {
+    run.cases
+        .iter()
+        .filter(|c| protocols.contains(&c.outcome.case.protocol))
+        .filter(|c| !c.outcome.history.is_empty())
+        .map(|c| MeritCurve {
+            algorithm: label(run, c.outcome.case.protocol),
+            points: c
+                .outcome
+                .history
+                .iter()
+                .map(|h| (h.ocp_solves as f64, h.merit))
+                .collect(),
+        })
+        .collect()
+}

@@ -1,0 +1,372 @@
+//! A study run on disk — what makes a run resumable, shardable and mergeable.
+//!
+//! ```text
+//! OUT/run.json           RunManifest: protocols, settings, solver, the trials, every planned case
+//! OUT/recordings.json    Recordings: the recorded joint angles of every trial (for figures)
+//! OUT/cases/<id>.json    CaseResult of one finished case ('/' in the case id becomes "--")
+//! ```
+//!
+//! Every file is written atomically (temporary file + rename), so a case file is there whole or
+//! not at all: an interrupted run resumes by skipping the cases whose file exists; shards of one
+//! run (`--shard i/n`, same settings) write disjoint case files, into one shared folder or into
+//! folders that [`merge`] combines. Tables and figures are built from the case files alone.
+
+use super::{CaseResult, FitCase, Protocol, StudySettings};
+use crate::data::Demonstration as Recorded;
+use crate::error::ResultsError;
+use crate::output::write_atomically;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The run description file.
+pub const RUN_FILE: &str = "run.json";
+/// The recordings file.
+pub const RECORDINGS_FILE: &str = "recordings.json";
+/// The folder of case files.
+pub const CASES_DIR: &str = "cases";
+
+/// What a run is: two folders hold the same run when their manifests agree on every field but
+/// `generator` and `dataset` (a dataset may move).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunManifest {
+    /// `moirl <version>`.
+    pub generator: String,
+    /// The dataset folder, as given.
+    pub dataset: String,
+    /// Solver name (`ddp`, `sqp`).
+    pub solver: String,
+    /// The protocols of the run, in order.
+    pub protocols: Vec<Protocol>,
+    /// The settings of every fit.
+    pub settings: StudySettings,
+    /// Trial ids `subject/posture/trial`; the case indices point into this list.
+    pub trials: Vec<String>,
+    /// Every planned case, over all protocols.
+    pub cases: Vec<FitCase>,
+}
+
+impl RunManifest {
+    /// Checks that `other` (read from `file`) is the same run; the error names the first field
+    /// that differs.
+    pub fn check_same_run(&self, other: &RunManifest, file: &str) -> Result<(), ResultsError> {
+        let differs = |field: &str| ResultsError::Mismatch {
+            file: file.to_string(),
+            field: field.to_string(),
+            other: "the requested run".into(),
+        };
+        if self.solver != other.solver {
+            return Err(differs("solver"));
+        }
+        if self.protocols != other.protocols {
+            return Err(differs("protocols"));
+        }
+        // Compare the settings through JSON so that every nested field counts.
+        let json = |s: &StudySettings| serde_json::to_value(s).ok();
+        if json(&self.settings) != json(&other.settings) {
+            return Err(differs("settings"));
+        }
+        if self.trials != other.trials {
+            return Err(differs("trials"));
+        }
+        if self.cases != other.cases {
+            return Err(differs("cases"));
+        }
+        Ok(())
+    }
+}
+
+/// The file name of a case's result: its id with `/` replaced by `--`, plus `.json`.
+pub fn case_file_name(id: &str) -> String {
+    format!("{}.json", id.replace('/', "--"))
+}
+
+/// The recorded joint angles of one trial.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RecordedTrial {
+    /// `subject/posture/trial`.
+    pub id: String,
+    /// Subject id.
+    pub subject: String,
+    /// Posture label.
+    pub posture: String,
+    /// Trial number.
+    pub trial: u32,
+    /// Knot spacing (s).
+    pub dt: f64,
+    /// Joint angles per knot (rad).
+    pub q: Vec<[f64; 2]>,
+}
+
+/// The recorded joint angles of every trial of a run, in dataset order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Recordings {
+    /// One entry per trial.
+    pub trials: Vec<RecordedTrial>,
+}
+
+impl Recordings {
+    /// The recordings of `demos`.
+    pub fn of(demos: &[Recorded]) -> Self {
+        Recordings {
+            trials: demos
+                .iter()
+                .map(|d| RecordedTrial {
+                    id: d.id(),
+                    subject: d.subject.clone(),
+                    posture: d.posture.clone(),
+                    trial: d.trial,
+                    dt: d.dt,
+                    q: d.q.clone(),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// One part of a run for a batch scheduler: shard `index` of `count` (1-based, `i/n`) takes
+/// the planned cases `index − 1, index − 1 + count, …` (round robin, so each shard gets every
+/// kind of case).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    /// 1…count.
+    pub index: usize,
+    /// Number of shards.
+    pub count: usize,
+}
+
+impl Shard {
+    /// The whole run.
+    pub const ALL: Shard = Shard { index: 1, count: 1 };
+
+    /// Whether planned case number `k` (0-based) belongs to this shard.
+    pub fn contains(&self, k: usize) -> bool {
+        k % self.count == self.index - 1
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("'{s}' is not a shard 'i/n' with 1 ≤ i ≤ n (e.g. 2/8)");
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let index: usize = i.trim().parse().map_err(|_| bad())?;
+        let count: usize = n.trim().parse().map_err(|_| bad())?;
+        if count == 0 || index == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+fn io_error(path: &Path, e: impl std::fmt::Display) -> ResultsError {
+    ResultsError::Io {
+        file: path.display().to_string(),
+        reason: e.to_string(),
+    }
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ResultsError> {
+    let text = std::fs::read_to_string(path).map_err(|e| io_error(path, e))?;
+    serde_json::from_str(&text).map_err(|e| ResultsError::Format {
+        file: path.display().to_string(),
+        reason: e.to_string(),
+    })
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), ResultsError> {
+    let text = serde_json::to_string(value).map_err(|e| io_error(path, e))?;
+    write_atomically(path, text.as_bytes()).map_err(|reason| ResultsError::Io {
+        file: path.display().to_string(),
+        reason,
+    })
+}
+
+/// A run folder.
+#[derive(Clone, Debug)]
+pub struct RunDir {
+    /// The folder.
+    pub path: PathBuf,
+}
+
+impl RunDir {
+    /// Opens `path` for `manifest`: a new folder gets `run.json` and `recordings.json`; a folder
+    /// that already holds a run must hold this run ([`RunManifest::check_same_run`]) and is
+    /// resumed. `discard` removes an earlier run's files (run.json, recordings.json, cases/)
+    /// first.
+    pub fn open(
+        path: &Path,
+        manifest: &RunManifest,
+        recordings: &Recordings,
+        discard: bool,
+    ) -> Result<RunDir, ResultsError> {
+        let run_file = path.join(RUN_FILE);
+        if discard {
+            for f in [RUN_FILE, RECORDINGS_FILE] {
+                let p = path.join(f);
+                if p.exists() {
+                    std::fs::remove_file(&p).map_err(|e| io_error(&p, e))?;
+                }
+            }
+            let cases = path.join(CASES_DIR);
+            if cases.exists() {
+                std::fs::remove_dir_all(&cases).map_err(|e| io_error(&cases, e))?;
+            }
+        }
+        if run_file.exists() {
+            let existing: RunManifest = read_json(&run_file)?;
+            manifest.check_same_run(&existing, &run_file.display().to_string())?;
+        } else {
+            write_json(&run_file, manifest)?;
+        }
+        let rec = path.join(RECORDINGS_FILE);
+        if !rec.exists() {
+            write_json(&rec, recordings)?;
+        }
+        let cases = path.join(CASES_DIR);
+        std::fs::create_dir_all(&cases).map_err(|e| io_error(&cases, e))?;
+        Ok(RunDir {
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Writes one case's result atomically.
+    pub fn write_case(&self, result: &CaseResult) -> Result<(), ResultsError> {
+        let file = self
+            .path
+            .join(CASES_DIR)
+            .join(case_file_name(&result.outcome.case.id));
+        write_json(&file, result)
+    }
+
+    /// The finished cases of `manifest` found in this folder, by case id. A case file whose
+    /// case differs from the plan is an error naming it.
+    pub fn finished(
+        &self,
+        manifest: &RunManifest,
+    ) -> Result<BTreeMap<String, CaseResult>, ResultsError> {
+        read_cases(&self.path, manifest)
+    }
+}
+
+/// Reads every planned case of `manifest` that has a file in `dir/cases`.
+fn read_cases(
+    dir: &Path,
+    manifest: &RunManifest,
+) -> Result<BTreeMap<String, CaseResult>, ResultsError> {
+    let mut found = BTreeMap::new();
+    for case in &manifest.cases {
+        let file = dir.join(CASES_DIR).join(case_file_name(&case.id));
+        if !file.exists() {
+            continue;
+        }
+        let result: CaseResult = read_json(&file)?;
+        if &result.outcome.case != case {
+            return Err(ResultsError::Mismatch {
+                file: file.display().to_string(),
+                field: "outcome.case".into(),
+                other: format!("the planned case '{}' of run.json", case.id),
+            });
+        }
+        found.insert(case.id.clone(), result);
+    }
+    Ok(found)
+}
+
+/// A run read back: its manifest, recordings and the results of its finished cases (in plan
+/// order).
+#[derive(Clone, Debug)]
+pub struct LoadedRun {
+    /// The manifest.
+    pub manifest: RunManifest,
+    /// The recordings.
+    pub recordings: Recordings,
+    /// Finished cases, in plan order.
+    pub cases: Vec<CaseResult>,
+}
+
+impl LoadedRun {
+    /// Ids of planned cases without a result.
+    pub fn missing(&self) -> Vec<String> {
+        let done: std::collections::BTreeSet<&str> = self
+            .cases
+            .iter()
+            .map(|c| c.outcome.case.id.as_str())
+            .collect();
+        self.manifest
+            .cases
+            .iter()
+            .filter(|c| !done.contains(c.id.as_str()))
+            .map(|c| c.id.clone())
+            .collect()
+    }
+
+    /// The run as one [`super::StudyResult`].
+    pub fn study_result(&self) -> super::StudyResult {
+        super::StudyResult::from_cases(&self.cases)
+    }
+}
+
+/// Reads the run in `dir`.
+pub fn load_run(dir: &Path) -> Result<LoadedRun, ResultsError> {
+    merge(&[dir.to_path_buf()])
+}
+
+/// Combines run folders of one run (shards, or a resumed run and its copies): their manifests
+/// must agree; a case found in several folders is taken from the first.
+pub fn merge(dirs: &[PathBuf]) -> Result<LoadedRun, ResultsError> {
+    let first = dirs.first().ok_or_else(|| ResultsError::Io {
+        file: "<no folder>".into(),
+        reason: "no run folder given".into(),
+    })?;
+    let manifest: RunManifest = read_json(&first.join(RUN_FILE))?;
+    let recordings: Recordings = read_json(&first.join(RECORDINGS_FILE))?;
+    let mut found: BTreeMap<String, CaseResult> = BTreeMap::new();
+    for dir in dirs {
+        let file = dir.join(RUN_FILE);
+        let other: RunManifest = read_json(&file)?;
+        manifest
+            .check_same_run(&other, &file.display().to_string())
+            .map_err(|e| match e {
+                ResultsError::Mismatch { file, field, .. } => ResultsError::Mismatch {
+                    file,
+                    field,
+                    other: first.join(RUN_FILE).display().to_string(),
+                },
+                e => e,
+            })?;
+        for (id, case) in read_cases(dir, &manifest)? {
+            found.entry(id).or_insert(case);
+        }
+    }
+    let cases = manifest
+        .cases
+        .iter()
+        .filter_map(|c| found.remove(&c.id))
+        .collect();
+    Ok(LoadedRun {
+        manifest,
+        recordings,
+        cases,
+    })
+}
+
+/// Writes a merged run into `out` (run.json, recordings.json and every case file), so that
+/// `out` is a run folder of its own.
+pub fn write_run(out: &Path, run: &LoadedRun) -> Result<(), ResultsError> {
+    write_json(&out.join(RUN_FILE), &run.manifest)?;
+    write_json(&out.join(RECORDINGS_FILE), &run.recordings)?;
+    let dir = RunDir {
+        path: out.to_path_buf(),
+    };
+    for c in &run.cases {
+        dir.write_case(c)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,213 @@
+//! The front door end to end, through the binary: `moirl demo` on a tiny dataset writes the
+//! tables and every figure; `learn --shard 1/2` + `--shard 2/2` + `merge` gives the same tables
+//! as the unsharded run; an interrupted run resumes by re-fitting only the missing case; a run
+//! folder refuses a run with other settings; `merge` names missing cases; `plot` redraws.
+
+use moirl::study::Shard;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn moirl(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_moirl"))
+        .args(args)
+        .output()
+        .expect("the moirl binary runs");
+    out
+}
+
+fn ok(args: &[&str]) -> Output {
+    let out = moirl(args);
+    assert!(
+        out.status.success(),
+        "moirl {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("moirl-runs-{}-{name}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    dir
+}
+
+#[test]
+fn shards_parse_and_partition_the_cases() {
+    assert_eq!("2/4".parse::<Shard>(), Ok(Shard { index: 2, count: 4 }));
+    for bad in ["0/4", "5/4", "1/0", "a/b", "3", ""] {
+        let e = bad.parse::<Shard>().unwrap_err();
+        assert!(e.contains("i/n"), "{bad}: {e}");
+    }
+    let shards: Vec<Shard> = (1..=3).map(|i| Shard { index: i, count: 3 }).collect();
+    for k in 0..20 {
+        assert_eq!(
+            shards.iter().filter(|s| s.contains(k)).count(),
+            1,
+            "case {k}"
+        );
+    }
+    assert!((0..5).all(|k| Shard::ALL.contains(k)));
+}
+
+#[test]
+fn demo_shards_merge_resume_and_plot() {
+    let demo = temp("demo");
+    let d = demo.to_str().unwrap();
+    let tiny = [
+        "--subjects",
+        "1",
+        "--postures",
+        "2",
+        "--trials",
+        "2",
+        "--seed",
+        "3",
+    ];
+    let mut args = vec!["demo", "--out", d];
+    args.extend(tiny);
+    let out = ok(&args);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("| Initial posture |"), "{stdout}");
+    assert!(stdout.contains("baseline (bilevel"), "{stdout}");
+    for table in [
+        "summary.md",
+        "compare.md",
+        "rmse.csv",
+        "weights.json",
+        "history.json",
+        "curves.csv",
+        "run.json",
+        "recordings.json",
+    ] {
+        assert!(demo.join(table).is_file(), "{table}");
+    }
+    let figures = demo.join("figures");
+    let stems = [
+        "weights_sdpd",
+        "weights_sdpi",
+        "weights_sipi",
+        "weights_baseline",
+        "rmse_by_posture",
+        "rmse_by_subject",
+        "merit",
+    ];
+    for stem in stems {
+        for ext in ["png", "svg"] {
+            let f = figures.join(format!("{stem}.{ext}"));
+            assert!(f.is_file(), "{}", f.display());
+        }
+    }
+    let trial_figures = std::fs::read_dir(&figures)
+        .unwrap()
+        .filter(|e| {
+            let name = e.as_ref().unwrap().file_name();
+            let name = name.to_string_lossy();
+            name.starts_with("trial_") && name.ends_with(".png")
+        })
+        .count();
+    assert_eq!(trial_figures, 1);
+    let rmse = read(&demo.join("rmse.csv"));
+    // 2 postures × 2 trials: sdpd 4 rows, sdpi 4, sipi 4, baseline 4
+    assert_eq!(rmse.lines().count(), 1 + 16, "{rmse}");
+    assert!(!rmse.contains("NaN"), "{rmse}");
+
+    // The same run in two shards, merged, gives the same tables.
+    let data = demo.join("data");
+    let (a, b, merged) = (temp("a"), temp("b"), temp("merged"));
+    let learn = |out: &Path, shard: &str| {
+        ok(&[
+            "learn",
+            "--dataset",
+            data.to_str().unwrap(),
+            "--protocol",
+            "sdpd,sdpi,sipi,baseline",
+            "--seed",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+            "--shard",
+            shard,
+            "--quiet",
+        ])
+    };
+    learn(&a, "1/2");
+    assert!(
+        !a.join("rmse.csv").exists(),
+        "a shard alone writes no tables"
+    );
+    let partial = moirl(&[
+        "merge",
+        a.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert!(!partial.status.success());
+    let message = String::from_utf8_lossy(&partial.stderr);
+    assert!(message.contains("cases have no result yet"), "{message}");
+    learn(&b, "2/2");
+    ok(&[
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(read(&merged.join("rmse.csv")), rmse);
+    assert!(merged.join("figures/merit.png").is_file());
+
+    // An interrupted run: one case file gone; the demo re-fits only that case.
+    let case = demo.join("cases/sdpd--S01--P2.json");
+    let before = read(&case);
+    std::fs::remove_file(&case).unwrap();
+    std::fs::remove_file(demo.join("rmse.csv")).unwrap();
+    let mut args = vec!["demo", "--out", d];
+    args.extend(tiny);
+    let out = ok(&args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("reusing the dataset"), "{stderr}");
+    assert!(
+        stderr.contains("resuming, 4 of 5 cases already done"),
+        "{stderr}"
+    );
+    assert_eq!(read(&demo.join("rmse.csv")), rmse);
+    let after: serde_json::Value = serde_json::from_str(&read(&case)).unwrap();
+    let before: serde_json::Value = serde_json::from_str(&before).unwrap();
+    assert_eq!(after["errors"], before["errors"]);
+    assert_eq!(after["outcome"]["schedule"], before["outcome"]["schedule"]);
+
+    // Other settings into the same folder: refused, naming run.json and the field.
+    let other = moirl(&[
+        "learn",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--protocol",
+        "sdpd,sdpi,sipi,baseline",
+        "--seed",
+        "4",
+        "--out",
+        a.to_str().unwrap(),
+    ]);
+    assert!(!other.status.success());
+    let message = String::from_utf8_lossy(&other.stderr);
+    assert!(
+        message.contains("run.json") && message.contains("'settings'"),
+        "{message}"
+    );
+
+    // Figures redrawn from the saved results alone.
+    let redrawn = demo.join("redrawn");
+    let out = ok(&["plot", d, "--out", redrawn.to_str().unwrap()]);
+    let listed = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(listed.lines().count(), 2 * (stems.len() + 1), "{listed}");
+    for line in listed.lines() {
+        assert!(Path::new(line).is_file(), "{line}");
+    }
+    for dir in [&demo, &a, &b, &merged] {
+        std::fs::remove_dir_all(dir).ok();
+    }
+}

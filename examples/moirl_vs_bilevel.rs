@@ -7,12 +7,10 @@
 
 use moirl::data::simulate::{simulate, SimulateOptions, SimulationConfig};
 use moirl::data::Dataset;
-use moirl::irl::{BilevelSettings, MoIrlSettings};
 use moirl::ocp::solver_by_name;
-use moirl::study::{self, Algorithm, Protocol, StudySettings};
+use moirl::study::{self, Protocol, StudySettings};
 use std::collections::BTreeMap;
 use std::sync::Arc;
-use std::time::Instant;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = std::path::Path::new("moirl-out/compare");
@@ -41,25 +39,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ..Default::default()
     };
     let cases = study::plan(Protocol::Sdpi, &demos, &base);
-    let mut runs = Vec::new();
-    for (name, algorithm, n_windows) in [
-        ("moirl", Algorithm::Moirl(MoIrlSettings::default()), None),
-        (
-            "bilevel",
-            Algorithm::Bilevel(BilevelSettings::default()),
-            Some(1),
-        ),
-    ] {
-        let settings = StudySettings {
-            algorithm,
-            n_windows,
-            ..base.clone()
-        };
-        let start = Instant::now();
-        let result = study::run_cases(&cases, &demos, &models, &settings, solver.as_ref(), &());
-        runs.push((name, result, start.elapsed().as_secs_f64()));
-    }
-    let refs: Vec<_> = runs.iter().map(|(n, r, w)| (*n, r, *w)).collect();
+    let runs = study::compare_algorithms(&cases, &demos, &models, &base, solver.as_ref(), &());
+    let refs: Vec<_> = runs.iter().map(|r| (r.name, &r.result, r.wall_s)).collect();
     let (table, curves) = study::compare_report(&refs);
     std::fs::write(out.join("curves.csv"), curves)?;
     println!("{table}");

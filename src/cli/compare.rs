@@ -7,15 +7,13 @@ use super::learn::load;
 use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::Args;
-use moirl::irl::{BilevelSettings, IrlIteration, MoIrlSettings};
+use moirl::irl::IrlIteration;
 use moirl::ocp::solver_by_name;
 use moirl::output::write_atomically;
 use moirl::study::{
-    self, compare_report, Algorithm, CaseResult, FitCase, Protocol, RunObserver, StudyResult,
-    StudySettings,
+    self, compare_report, CaseResult, FitCase, Protocol, RunObserver, StudyResult, StudySettings,
 };
 use std::path::PathBuf;
-use std::time::Instant;
 
 #[derive(Args, Debug)]
 pub struct CompareArgs {
@@ -70,43 +68,24 @@ pub fn run(args: CompareArgs) -> CliResult {
         ..Default::default()
     };
     let cases = study::plan(protocol, &demos, &base);
-    let mut runs = Vec::new();
-    for (name, algorithm, n_windows) in [
-        (
-            "moirl",
-            Algorithm::Moirl(MoIrlSettings::default()),
-            args.windows,
-        ),
-        (
-            "bilevel",
-            Algorithm::Bilevel(BilevelSettings::default()),
-            Some(1),
-        ),
-    ] {
-        let settings = StudySettings {
-            algorithm,
-            n_windows,
-            ..base.clone()
-        };
-        let start = Instant::now();
-        let progress = Progress::new(name, cases.len(), &args.control);
-        let result = study::run_cases(
-            &cases,
-            &demos,
-            &models,
-            &settings,
-            solver.as_ref(),
-            &Watch(&progress),
-        );
-        progress.finish();
-        let wall = start.elapsed().as_secs_f64();
+    let progress = Progress::new("fits", 2 * cases.len(), &args.control);
+    let runs = study::compare_algorithms(
+        &cases,
+        &demos,
+        &models,
+        &base,
+        solver.as_ref(),
+        &Watch(&progress),
+    );
+    progress.finish();
+    for run in &runs {
         write_atomically(
-            &args.out.join(format!("rmse_{name}.csv")),
-            study::rmse_csv(&result.errors).as_bytes(),
+            &args.out.join(format!("rmse_{}.csv", run.name)),
+            study::rmse_csv(&run.result.errors).as_bytes(),
         )?;
-        runs.push((name, result, wall));
     }
-    let refs: Vec<(&str, &StudyResult, f64)> = runs.iter().map(|(n, r, w)| (*n, r, *w)).collect();
+    let refs: Vec<(&str, &StudyResult, f64)> =
+        runs.iter().map(|r| (r.name, &r.result, r.wall_s)).collect();
     let (table, curves) = compare_report(&refs);
     let text = format!(
         "# MO-IRL against bilevel ({}, {} fits, solver {})\n\n{table}",

@@ -81,7 +81,7 @@ pub fn run(args: DemoArgs) -> CliResult {
         let summary = simulate(&config, &data, &options, &mut |done, _| {
             while seen < done {
                 seen += 1;
-                progress.inc("trial");
+                progress.inc("");
             }
         })?;
         progress.finish();

@@ -88,7 +88,7 @@ impl Progress {
         if let Some(bar) = &self.bar {
             bar.inc(1);
             bar.set_message(what.to_string());
-            if self.verbose {
+            if self.verbose && !what.is_empty() {
                 bar.println(format!("{}: {what}", self.label));
             }
         } else if self.plain {
@@ -96,7 +96,7 @@ impl Progress {
             let last = self.last_line.load(Ordering::Relaxed);
             if self.verbose || done == self.total || done >= last + step {
                 self.last_line.store(done, Ordering::Relaxed);
-                let detail = if self.verbose {
+                let detail = if self.verbose && !what.is_empty() {
                     format!(" — {what}")
                 } else {
                     String::new()

@@ -126,7 +126,7 @@ pub fn run(args: SimulateArgs) -> super::CliResult {
     let mut progress = |done: usize, _total: usize| {
         while seen < done {
             seen += 1;
-            bar.inc("trial");
+            bar.inc("");
         }
     };
     let summary = simulate(&config, &out, &options, &mut progress)?;

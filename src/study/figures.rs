@@ -182,7 +182,10 @@ fn average_profile(title: String, cases: &[&CaseResult]) -> Option<ProfilePanel>
         }
     }
     Some(ProfilePanel {
-        title: format!("{title} ({} fits)", count as usize),
+        title: match count as usize {
+            1 => format!("{title} (1 fit)"),
+            n => format!("{title} ({n} fits)"),
+        },
         weights,
         shares,
     })

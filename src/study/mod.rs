@@ -464,6 +464,58 @@ pub fn run_cases(
     StudyResult::from_cases(&results)
 }
 
+/// One algorithm's fits in [`compare_algorithms`].
+#[derive(Clone, Debug)]
+pub struct AlgorithmRun {
+    /// `moirl` or `bilevel`.
+    pub name: &'static str,
+    /// Its fits and predictions.
+    pub result: StudyResult,
+    /// Wall time of all its fits (s).
+    pub wall_s: f64,
+}
+
+/// MO-IRL (with `base`'s N_w and MO-IRL settings, or the defaults) and the bilevel baseline
+/// (N_w = 1, default settings) on the same `cases`, one after the other, so that their OCP
+/// solves and wall times compare; [`compare_report`] turns the runs into a table and curves.
+pub fn compare_algorithms(
+    cases: &[FitCase],
+    demos: &[Recorded],
+    models: &BTreeMap<String, Arc<Model>>,
+    base: &StudySettings,
+    solver: &dyn OcpSolver,
+    observer: &dyn RunObserver,
+) -> Vec<AlgorithmRun> {
+    let moirl = match &base.algorithm {
+        Algorithm::Moirl(s) => s.clone(),
+        Algorithm::Bilevel(_) => MoIrlSettings::default(),
+    };
+    [
+        ("moirl", Algorithm::Moirl(moirl), base.n_windows),
+        (
+            "bilevel",
+            Algorithm::Bilevel(BilevelSettings::default()),
+            Some(1),
+        ),
+    ]
+    .into_iter()
+    .map(|(name, algorithm, n_windows)| {
+        let settings = StudySettings {
+            algorithm,
+            n_windows,
+            ..base.clone()
+        };
+        let start = std::time::Instant::now();
+        let result = run_cases(cases, demos, models, &settings, solver, observer);
+        AlgorithmRun {
+            name,
+            result,
+            wall_s: start.elapsed().as_secs_f64(),
+        }
+    })
+    .collect()
+}
+
 /// One case: fits its training demonstrations, then predicts every covered trial with the
 /// learned schedule (RMSE, predicted angles, cost shares per window). A failed fit is an
 /// outcome with `error` set, never a panic.

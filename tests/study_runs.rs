@@ -91,6 +91,7 @@ fn demo_shards_merge_resume_and_plot() {
         "weights_sdpi",
         "weights_sipi",
         "weights_baseline",
+        "weights_truth",
         "rmse_by_posture",
         "rmse_by_subject",
         "merit",

@@ -38,6 +38,10 @@ pub struct DemoArgs {
     /// Seed of the dataset and of the choice of training demonstrations.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Require v_T = 0 in every DOC (the simulated reaches end at rest; the study's DOC
+    /// constrains only the hand's x).
+    #[arg(long)]
+    rest: bool,
     /// Start afresh: re-simulate the dataset and discard finished fits.
     #[arg(long)]
     force: bool,
@@ -102,6 +106,7 @@ pub fn run(args: DemoArgs) -> CliResult {
         ],
         settings: StudySettings {
             seed: args.seed,
+            rest: args.rest,
             ..StudySettings::default()
         },
         solver: &args.solver,

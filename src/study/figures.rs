@@ -7,6 +7,9 @@
 //!   predictions: the raw weights multiply features of different units, and this scaling makes
 //!   them comparable (what window s's weights would cost on a whole typical reach, relative to
 //!   the largest). Fits with different N_w are averaged on a common grid of windows.
+//! - `weights_truth`: for a simulated dataset (one with `truth/` beside its manifest, found
+//!   through run.json's `dataset`), the true weights and shares of its trials per posture,
+//!   scaled the same way — what the learned profiles should recover.
 //! - `rmse_by_posture`, `rmse_by_subject`: boxplots of the held-out trials' RMSE (mean of q1 and
 //!   q2, degrees), one box per protocol.
 //! - `trial_<subject>_<posture>_<trial>`: the trial held out by the most protocols, recorded
@@ -45,6 +48,19 @@ pub fn write_figures(dir: &Path, run: &LoadedRun) -> Result<Vec<PathBuf>, PlotEr
         written.extend(plot::profile_figure(
             &dir.join(format!("weights_{}", p.name())),
             &title,
+            &features,
+            &panels,
+        )?);
+    }
+    let dataset = Path::new(&run.manifest.dataset);
+    let truth = truth_panels(dataset).map_err(|reason| PlotError {
+        file: dataset.join("truth").display().to_string(),
+        reason,
+    })?;
+    if let Some(panels) = truth.filter(|p| !p.is_empty()) {
+        written.extend(plot::profile_figure(
+            &dir.join("weights_truth"),
+            "ground truth of the simulated dataset: weights and cost shares over normalised time",
             &features,
             &panels,
         )?);
@@ -131,44 +147,70 @@ fn profile_panels(run: &LoadedRun, protocol: Protocol) -> Vec<ProfilePanel> {
     }
     groups
         .into_iter()
-        .filter_map(|(title, cases)| average_profile(title, &cases))
+        .filter_map(|(title, cases)| {
+            let samples: Vec<ProfileSample> = cases
+                .iter()
+                .filter_map(|c| ProfileSample::of_case(c))
+                .collect();
+            average_profile(title, &samples)
+        })
         .collect()
 }
 
-/// The mean scaled weights and mean shares of `cases` on a grid of `max N_w` windows.
-fn average_profile(title: String, cases: &[&CaseResult]) -> Option<ProfilePanel> {
-    let grid = cases
-        .iter()
-        .filter_map(|c| c.outcome.schedule.as_ref().map(|s| s.n_windows()))
-        .max()?;
-    let n_features = cases.first()?.feature_totals.len();
+/// What one fit (or one simulated trial) contributes to a profile panel.
+struct ProfileSample<'a> {
+    /// Weights per window (raw-feature units), N_w × N_Φ.
+    windows: &'a [Vec<f64>],
+    /// Each feature's whole-trajectory total Φ̄_i (raw units).
+    totals: Vec<f64>,
+    /// Shares of the cost per window, N_w × N_Φ.
+    shares: Vec<Vec<f64>>,
+}
+
+impl<'a> ProfileSample<'a> {
+    /// The sample of a finished fit (None for a failed one or one without a prediction).
+    fn of_case(c: &'a CaseResult) -> Option<Self> {
+        let schedule = c.outcome.schedule.as_ref()?;
+        Some(ProfileSample {
+            windows: &schedule.windows,
+            totals: c.feature_totals.clone(),
+            shares: c.window_shares.clone(),
+        })
+    }
+}
+
+/// The mean scaled weights and mean shares of `samples` on a grid of `max N_w` windows.
+fn average_profile(title: String, samples: &[ProfileSample]) -> Option<ProfilePanel> {
+    let grid = samples.iter().map(|c| c.windows.len()).max()?;
+    let n_features = samples.first()?.totals.len();
     let mut weights = vec![vec![0.0; n_features]; grid];
     let mut shares = vec![vec![0.0; n_features]; grid];
     let mut count = 0.0;
-    for c in cases {
-        let Some(schedule) = &c.outcome.schedule else {
-            continue;
-        };
-        let n_w = schedule.n_windows();
-        if c.feature_totals.len() != n_features || c.window_shares.len() != n_w {
+    for c in samples {
+        let n_w = c.windows.len();
+        let fits = |rows: &[Vec<f64>]| rows.iter().all(|r| r.len() == n_features);
+        if n_w == 0
+            || c.totals.len() != n_features
+            || c.shares.len() != n_w
+            || !fits(c.windows)
+            || !fits(&c.shares)
+        {
             continue;
         }
-        let scaled: Vec<Vec<f64>> = (0..n_w)
-            .map(|s| {
-                (0..n_features)
-                    .map(|i| schedule.windows[s][i] * c.feature_totals[i])
-                    .collect()
-            })
+        let scaled: Vec<Vec<f64>> = c
+            .windows
+            .iter()
+            .map(|w| w.iter().zip(&c.totals).map(|(w, t)| w * t).collect())
             .collect();
         let max = scaled.iter().flatten().cloned().fold(0.0, f64::max);
         let scale = if max > 0.0 { 1.0 / max } else { 0.0 };
         for b in 0..grid {
-            // the window of this fit that holds the grid window's centre
+            // the window of this sample that holds the grid window's centre
             let s = (((b as f64 + 0.5) / grid as f64) * n_w as f64) as usize;
             let s = s.min(n_w - 1);
             for i in 0..n_features {
                 weights[b][i] += scaled[s][i] * scale;
-                shares[b][i] += c.window_shares[s][i];
+                shares[b][i] += c.shares[s][i];
             }
         }
         count += 1.0;
@@ -189,6 +231,66 @@ fn average_profile(title: String, cases: &[&CaseResult]) -> Option<ProfilePanel>
         weights,
         shares,
     })
+}
+
+/// The ground truth of a simulated dataset (`truth/index.json` beside its manifest), as
+/// profile panels per posture averaged over subjects and trials, scaled as the learned ones;
+/// None when the dataset has no ground truth.
+fn truth_panels(dataset: &Path) -> Result<Option<Vec<ProfilePanel>>, String> {
+    use crate::data::simulate::{read_truth_index, read_truth_trajectory};
+    if !dataset.join("truth").join("index.json").is_file() {
+        return Ok(None);
+    }
+    let index = read_truth_index(dataset).map_err(|e| e.to_string())?;
+    // per posture: each trial's schedule and its per-window feature totals
+    type Trial = (crate::cost::WeightSchedule, Vec<Vec<f64>>);
+    let mut by_posture: BTreeMap<String, Vec<Trial>> = BTreeMap::new();
+    for t in &index.trials {
+        let schedule = crate::cost::WeightSchedule::from_file(dataset.join(&t.weights))
+            .map_err(|e| e.to_string())?;
+        let trajectory =
+            read_truth_trajectory(&dataset.join(&t.trajectory)).map_err(|e| e.to_string())?;
+        by_posture
+            .entry(t.posture.clone())
+            .or_default()
+            .push((schedule, trajectory.feature_totals));
+    }
+    let panels = by_posture
+        .into_iter()
+        .filter_map(|(posture, trials)| {
+            let samples: Vec<ProfileSample> = trials
+                .iter()
+                .filter_map(|(schedule, totals)| {
+                    let per_window = nalgebra::DMatrix::from_row_iterator(
+                        totals.len(),
+                        totals.first()?.len(),
+                        totals.iter().flatten().copied(),
+                    );
+                    if per_window.shape() != (schedule.n_windows(), schedule.features.len()) {
+                        return None;
+                    }
+                    let shares = schedule.window_shares(&per_window);
+                    Some(ProfileSample {
+                        windows: &schedule.windows,
+                        totals: per_window.row_sum().iter().copied().collect(),
+                        shares: shares
+                            .row_iter()
+                            .map(|r| r.iter().copied().collect())
+                            .collect(),
+                    })
+                })
+                .collect();
+            average_profile(posture, &samples)
+        })
+        .map(|mut p| {
+            p.title = p
+                .title
+                .replace(" fit)", " trial)")
+                .replace(" fits)", " trials)");
+            p
+        })
+        .collect();
+    Ok(Some(panels))
 }
 
 #[derive(Clone, Copy)]

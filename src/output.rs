@@ -31,3 +31,24 @@ pub fn write_atomically(path: &Path, contents: &[u8]) -> Result<(), String> {
     }
     Ok(())
 }
+
+/// Serde for an `f64` that may be NaN or infinite (a failed prediction's RMSE, a failed
+/// merit): JSON has no such numbers, so a non-finite value is written as `null` and `null` is
+/// read back as NaN. Use as `#[serde(with = "crate::output::non_finite_as_null")]`.
+pub mod non_finite_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    /// Writes a finite value as a number, anything else as `null`.
+    pub fn serialize<S: Serializer>(value: &f64, serializer: S) -> Result<S::Ok, S::Error> {
+        if value.is_finite() {
+            serializer.serialize_f64(*value)
+        } else {
+            serializer.serialize_none()
+        }
+    }
+
+    /// Reads a number, or `null` as NaN.
+    pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(deserializer)?.unwrap_or(f64::NAN))
+    }
+}

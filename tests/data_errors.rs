@@ -483,6 +483,18 @@ fn manifest_errors_name_line_and_key() {
         "trials[1].trial",
         "duplicate trial",
     );
+    // '/' would make trial and fit ids ambiguous.
+    let text = manifest_with(LENGTHS_TOML, &trial("S01", 1, "good.csv", "joints"))
+        .replace("posture = \"P1\"", "posture = \"P/1\"");
+    let e = load_err("m-slash", &text);
+    let line = line_of(&text, "P/1", 1);
+    assert_error(
+        &e,
+        MANIFEST_FILE,
+        Location::Line(line),
+        "trials[0].posture",
+        "without '/'",
+    );
     // Type and key errors come from the TOML parser with their line.
     let text = manifest_with(LENGTHS_TOML, &trial("S01", 1, "good.csv", "video"));
     let e = load_err("m-kind", &text);

@@ -332,6 +332,16 @@ impl Dataset {
                     key(&p("id")),
                     "empty id",
                 ));
+            } else if s.id.contains('/') {
+                errors.push(DataError::invalid(
+                    &mfile,
+                    at(&p("id")),
+                    key(&p("id")),
+                    format!(
+                        "'{}' contains '/', which separates the parts of trial and fit ids",
+                        s.id
+                    ),
+                ));
             }
             if let Some(first) = subject_index.insert(&s.id, i) {
                 errors.push(DataError::invalid(
@@ -392,6 +402,17 @@ impl Dataset {
                         } else {
                             known.join(", ")
                         }
+                    ),
+                ));
+            }
+            if t.posture.trim().is_empty() || t.posture.contains('/') {
+                errors.push(DataError::invalid(
+                    &mfile,
+                    at(&p("posture")),
+                    key(&p("posture")),
+                    format!(
+                        "'{}': a posture label must be non-empty and without '/' (it is part of trial and fit ids)",
+                        t.posture
                     ),
                 ));
             }

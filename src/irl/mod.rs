@@ -21,7 +21,8 @@ use crate::ocp::{OcpProblem, OcpSolver};
 /// One outer iteration of a fit.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct IrlIteration {
-    /// Merit after the iteration.
+    /// Merit after the iteration (NaN when no prediction could be made; `null` in JSON).
+    #[serde(with = "crate::output::non_finite_as_null")]
     pub merit: f64,
     /// Step length tried last.
     pub step: f64,

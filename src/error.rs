@@ -242,7 +242,7 @@ pub enum ResultsError {
         reason: String,
     },
     /// Two runs (a folder and the requested run, or two shards) that are not the same run.
-    #[error("{file}: field '{field}' differs from {other}: this folder holds another run (use a new --out, or --force to discard it)")]
+    #[error("{file}: field '{field}' differs from {other}: this folder holds another run (use another output folder, or --force to discard it)")]
     Mismatch {
         /// The run file.
         file: String,

@@ -24,6 +24,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+/// Arguments of `moirl learn`.
 #[derive(Args, Debug)]
 pub struct LearnArgs {
     /// The dataset folder (with manifest.toml).
@@ -69,6 +70,7 @@ pub struct LearnArgs {
     control: RunControl,
 }
 
+/// Arguments of `moirl evaluate`.
 #[derive(Args, Debug)]
 pub struct EvaluateArgs {
     /// The dataset folder (with manifest.toml).
@@ -134,6 +136,10 @@ struct CaseWriter<'a> {
 
 impl RunObserver for CaseWriter<'_> {
     fn iteration(&self, case: &FitCase, it: &IrlIteration) {
+        self.progress.message(&format!(
+            "{}: merit {:.3e} after {} solves",
+            case.id, it.merit, it.ocp_solves
+        ));
         self.progress.detail(&format!(
             "{}: merit {:.4e}, step {:.2e}, {}, {} solves",
             case.id,
@@ -168,17 +174,29 @@ impl RunObserver for CaseWriter<'_> {
 /// Runs (or resumes) a study into `out`: plans every case of every protocol, skips the cases
 /// whose result file exists, fits this shard's remaining cases (writing each result as it
 /// finishes), and, once every planned case has a result, writes the tables and figures.
-/// Returns the run when it is complete.
+/// Returns the run when it is complete (failed fits included: see [`failed_fits`]).
 pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn std::error::Error>> {
     let solver = solver_by_name(request.solver).map_err(|e| format!("--solver: {e}"))?;
+    if request.discard && request.shard.count() > 1 {
+        return Err(format!(
+            "--force with --shard {}: discarding would delete the results of the other shards that share the folder; clear {} once before starting the shards",
+            request.shard,
+            request.out.display()
+        )
+        .into());
+    }
     let (demos, models) = load(request.dataset)?;
     let mut cases = Vec::new();
     for &p in &request.protocols {
         cases.extend(study::plan(p, &demos, &request.settings));
     }
+    if let Some(n_w) = request.settings.n_windows {
+        check_windows(n_w, &cases, &demos)?;
+    }
     let manifest = RunManifest {
         generator: format!("moirl {}", env!("CARGO_PKG_VERSION")),
         dataset: request.dataset.display().to_string(),
+        dataset_digest: study::results::dataset_digest(&demos),
         solver: request.solver.to_string(),
         protocols: request.protocols.clone(),
         settings: request.settings.clone(),
@@ -196,7 +214,13 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
         .cases
         .iter()
         .enumerate()
-        .filter(|(k, c)| request.shard.contains(*k) && !finished.contains_key(&c.id))
+        .filter(|(k, c)| {
+            // failed fits are retried
+            let done = finished
+                .get(&c.id)
+                .is_some_and(|r| r.outcome.error.is_none());
+            request.shard.contains(*k) && !done
+        })
         .map(|(_, c)| c.clone())
         .collect();
     let mine = (0..manifest.cases.len())
@@ -237,16 +261,77 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
     let missing = run.missing();
     if !missing.is_empty() {
         progress.note(&format!(
-            "{}: {} of {} cases still without a result (other shards); when every shard has finished, run `moirl merge --out DIR {}` (or point it at every shard's folder)",
+            "{0}: {1} of {2} cases still without a result (other shards); when every shard has finished, run `moirl merge {0} --out {0}` (with every shard's folder if they differ)",
             request.out.display(),
             missing.len(),
             manifest.cases.len(),
-            request.out.display()
         ));
         return Ok(None);
     }
     finish_run(request.out, &run, &request.control)?;
     Ok(Some(run))
+}
+
+/// An error listing the failed fits of a complete run (its tables are written, with the
+/// fits' trials as failed predictions); failed predictions of successful fits only warn.
+pub fn failed_fits(run: &LoadedRun) -> CliResult {
+    let failed: Vec<String> = run
+        .cases
+        .iter()
+        .filter_map(|c| {
+            let o = &c.outcome;
+            o.error.as_ref().map(|e| format!("{}: {e}", o.case.id))
+        })
+        .collect();
+    let bad_predictions = run
+        .cases
+        .iter()
+        .flat_map(|c| &c.errors)
+        .filter(|e| !(e.rmse_q1_deg.is_finite() && e.rmse_q2_deg.is_finite()))
+        .count();
+    if bad_predictions > 0 {
+        eprintln!(
+            "warning: {bad_predictions} predictions did not converge (NaN in rmse.csv, counted in summary.md)"
+        );
+    }
+    if failed.is_empty() {
+        return Ok(());
+    }
+    Err(format!(
+        "{} of {} fits failed (the tables are written; a new run in the same folder retries them):\n  {}",
+        failed.len(),
+        run.cases.len(),
+        failed.join("\n  ")
+    )
+    .into())
+}
+
+/// `--windows N` against the shortest training demonstration of every MO-IRL case (the
+/// baseline always has one window): each window needs at least one knot.
+fn check_windows(n_w: usize, cases: &[FitCase], demos: &[Demonstration]) -> CliResult {
+    if n_w == 0 {
+        return Err("--windows: at least one window is needed".into());
+    }
+    for c in cases.iter().filter(|c| c.protocol != Protocol::Baseline) {
+        if let Some(d) = c
+            .training
+            .iter()
+            .map(|&i| &demos[i])
+            .min_by_key(|d| d.t_d())
+        {
+            if n_w > d.t_d() {
+                return Err(format!(
+                    "--windows: {n_w} windows for trial {} of {} knots (case {}); at most {}",
+                    d.id(),
+                    d.t_d(),
+                    c.id,
+                    d.t_d()
+                )
+                .into());
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Tables into `out`, figures into `out/figures`.
@@ -279,6 +364,7 @@ pub fn parse_protocols(names: &[String], baseline: bool) -> Result<Vec<Protocol>
     Ok(protocols)
 }
 
+/// Runs `moirl learn`: the protocols' fits into a run folder, then its tables and figures.
 pub fn run_learn(args: LearnArgs) -> CliResult {
     args.control.init_threads()?;
     let protocols = parse_protocols(&args.protocol, args.baseline)?;
@@ -320,6 +406,7 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
             let result = run.study_result();
             println!("{}", study::summary_markdown(&result.fits, &result.errors));
         }
+        failed_fits(&run)?;
     }
     Ok(())
 }
@@ -342,6 +429,7 @@ fn read_schedule(path: &Path) -> Result<WeightSchedule, Box<dyn std::error::Erro
     Ok(WeightSchedule::from_json_str(&schedule.to_string(), &file)?)
 }
 
+/// Runs `moirl evaluate`: every trial predicted with one schedule, `rmse.csv` and `summary.md`.
 pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
     args.control.init_threads()?;
     let schedule = read_schedule(&args.weights)?;

@@ -25,8 +25,33 @@ use std::path::{Path, PathBuf};
 /// Subjects beyond which SDPI / baseline weight figures show one averaged panel.
 const MAX_SUBJECT_PANELS: usize = 6;
 
-/// Writes every figure of `run` into `dir` (PNG and SVG); returns the files written.
+/// Name prefixes of the figures [`write_figures`] draws.
+const FIGURE_PREFIXES: [&str; 4] = ["weights_", "rmse_by_", "trial_", "merit."];
+
+/// Removes earlier figures of ours from `dir` (PNG and SVG files whose names start with one
+/// of [`FIGURE_PREFIXES`]), so that a redraw leaves no stale figure; other files stay.
+fn remove_old_figures(dir: &Path) -> Result<(), PlotError> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().to_string();
+        let ours = FIGURE_PREFIXES.iter().any(|p| name.starts_with(p))
+            && (name.ends_with(".png") || name.ends_with(".svg"));
+        if ours {
+            std::fs::remove_file(entry.path()).map_err(|e| PlotError {
+                file: entry.path().display().to_string(),
+                reason: e.to_string(),
+            })?;
+        }
+    }
+    Ok(())
+}
+
+/// Writes every figure of `run` into `dir` (PNG and SVG), replacing earlier figures of ours
+/// there; returns the files written.
 pub fn write_figures(dir: &Path, run: &LoadedRun) -> Result<Vec<PathBuf>, PlotError> {
+    remove_old_figures(dir)?;
     let mut written = Vec::new();
     let features = crate::cost::FeatureSet::reaching_study().names();
     let protocols: Vec<Protocol> = run

@@ -321,9 +321,11 @@ pub struct TrialError {
     pub trial: u32,
     /// True when the fit did not learn from this trial.
     pub held_out: bool,
-    /// RMSE of q1 over knots 0…T_d (deg); NaN if the prediction failed.
+    /// RMSE of q1 over knots 0…T_d (deg); NaN if the prediction failed (`null` in JSON).
+    #[serde(with = "crate::output::non_finite_as_null")]
     pub rmse_q1_deg: f64,
     /// RMSE of q2 (deg).
+    #[serde(with = "crate::output::non_finite_as_null")]
     pub rmse_q2_deg: f64,
 }
 
@@ -537,6 +539,20 @@ pub fn fit_case(
         n_windows.unwrap_or_else(|| (train.iter().map(|d| d.t_d()).min().unwrap_or(2) / 2).max(1));
     let names = FeatureSet::reaching_study().names();
     let initial = WeightSchedule::constant(names.clone(), &vec![1.0; names.len()], n_w);
+    let row = |i: usize, rmse: [f64; 2]| {
+        let d = &demos[i];
+        TrialError {
+            protocol: case.protocol,
+            fit: case.id.clone(),
+            subject: d.subject.clone(),
+            posture: d.posture.clone(),
+            trial: d.trial,
+            held_out: !case.training.contains(&i),
+            rmse_q1_deg: rmse[0],
+            rmse_q2_deg: rmse[1],
+        }
+    };
+    // A failed fit still reports its covered trials, as failed predictions (NaN).
     let failed = |error: String| CaseResult {
         outcome: FitOutcome {
             case: case.clone(),
@@ -547,7 +563,11 @@ pub fn fit_case(
             ocp_solves: 0,
             time_s: start.elapsed().as_secs_f64(),
         },
-        errors: Vec::new(),
+        errors: case
+            .covered
+            .iter()
+            .map(|&i| row(i, [f64::NAN; 2]))
+            .collect(),
         predictions: Vec::new(),
         window_shares: Vec::new(),
         feature_totals: Vec::new(),
@@ -595,16 +615,7 @@ pub fn fit_case(
                 });
             }
         }
-        errors.push(TrialError {
-            protocol: case.protocol,
-            fit: case.id.clone(),
-            subject: d.subject.clone(),
-            posture: d.posture.clone(),
-            trial: d.trial,
-            held_out: !case.training.contains(&i),
-            rmse_q1_deg: rmse[0],
-            rmse_q2_deg: rmse[1],
-        });
+        errors.push(row(i, rmse));
     }
     let (window_shares, feature_totals) = shares.means();
     CaseResult {

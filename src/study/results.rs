@@ -9,7 +9,7 @@
 //! Every file is written atomically (temporary file + rename), so a case file is there whole or
 //! not at all: an interrupted run resumes by skipping the cases whose file exists; shards of one
 //! run (`--shard i/n`, same settings) write disjoint case files, into one shared folder or into
-//! folders that [`merge`] combines. Tables and figures are built from the case files alone.
+//! folders that [`merge`] combines. Tables and figures are built from these files alone.
 
 use super::{CaseResult, FitCase, Protocol, StudySettings};
 use crate::data::Demonstration as Recorded;
@@ -27,13 +27,15 @@ pub const RECORDINGS_FILE: &str = "recordings.json";
 pub const CASES_DIR: &str = "cases";
 
 /// What a run is: two folders hold the same run when their manifests agree on every field but
-/// `generator` and `dataset` (a dataset may move).
+/// `dataset` (a dataset folder may move; its content is `dataset_digest`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunManifest {
     /// `moirl <version>`.
     pub generator: String,
     /// The dataset folder, as given.
     pub dataset: String,
+    /// [`dataset_digest`] of the demonstrations: a changed dataset is another run.
+    pub dataset_digest: String,
     /// Solver name (`ddp`, `sqp`).
     pub solver: String,
     /// The protocols of the run, in order.
@@ -55,6 +57,12 @@ impl RunManifest {
             field: field.to_string(),
             other: "the requested run".into(),
         };
+        if self.generator != other.generator {
+            return Err(differs("generator"));
+        }
+        if self.dataset_digest != other.dataset_digest {
+            return Err(differs("dataset_digest"));
+        }
         if self.solver != other.solver {
             return Err(differs("solver"));
         }
@@ -71,6 +79,103 @@ impl RunManifest {
         }
         if self.cases != other.cases {
             return Err(differs("cases"));
+        }
+        Ok(())
+    }
+
+    /// Checks the manifest read from `file` on its own: unique case ids, case indices within
+    /// `trials`, and a non-empty training set per case.
+    pub fn validate(&self, file: &str) -> Result<(), ResultsError> {
+        let bad = |field: String, reason: String| {
+            Err(ResultsError::Format {
+                file: file.to_string(),
+                reason: format!("{field}: {reason}"),
+            })
+        };
+        let mut ids = std::collections::BTreeSet::new();
+        for (k, c) in self.cases.iter().enumerate() {
+            if !ids.insert(c.id.as_str()) {
+                return bad(format!("cases[{k}].id"), format!("'{}' repeats", c.id));
+            }
+            if c.training.is_empty() {
+                return bad(format!("cases[{k}].training"), "empty".into());
+            }
+            for (field, list) in [("training", &c.training), ("covered", &c.covered)] {
+                if let Some(i) = list.iter().find(|&&i| i >= self.trials.len()) {
+                    return bad(
+                        format!("cases[{k}].{field}"),
+                        format!("index {i} but there are {} trials", self.trials.len()),
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A digest of the demonstrations a run learns from (ids, knot spacing, targets, arm
+/// anthropometrics, every q and v sample): FNV-1a over their bit patterns, as 16 hex digits.
+/// Equal datasets give equal digests on every platform.
+pub fn dataset_digest(demos: &[Recorded]) -> String {
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for b in bytes {
+            hash ^= u64::from(*b);
+            hash = hash.wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    for d in demos {
+        eat(d.id().as_bytes());
+        let arm = &d.arm;
+        let sex = format!("{:?}", arm.sex);
+        eat(sex.as_bytes());
+        for x in [
+            d.dt,
+            d.target,
+            arm.body_mass,
+            arm.upper_arm,
+            arm.forearm,
+            arm.hand,
+        ] {
+            eat(&x.to_bits().to_le_bytes());
+        }
+        for s in d.q.iter().chain(&d.v) {
+            for x in s {
+                eat(&x.to_bits().to_le_bytes());
+            }
+        }
+    }
+    format!("{hash:016x}")
+}
+
+impl CaseResult {
+    /// Checks a case file's shapes: one schedule row per window and one weight per feature,
+    /// `window_shares` empty or N_w × N_Φ, `feature_totals` empty or N_Φ.
+    pub fn validate(&self, file: &str) -> Result<(), ResultsError> {
+        let bad = |field: &str, reason: String| {
+            Err(ResultsError::Format {
+                file: file.to_string(),
+                reason: format!("{field}: {reason}"),
+            })
+        };
+        let Some(schedule) = &self.outcome.schedule else {
+            return Ok(());
+        };
+        let (n_w, n_f) = (schedule.windows.len(), schedule.features.len());
+        if let Some(s) = schedule.windows.iter().position(|r| r.len() != n_f) {
+            return bad(
+                &format!("outcome.schedule.windows[{s}]"),
+                format!("needs {n_f} weights"),
+            );
+        }
+        if !self.window_shares.is_empty()
+            && (self.window_shares.len() != n_w
+                || self.window_shares.iter().any(|r| r.len() != n_f))
+        {
+            return bad("window_shares", format!("needs {n_w} rows of {n_f}"));
+        }
+        if !self.feature_totals.is_empty() && self.feature_totals.len() != n_f {
+            return bad("feature_totals", format!("needs {n_f} entries"));
         }
         Ok(())
     }
@@ -129,15 +234,33 @@ impl Recordings {
 /// kind of case).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Shard {
-    /// 1…count.
-    pub index: usize,
-    /// Number of shards.
-    pub count: usize,
+    index: usize,
+    count: usize,
 }
 
 impl Shard {
     /// The whole run.
     pub const ALL: Shard = Shard { index: 1, count: 1 };
+
+    /// Shard `index` of `count`; needs 1 ≤ index ≤ count.
+    pub fn new(index: usize, count: usize) -> Result<Self, String> {
+        if count == 0 || index == 0 || index > count {
+            return Err(format!(
+                "'{index}/{count}' is not a shard 'i/n' with 1 ≤ i ≤ n (e.g. 2/8)"
+            ));
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// 1…count.
+    pub fn index(&self) -> usize {
+        self.index
+    }
+
+    /// Number of shards.
+    pub fn count(&self) -> usize {
+        self.count
+    }
 
     /// Whether planned case number `k` (0-based) belongs to this shard.
     pub fn contains(&self, k: usize) -> bool {
@@ -152,10 +275,7 @@ impl std::str::FromStr for Shard {
         let (i, n) = s.split_once('/').ok_or_else(bad)?;
         let index: usize = i.trim().parse().map_err(|_| bad())?;
         let count: usize = n.trim().parse().map_err(|_| bad())?;
-        if count == 0 || index == 0 || index > count {
-            return Err(bad());
-        }
-        Ok(Shard { index, count })
+        Shard::new(index, count).map_err(|_| bad())
     }
 }
 
@@ -180,6 +300,13 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ResultsEr
     })
 }
 
+/// Reads and validates a `run.json`.
+fn read_manifest(path: &Path) -> Result<RunManifest, ResultsError> {
+    let manifest: RunManifest = read_json(path)?;
+    manifest.validate(&path.display().to_string())?;
+    Ok(manifest)
+}
+
 fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), ResultsError> {
     let text = serde_json::to_string(value).map_err(|e| io_error(path, e))?;
     write_atomically(path, text.as_bytes()).map_err(|reason| ResultsError::Io {
@@ -198,8 +325,8 @@ pub struct RunDir {
 impl RunDir {
     /// Opens `path` for `manifest`: a new folder gets `run.json` and `recordings.json`; a folder
     /// that already holds a run must hold this run ([`RunManifest::check_same_run`]) and is
-    /// resumed. `discard` removes an earlier run's files (run.json, recordings.json, cases/)
-    /// first.
+    /// resumed. `discard` removes an earlier run's files first (run.json, recordings.json,
+    /// cases/, the tables and figures/).
     pub fn open(
         path: &Path,
         manifest: &RunManifest,
@@ -208,19 +335,10 @@ impl RunDir {
     ) -> Result<RunDir, ResultsError> {
         let run_file = path.join(RUN_FILE);
         if discard {
-            for f in [RUN_FILE, RECORDINGS_FILE] {
-                let p = path.join(f);
-                if p.exists() {
-                    std::fs::remove_file(&p).map_err(|e| io_error(&p, e))?;
-                }
-            }
-            let cases = path.join(CASES_DIR);
-            if cases.exists() {
-                std::fs::remove_dir_all(&cases).map_err(|e| io_error(&cases, e))?;
-            }
+            discard_run(path)?;
         }
         if run_file.exists() {
-            let existing: RunManifest = read_json(&run_file)?;
+            let existing = read_manifest(&run_file)?;
             manifest.check_same_run(&existing, &run_file.display().to_string())?;
         } else {
             write_json(&run_file, manifest)?;
@@ -255,6 +373,37 @@ impl RunDir {
     }
 }
 
+/// The tables a finished run writes beside its run files.
+pub const TABLE_FILES: [&str; 6] = [
+    "rmse.csv",
+    "weights.json",
+    "history.json",
+    "summary.md",
+    "compare.md",
+    "curves.csv",
+];
+
+/// The figures folder of a run folder.
+pub const FIGURES_DIR: &str = "figures";
+
+/// Removes a run's files from `path`: run.json, recordings.json, cases/, the tables and
+/// figures/ (nothing else: a dataset or other files in the folder stay).
+pub fn discard_run(path: &Path) -> Result<(), ResultsError> {
+    for f in TABLE_FILES.iter().chain(&[RUN_FILE, RECORDINGS_FILE]) {
+        let p = path.join(f);
+        if p.exists() {
+            std::fs::remove_file(&p).map_err(|e| io_error(&p, e))?;
+        }
+    }
+    for d in [CASES_DIR, FIGURES_DIR] {
+        let p = path.join(d);
+        if p.exists() {
+            std::fs::remove_dir_all(&p).map_err(|e| io_error(&p, e))?;
+        }
+    }
+    Ok(())
+}
+
 /// Reads every planned case of `manifest` that has a file in `dir/cases`.
 fn read_cases(
     dir: &Path,
@@ -267,6 +416,7 @@ fn read_cases(
             continue;
         }
         let result: CaseResult = read_json(&file)?;
+        result.validate(&file.display().to_string())?;
         if &result.outcome.case != case {
             return Err(ResultsError::Mismatch {
                 file: file.display().to_string(),
@@ -325,12 +475,21 @@ pub fn merge(dirs: &[PathBuf]) -> Result<LoadedRun, ResultsError> {
         file: "<no folder>".into(),
         reason: "no run folder given".into(),
     })?;
-    let manifest: RunManifest = read_json(&first.join(RUN_FILE))?;
-    let recordings: Recordings = read_json(&first.join(RECORDINGS_FILE))?;
+    let manifest = read_manifest(&first.join(RUN_FILE))?;
+    let recordings_file = first.join(RECORDINGS_FILE);
+    let recordings: Recordings = read_json(&recordings_file)?;
+    let ids: Vec<&String> = recordings.trials.iter().map(|t| &t.id).collect();
+    if ids.len() != manifest.trials.len() || ids.iter().zip(&manifest.trials).any(|(a, b)| *a != b)
+    {
+        return Err(ResultsError::Format {
+            file: recordings_file.display().to_string(),
+            reason: "trials: not the trials of run.json".into(),
+        });
+    }
     let mut found: BTreeMap<String, CaseResult> = BTreeMap::new();
     for dir in dirs {
         let file = dir.join(RUN_FILE);
-        let other: RunManifest = read_json(&file)?;
+        let other = read_manifest(&file)?;
         manifest
             .check_same_run(&other, &file.display().to_string())
             .map_err(|e| match e {
@@ -358,8 +517,19 @@ pub fn merge(dirs: &[PathBuf]) -> Result<LoadedRun, ResultsError> {
 }
 
 /// Writes a merged run into `out` (run.json, recordings.json and every case file), so that
-/// `out` is a run folder of its own.
-pub fn write_run(out: &Path, run: &LoadedRun) -> Result<(), ResultsError> {
+/// `out` is a run folder of its own. A folder that holds another run is refused, unless
+/// `discard` (which removes that run's files first).
+pub fn write_run(out: &Path, run: &LoadedRun, discard: bool) -> Result<(), ResultsError> {
+    let run_file = out.join(RUN_FILE);
+    if run_file.exists() {
+        if discard {
+            discard_run(out)?;
+        } else {
+            let existing = read_manifest(&run_file)?;
+            run.manifest
+                .check_same_run(&existing, &run_file.display().to_string())?;
+        }
+    }
     write_json(&out.join(RUN_FILE), &run.manifest)?;
     write_json(&out.join(RECORDINGS_FILE), &run.recordings)?;
     let dir = RunDir {

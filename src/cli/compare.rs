@@ -15,6 +15,7 @@ use moirl::study::{
 };
 use std::path::PathBuf;
 
+/// Arguments of `moirl compare`.
 #[derive(Args, Debug)]
 pub struct CompareArgs {
     /// The dataset folder (with manifest.toml).
@@ -54,6 +55,7 @@ impl RunObserver for Watch<'_> {
     }
 }
 
+/// Runs `moirl compare`: MO-IRL and bilevel on the same planned fits.
 pub fn run(args: CompareArgs) -> CliResult {
     args.control.init_threads()?;
     let protocol: Protocol = args

@@ -7,7 +7,7 @@
 //! 3. Writes the tables (`summary.md`, `compare.md`, `rmse.csv`, …) and `OUT/figures/`, and
 //!    prints the summary.
 
-use super::learn::{run_study, StudyRequest};
+use super::learn::{failed_fits, run_study, StudyRequest};
 use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::Args;
@@ -18,6 +18,7 @@ use moirl::study::{self, Protocol, Shard, StudySettings};
 use std::path::PathBuf;
 use std::time::Instant;
 
+/// Arguments of `moirl demo`.
 #[derive(Args, Debug)]
 pub struct DemoArgs {
     /// Output folder: data/ (the dataset), the run's tables and figures/.
@@ -49,6 +50,7 @@ pub struct DemoArgs {
     control: RunControl,
 }
 
+/// Runs `moirl demo`.
 pub fn run(args: DemoArgs) -> CliResult {
     args.control.init_threads()?;
     let start = Instant::now();
@@ -129,5 +131,5 @@ pub fn run(args: DemoArgs) -> CliResult {
             start.elapsed().as_secs_f64()
         );
     }
-    Ok(())
+    failed_fits(&run)
 }

@@ -12,6 +12,7 @@ use serde::Deserialize;
 use serde_json::{json, Map, Value};
 use std::path::PathBuf;
 
+/// Arguments of `moirl dynamics`.
 #[derive(Args, Debug)]
 pub struct DynamicsArgs {
     /// The URDF model.
@@ -47,6 +48,7 @@ fn rows(m: &DMatrix<f64>) -> Value {
     )
 }
 
+/// Runs `moirl dynamics`: rigid-body quantities per sample, as JSON on stdout.
 pub fn run(args: DynamicsArgs) -> CliResult {
     let model = load_urdf(&args.urdf)?;
     for w in &model.warnings {

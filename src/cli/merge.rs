@@ -1,7 +1,7 @@
 //! `moirl merge`: combines the run folders of one run's shards (`moirl learn --shard i/n`) into
 //! one run folder with the tables and figures, as an unsharded run would have written them.
 
-use super::learn::finish_run;
+use super::learn::{failed_fits, finish_run};
 use super::progress::RunControl;
 use super::CliResult;
 use clap::Args;
@@ -9,6 +9,7 @@ use moirl::error::ResultsError;
 use moirl::study;
 use std::path::PathBuf;
 
+/// Arguments of `moirl merge`.
 #[derive(Args, Debug)]
 pub struct MergeArgs {
     /// The shards' run folders (one folder if every shard wrote into the same one).
@@ -20,11 +21,16 @@ pub struct MergeArgs {
     /// Write the tables over the cases finished so far instead of failing on missing ones.
     #[arg(long)]
     allow_partial: bool,
+    /// Replace another run in --out instead of refusing it.
+    #[arg(long)]
+    force: bool,
     #[command(flatten)]
     control: RunControl,
 }
 
+/// Runs `moirl merge`.
 pub fn run(args: MergeArgs) -> CliResult {
+    args.control.init_threads()?;
     let run = study::merge(&args.dirs)?;
     let missing = run.missing();
     if !missing.is_empty() {
@@ -45,11 +51,11 @@ pub fn run(args: MergeArgs) -> CliResult {
             eprintln!("warning: {error}");
         }
     }
-    study::results::write_run(&args.out, &run)?;
+    study::results::write_run(&args.out, &run, args.force)?;
     finish_run(&args.out, &run, &args.control)?;
     if !args.control.quiet {
         let result = run.study_result();
         println!("{}", study::summary_markdown(&result.fits, &result.errors));
     }
-    Ok(())
+    failed_fits(&run)
 }

@@ -5,6 +5,7 @@ use clap::Args;
 use moirl::study;
 use std::path::PathBuf;
 
+/// Arguments of `moirl plot`.
 #[derive(Args, Debug)]
 pub struct PlotArgs {
     /// A run folder of `moirl learn`, `moirl merge` or `moirl demo`.
@@ -14,6 +15,7 @@ pub struct PlotArgs {
     out: Option<PathBuf>,
 }
 
+/// Runs `moirl plot`.
 pub fn run(args: PlotArgs) -> CliResult {
     let run = study::load_run(&args.dir)?;
     let missing = run.missing();

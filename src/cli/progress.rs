@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 /// `--quiet`, `--verbose`, `--jobs`: flags every long command takes.
 #[derive(Args, Debug, Clone, Copy)]
 pub struct RunControl {
-    /// No progress output on stderr (errors are still printed).
+    /// No progress on stderr and no summary on stdout (errors and warnings are still printed).
     #[arg(long, short, conflicts_with = "verbose")]
     pub quiet: bool,
     /// One line per finished item and per IRL iteration on stderr.
@@ -108,6 +108,13 @@ impl Progress {
                     self.start.elapsed().as_secs_f64()
                 );
             }
+        }
+    }
+
+    /// The bar's message (what is going on in a long item); nothing without a bar.
+    pub fn message(&self, what: &str) {
+        if let Some(bar) = &self.bar {
+            bar.set_message(what.to_string());
         }
     }
 

@@ -4,6 +4,7 @@ use super::CliResult;
 use clap::{Args, Subcommand, ValueEnum};
 use moirl::dynamics::human_arm::{human_arm_urdf, ArmAnthropometrics, Sex};
 
+/// The `moirl robot` subcommands.
 #[derive(Subcommand, Debug)]
 pub enum RobotCommand {
     /// A planar shoulder–elbow human arm URDF from anthropometrics (Dumas et al. 2007), on stdout.
@@ -16,6 +17,7 @@ enum SexArg {
     Female,
 }
 
+/// Arguments of `moirl robot human-arm`.
 #[derive(Args, Debug)]
 pub struct HumanArmArgs {
     /// Sex of the subject (selects the Dumas 2007 table).
@@ -35,6 +37,7 @@ pub struct HumanArmArgs {
     hand: f64,
 }
 
+/// Runs `moirl robot …`.
 pub fn run(cmd: RobotCommand) -> CliResult {
     match cmd {
         RobotCommand::HumanArm(a) => {

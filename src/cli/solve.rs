@@ -10,6 +10,7 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
 
+/// Arguments of `moirl solve`.
 #[derive(Args, Debug)]
 pub struct SolveArgs {
     /// The TOML problem file.
@@ -23,6 +24,7 @@ pub struct SolveArgs {
     out: Option<PathBuf>,
 }
 
+/// Runs `moirl solve`: one DOC, its solution as JSON.
 pub fn run(args: SolveArgs) -> CliResult {
     let problem = OcpProblem::from_toml_file(&args.problem)?;
     for w in &problem.dynamics.model().warnings {

@@ -37,12 +37,13 @@ fn temp(name: &str) -> PathBuf {
 
 #[test]
 fn shards_parse_and_partition_the_cases() {
-    assert_eq!("2/4".parse::<Shard>(), Ok(Shard { index: 2, count: 4 }));
+    assert_eq!("2/4".parse::<Shard>(), Shard::new(2, 4));
+    assert!(Shard::new(0, 0).is_err() && Shard::new(3, 2).is_err());
     for bad in ["0/4", "5/4", "1/0", "a/b", "3", ""] {
         let e = bad.parse::<Shard>().unwrap_err();
         assert!(e.contains("i/n"), "{bad}: {e}");
     }
-    let shards: Vec<Shard> = (1..=3).map(|i| Shard { index: i, count: 3 }).collect();
+    let shards: Vec<Shard> = (1..=3).map(|i| Shard::new(i, 3).unwrap()).collect();
     for k in 0..20 {
         assert_eq!(
             shards.iter().filter(|s| s.contains(k)).count(),
@@ -200,6 +201,73 @@ fn demo_shards_merge_resume_and_plot() {
         "{message}"
     );
 
+    // --force with --shard would delete the other shards' results: refused.
+    let forced = moirl(&[
+        "learn",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--protocol",
+        "sdpd",
+        "--out",
+        a.to_str().unwrap(),
+        "--shard",
+        "1/2",
+        "--force",
+    ]);
+    assert!(!forced.status.success());
+    assert!(String::from_utf8_lossy(&forced.stderr).contains("--force with --shard"));
+    assert!(a.join("run.json").is_file(), "nothing was deleted");
+
+    // Merging into a folder that holds another run: refused, unless --force.
+    let other = temp("other");
+    ok(&[
+        "learn",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--protocol",
+        "sdpd",
+        "--seed",
+        "4",
+        "--out",
+        other.to_str().unwrap(),
+        "--quiet",
+    ]);
+    let into_other = moirl(&[
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        other.to_str().unwrap(),
+    ]);
+    assert!(!into_other.status.success());
+    let message = String::from_utf8_lossy(&into_other.stderr);
+    assert!(message.contains("another run"), "{message}");
+    ok(&[
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        other.to_str().unwrap(),
+        "--force",
+        "--quiet",
+    ]);
+    assert_eq!(read(&other.join("rmse.csv")), rmse);
+
+    // --windows beyond a demonstration's knots: refused before any fit, naming the flag.
+    let windows = moirl(&[
+        "learn",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--protocol",
+        "sdpd",
+        "--windows",
+        "100000",
+        "--out",
+        temp("windows").to_str().unwrap(),
+    ]);
+    assert!(!windows.status.success());
+    assert!(String::from_utf8_lossy(&windows.stderr).contains("--windows: 100000 windows"));
+
     // Figures redrawn from the saved results alone.
     let redrawn = demo.join("redrawn");
     let out = ok(&["plot", d, "--out", redrawn.to_str().unwrap()]);
@@ -208,7 +276,70 @@ fn demo_shards_merge_resume_and_plot() {
     for line in listed.lines() {
         assert!(Path::new(line).is_file(), "{line}");
     }
-    for dir in [&demo, &a, &b, &merged] {
+    // A changed dataset is another run: resuming it is refused, naming the digest.
+    let manifest = data.join("manifest.toml");
+    let text = read(&manifest);
+    let changed = text.replacen("body_mass = ", "body_mass = 1", 1);
+    assert_ne!(changed, text);
+    std::fs::write(&manifest, changed).unwrap();
+    let stale = moirl(&[
+        "learn",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--protocol",
+        "sdpd,sdpi,sipi,baseline",
+        "--seed",
+        "3",
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert!(!stale.status.success());
+    let message = String::from_utf8_lossy(&stale.stderr);
+    assert!(message.contains("'dataset_digest'"), "{message}");
+    for dir in [&demo, &a, &b, &merged, &other] {
         std::fs::remove_dir_all(dir).ok();
     }
+}
+
+#[test]
+fn a_failed_fit_reports_its_trials_and_survives_a_json_round_trip() {
+    use moirl::data::simulate::{default_postures, simulate, SimulateOptions, SimulationConfig};
+    use moirl::study::{self, CaseResult, Protocol, StudySettings};
+    let dir = temp("failed");
+    let config = SimulationConfig {
+        subjects: 1,
+        postures: default_postures().into_iter().take(1).collect(),
+        trials: 2,
+        seed: 5,
+        ..SimulationConfig::default()
+    };
+    simulate(&config, &dir, &SimulateOptions::default(), &mut |_, _| {}).unwrap();
+    let demos = moirl::data::Dataset::load(&dir)
+        .unwrap()
+        .demonstrations()
+        .unwrap();
+    let settings = StudySettings::default();
+    let case = &study::plan(Protocol::Sdpd, &demos, &settings)[0];
+    let solver = moirl::ocp::solver_by_name("ddp").unwrap();
+    // no arm model for the subject: the fit fails, as a result and not a panic
+    let result = study::fit_case(
+        case,
+        &demos,
+        &Default::default(),
+        &settings,
+        solver.as_ref(),
+        &(),
+    );
+    let error = result.outcome.error.as_deref().unwrap();
+    assert!(error.contains("no model for subject S01"), "{error}");
+    assert_eq!(result.errors.len(), case.covered.len());
+    assert!(result.errors.iter().all(|e| e.rmse_q1_deg.is_nan()));
+    let json = serde_json::to_string(&result).unwrap();
+    assert!(json.contains("\"rmse_q1_deg\":null"), "{json}");
+    let back: CaseResult = serde_json::from_str(&json).unwrap();
+    assert!(back.errors.iter().all(|e| e.rmse_q2_deg.is_nan()));
+    assert_eq!(back.outcome.case, result.outcome.case);
+    let csv = study::rmse_csv(&back.errors);
+    assert_eq!(csv.matches("NaN").count(), 2 * case.covered.len(), "{csv}");
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -111,16 +111,20 @@ pub fn merit(demo: &Demonstration, prediction: &Trajectory) -> f64 {
 /// What every fit first checks and measures: the feature names and number of windows shared by
 /// all problems, each demonstration's per-window feature totals Φ*_d, and each feature's scale
 /// `c_i = mean_d Σ_s Φ*_{d,s,i}` (1 where that mean vanishes).
-pub(crate) struct FitBasis {
+pub struct FitBasis {
+    /// Feature names, in the problems' order.
     pub names: Vec<String>,
+    /// Number of weight windows N_w.
     pub n_windows: usize,
+    /// Per demonstration, the N_w × N_Φ matrix Φ*_d of dt-summed feature totals per window.
     pub demo_totals: Vec<nalgebra::DMatrix<f64>>,
+    /// Per feature, the scale c_i (same units as the feature's total).
     pub scale: Vec<f64>,
 }
 
 /// Checks that demonstrations and problems pair up (counts, horizons, sizes, the same features
 /// and windows) and computes the [`FitBasis`].
-pub(crate) fn fit_basis(
+pub fn fit_basis(
     demonstrations: &[Demonstration],
     problems: &[OcpProblem],
 ) -> Result<FitBasis, IrlError> {

@@ -11,7 +11,7 @@ pub mod moirl;
 pub mod subproblem;
 
 pub use bilevel::{Bilevel, BilevelObjective, BilevelSettings};
-pub use demonstration::{merit, Demonstration};
+pub use demonstration::{fit_basis, merit, Demonstration, FitBasis};
 pub use moirl::{MoIrl, MoIrlSettings, PartitionSamples};
 
 use crate::cost::WeightSchedule;

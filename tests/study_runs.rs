@@ -16,10 +16,13 @@ fn moirl(args: &[&str]) -> Output {
 }
 
 fn ok(args: &[&str]) -> Output {
-    let out = moirl(args);
+    succeeded(moirl(args))
+}
+
+fn succeeded(out: Output) -> Output {
     assert!(
         out.status.success(),
-        "moirl {args:?} failed:\n{}",
+        "moirl failed:\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
     out
@@ -120,23 +123,29 @@ fn demo_shards_merge_resume_and_plot() {
     // The same run in two shards, merged, gives the same tables.
     let data = demo.join("data");
     let (a, b, merged) = (temp("a"), temp("b"), temp("merged"));
-    let learn = |out: &Path, shard: &str| {
-        ok(&[
-            "learn",
-            "--dataset",
-            data.to_str().unwrap(),
-            "--protocol",
-            "sdpd,sdpi,sipi,baseline",
-            "--seed",
-            "3",
-            "--out",
-            out.to_str().unwrap(),
-            "--shard",
-            shard,
-            "--quiet",
-        ])
+    // `moirl learn --dataset DATA --out OUT EXTRA…`
+    let learn = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["learn", "--dataset", data.to_str().unwrap()];
+        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        args.extend_from_slice(extra);
+        moirl(&args)
     };
-    learn(&a, "1/2");
+    const ALL: &str = "sdpd,sdpi,sipi,baseline";
+    let shard = |out: &Path, shard: &str| {
+        succeeded(learn(
+            out,
+            &[
+                "--protocol",
+                ALL,
+                "--seed",
+                "3",
+                "--shard",
+                shard,
+                "--quiet",
+            ],
+        ))
+    };
+    shard(&a, "1/2");
     assert!(
         !a.join("rmse.csv").exists(),
         "a shard alone writes no tables"
@@ -150,7 +159,7 @@ fn demo_shards_merge_resume_and_plot() {
     assert!(!partial.status.success());
     let message = String::from_utf8_lossy(&partial.stderr);
     assert!(message.contains("cases have no result yet"), "{message}");
-    learn(&b, "2/2");
+    shard(&b, "2/2");
     ok(&[
         "merge",
         a.to_str().unwrap(),
@@ -183,17 +192,7 @@ fn demo_shards_merge_resume_and_plot() {
     assert_eq!(after["outcome"]["schedule"], before["outcome"]["schedule"]);
 
     // Other settings into the same folder: refused, naming run.json and the field.
-    let other = moirl(&[
-        "learn",
-        "--dataset",
-        data.to_str().unwrap(),
-        "--protocol",
-        "sdpd,sdpi,sipi,baseline",
-        "--seed",
-        "4",
-        "--out",
-        a.to_str().unwrap(),
-    ]);
+    let other = learn(&a, &["--protocol", ALL, "--seed", "4"]);
     assert!(!other.status.success());
     let message = String::from_utf8_lossy(&other.stderr);
     assert!(
@@ -202,36 +201,17 @@ fn demo_shards_merge_resume_and_plot() {
     );
 
     // --force with --shard would delete the other shards' results: refused.
-    let forced = moirl(&[
-        "learn",
-        "--dataset",
-        data.to_str().unwrap(),
-        "--protocol",
-        "sdpd",
-        "--out",
-        a.to_str().unwrap(),
-        "--shard",
-        "1/2",
-        "--force",
-    ]);
+    let forced = learn(&a, &["--protocol", "sdpd", "--shard", "1/2", "--force"]);
     assert!(!forced.status.success());
     assert!(String::from_utf8_lossy(&forced.stderr).contains("--force with --shard"));
     assert!(a.join("run.json").is_file(), "nothing was deleted");
 
     // Merging into a folder that holds another run: refused, unless --force.
     let other = temp("other");
-    ok(&[
-        "learn",
-        "--dataset",
-        data.to_str().unwrap(),
-        "--protocol",
-        "sdpd",
-        "--seed",
-        "4",
-        "--out",
-        other.to_str().unwrap(),
-        "--quiet",
-    ]);
+    succeeded(learn(
+        &other,
+        &["--protocol", "sdpd", "--seed", "4", "--quiet"],
+    ));
     let into_other = moirl(&[
         "merge",
         a.to_str().unwrap(),
@@ -254,17 +234,10 @@ fn demo_shards_merge_resume_and_plot() {
     assert_eq!(read(&other.join("rmse.csv")), rmse);
 
     // --windows beyond a demonstration's knots: refused before any fit, naming the flag.
-    let windows = moirl(&[
-        "learn",
-        "--dataset",
-        data.to_str().unwrap(),
-        "--protocol",
-        "sdpd",
-        "--windows",
-        "100000",
-        "--out",
-        temp("windows").to_str().unwrap(),
-    ]);
+    let windows = learn(
+        &temp("windows"),
+        &["--protocol", "sdpd", "--windows", "100000"],
+    );
     assert!(!windows.status.success());
     assert!(String::from_utf8_lossy(&windows.stderr).contains("--windows: 100000 windows"));
 
@@ -282,17 +255,7 @@ fn demo_shards_merge_resume_and_plot() {
     let changed = text.replacen("body_mass = ", "body_mass = 1", 1);
     assert_ne!(changed, text);
     std::fs::write(&manifest, changed).unwrap();
-    let stale = moirl(&[
-        "learn",
-        "--dataset",
-        data.to_str().unwrap(),
-        "--protocol",
-        "sdpd,sdpi,sipi,baseline",
-        "--seed",
-        "3",
-        "--out",
-        merged.to_str().unwrap(),
-    ]);
+    let stale = learn(&merged, &["--protocol", ALL, "--seed", "3"]);
     assert!(!stale.status.success());
     let message = String::from_utf8_lossy(&stale.stderr);
     assert!(message.contains("'dataset_digest'"), "{message}");

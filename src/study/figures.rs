@@ -30,7 +30,7 @@ const FIGURE_PREFIXES: [&str; 4] = ["weights_", "rmse_by_", "trial_", "merit."];
 
 /// Removes earlier figures of ours from `dir` (PNG and SVG files whose names start with one
 /// of [`FIGURE_PREFIXES`]), so that a redraw leaves no stale figure; other files stay.
-fn remove_old_figures(dir: &Path) -> Result<(), PlotError> {
+pub(crate) fn remove_old_figures(dir: &Path) -> Result<(), PlotError> {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return Ok(());
     };

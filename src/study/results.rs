@@ -27,14 +27,17 @@ pub const RECORDINGS_FILE: &str = "recordings.json";
 pub const CASES_DIR: &str = "cases";
 
 /// What a run is: two folders hold the same run when their manifests agree on every field but
-/// `dataset` (a dataset folder may move; its content is `dataset_digest`).
+/// `generator` (a newer moirl resumes an older run) and `dataset` (a dataset folder may move;
+/// its content is `dataset_digest`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunManifest {
     /// `moirl <version>`.
     pub generator: String,
     /// The dataset folder, as given.
     pub dataset: String,
-    /// [`dataset_digest`] of the demonstrations: a changed dataset is another run.
+    /// [`dataset_digest`] of the demonstrations: a changed dataset is another run (empty in
+    /// run files written before the digest existed, which therefore do not resume).
+    #[serde(default)]
     pub dataset_digest: String,
     /// Solver name (`ddp`, `sqp`).
     pub solver: String,
@@ -57,9 +60,6 @@ impl RunManifest {
             field: field.to_string(),
             other: "the requested run".into(),
         };
-        if self.generator != other.generator {
-            return Err(differs("generator"));
-        }
         if self.dataset_digest != other.dataset_digest {
             return Err(differs("dataset_digest"));
         }
@@ -386,21 +386,31 @@ pub const TABLE_FILES: [&str; 6] = [
 /// The figures folder of a run folder.
 pub const FIGURES_DIR: &str = "figures";
 
-/// Removes a run's files from `path`: run.json, recordings.json, cases/, the tables and
-/// figures/ (nothing else: a dataset or other files in the folder stay).
+/// Removes the run held in `path`, if it holds one (a `run.json`): run.json, recordings.json,
+/// cases/, the tables and our figures in figures/ (the folder itself when that empties it).
+/// Nothing else goes: a dataset or other files in the folder stay, and a folder without a
+/// run.json is left untouched.
 pub fn discard_run(path: &Path) -> Result<(), ResultsError> {
-    for f in TABLE_FILES.iter().chain(&[RUN_FILE, RECORDINGS_FILE]) {
+    if !path.join(RUN_FILE).is_file() {
+        return Ok(());
+    }
+    for f in TABLE_FILES.iter().chain(&[RECORDINGS_FILE, RUN_FILE]) {
         let p = path.join(f);
         if p.exists() {
             std::fs::remove_file(&p).map_err(|e| io_error(&p, e))?;
         }
     }
-    for d in [CASES_DIR, FIGURES_DIR] {
-        let p = path.join(d);
-        if p.exists() {
-            std::fs::remove_dir_all(&p).map_err(|e| io_error(&p, e))?;
-        }
+    let cases = path.join(CASES_DIR);
+    if cases.exists() {
+        std::fs::remove_dir_all(&cases).map_err(|e| io_error(&cases, e))?;
     }
+    let figures = path.join(FIGURES_DIR);
+    super::figures::remove_old_figures(&figures).map_err(|e| ResultsError::Io {
+        file: e.file,
+        reason: e.reason,
+    })?;
+    // only if empty: other files stay
+    std::fs::remove_dir(&figures).ok();
     Ok(())
 }
 
@@ -469,7 +479,8 @@ pub fn load_run(dir: &Path) -> Result<LoadedRun, ResultsError> {
 }
 
 /// Combines run folders of one run (shards, or a resumed run and its copies): their manifests
-/// must agree; a case found in several folders is taken from the first.
+/// must agree; a case found in several folders is taken from the first that holds a
+/// successful fit of it (else from the first).
 pub fn merge(dirs: &[PathBuf]) -> Result<LoadedRun, ResultsError> {
     let first = dirs.first().ok_or_else(|| ResultsError::Io {
         file: "<no folder>".into(),
@@ -501,7 +512,16 @@ pub fn merge(dirs: &[PathBuf]) -> Result<LoadedRun, ResultsError> {
                 e => e,
             })?;
         for (id, case) in read_cases(dir, &manifest)? {
-            found.entry(id).or_insert(case);
+            match found.entry(id) {
+                std::collections::btree_map::Entry::Vacant(slot) => {
+                    slot.insert(case);
+                }
+                std::collections::btree_map::Entry::Occupied(mut slot) => {
+                    if slot.get().outcome.error.is_some() && case.outcome.error.is_none() {
+                        slot.insert(case);
+                    }
+                }
+            }
         }
     }
     let cases = manifest

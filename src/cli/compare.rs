@@ -3,7 +3,7 @@
 //! total OCP solves and wall time. Writes `compare.md`, `curves.csv`
 //! (`algorithm,fit,iteration,ocp_solves,time_s,merit`) and, per algorithm, `rmse_<algorithm>.csv`.
 
-use super::learn::load;
+use super::learn::{check_windows, load};
 use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::Args;
@@ -70,6 +70,9 @@ pub fn run(args: CompareArgs) -> CliResult {
         ..Default::default()
     };
     let cases = study::plan(protocol, &demos, &base);
+    if let Some(n_w) = args.windows {
+        check_windows(n_w, &cases, &demos)?;
+    }
     let progress = Progress::new("fits", 2 * cases.len(), &args.control);
     let runs = study::compare_algorithms(
         &cases,

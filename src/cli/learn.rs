@@ -172,8 +172,9 @@ impl RunObserver for CaseWriter<'_> {
 }
 
 /// Runs (or resumes) a study into `out`: plans every case of every protocol, skips the cases
-/// whose result file exists, fits this shard's remaining cases (writing each result as it
-/// finishes), and, once every planned case has a result, writes the tables and figures.
+/// with a result file of a successful fit (failed fits are retried), fits this shard's
+/// remaining cases (writing each result as it finishes), and, once every planned case has a
+/// result, writes the tables and figures.
 /// Returns the run when it is complete (failed fits included: see [`failed_fits`]).
 pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn std::error::Error>> {
     let solver = solver_by_name(request.solver).map_err(|e| format!("--solver: {e}"))?;
@@ -286,6 +287,7 @@ pub fn failed_fits(run: &LoadedRun) -> CliResult {
     let bad_predictions = run
         .cases
         .iter()
+        .filter(|c| c.outcome.error.is_none())
         .flat_map(|c| &c.errors)
         .filter(|e| !(e.rmse_q1_deg.is_finite() && e.rmse_q2_deg.is_finite()))
         .count();
@@ -306,9 +308,9 @@ pub fn failed_fits(run: &LoadedRun) -> CliResult {
     .into())
 }
 
-/// `--windows N` against the shortest training demonstration of every MO-IRL case (the
-/// baseline always has one window): each window needs at least one knot.
-fn check_windows(n_w: usize, cases: &[FitCase], demos: &[Demonstration]) -> CliResult {
+/// `--windows N` against the shortest trial (trained on or predicted) of every MO-IRL case
+/// (the baseline always has one window): each window needs at least one knot.
+pub fn check_windows(n_w: usize, cases: &[FitCase], demos: &[Demonstration]) -> CliResult {
     if n_w == 0 {
         return Err("--windows: at least one window is needed".into());
     }
@@ -316,6 +318,7 @@ fn check_windows(n_w: usize, cases: &[FitCase], demos: &[Demonstration]) -> CliR
         if let Some(d) = c
             .training
             .iter()
+            .chain(&c.covered)
             .map(|&i| &demos[i])
             .min_by_key(|d| d.t_d())
         {

@@ -10,7 +10,8 @@ use std::path::PathBuf;
 pub struct PlotArgs {
     /// A run folder of `moirl learn`, `moirl merge` or `moirl demo`.
     dir: PathBuf,
-    /// Figure folder [default: RUN_DIR/figures].
+    /// Figure folder [default: RUN_DIR/figures]. Earlier moirl figures there (weights_*,
+    /// rmse_by_*, trial_*, merit.*; PNG and SVG) are replaced; other files stay.
     #[arg(long)]
     out: Option<PathBuf>,
 }

@@ -32,6 +32,18 @@ fn read(path: &Path) -> String {
     std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
+/// Copies a run folder's run files (run.json, recordings.json, cases/) into `to`.
+fn copy_run(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to.join("cases")).unwrap();
+    for f in ["run.json", "recordings.json"] {
+        std::fs::copy(from.join(f), to.join(f)).unwrap();
+    }
+    for e in std::fs::read_dir(from.join("cases")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), to.join("cases").join(e.file_name())).unwrap();
+    }
+}
+
 fn temp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("moirl-runs-{}-{name}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
@@ -171,6 +183,61 @@ fn demo_shards_merge_resume_and_plot() {
     assert_eq!(read(&merged.join("rmse.csv")), rmse);
     assert!(merged.join("figures/merit.png").is_file());
 
+    // A failed fit (injected into a copy of shard 1): merge lists it and fails once the tables
+    // are written; a successful copy of the case in another folder wins; resuming retries it.
+    let failing = temp("failing");
+    copy_run(&a, &failing);
+    let victim = std::fs::read_dir(failing.join("cases"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .min()
+        .unwrap();
+    let good_case = read(&victim);
+    let mut case: serde_json::Value = serde_json::from_str(&good_case).unwrap();
+    case["outcome"]["error"] = "injected failure".into();
+    std::fs::write(&victim, case.to_string()).unwrap();
+    let merged_failing = temp("merged-failing");
+    let with_failure = moirl(&[
+        "merge",
+        failing.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        merged_failing.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(!with_failure.status.success());
+    let message = String::from_utf8_lossy(&with_failure.stderr);
+    assert!(
+        message.contains("1 of 5 fits failed") && message.contains("injected failure"),
+        "{message}"
+    );
+    assert!(merged_failing.join("rmse.csv").is_file(), "tables written");
+    ok(&[
+        "merge",
+        failing.to_str().unwrap(),
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        merged_failing.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(read(&merged_failing.join("rmse.csv")), rmse);
+    let resumed = learn(
+        &failing,
+        &["--protocol", ALL, "--seed", "3", "--shard", "1/2"],
+    );
+    let message = String::from_utf8_lossy(&resumed.stderr);
+    assert!(resumed.status.success(), "{message}");
+    let n_shard = std::fs::read_dir(a.join("cases")).unwrap().count();
+    assert!(
+        message.contains(&format!("resuming, {} of {n_shard} cases", n_shard - 1)),
+        "{message}"
+    );
+    let refit: serde_json::Value = serde_json::from_str(&read(&victim)).unwrap();
+    let good: serde_json::Value = serde_json::from_str(&good_case).unwrap();
+    assert!(refit["outcome"]["error"].is_null());
+    assert_eq!(refit["errors"], good["errors"]);
+
     // An interrupted run: one case file gone; the demo re-fits only that case.
     let case = demo.join("cases/sdpd--S01--P2.json");
     let before = read(&case);
@@ -201,10 +268,16 @@ fn demo_shards_merge_resume_and_plot() {
     );
 
     // --force with --shard would delete the other shards' results: refused.
+    let run_file = read(&a.join("run.json"));
+    let cases_before = std::fs::read_dir(a.join("cases")).unwrap().count();
     let forced = learn(&a, &["--protocol", "sdpd", "--shard", "1/2", "--force"]);
     assert!(!forced.status.success());
     assert!(String::from_utf8_lossy(&forced.stderr).contains("--force with --shard"));
-    assert!(a.join("run.json").is_file(), "nothing was deleted");
+    assert_eq!(read(&a.join("run.json")), run_file, "nothing was deleted");
+    assert_eq!(
+        std::fs::read_dir(a.join("cases")).unwrap().count(),
+        cases_before
+    );
 
     // Merging into a folder that holds another run: refused, unless --force.
     let other = temp("other");
@@ -222,6 +295,9 @@ fn demo_shards_merge_resume_and_plot() {
     assert!(!into_other.status.success());
     let message = String::from_utf8_lossy(&into_other.stderr);
     assert!(message.contains("another run"), "{message}");
+    // --force discards the other run's files, and only those.
+    let mine = other.join("figures/notes.txt");
+    std::fs::write(&mine, "a user's file").unwrap();
     ok(&[
         "merge",
         a.to_str().unwrap(),
@@ -232,6 +308,7 @@ fn demo_shards_merge_resume_and_plot() {
         "--quiet",
     ]);
     assert_eq!(read(&other.join("rmse.csv")), rmse);
+    assert_eq!(read(&mine), "a user's file");
 
     // --windows beyond a demonstration's knots: refused before any fit, naming the flag.
     let windows = learn(
@@ -259,7 +336,7 @@ fn demo_shards_merge_resume_and_plot() {
     assert!(!stale.status.success());
     let message = String::from_utf8_lossy(&stale.stderr);
     assert!(message.contains("'dataset_digest'"), "{message}");
-    for dir in [&demo, &a, &b, &merged, &other] {
+    for dir in [&demo, &a, &b, &merged, &other, &failing, &merged_failing] {
         std::fs::remove_dir_all(dir).ok();
     }
 }

@@ -28,6 +28,15 @@ fn succeeded(out: Output) -> Output {
     out
 }
 
+/// `moirl merge DIRS… --out OUT EXTRA…`
+fn merge(dirs: &[&Path], out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["merge"];
+    args.extend(dirs.iter().map(|d| d.to_str().unwrap()));
+    args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+    args.extend_from_slice(extra);
+    moirl(&args)
+}
+
 fn read(path: &Path) -> String {
     std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
@@ -162,24 +171,12 @@ fn demo_shards_merge_resume_and_plot() {
         !a.join("rmse.csv").exists(),
         "a shard alone writes no tables"
     );
-    let partial = moirl(&[
-        "merge",
-        a.to_str().unwrap(),
-        "--out",
-        merged.to_str().unwrap(),
-    ]);
+    let partial = merge(&[&a], &merged, &[]);
     assert!(!partial.status.success());
     let message = String::from_utf8_lossy(&partial.stderr);
     assert!(message.contains("cases have no result yet"), "{message}");
     shard(&b, "2/2");
-    ok(&[
-        "merge",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--out",
-        merged.to_str().unwrap(),
-        "--quiet",
-    ]);
+    succeeded(merge(&[&a, &b], &merged, &["--quiet"]));
     assert_eq!(read(&merged.join("rmse.csv")), rmse);
     assert!(merged.join("figures/merit.png").is_file());
 
@@ -197,30 +194,18 @@ fn demo_shards_merge_resume_and_plot() {
     case["outcome"]["error"] = "injected failure".into();
     std::fs::write(&victim, case.to_string()).unwrap();
     let merged_failing = temp("merged-failing");
-    let with_failure = moirl(&[
-        "merge",
-        failing.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--out",
-        merged_failing.to_str().unwrap(),
-        "--quiet",
-    ]);
+    let with_failure = merge(&[&failing, &b], &merged_failing, &["--quiet"]);
     assert!(!with_failure.status.success());
     let message = String::from_utf8_lossy(&with_failure.stderr);
+    let run: serde_json::Value = serde_json::from_str(&read(&failing.join("run.json"))).unwrap();
+    let n_cases = run["cases"].as_array().unwrap().len();
     assert!(
-        message.contains("1 of 5 fits failed") && message.contains("injected failure"),
+        message.contains(&format!("1 of {n_cases} fits failed"))
+            && message.contains("injected failure"),
         "{message}"
     );
     assert!(merged_failing.join("rmse.csv").is_file(), "tables written");
-    ok(&[
-        "merge",
-        failing.to_str().unwrap(),
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--out",
-        merged_failing.to_str().unwrap(),
-        "--quiet",
-    ]);
+    succeeded(merge(&[&failing, &a, &b], &merged_failing, &["--quiet"]));
     assert_eq!(read(&merged_failing.join("rmse.csv")), rmse);
     let resumed = learn(
         &failing,
@@ -285,28 +270,14 @@ fn demo_shards_merge_resume_and_plot() {
         &other,
         &["--protocol", "sdpd", "--seed", "4", "--quiet"],
     ));
-    let into_other = moirl(&[
-        "merge",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--out",
-        other.to_str().unwrap(),
-    ]);
+    let into_other = merge(&[&a, &b], &other, &[]);
     assert!(!into_other.status.success());
     let message = String::from_utf8_lossy(&into_other.stderr);
     assert!(message.contains("another run"), "{message}");
     // --force discards the other run's files, and only those.
     let mine = other.join("figures/notes.txt");
     std::fs::write(&mine, "a user's file").unwrap();
-    ok(&[
-        "merge",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--out",
-        other.to_str().unwrap(),
-        "--force",
-        "--quiet",
-    ]);
+    succeeded(merge(&[&a, &b], &other, &["--force", "--quiet"]));
     assert_eq!(read(&other.join("rmse.csv")), rmse);
     assert_eq!(read(&mine), "a user's file");
 

@@ -262,3 +262,55 @@ pub enum ResultsError {
         missing: Vec<String>,
     },
 }
+
+/// Why the sensitivities of a solution cannot be computed (no numbers are given then).
+#[derive(Debug, Error)]
+pub enum SensitivityError {
+    /// The solve did not converge: its trajectory is not a KKT point.
+    #[error("the solution did not converge (status {status}): no sensitivities")]
+    NotConverged {
+        /// The solver status.
+        status: String,
+    },
+    /// Arguments of the wrong size, or a parameter the problem does not have.
+    #[error("sensitivities: {reason}")]
+    Dimension {
+        /// What is wrong.
+        reason: String,
+    },
+    /// The trajectory violates the dynamics or the terminal equalities.
+    #[error("the solution is not feasible (dynamics gap {dynamics:.1e}, terminal violation {terminal:.1e}): no sensitivities")]
+    Infeasible {
+        /// Largest dynamics gap.
+        dynamics: f64,
+        /// Largest terminal violation.
+        terminal: f64,
+    },
+    /// No multipliers make the trajectory stationary.
+    #[error("the solution is not a KKT point (relative stationarity residual {residual:.1e}): no sensitivities")]
+    NotStationary {
+        /// Relative residual of the least-squares multipliers.
+        residual: f64,
+    },
+    /// A bound the solution sits on pushes the wrong way: not a minimum with that active set.
+    #[error("the {bound} has a multiplier of the wrong sign ({multiplier:.3e}): not a KKT point, no sensitivities")]
+    WrongSignBound {
+        /// Which bound.
+        bound: String,
+        /// Its multiplier.
+        multiplier: f64,
+    },
+    /// The linear system of the implicit function theorem is singular.
+    #[error("the {what} is singular (column {column}, relative pivot {relative_pivot:.1e}): no sensitivities")]
+    SingularKkt {
+        /// Which matrix.
+        what: String,
+        /// Column of the vanishing pivot.
+        column: usize,
+        /// Its size relative to the largest entry.
+        relative_pivot: f64,
+    },
+    /// A knot could not be evaluated.
+    #[error(transparent)]
+    Dynamics(#[from] DynamicsError),
+}

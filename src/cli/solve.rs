@@ -1,10 +1,18 @@
 //! `moirl solve`: solve one DOC problem file and print (or write) the solution as JSON:
 //! `status`, `iterations`, `cost`, `kkt` (stationarity, dynamics, constraints), `xs` (rows
 //! `[q…, v…]`, knots 0…T), `us` (rows, knots 0…T−1), `time_s` (wall time of the solve).
+//!
+//! With `--sensitivities`, a converged solution also gets a `sensitivities` object (see
+//! [`moirl::ocp::sensitivity`]): `weights.dxs[s][i][k][j] = ∂x_k[j]/∂W[s][i]`,
+//! `target.dxs[a][k][j] = ∂x_k[j]/∂value_a`, `q0.dxs[m][k][j] = ∂x_k[j]/∂q0[m]` over the (q, v)
+//! entries j of the knots k = 0…T, the `weakly_active` and `strongly_active` bounds, and
+//! `time_s`. A solve that does not converge exits non-zero after writing its JSON; so does a
+//! solution whose sensitivities cannot be computed (the reason on one line, no sensitivities).
 
 use super::CliResult;
 use clap::Args;
-use moirl::ocp::{solver_by_name, OcpProblem};
+use moirl::ocp::sensitivity::{Parameter, SensitivitySettings, SolutionSensitivity};
+use moirl::ocp::{solver_by_name, OcpProblem, SolveStatus};
 use moirl::output::write_atomically;
 use serde_json::json;
 use std::path::PathBuf;
@@ -22,6 +30,10 @@ pub struct SolveArgs {
     /// Write the JSON here (atomically) instead of stdout.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Add the derivatives of the solution's states with respect to every weight, the target
+    /// and the start posture (`sensitivities` in the JSON).
+    #[arg(long)]
+    sensitivities: bool,
 }
 
 /// Runs `moirl solve`: one DOC, its solution as JSON.
@@ -47,7 +59,7 @@ pub fn run(args: SolveArgs) -> CliResult {
         .iter()
         .map(|u| u.as_slice().to_vec())
         .collect();
-    let doc = json!({
+    let mut doc = json!({
         "solver": solver.name(),
         "status": solution.status,
         "iterations": solution.iterations,
@@ -58,10 +70,71 @@ pub fn run(args: SolveArgs) -> CliResult {
         "terminal_multipliers": solution.terminal_multipliers,
         "time_s": time_s,
     });
+    let mut failure: Option<String> = None;
+    if solution.status != SolveStatus::Converged {
+        failure = Some(format!(
+            "the solve ended with status {:?} after {} iterations{}",
+            solution.status,
+            solution.iterations,
+            if args.sensitivities {
+                ": no sensitivities"
+            } else {
+                ""
+            }
+        ));
+    } else if args.sensitivities {
+        match sensitivities_json(&problem, &solution) {
+            Ok(v) => doc["sensitivities"] = v,
+            Err(e) => failure = Some(e.to_string()),
+        }
+    }
     let text = serde_json::to_string_pretty(&doc)?;
-    match args.out {
-        Some(path) => write_atomically(&path, text.as_bytes())?,
+    match &args.out {
+        Some(path) => write_atomically(path, text.as_bytes())?,
         None => println!("{text}"),
     }
-    Ok(())
+    match failure {
+        Some(reason) => Err(format!("{}: {reason}", args.problem.display()).into()),
+        None => Ok(()),
+    }
+}
+
+/// The `sensitivities` object of a converged solution (module doc).
+fn sensitivities_json(
+    problem: &OcpProblem,
+    solution: &moirl::ocp::OcpSolution,
+) -> Result<serde_json::Value, moirl::error::SensitivityError> {
+    let start = Instant::now();
+    let sens = SolutionSensitivity::new(problem, solution, &SensitivitySettings::default())?;
+    let n = problem.nv();
+    let dxs = |p: Parameter| -> Result<Vec<Vec<f64>>, moirl::error::SensitivityError> {
+        Ok(sens
+            .tangent(p)?
+            .xs
+            .iter()
+            .map(|x| x.as_slice()[..2 * n].to_vec())
+            .collect())
+    };
+    let weights = (0..problem.weights.n_windows())
+        .map(|window| {
+            (0..problem.weights.n_features())
+                .map(|feature| dxs(Parameter::Weight { window, feature }))
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let target = (0..sens.n_target())
+        .map(|coordinate| dxs(Parameter::Target { coordinate }))
+        .collect::<Result<Vec<_>, _>>()?;
+    let q0 = (0..n)
+        .map(|joint| dxs(Parameter::StartPosture { joint }))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(json!({
+        "weights": {"features": problem.features.names(), "dxs": weights},
+        "target": {"dxs": target},
+        "q0": {"dxs": q0},
+        "weakly_active": sens.weakly_active(),
+        "strongly_active": sens.strongly_active(),
+        "stationarity": sens.stationarity(),
+        "time_s": start.elapsed().as_secs_f64(),
+    }))
 }

@@ -257,6 +257,54 @@ impl OcpProblem {
         Ok(())
     }
 
+    /// Per-feature gradients of running knot k: column i of `out` ((nx + nu) × N_Φ, rows in the
+    /// order (x, u)) is `dt · ∇φ_i(x, u)`, the derivative of the knot's gradient with respect to
+    /// the raw weight `W[window(k), i]` (the cost is `dt Σ_i W φ_i`, linear in the weights).
+    pub(crate) fn feature_gradients(
+        &self,
+        ws: &mut ProblemWorkspace,
+        k: usize,
+        x: &[f64],
+        u: &[f64],
+        out: &mut DMatrix<f64>,
+    ) -> Result<(), DynamicsError> {
+        let _ = k; // the features do not depend on the knot index, only the weights do
+        let n = self.nv();
+        let ProblemWorkspace {
+            dynamics,
+            x_next_qv,
+            fx_qv,
+            fu_qv,
+            grad,
+            hess,
+            frame_scratch,
+            ..
+        } = ws;
+        self.dynamics
+            .step_derivatives(dynamics, &x[..2 * n], u, x_next_qv, fx_qv, fu_qv)?;
+        let ctx = KnotContext {
+            model: self.dynamics.model(),
+            data: &dynamics.knot,
+            q: &x[..n],
+            v: &x[n..2 * n],
+            u,
+            u_prev: &x[2 * n..3 * n],
+            dt: self.dynamics.dt(),
+            frame_scratch,
+        };
+        out.fill(0.0);
+        for (i, f) in self.features.features.iter().enumerate() {
+            grad.fill(0.0);
+            f.accumulate_derivatives(&ctx, self.dynamics.dt(), grad, hess);
+            for a in 0..4 * n {
+                let (is_state, at) = z_target(a, n);
+                let row = if is_state { at } else { 3 * n + at };
+                out[(row, i)] += grad[a];
+            }
+        }
+        Ok(())
+    }
+
     /// Terminal equalities `c(x_T)` into `c` (length [`OcpProblem::n_terminal`]) and, if asked,
     /// their Jacobian (n_terminal × nx).
     pub fn terminal_constraint(

@@ -5,10 +5,12 @@
 //! equalities `h(x_T) = 0` and bounds on q, v (every knot) and u (running knots).
 //! A solver returns its status instead of failing: non-convergence is a status, not an error.
 
+mod curvature;
 pub mod ddp;
 mod evaluation;
 mod problem;
 mod registry;
+pub mod sensitivity;
 pub mod sqp;
 
 pub use evaluation::{KnotDerivatives, Multipliers, ProblemWorkspace};

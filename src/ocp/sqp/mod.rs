@@ -44,11 +44,11 @@ mod hessian;
 mod qp;
 mod riccati;
 
+use super::curvature::{Curvature, CurvatureScheme};
 use super::{
     IterationReport, KktResidual, KnotDerivatives, Multipliers, OcpProblem, OcpSolution, OcpSolver,
     ProblemWorkspace, SolveStatus, Trajectory,
 };
-use hessian::Curvature;
 use nalgebra::{DMatrix, DVector};
 use qp::{QpOutcome, QpSubproblem};
 use riccati::Riccati;
@@ -426,7 +426,14 @@ impl<'a> Run<'a> {
             ul,
             uu,
             qp,
-            curvature: Curvature::new(problem),
+            curvature: Curvature::new(
+                problem,
+                CurvatureScheme {
+                    central: false,
+                    start_state: false,
+                    previous_torque: false,
+                },
+            ),
             riccati: Riccati::new(nx, nu, horizon),
             h_run: DMatrix::zeros(nx + nu, nx + nu),
             h_term: DMatrix::zeros(nx, nx),

@@ -1,0 +1,212 @@
+//! LU factorisation with partial pivoting of a square band matrix, for the KKT systems of the
+//! sensitivities: their knot-by-knot ordering makes them banded, so factorising costs
+//! O(n·b²) and each solve O(n·b) for n unknowns and half-bandwidth b (LAPACK's `gbtrf`/`gbtrs`
+//! scheme: row interchanges within the band, U's band widened by the lower bandwidth).
+
+/// A square matrix with `kl` sub- and `ku` super-diagonals, factorised in place as
+/// `P_{n−1} L_{n−1} … P_0 L_0 A = U` by [`BandedLu::factorise`].
+#[derive(Clone, Debug)]
+pub(crate) struct BandedLu {
+    n: usize,
+    kl: usize,
+    ku: usize,
+    /// Row i holds columns `i − kl … i + ku + kl` (the extra kl for the fill-in of pivoting).
+    width: usize,
+    a: Vec<f64>,
+    pivots: Vec<usize>,
+    factorised: bool,
+}
+
+/// Why a factorisation failed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct SingularPivot {
+    /// The column whose pivot vanished.
+    pub column: usize,
+    /// The largest |pivot| found there, relative to the largest |entry| of the matrix.
+    pub relative_pivot: f64,
+}
+
+impl BandedLu {
+    /// A zero n × n matrix with bandwidths `kl`, `ku`.
+    pub fn zeros(n: usize, kl: usize, ku: usize) -> Self {
+        let width = 2 * kl + ku + 1;
+        Self {
+            n,
+            kl,
+            ku,
+            width,
+            a: vec![0.0; n * width],
+            pivots: vec![0; n],
+            factorised: false,
+        }
+    }
+
+    /// Order n.
+    pub fn order(&self) -> usize {
+        self.n
+    }
+
+    #[inline]
+    fn index(&self, i: usize, j: usize) -> usize {
+        debug_assert!(j + self.kl >= i && j <= i + self.ku + self.kl);
+        i * self.width + (j + self.kl - i)
+    }
+
+    /// Adds `value` to entry (i, j), which must lie within the bands.
+    pub fn add(&mut self, i: usize, j: usize, value: f64) {
+        assert!(
+            j + self.kl >= i && j <= i + self.ku,
+            "entry ({i}, {j}) outside the bands ({}, {})",
+            self.kl,
+            self.ku
+        );
+        let at = self.index(i, j);
+        self.a[at] += value;
+    }
+
+    /// Gaussian elimination with partial pivoting; an error names the first column whose pivot
+    /// is below `tolerance` times the largest entry.
+    pub fn factorise(&mut self, tolerance: f64) -> Result<(), SingularPivot> {
+        let (n, kl, ku) = (self.n, self.kl, self.ku);
+        let scale = self
+            .a
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()))
+            .max(f64::MIN_POSITIVE);
+        for c in 0..n {
+            let last_row = (c + kl).min(n - 1);
+            let mut p = c;
+            let mut best = self.a[self.index(c, c)].abs();
+            for r in c + 1..=last_row {
+                let v = self.a[self.index(r, c)].abs();
+                if v > best {
+                    best = v;
+                    p = r;
+                }
+            }
+            // (a NaN pivot fails too)
+            if best.is_nan() || best <= tolerance * scale {
+                return Err(SingularPivot {
+                    column: c,
+                    relative_pivot: best / scale,
+                });
+            }
+            self.pivots[c] = p;
+            let last_col = (c + ku + kl).min(n - 1);
+            if p != c {
+                for j in c..=last_col {
+                    let (ic, ip) = (self.index(c, j), self.index(p, j));
+                    self.a.swap(ic, ip);
+                }
+            }
+            let pivot = self.a[self.index(c, c)];
+            for r in c + 1..=last_row {
+                let irc = self.index(r, c);
+                let l = self.a[irc] / pivot;
+                self.a[irc] = l;
+                if l == 0.0 {
+                    continue;
+                }
+                let (row_c, row_r) = (c * self.width, r * self.width);
+                for j in c + 1..=last_col {
+                    let u = self.a[row_c + j + kl - c];
+                    self.a[row_r + j + kl - r] -= l * u;
+                }
+            }
+        }
+        self.factorised = true;
+        Ok(())
+    }
+
+    /// Solves `A x = b` in place (after [`BandedLu::factorise`]).
+    pub fn solve(&self, b: &mut [f64]) {
+        assert!(self.factorised && b.len() == self.n);
+        let (n, kl, ku) = (self.n, self.kl, self.ku);
+        for c in 0..n {
+            let p = self.pivots[c];
+            if p != c {
+                b.swap(c, p);
+            }
+            let bc = b[c];
+            if bc != 0.0 {
+                for r in c + 1..=(c + kl).min(n - 1) {
+                    b[r] -= self.a[self.index(r, c)] * bc;
+                }
+            }
+        }
+        for i in (0..n).rev() {
+            let row = i * self.width;
+            let mut s = b[i];
+            for j in i + 1..=(i + ku + kl).min(n - 1) {
+                s -= self.a[row + j + kl - i] * b[j];
+            }
+            b[i] = s / self.a[row + kl];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, DVector};
+
+    fn banded_matrix(n: usize, kl: usize, ku: usize, seed: u64) -> DMatrix<f64> {
+        let mut s = seed;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        DMatrix::from_fn(n, n, |i, j| {
+            if j + kl >= i && j <= i + ku {
+                // small diagonal: pivoting is needed
+                if i == j {
+                    0.01 * next()
+                } else {
+                    next()
+                }
+            } else {
+                0.0
+            }
+        })
+    }
+
+    #[test]
+    fn solves_like_dense_lu() {
+        for (n, kl, ku) in [(1, 0, 0), (7, 2, 3), (40, 5, 5), (33, 1, 4), (25, 6, 0)] {
+            let a = banded_matrix(n, kl, ku, n as u64 + 17);
+            let mut lu = BandedLu::zeros(n, kl, ku);
+            for i in 0..n {
+                for j in 0..n {
+                    if a[(i, j)] != 0.0 {
+                        lu.add(i, j, a[(i, j)]);
+                    }
+                }
+            }
+            lu.factorise(1e-14).unwrap();
+            let b = DVector::from_fn(n, |i, _| (i as f64 * 0.37).sin());
+            let mut x = b.as_slice().to_vec();
+            lu.solve(&mut x);
+            let want = a.clone().lu().solve(&b).unwrap();
+            let err = (DVector::from_vec(x) - &want).amax();
+            assert!(err < 1e-9 * (1.0 + want.amax()), "n={n}: {err}");
+        }
+    }
+
+    #[test]
+    fn reports_a_singular_matrix() {
+        let mut lu = BandedLu::zeros(3, 1, 1);
+        for (i, j, v) in [
+            (0, 0, 1.0),
+            (0, 1, 2.0),
+            (1, 0, 2.0),
+            (1, 1, 4.0),
+            (2, 2, 1.0),
+        ] {
+            lu.add(i, j, v);
+        }
+        let err = lu.factorise(1e-12).unwrap_err();
+        assert_eq!(err.column, 1);
+    }
+}

@@ -1,0 +1,427 @@
+//! Solution sensitivities against central finite differences of re-solved problems, on every
+//! reference DOC (free, rest, windowed, active bounds), for DDP and SQP solutions; the adjoint
+//! gradient of the IRL merit against the forward form; the scale invariance of the weights;
+//! refusals (not converged, wrong parameter).
+//!
+//! Figures: `cargo test --release --test sensitivity -- --nocapture`.
+
+mod common;
+use common::*;
+use moirl::ocp::ddp::{DdpSettings, DdpSolver};
+use moirl::ocp::sensitivity::{Parameter, SensitivitySettings, SolutionSensitivity};
+use moirl::ocp::sqp::{SqpSettings, SqpSolver};
+use moirl::ocp::{OcpProblem, OcpSolution, OcpSolver, SolveStatus, Trajectory};
+use nalgebra::DVector;
+use serde_json::Value;
+
+fn reference_rows(file: &str) -> Vec<(String, Value)> {
+    let doc = load_json(file);
+    doc["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["solver"] == "reference")
+        .map(|r| {
+            let label = format!(
+                "{} {} q0 {} Nw {}",
+                r.get("case").and_then(|c| c.as_str()).unwrap_or("-"),
+                r["variant"].as_str().unwrap(),
+                r["q0"],
+                r["weights"].as_array().unwrap().len()
+            );
+            (label, r.clone())
+        })
+        .collect()
+}
+
+fn ddp(stationarity: f64, max_iterations: usize) -> Box<dyn OcpSolver> {
+    Box::new(DdpSolver {
+        settings: DdpSettings {
+            max_iterations,
+            stationarity_tolerance: stationarity,
+            constraint_tolerance: stationarity * 0.1,
+            dynamics_tolerance: stationarity * 0.1,
+            ..DdpSettings::default()
+        },
+    })
+}
+
+fn sqp(stationarity: f64, max_iterations: usize) -> Box<dyn OcpSolver> {
+    Box::new(SqpSolver {
+        settings: SqpSettings {
+            max_iterations,
+            stationarity_tolerance: stationarity,
+            feasibility_tolerance: stationarity * 0.1,
+            complementarity_tolerance: stationarity,
+            ..SqpSettings::default()
+        },
+    })
+}
+
+/// The solution to differentiate, per solver: its tightest tolerance that converges.
+fn solvers_under_test() -> Vec<Vec<Box<dyn OcpSolver>>> {
+    vec![
+        vec![ddp(1e-11, 500), ddp(1e-10, 500), ddp(1e-9, 500)],
+        vec![sqp(1e-11, 100), sqp(1e-10, 100), sqp(1e-9, 100)],
+    ]
+}
+
+/// The re-solves of the finite differences: the tightest tolerance either solver reaches
+/// (the DDP stalls near 1e-9 on some rest cases, the SQP goes to 1e-11).
+fn oracle_solvers() -> Vec<Box<dyn OcpSolver>> {
+    // warm-started next to the solution: a few iterations or none
+    vec![
+        sqp(1e-11, 20),
+        ddp(1e-10, 60),
+        ddp(1e-9, 200),
+        sqp(3e-9, 100),
+    ]
+}
+
+/// The reference problem of `row` with parameter `p` moved by `delta` (the start stays at rest
+/// with `g(q0)`).
+fn perturbed(row: &Value, p: Parameter, delta: f64) -> OcpProblem {
+    let mut q = reference_problem(row);
+    match p {
+        Parameter::Weight { window, feature } => q.weights.windows[window][feature] += delta,
+        Parameter::Target { .. } => q.target.value += delta,
+        Parameter::StartPosture { joint } => {
+            q.q0[joint] += delta;
+            let model = q.dynamics.model();
+            let mut data = moirl::dynamics::Data::<f64>::new(model);
+            q.u_init = model.gravity_torque(&mut data, &q.q0).as_slice().to_vec();
+        }
+    }
+    q
+}
+
+fn step_of(problem: &OcpProblem, p: Parameter) -> f64 {
+    match p {
+        Parameter::Weight { window, feature } => {
+            std::env::var("SENS_WH").map_or(1e-3, |s| s.parse().unwrap())
+                * problem.weights.windows[window][feature]
+        }
+        Parameter::Target { .. } => 1e-5,
+        Parameter::StartPosture { .. } => 1e-5,
+    }
+}
+
+/// Max-norm over the (q, v) entries of all knots.
+fn qv_norm(t: &Trajectory, nv: usize) -> f64 {
+    t.xs.iter()
+        .flat_map(|x| x.iter().take(2 * nv))
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+}
+
+fn difference(a: &Trajectory, b: &Trajectory, scale: f64) -> Trajectory {
+    Trajectory {
+        xs: a
+            .xs
+            .iter()
+            .zip(&b.xs)
+            .map(|(x, y)| (x - y) * scale)
+            .collect(),
+        us: a
+            .us
+            .iter()
+            .zip(&b.us)
+            .map(|(x, y)| (x - y) * scale)
+            .collect(),
+    }
+}
+
+/// The held bounds of a solution, as (variable, knot, index, side).
+fn active_set(s: &SolutionSensitivity) -> Vec<String> {
+    let mut v: Vec<String> = s
+        .strongly_active()
+        .iter()
+        .chain(s.weakly_active())
+        .map(|b| format!("{:?} {} {} {:?}", b.variable, b.knot, b.index, b.side))
+        .collect();
+    v.sort();
+    v
+}
+
+fn sum(a: &Trajectory, b: &Trajectory) -> Trajectory {
+    Trajectory {
+        xs: a.xs.iter().zip(&b.xs).map(|(x, y)| x + y).collect(),
+        us: a.us.iter().zip(&b.us).map(|(x, y)| x + y).collect(),
+    }
+}
+
+fn solve(
+    label: &str,
+    solvers: &[Box<dyn OcpSolver>],
+    problem: &OcpProblem,
+    warm: Option<&Trajectory>,
+) -> OcpSolution {
+    let mut sol = solvers[0].solve(problem, warm, &mut |_| {});
+    for fallback in &solvers[1..] {
+        if sol.status != SolveStatus::Converged {
+            sol = fallback.solve(problem, warm, &mut |_| {});
+        }
+    }
+    let name = solvers[0].name();
+    assert_eq!(
+        sol.status,
+        SolveStatus::Converged,
+        "{label} {}: {:?}",
+        name,
+        sol.kkt
+    );
+    sol
+}
+
+/// The merit of a prediction against a fixed "demonstration" and its gradient in x.
+fn merit_and_gradient(
+    pred: &Trajectory,
+    demo: &[DVector<f64>],
+    nv: usize,
+) -> (f64, Vec<DVector<f64>>) {
+    let t = (pred.xs.len() - 1) as f64;
+    let mut m = 0.0;
+    let grads = pred
+        .xs
+        .iter()
+        .zip(demo)
+        .map(|(x, d)| {
+            DVector::from_iterator(
+                2 * nv,
+                (0..2 * nv).map(|i| {
+                    let e = x[i] - d[i];
+                    m += e * e / t;
+                    2.0 * e / t
+                }),
+            )
+        })
+        .collect();
+    (m, grads)
+}
+
+/// Central differences of re-solved problems for every parameter, with the largest
+/// stationarity residual the re-solves reached (None: the active set changed within the step,
+/// so two-sided differences do not measure the held-set derivative).
+fn finite_differences(
+    label: &str,
+    row: &Value,
+    params: &[Parameter],
+    base: &OcpSolution,
+    settings: &SensitivitySettings,
+) -> Vec<Option<(Trajectory, f64)>> {
+    let oracle = oracle_solvers();
+    let problem = reference_problem(row);
+    let reference_set = active_set(&SolutionSensitivity::new(&problem, base, settings).unwrap());
+    params
+        .iter()
+        .map(|&p| {
+            let h = step_of(&problem, p);
+            let mut ends = Vec::new();
+            let mut reached: f64 = 0.0;
+            for delta in [h, -h] {
+                let q = perturbed(row, p, delta);
+                let sol = solve(label, &oracle, &q, Some(&base.trajectory));
+                let same = SolutionSensitivity::new(&q, &sol, settings)
+                    .map(|o| active_set(&o) == reference_set)
+                    .unwrap_or(false);
+                if !same {
+                    return None;
+                }
+                reached = reached.max(sol.kkt.stationarity);
+                ends.push(sol.trajectory);
+            }
+            Some((difference(&ends[0], &ends[1], 0.5 / h), reached))
+        })
+        .collect()
+}
+
+fn check_file(file: &str) {
+    let settings = SensitivitySettings::default();
+    let debug = std::env::var("SENS_DEBUG").is_ok();
+    println!(
+        "{file}: case | solver | params | worst rel. error vs FD | adjoint vs forward | Σ W dx/dW"
+    );
+    for (label, row) in reference_rows(file) {
+        if std::env::var("SENS_CASE").is_ok_and(|c| !label.starts_with(&c)) {
+            continue;
+        }
+        let problem = reference_problem(&row);
+        let nv = problem.nv();
+        let mut fd: Option<Vec<Option<(Trajectory, f64)>>> = None;
+        let mut first_tangents: Option<Vec<Trajectory>> = None;
+        for solver in solvers_under_test() {
+            let name = solver[0].name().to_string();
+            let sol = solve(&label, &solver, &problem, None);
+            let sens = match SolutionSensitivity::new(&problem, &sol, &settings) {
+                Ok(s) => s,
+                Err(e) => panic!("{label} {name}: {e}"),
+            };
+            if !sens.weakly_active().is_empty() {
+                // one-sided derivatives: reported, not compared with two-sided differences
+                println!(
+                    "  {label:34} {name}: {} weakly active bound(s), skipped",
+                    sens.weakly_active().len()
+                );
+                continue;
+            }
+            let params = sens.parameters();
+            let fd = fd
+                .get_or_insert_with(|| finite_differences(&label, &row, &params, &sol, &settings));
+            // a "demonstration": the solution shifted, so the merit has a non-zero gradient
+            let demo: Vec<DVector<f64>> = sol
+                .trajectory
+                .xs
+                .iter()
+                .enumerate()
+                .map(|(k, x)| {
+                    DVector::from_iterator(
+                        2 * nv,
+                        (0..2 * nv).map(|i| x[i] + 0.01 * ((k + i) as f64 * 0.3).sin()),
+                    )
+                })
+                .collect();
+            let (_, dm_dx) = merit_and_gradient(&sol.trajectory, &demo, nv);
+            let adjoint = sens.gradient(&dm_dx, &[]).unwrap();
+            let (mut worst, mut worst_adjoint, mut changed) = (0.0f64, 0.0f64, 0);
+            let mut scale_sum: Option<Trajectory> = None;
+            for (&p, fd) in params.iter().zip(fd.iter()) {
+                let tangent = sens.tangent(p).unwrap();
+                if let Some((fd, reached)) = fd {
+                    let err = qv_norm(&difference(&tangent, fd, 1.0), nv);
+                    let rel = err / qv_norm(fd, nv).max(1e-8);
+                    worst = worst.max(rel);
+                    if debug {
+                        println!(
+                            "    {label} {name} {p:?}: rel {rel:.2e} abs {err:.2e} norm {:.2e} re-solves {reached:.0e}",
+                            qv_norm(fd, nv)
+                        );
+                    }
+                    // The differences are good to ~1e-6 where the re-solves reach a
+                    // stationarity of 1e-11 (observed worst 7.7e-6, most ≤ 1e-6). On the rest
+                    // cases with active bounds b and d both solvers stall at 4e-10–1e-9 when
+                    // warm-started next to the optimum, which puts the differences' own error at
+                    // 1e-5–6e-5 there (observed 5.5e-5); DDP- and SQP-derived sensitivities
+                    // agree to 1e-5 (checked below) on every case.
+                    let noisy = label.starts_with("b ") || label.starts_with("d ");
+                    let tolerance = if noisy { 1e-4 } else { 1e-5 };
+                    assert!(
+                        debug || rel <= tolerance,
+                        "{label} {name}: {p:?}: |sens − fd| = {err:.3e}, relative {rel:.3e}"
+                    );
+                } else {
+                    changed += 1;
+                }
+                // adjoint against forward
+                let forward: f64 = tangent
+                    .xs
+                    .iter()
+                    .zip(&dm_dx)
+                    .map(|(dx, g)| (0..2 * nv).map(|i| dx[i] * g[i]).sum::<f64>())
+                    .sum();
+                let adj = match p {
+                    Parameter::Weight { window, feature } => adjoint.weights[(window, feature)],
+                    Parameter::Target { coordinate } => adjoint.target[coordinate],
+                    Parameter::StartPosture { joint } => adjoint.start_posture[joint],
+                };
+                let arel = (adj - forward).abs() / forward.abs().max(1e-12);
+                worst_adjoint = worst_adjoint.max(arel);
+                assert!(
+                    arel <= 1e-8,
+                    "{label} {name}: {p:?}: adjoint {adj:e} forward {forward:e}"
+                );
+                // Σ W dx/dW = 0: the optimum does not change when all weights are scaled
+                if let Parameter::Weight { window, feature } = p {
+                    let w = problem.weights.windows[window][feature];
+                    let scaled = Trajectory {
+                        xs: tangent.xs.iter().map(|x| x * w).collect(),
+                        us: tangent.us.iter().map(|u| u * w).collect(),
+                    };
+                    scale_sum = Some(match scale_sum {
+                        None => scaled,
+                        Some(s) => sum(&s, &scaled),
+                    });
+                }
+            }
+            // DDP and SQP solutions of the same optimum give the same derivatives
+            let tangents: Vec<Trajectory> =
+                params.iter().map(|&p| sens.tangent(p).unwrap()).collect();
+            if let Some(first) = &first_tangents {
+                for ((a, b), p) in first.iter().zip(&tangents).zip(&params) {
+                    let d = qv_norm(&difference(a, b, 1.0), nv) / qv_norm(a, nv).max(1e-8);
+                    assert!(
+                        d <= 1e-5,
+                        "{label}: {p:?}: DDP and SQP sensitivities differ by {d:e}"
+                    );
+                }
+            } else {
+                first_tangents = Some(tangents);
+            }
+            let invariance = qv_norm(scale_sum.as_ref().unwrap(), nv);
+            println!(
+                "  {label:34} {name} {:3} params ({changed} with an active-set change within ±h, not compared)  fd {worst:.1e}  adjoint {worst_adjoint:.1e}  Σ W dx/dW {invariance:.1e}  held bounds {}",
+                params.len(),
+                sens.strongly_active().len()
+            );
+            assert!(invariance <= 1e-7, "{label}: Σ W dx/dW = {invariance:e}");
+            assert!(
+                changed * 2 <= params.len(),
+                "{label}: the active set changes for most parameters"
+            );
+        }
+    }
+}
+
+#[test]
+fn sensitivities_equal_finite_differences_on_the_reference_optima() {
+    check_file("ocp_solutions.json");
+}
+
+#[test]
+fn sensitivities_equal_finite_differences_with_active_bounds() {
+    check_file("ocp_active_bounds.json");
+}
+
+#[test]
+fn a_solution_that_did_not_converge_has_no_sensitivities() {
+    let (_, row) = reference_rows("ocp_solutions.json").remove(0);
+    let problem = reference_problem(&row);
+    let solver = DdpSolver {
+        settings: DdpSettings {
+            max_iterations: 2,
+            ..DdpSettings::default()
+        },
+    };
+    let sol = solver.solve(&problem, None, &mut |_| {});
+    assert_ne!(sol.status, SolveStatus::Converged);
+    let err = SolutionSensitivity::new(&problem, &sol, &SensitivitySettings::default())
+        .err()
+        .expect("refused");
+    assert!(err.to_string().contains("did not converge"), "{err}");
+    // the same trajectory claimed converged is refused as not a KKT point
+    let claimed = OcpSolution {
+        status: SolveStatus::Converged,
+        ..sol
+    };
+    let err = SolutionSensitivity::new(&problem, &claimed, &SensitivitySettings::default())
+        .err()
+        .expect("refused");
+    assert!(
+        err.to_string().contains("not a KKT point") || err.to_string().contains("not feasible"),
+        "{err}"
+    );
+}
+
+#[test]
+fn unknown_parameters_and_wrong_gradient_sizes_are_errors() {
+    let (_, row) = reference_rows("ocp_solutions.json").remove(0);
+    let problem = reference_problem(&row);
+    let sol = DdpSolver::default().solve(&problem, None, &mut |_| {});
+    let sens = SolutionSensitivity::new(&problem, &sol, &SensitivitySettings::default()).unwrap();
+    assert!(sens
+        .tangent(Parameter::Weight {
+            window: 1,
+            feature: 0
+        })
+        .is_err());
+    assert!(sens.tangent(Parameter::StartPosture { joint: 2 }).is_err());
+    assert!(sens.gradient(&[DVector::zeros(4)], &[]).is_err());
+}

@@ -6,50 +6,14 @@
 //!
 //! Run: `cargo run --release --example bench_ocp`
 
-use moirl::ocp::{solver_by_name, OcpProblem, SolveStatus};
+#[path = "common/reference.rs"]
+mod reference;
+
+use moirl::ocp::{solver_by_name, SolveStatus};
+use reference::problem_of;
 use serde_json::Value;
 use std::path::Path;
 use std::time::Instant;
-
-fn problem_of(row: &Value, root: &Path) -> OcpProblem {
-    let q0: Vec<f64> = row["q0"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    let rest = row["variant"].as_str() == Some("rest");
-    let weights: Vec<String> = row["weights"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|w| w.to_string())
-        .collect();
-    let bounds = row.get("bounds").map_or(String::new(), |b| {
-        format!(
-            "[bounds]\nq_lower = {}\nq_upper = {}\nv_max = {}\ntau_max = {}\n",
-            b["q_lb"], b["q_ub"], b["v_max"], b["tau_max"]
-        )
-    });
-    let features: String = [
-        "hand_velocity",
-        "energy",
-        "geodesic",
-        "joint_acceleration",
-        "torque_change",
-        "joint_velocity",
-        "torque",
-    ]
-    .iter()
-    .map(|f| format!("[[features]]\ntype = \"{f}\"\n"))
-    .collect();
-    let text = format!(
-        "robot = \"{}\"\ndt = 0.01\nhorizon = 100\nq0 = {q0:?}\n[target]\nvalue = 0.6375\nrest = {rest}\n{bounds}{features}[weights]\nwindows = [{}]\n",
-        root.join("robots/human_arm_planar.urdf").display(),
-        weights.join(", ")
-    );
-    OcpProblem::from_toml_str(&text, "reference", Path::new(".")).expect("problem")
-}
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));

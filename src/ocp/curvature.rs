@@ -53,6 +53,12 @@ pub(crate) fn lagrangian_gradient(kd: &KnotDerivatives, lam: &DVector<f64>, g: &
 }
 
 impl Curvature {
+    /// Changes whether the previous-torque columns are differenced (see
+    /// [`CurvatureScheme::previous_torque`]), e.g. per knot.
+    pub fn set_previous_torque(&mut self, difference: bool) {
+        self.scheme.previous_torque = difference;
+    }
+
     /// Buffers for `problem`, differencing as `scheme` says.
     pub fn new(problem: &OcpProblem, scheme: CurvatureScheme) -> Self {
         let (nx, nu, m) = (problem.nx(), problem.nu(), problem.n_terminal());

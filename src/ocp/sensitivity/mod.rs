@@ -533,6 +533,38 @@ impl SolutionSensitivity {
             }
         }
 
+        // per-feature gradients: the weights' right-hand sides, and which knots need the
+        // previous-torque columns of the Hessian differenced
+        let nf = problem.features.features.len();
+        let mut feature_gradients = Vec::with_capacity(t);
+        for k in 0..t {
+            let mut g = DMatrix::zeros(nx + nu, nf);
+            problem.feature_gradients(
+                &mut ws,
+                k,
+                traj.xs[k].as_slice(),
+                traj.us[k].as_slice(),
+                &mut g,
+            )?;
+            feature_gradients.push(g);
+        }
+        // The p columns come exactly from the features' curvature unless a feature whose
+        // curvature is not exact depends on the previous torque at that knot (none of the
+        // built-in ones: only torque_change, exact, does).
+        let inexact: Vec<usize> = problem
+            .features
+            .features
+            .iter()
+            .enumerate()
+            .filter(|(_, f)| f.curvature() != crate::cost::Curvature::Exact)
+            .map(|(i, _)| i)
+            .collect();
+        let depends_on_p = |k: usize| {
+            let g = &feature_gradients[k];
+            inexact
+                .iter()
+                .any(|&i| (2 * nv..3 * nv).any(|r| g[(r, i)] != 0.0))
+        };
         // exact Lagrangian Hessian blocks
         let scheme = CurvatureScheme {
             central: settings.central_differences,
@@ -544,6 +576,7 @@ impl SolutionSensitivity {
         let mut block = DMatrix::zeros(nx + nu, nx + nu);
         let mut hux0 = DMatrix::zeros(nu, nx);
         for k in 0..t {
+            curvature.set_previous_torque(depends_on_p(k));
             curvature.running(
                 problem,
                 &mut ws,
@@ -606,20 +639,6 @@ impl SolutionSensitivity {
                 relative_pivot: e.relative_pivot,
             })?;
 
-        // parameter derivatives of the right-hand sides
-        let nf = problem.features.features.len();
-        let mut feature_gradients = Vec::with_capacity(t);
-        for k in 0..t {
-            let mut g = DMatrix::zeros(nx + nu, nf);
-            problem.feature_gradients(
-                &mut ws,
-                k,
-                traj.xs[k].as_slice(),
-                traj.us[k].as_slice(),
-                &mut g,
-            )?;
-            feature_gradients.push(g);
-        }
         let window = (0..t).map(|k| problem.weights.window_of(k, t)).collect();
         let model = problem.dynamics.model();
         let mut data = Data::<f64>::new(model);

@@ -1,6 +1,7 @@
-//! `moirl compare`: MO-IRL and the bilevel baseline on the same demonstrations (the same planned
-//! fits of a protocol): final merit and RMSE, merit against OCP solves and against wall time,
-//! total OCP solves and wall time. Writes `compare.md`, `curves.csv`
+//! `moirl compare`: MO-IRL, gradient IRL (with the run's N_w, and with N_w = 1: the
+//! exact-gradient bilevel) and the derivative-free bilevel baseline on the same demonstrations
+//! (the same planned fits of a protocol): final merit and RMSE, merit against OCP solves and
+//! against wall time, total OCP solves and wall time. Writes `compare.md`, `curves.csv`
 //! (`algorithm,fit,iteration,ocp_solves,time_s,merit`) and, per algorithm, `rmse_<algorithm>.csv`.
 
 use super::learn::{check_windows, load};
@@ -73,7 +74,7 @@ pub fn run(args: CompareArgs) -> CliResult {
     if let Some(n_w) = args.windows {
         check_windows(n_w, &cases, &demos)?;
     }
-    let progress = Progress::new("fits", 2 * cases.len(), &args.control);
+    let progress = Progress::new("fits", 4 * cases.len(), &args.control);
     let runs = study::compare_algorithms(
         &cases,
         &demos,
@@ -93,7 +94,7 @@ pub fn run(args: CompareArgs) -> CliResult {
         runs.iter().map(|r| (r.name, &r.result, r.wall_s)).collect();
     let (table, curves) = compare_report(&refs);
     let text = format!(
-        "# MO-IRL against bilevel ({}, {} fits, solver {})\n\n{table}",
+        "# MO-IRL, gradient IRL and bilevel ({}, {} fits, solver {})\n\n{table}",
         protocol.name(),
         cases.len(),
         args.solver

@@ -13,7 +13,9 @@ use clap::Args;
 use moirl::cost::WeightSchedule;
 use moirl::data::{Dataset, Demonstration};
 use moirl::dynamics::Model;
-use moirl::irl::{BilevelSettings, IrlIteration, MoIrlSettings, PartitionSamples};
+use moirl::irl::{
+    BilevelSettings, GradientIrlSettings, IrlIteration, MoIrlSettings, PartitionSamples,
+};
 use moirl::ocp::solver_by_name;
 use moirl::output::write_atomically;
 use moirl::study::{
@@ -33,7 +35,7 @@ pub struct LearnArgs {
     /// Protocols, comma-separated: sdpd, sdpi, sipi, baseline.
     #[arg(long, value_delimiter = ',', required = true)]
     protocol: Vec<String>,
-    /// moirl or bilevel (the baseline is always bilevel with N_w = 1).
+    /// moirl, bilevel or gradient (the baseline is always bilevel with N_w = 1).
     #[arg(long, default_value = "moirl")]
     algorithm: String,
     /// ddp or sqp.
@@ -381,10 +383,12 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
             ..Default::default()
         }),
         "bilevel" => Algorithm::Bilevel(BilevelSettings::default()),
+        "gradient" => Algorithm::Gradient(GradientIrlSettings::default()),
         other => {
-            return Err(
-                format!("--algorithm: unknown algorithm '{other}' (known: moirl, bilevel)").into(),
+            return Err(format!(
+                "--algorithm: unknown algorithm '{other}' (known: moirl, bilevel, gradient)"
             )
+            .into())
         }
     };
     let settings = StudySettings {

@@ -7,11 +7,13 @@
 
 pub mod bilevel;
 mod demonstration;
+pub mod gradient;
 pub mod moirl;
 pub mod subproblem;
 
 pub use bilevel::{Bilevel, BilevelObjective, BilevelSettings};
 pub use demonstration::{fit_basis, merit, Demonstration, FitBasis};
+pub use gradient::{GradientIrl, GradientIrlSettings};
 pub use moirl::{MoIrl, MoIrlSettings, PartitionSamples};
 
 use crate::cost::WeightSchedule;
@@ -59,6 +61,8 @@ pub enum StopReason {
     MeritTolerance,
     /// The iteration limit.
     MaxIterations,
+    /// The projected gradient of the merit vanished (gradient IRL).
+    Stationary,
 }
 
 /// An inverse-optimal-control / IRL algorithm (MO-IRL, bilevel, …). Object-safe.

@@ -130,6 +130,7 @@ fn label(run: &LoadedRun, p: Protocol) -> String {
     let algorithm = match (p, &run.manifest.settings.algorithm) {
         (Protocol::Baseline, _) | (_, Algorithm::Bilevel(_)) => "bilevel",
         (_, Algorithm::Moirl(_)) => "moirl",
+        (_, Algorithm::Gradient(_)) => "gradient",
     };
     format!("{} ({algorithm})", p.name())
 }

@@ -36,7 +36,8 @@ use crate::data::Demonstration as Recorded;
 use crate::dynamics::{Integrator, Model, RigidBodyDynamics};
 use crate::error::IrlError;
 use crate::irl::{
-    Bilevel, BilevelSettings, Demonstration, IrlAlgorithm, IrlIteration, MoIrl, MoIrlSettings,
+    Bilevel, BilevelSettings, Demonstration, GradientIrl, GradientIrlSettings, IrlAlgorithm,
+    IrlIteration, MoIrl, MoIrlSettings,
 };
 use crate::ocp::{Bounds, OcpProblem, OcpSolver, SolveStatus, TerminalConstraint};
 use nalgebra::{DMatrix, DVector};
@@ -100,6 +101,8 @@ pub enum Algorithm {
     Moirl(MoIrlSettings),
     /// Bilevel IOC.
     Bilevel(BilevelSettings),
+    /// Gradient IRL: the merit's exact gradient from the solution sensitivities.
+    Gradient(GradientIrlSettings),
 }
 
 impl Algorithm {
@@ -109,6 +112,9 @@ impl Algorithm {
                 settings: s.clone(),
             }),
             Algorithm::Bilevel(s) => Box::new(Bilevel {
+                settings: s.clone(),
+            }),
+            Algorithm::Gradient(s) => Box::new(GradientIrl {
                 settings: s.clone(),
             }),
         }
@@ -477,9 +483,10 @@ pub struct AlgorithmRun {
     pub wall_s: f64,
 }
 
-/// MO-IRL (with `base`'s N_w and MO-IRL settings, or the defaults) and the bilevel baseline
-/// (N_w = 1, default settings) on the same `cases`, one after the other, so that their OCP
-/// solves and wall times compare; [`compare_report`] turns the runs into a table and curves.
+/// MO-IRL and gradient IRL (with `base`'s N_w, and its settings for the algorithm it names,
+/// else the defaults), the derivative-free bilevel baseline (N_w = 1) and gradient IRL with
+/// N_w = 1 (the exact-gradient bilevel) on the same `cases`, one after the other, so that their
+/// OCP solves and wall times compare; [`compare_report`] turns the runs into a table and curves.
 pub fn compare_algorithms(
     cases: &[FitCase],
     demos: &[Recorded],
@@ -490,15 +497,25 @@ pub fn compare_algorithms(
 ) -> Vec<AlgorithmRun> {
     let moirl = match &base.algorithm {
         Algorithm::Moirl(s) => s.clone(),
-        Algorithm::Bilevel(_) => MoIrlSettings::default(),
+        _ => MoIrlSettings::default(),
+    };
+    let gradient = match &base.algorithm {
+        Algorithm::Gradient(s) => s.clone(),
+        _ => GradientIrlSettings::default(),
     };
     [
         ("moirl", Algorithm::Moirl(moirl), base.n_windows),
+        (
+            "gradient",
+            Algorithm::Gradient(gradient.clone()),
+            base.n_windows,
+        ),
         (
             "bilevel",
             Algorithm::Bilevel(BilevelSettings::default()),
             Some(1),
         ),
+        ("gradient_fixed", Algorithm::Gradient(gradient), Some(1)),
     ]
     .into_iter()
     .map(|(name, algorithm, n_windows)| {

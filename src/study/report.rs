@@ -218,6 +218,7 @@ pub fn write_tables(
         let name = match run.manifest.settings.algorithm {
             super::Algorithm::Moirl(_) => "sdpi (moirl)",
             super::Algorithm::Bilevel(_) => "sdpi (bilevel)",
+            super::Algorithm::Gradient(_) => "sdpi (gradient)",
         };
         let runs = [
             (name, &sdpi.0, sdpi.1),

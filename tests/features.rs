@@ -214,6 +214,91 @@ fn energy_drops_negative_curvature_that_matters() {
     );
 }
 
+/// The curvature `energy` documents: over the (v, u) blocks, `(ε/φ³) g gᵀ + (|s|/2φ) [[I, σI],
+/// [σI, I]]` with `s = vᵀu`, `φ = √(s² + ε)`, `g = (u, v)`, `σ = sign(s)`; zero elsewhere.
+fn energy_documented_curvature(z: &[f64], n: usize, epsilon: f64) -> DMatrix<f64> {
+    let (v, u) = (&z[n..2 * n], &z[2 * n..3 * n]);
+    let s: f64 = v.iter().zip(u).map(|(a, b)| a * b).sum();
+    let phi = (s * s + epsilon).sqrt();
+    let sigma = if s > 0.0 { 1.0 } else { -1.0 };
+    let mut g = DVector::zeros(z.len());
+    for i in 0..n {
+        g[n + i] = u[i];
+        g[2 * n + i] = v[i];
+    }
+    let mut h = &g * g.transpose() * (epsilon / phi.powi(3));
+    for i in 0..n {
+        h[(n + i, n + i)] += s.abs() / (2.0 * phi);
+        h[(2 * n + i, 2 * n + i)] += s.abs() / (2.0 * phi);
+        h[(n + i, 2 * n + i)] += sigma * s.abs() / (2.0 * phi);
+        h[(2 * n + i, n + i)] += sigma * s.abs() / (2.0 * phi);
+    }
+    h
+}
+
+#[test]
+fn energy_curvature_is_its_documented_formula() {
+    // both signs of the power vᵀu, near-zero power, and the default and another ε; on the 2-DOF
+    // arm and the 6-DOF UR5
+    let cases: [(&str, f64, [f64; 2]); 3] = [
+        ("arm2dof.urdf", 1e-2, [1.0, 1.0]),
+        ("arm2dof.urdf", 0.3, [1.0, -1.0]),
+        ("ur5_robot.urdf", 1e-2, [1.0, -1.0]),
+    ];
+    let mut rng = StdRng::seed_from_u64(5);
+    for (robot, epsilon, signs) in cases {
+        let model = load_urdf(data_path(&format!("robots/{robot}"))).unwrap();
+        let n = model.nv();
+        let mut energy: Box<dyn Feature> =
+            serde_json::from_value(serde_json::json!({"type": "energy", "epsilon": epsilon}))
+                .unwrap();
+        energy.prepare(&model).unwrap();
+        for (k, sign) in signs.into_iter().chain([0.0]).enumerate() {
+            let mut z = random_z(&model, &mut rng);
+            // v and u parallel (sign > 0), anti-parallel (< 0), or orthogonal-ish (s ≈ 0.01)
+            if sign != 0.0 {
+                for i in 0..n {
+                    z[2 * n + i] = sign * 3.0 * z[n + i];
+                }
+            } else {
+                for i in 0..n {
+                    z[n + i] = 0.0;
+                    z[2 * n + i] = 1.0;
+                }
+                z[n] = 0.01;
+            }
+            let tag = format!("{robot} ε {epsilon} #{k}");
+            let weight = 1.7;
+            let used = with_context(&model, &z, |ctx| {
+                let (mut g, mut h) = (DVector::zeros(z.len()), DMatrix::zeros(z.len(), z.len()));
+                energy.accumulate_derivatives(ctx, weight, &mut g, &mut h);
+                h
+            });
+            let want = energy_documented_curvature(&z, n, epsilon) * weight;
+            assert_close_mat(&format!("{tag}: documented curvature"), &used, &want, 1e-12);
+            // two-sided against the exact Hessian: what is dropped is exactly the negative part
+            // of the v–u coupling, (|s|/2φ)·[[I, −σI], [−σI, I]]
+            let s: f64 = (0..n).map(|i| z[n + i] * z[2 * n + i]).sum();
+            let phi = (s * s + epsilon).sqrt();
+            let sigma = if s > 0.0 { 1.0 } else { -1.0 };
+            let mut dropped = DMatrix::zeros(z.len(), z.len());
+            for i in 0..n {
+                dropped[(n + i, n + i)] = s.abs() / (2.0 * phi);
+                dropped[(2 * n + i, 2 * n + i)] = s.abs() / (2.0 * phi);
+                dropped[(n + i, 2 * n + i)] = -sigma * s.abs() / (2.0 * phi);
+                dropped[(2 * n + i, n + i)] = -sigma * s.abs() / (2.0 * phi);
+            }
+            let exact = fd_hessian(&model, energy.as_ref(), &z);
+            assert_close_mat(
+                &format!("{tag}: curvature − exact Hessian"),
+                &(&used / weight - exact),
+                &dropped,
+                1e-6,
+            );
+        }
+    }
+}
+
 #[test]
 fn accumulation_is_linear_in_the_weight() {
     let model = load_urdf(data_path("robots/arm2dof.urdf")).unwrap();

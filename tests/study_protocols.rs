@@ -174,3 +174,163 @@ fn protocol_results_do_not_depend_on_the_thread_count() {
     assert_eq!(schedules(&one), schedules(&two));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A recorded trial with only the fields the protocol split reads (subject, posture, trial).
+fn labelled(subject: &str, posture: &str, trial: u32) -> moirl::data::Demonstration {
+    moirl::data::Demonstration {
+        subject: subject.into(),
+        posture: posture.into(),
+        trial,
+        file: format!("{subject}_{posture}_{trial}.csv").into(),
+        dt: 0.01,
+        q: vec![[0.0, 0.5]; 3],
+        v: vec![[0.0, 0.0]; 3],
+        arm: moirl::dynamics::human_arm::ArmAnthropometrics {
+            sex: moirl::dynamics::human_arm::Sex::Male,
+            body_mass: 70.0,
+            upper_arm: 0.3,
+            forearm: 0.27,
+            hand: 0.19,
+        },
+        target: 0.5,
+        movement: moirl::data::signal::Movement {
+            onset: 0.0,
+            offset: 0.02,
+            peak_time: 0.01,
+            peak_speed: 1.0,
+            threshold: 0.05,
+        },
+        sample_rate_hz: 100.0,
+    }
+}
+
+#[test]
+fn protocol_splits_follow_their_definitions() {
+    use std::collections::BTreeSet;
+    // 3 subjects × 4 postures × 5 trials, except S2/P3 with only 2 trials and S3 without P4;
+    // listed in an interleaved order so that a split cannot rely on the file order
+    let mut demos = Vec::new();
+    for trial in 1..=5u32 {
+        for posture in ["P1", "P2", "P3", "P4"] {
+            for subject in ["S3", "S1", "S2"] {
+                if (subject, posture) == ("S2", "P3") && trial > 2 {
+                    continue;
+                }
+                if (subject, posture) == ("S3", "P4") {
+                    continue;
+                }
+                demos.push(labelled(subject, posture, trial));
+            }
+        }
+    }
+    let group = |i: usize| (demos[i].subject.as_str(), demos[i].posture.as_str());
+    let of = |s: &str, p: Option<&str>| -> Vec<usize> {
+        (0..demos.len())
+            .filter(|&i| demos[i].subject == s && p.is_none_or(|p| demos[i].posture == p))
+            .collect()
+    };
+    let subjects = ["S1", "S2", "S3"];
+    let postures_of = |s: &str| -> BTreeSet<&str> {
+        of(s, None)
+            .into_iter()
+            .map(|i| demos[i].posture.as_str())
+            .collect()
+    };
+    let sorted = |v: &[usize]| {
+        let mut v = v.to_vec();
+        v.sort_unstable();
+        v
+    };
+    let distinct = |v: &[usize]| v.iter().collect::<BTreeSet<_>>().len() == v.len();
+    let mut sdpi_first_picks = BTreeSet::new();
+    for seed in 0..12 {
+        for k in [3, 2] {
+            let settings = StudySettings {
+                seed,
+                sdpd_demonstrations: k,
+                ..Default::default()
+            };
+            // SDPD: one fit per subject × posture, k distinct demonstrations of that group (all
+            // of them when it has fewer), predicting exactly the group's trials
+            let sdpd = study::plan(Protocol::Sdpd, &demos, &settings);
+            let groups: BTreeSet<(&str, &str)> = (0..demos.len()).map(group).collect();
+            assert_eq!(
+                sdpd.len(),
+                groups.len(),
+                "one SDPD fit per subject × posture"
+            );
+            for ((s, p), case) in groups.iter().zip(&sdpd) {
+                assert_eq!(case.protocol, Protocol::Sdpd);
+                assert_eq!(case.id, format!("sdpd/{s}/{p}"));
+                let members = of(s, Some(p));
+                assert_eq!(case.training.len(), k.min(members.len()), "{}", case.id);
+                assert!(distinct(&case.training), "{}: {:?}", case.id, case.training);
+                assert!(
+                    case.training.iter().all(|i| members.contains(i)),
+                    "{}",
+                    case.id
+                );
+                assert_eq!(sorted(&case.covered), members, "{}", case.id);
+            }
+            // SDPI: one fit per subject, exactly one demonstration of each of its postures,
+            // predicting every trial of the subject
+            let sdpi = study::plan(Protocol::Sdpi, &demos, &settings);
+            let baseline = study::plan(Protocol::Baseline, &demos, &settings);
+            assert_eq!(sdpi.len(), subjects.len(), "one SDPI fit per subject");
+            assert_eq!(
+                baseline.len(),
+                subjects.len(),
+                "one baseline fit per subject"
+            );
+            for ((s, case), base) in subjects.iter().zip(&sdpi).zip(&baseline) {
+                assert_eq!(case.id, format!("sdpi/{s}"));
+                assert_eq!(case.protocol, Protocol::Sdpi);
+                let picked: Vec<&str> = case
+                    .training
+                    .iter()
+                    .map(|&i| {
+                        assert_eq!(demos[i].subject, *s, "{}", case.id);
+                        demos[i].posture.as_str()
+                    })
+                    .collect();
+                assert_eq!(
+                    picked.len(),
+                    postures_of(s).len(),
+                    "{}: {picked:?}",
+                    case.id
+                );
+                assert_eq!(
+                    picked.iter().copied().collect::<BTreeSet<_>>(),
+                    postures_of(s),
+                    "{}: one demonstration per posture",
+                    case.id
+                );
+                assert_eq!(sorted(&case.covered), of(s, None), "{}", case.id);
+                // the baseline learns from the same demonstrations as SDPI
+                assert_eq!(base.id, format!("baseline/{s}"));
+                assert_eq!(base.protocol, Protocol::Baseline);
+                assert_eq!(
+                    sorted(&base.training),
+                    sorted(&case.training),
+                    "seed {seed}: baseline and SDPI of {s} share their demonstrations"
+                );
+                assert_eq!(sorted(&base.covered), sorted(&case.covered));
+            }
+            sdpi_first_picks.insert(sdpi[0].training.clone());
+            // SIPI: one fit, one demonstration per subject × posture, predicting every trial
+            let sipi = study::plan(Protocol::Sipi, &demos, &settings);
+            assert_eq!(sipi.len(), 1, "one SIPI fit");
+            let case = &sipi[0];
+            assert_eq!((case.id.as_str(), case.protocol), ("sipi", Protocol::Sipi));
+            let picked: Vec<(&str, &str)> = case.training.iter().map(|&i| group(i)).collect();
+            assert_eq!(picked.len(), groups.len(), "{picked:?}");
+            assert_eq!(picked.iter().copied().collect::<BTreeSet<_>>(), groups);
+            assert_eq!(sorted(&case.covered), (0..demos.len()).collect::<Vec<_>>());
+            // the draw is a function of the seed
+            assert_eq!(study::plan(Protocol::Sipi, &demos, &settings), sipi);
+            assert!(study::plan(Protocol::Fixed, &demos, &settings).is_empty());
+        }
+    }
+    // the demonstrations are drawn at random, not the first of each group
+    assert!(sdpi_first_picks.len() > 1, "{sdpi_first_picks:?}");
+}

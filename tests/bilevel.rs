@@ -90,11 +90,11 @@ fn bilevel_recovers_fixed_weights_from_noiseless_demonstrations() {
     for i in 1..3 {
         let rel = (normalised[i] - truth[i]).abs() / truth[i];
         assert!(
-            rel < 0.05,
-            "weight {i}: {} vs {} ({:.1} %)",
+            // observed 1.5e-7 (2e-4 weight) and 1.1e-7 (1.5 weight)
+            rel < 2e-5,
+            "weight {i}: {} vs {} (relative error {rel:.1e})",
             normalised[i],
-            truth[i],
-            100.0 * rel
+            truth[i]
         );
     }
 }

@@ -31,6 +31,15 @@ unsafe impl std::alloc::GlobalAlloc for CountingAllocator {
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
 
+// Tolerances at ~100× the deviations from the reference optima observed on the build machine
+// (release, `--nocapture` prints them per case), so that a small bias fails.
+/// Relative cost from the default guess (observed max 4.8e-11, case c).
+const COST_TOL: f64 = 5e-9;
+/// Max |q − q_ref|, |v − v_ref| (rad, rad/s) from the default guess (observed max 5.4e-8).
+const QV_TOL: f64 = 5e-6;
+/// Max |u − u_ref| (N·m) from the default guess (observed max 1.1e-7).
+const U_TOL: f64 = 1e-5;
+
 fn allocations() -> usize {
     ALLOCATIONS.with(|c| c.get())
 }
@@ -130,14 +139,14 @@ fn check_reference_rows(file: &str, strict_minimum_cases: &[&str]) {
             continue;
         }
         assert!(
-            dcost.abs() <= 1e-6,
+            dcost.abs() <= COST_TOL,
             "{label}: relative cost error {dcost:e}"
         );
         assert!(
-            dqv <= 1e-4,
+            dqv <= QV_TOL,
             "{label}: max |q − q_ref|, |v − v_ref| = {dqv:e}"
         );
-        assert!(du <= 1e-3, "{label}: max |u − u_ref| = {du:e} N·m");
+        assert!(du <= U_TOL, "{label}: max |u − u_ref| = {du:e} N·m");
     }
     println!("  total {:.1} ms", total * 1e3);
 }
@@ -161,14 +170,21 @@ fn warm_start_at_the_reference_converges_at_once() {
             let reference = reference_trajectory(&row);
             let sol = solver.solve(&problem, Some(&reference), &mut |_| {});
             let (dcost, dqv, du) = deviations(&sol, &row, &reference, problem.nv());
-            println!("  warm {label:34} {:?} {} it", sol.status, sol.iterations);
+            println!(
+                "  warm {label:34} {:?} {} it  cost {dcost:+.1e}  q,v {dqv:.1e}  u {du:.1e}",
+                sol.status, sol.iterations
+            );
             assert_eq!(sol.status, SolveStatus::Converged, "{label}");
             assert!(
                 sol.iterations <= 2,
                 "{label}: {} iterations",
                 sol.iterations
             );
-            assert!(dcost.abs() <= 1e-9 && dqv <= 1e-6 && du <= 1e-6, "{label}");
+            // observed max: cost 1.9e-12, q,v 8.3e-12, u 1.1e-11
+            assert!(
+                dcost.abs() <= 2e-10 && dqv <= 1e-9 && du <= 1e-9,
+                "{label}: cost {dcost:e}, q,v {dqv:e}, u {du:e}"
+            );
         }
     }
 }
@@ -190,9 +206,11 @@ fn warm_start_with_gaps_and_a_misfit_warm_start() {
     }
     let sol = solver.solve(&problem, Some(&gappy), &mut |_| {});
     let (dcost, dqv, du) = deviations(&sol, &row, &reference, problem.nv());
+    println!("  gappy warm start: cost {dcost:+.1e}  q,v {dqv:.1e}  u {du:.1e}");
     assert_eq!(sol.status, SolveStatus::Converged);
     assert!(
-        dcost.abs() <= 1e-6 && dqv <= 1e-4 && du <= 1e-3,
+        // observed: cost 5.3e-12, q,v 9.6e-10, u 7.1e-10
+        dcost.abs() <= 5e-10 && dqv <= 1e-7 && du <= 1e-7,
         "{dcost} {dqv} {du}"
     );
     assert!(sol.kkt.dynamics < 1e-9);

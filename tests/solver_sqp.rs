@@ -11,6 +11,18 @@ use moirl::ocp::{OcpSolution, OcpSolver, SolveStatus};
 use serde_json::Value;
 use std::time::Instant;
 
+// Tolerances at ~100× the deviations from the reference optima observed on the build machine
+// (release, `--nocapture` prints them per case), so that a small bias fails.
+/// Relative cost from the default guess (observed max 2.8e-8, free q0 [0.4, 1.6]; kept at the
+/// reference's own precision, 1e-6, about 36× that).
+const COST_TOL: f64 = 1e-6;
+/// Max |q − q_ref| (rad) from the default guess (observed max 5.7e-9).
+const Q_TOL: f64 = 6e-7;
+/// Max |v − v_ref| (rad/s) from the default guess (observed max 2.3e-8).
+const V_TOL: f64 = 2.5e-6;
+/// Max |u − u_ref| (N·m) from the default guess (observed max 2.4e-7, case d).
+const U_TOL: f64 = 2.5e-5;
+
 fn reference_rows(file: &str) -> Vec<Value> {
     load_json(file)["results"]
         .as_array()
@@ -57,7 +69,7 @@ fn deviation(sol: &OcpSolution, row: &Value) -> (f64, f64, f64) {
 }
 
 /// Solves every reference row of `file` with `solver` from the default initial guess and
-/// checks status, cost (1e-6 relative), q and v (1e-4) and u (1e-3 N·m), one observer call per
+/// checks status, cost, q, v and u against [`COST_TOL`], [`Q_TOL`], [`V_TOL`], [`U_TOL`], one observer call per
 /// iteration and the reported KKT residual; prints a line per case.
 fn check_reference_file(solver: &SqpSolver, file: &str, expected_rows: usize) {
     let rows = reference_rows(file);
@@ -98,8 +110,8 @@ fn check_reference_file(solver: &SqpSolver, file: &str, expected_rows: usize) {
         let strict_minimum = row.get("case").and_then(Value::as_str) == Some("b_strong");
         let lower = strict_minimum && rel < -1e-6;
         let ok = sol.status == SolveStatus::Converged
-            && (rel.abs() <= 1e-6 || lower)
-            && ((dq <= 1e-4 && dv <= 1e-4 && du <= 1e-3) || lower)
+            && (rel.abs() <= COST_TOL || lower)
+            && ((dq <= Q_TOL && dv <= V_TOL && du <= U_TOL) || lower)
             // the reported residual is OcpProblem::kkt_residual, the one the stopping test uses
             && sol.kkt.stationarity <= 1.5 * solver.settings.stationarity_tolerance
             && sol.kkt.dynamics <= 1.5 * solver.settings.feasibility_tolerance
@@ -169,12 +181,19 @@ fn warm_start_from_an_optimum_converges_at_once() {
         let sol = solver.solve(&problem, Some(&warm), &mut |_| {});
         let (dq, dv, du) = deviation(&sol, row);
         let tag = label(row);
+        let want = row["cost_recomputed"].as_f64().unwrap();
+        let rel = (sol.cost - want) / want;
+        println!(
+            "sqp warm {tag:34} {:?} {} it  rel cost {:+.1e}  dq {dq:.1e} dv {dv:.1e} du {du:.1e}",
+            sol.status, sol.iterations, rel
+        );
         assert_eq!(sol.status, SolveStatus::Converged, "{tag}");
         // one QP for the multipliers, at most two more to polish
         assert!(sol.iterations <= 3, "{tag}: {} iterations", sol.iterations);
+        // observed max: rel cost 4.8e-11, dq 3.9e-10, dv 7.6e-10, du 7.7e-9
         assert!(
-            dq <= 1e-6 && dv <= 1e-6 && du <= 1e-5,
-            "{tag}: {dq} {dv} {du}"
+            rel.abs() <= 5e-9 && dq <= 4e-8 && dv <= 8e-8 && du <= 8e-7,
+            "{tag}: rel cost {rel:e}, dq {dq:e}, dv {dv:e}, du {du:e}"
         );
     }
 }
@@ -188,7 +207,8 @@ fn malformed_warm_start_falls_back_to_the_default_guess() {
     let sol = SqpSolver::default().solve(&problem, Some(&warm), &mut |_| {});
     assert_eq!(sol.status, SolveStatus::Converged);
     let (dq, dv, du) = deviation(&sol, row);
-    assert!(dq <= 1e-4 && dv <= 1e-4 && du <= 1e-3);
+    println!("sqp malformed warm start: dq {dq:.1e} dv {dv:.1e} du {du:.1e}");
+    assert!(dq <= Q_TOL && dv <= V_TOL && du <= U_TOL, "{dq} {dv} {du}");
 }
 
 #[test]

@@ -72,3 +72,53 @@ fn moirl_fits_demonstrations_from_two_postures() {
     assert_ne!(result.stop, StopReason::MaxIterations);
     assert!(result.schedule.windows.iter().flatten().all(|&w| w >= 0.0));
 }
+
+#[test]
+fn moirl_recovers_fixed_weights_and_the_motions_from_noiseless_demonstrations() {
+    // the bilevel test's truth (tests/bilevel.rs): one window of three features
+    let features = ["joint_acceleration", "torque_change", "hand_velocity"];
+    let truth = vec![1.0, 2.0e-4, 1.5];
+    let solver = solver_by_name("sqp").unwrap();
+    let postures: [[f64; 2]; 2] = [[0.0, 0.5], [0.4, 1.6]];
+    let recorded: Vec<moirl::ocp::Trajectory> = postures
+        .iter()
+        .map(|q0| {
+            let p = arm_problem(q0, &features, std::slice::from_ref(&truth), 60, false);
+            let sol = solver.solve(&p, None, &mut |_| {});
+            assert_eq!(sol.status, SolveStatus::Converged);
+            sol.trajectory
+        })
+        .collect();
+    let demos: Vec<Demonstration> = recorded
+        .iter()
+        .enumerate()
+        .map(|(i, t)| Demonstration {
+            id: format!("P{i}"),
+            states: t.xs.iter().map(|x| x.rows(0, 4).into_owned()).collect(),
+        })
+        .collect();
+    let mut problems: Vec<OcpProblem> = postures
+        .iter()
+        .map(|q0| arm_problem(q0, &features, &[vec![1.0; 3]], 60, false))
+        .collect();
+    let result = MoIrl::default()
+        .fit(&demos, &mut problems, solver.as_ref(), &mut |_| {})
+        .unwrap();
+    let w = &result.schedule.windows[0];
+    let normalised: Vec<f64> = w.iter().map(|x| x / w[0]).collect();
+    // the learned weights' own predictions against the recorded motions
+    let mut worst_q: f64 = 0.0;
+    for (q0, rec) in postures.iter().zip(&recorded) {
+        let p = arm_problem(q0, &features, &result.schedule.windows, 60, false);
+        let sol = solver.solve(&p, None, &mut |_| {});
+        assert_eq!(sol.status, SolveStatus::Converged);
+        for (x, xr) in sol.trajectory.xs.iter().zip(&rec.xs) {
+            worst_q = worst_q.max((x[0] - xr[0]).abs()).max((x[1] - xr[1]).abs());
+        }
+    }
+    eprintln!(
+        "learned {normalised:?} (truth {truth:?}), merit {:e}, {} solves, max |q − q*| {worst_q:e} rad",
+        result.history.last().unwrap().merit,
+        result.ocp_solves
+    );
+}

@@ -1,4 +1,6 @@
-//! MO-IRL on noiseless demonstrations made by the DOC from a known two-window schedule.
+//! MO-IRL on noiseless demonstrations made by the DOC from a known schedule: a two-window
+//! schedule of the seven study features (the merit falls), and one window of three features
+//! (the learned weights and their predicted motions against the truth).
 
 mod common;
 use common::*;
@@ -106,19 +108,45 @@ fn moirl_recovers_fixed_weights_and_the_motions_from_noiseless_demonstrations() 
         .unwrap();
     let w = &result.schedule.windows[0];
     let normalised: Vec<f64> = w.iter().map(|x| x / w[0]).collect();
-    // the learned weights' own predictions against the recorded motions
-    let mut worst_q: f64 = 0.0;
-    for (q0, rec) in postures.iter().zip(&recorded) {
-        let p = arm_problem(q0, &features, &result.schedule.windows, 60, false);
-        let sol = solver.solve(&p, None, &mut |_| {});
-        assert_eq!(sol.status, SolveStatus::Converged);
-        for (x, xr) in sol.trajectory.xs.iter().zip(&rec.xs) {
-            worst_q = worst_q.max((x[0] - xr[0]).abs()).max((x[1] - xr[1]).abs());
+    // each schedule's own predictions against the recorded motions: max |q − q*| (rad)
+    let worst_q = |windows: &[Vec<f64>]| -> f64 {
+        let mut worst: f64 = 0.0;
+        for (q0, rec) in postures.iter().zip(&recorded) {
+            let p = arm_problem(q0, &features, windows, 60, false);
+            let sol = solver.solve(&p, None, &mut |_| {});
+            assert_eq!(sol.status, SolveStatus::Converged);
+            for (x, xr) in sol.trajectory.xs.iter().zip(&rec.xs) {
+                worst = worst.max((x[0] - xr[0]).abs()).max((x[1] - xr[1]).abs());
+            }
         }
-    }
+        worst
+    };
+    let (learned, initial) = (
+        worst_q(&result.schedule.windows),
+        worst_q(&result.initial_schedule.windows),
+    );
     eprintln!(
-        "learned {normalised:?} (truth {truth:?}), merit {:e}, {} solves, max |q − q*| {worst_q:e} rad",
+        "learned {normalised:?} (truth {truth:?}), stop {:?}, merit {:e}, {} solves, max |q − q*| {learned:e} rad (initial weights {initial:e})",
+        result.stop,
         result.history.last().unwrap().merit,
         result.ocp_solves
+    );
+    // the weights only matter up to scale: ratios to the first within a factor 1.5 of the truth
+    // (observed: 1.66e-4 for 2e-4, 1.17 for 1.5 — MO-IRL stops on a failed line search, 6
+    // iterations; the bilevel baseline gets within 2e-7 on this problem, tests/bilevel.rs)
+    for i in 1..3 {
+        let log_error = (normalised[i] / truth[i]).ln().abs();
+        assert!(
+            log_error <= 1.5f64.ln(),
+            "weight {i}: {} vs truth {}",
+            normalised[i],
+            truth[i]
+        );
+    }
+    // the motions: observed 3.2e-3 rad (0.19°) against 0.11 rad under the initial weights
+    assert!(learned <= 1e-2, "max |q − q*| = {learned} rad");
+    assert!(
+        learned < 0.2 * initial,
+        "{learned} vs {initial} rad initially"
     );
 }

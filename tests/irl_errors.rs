@@ -163,7 +163,11 @@ fn a_fit_whose_initial_prediction_fails_says_so() {
     for algorithm in algorithms() {
         let mut unreachable = problem([0.0, 0.5]);
         unreachable.target.value = 2.0;
-        let e = fit_error(algorithm.as_ref(), &[demo.clone()], &mut [unreachable]);
+        let e = fit_error(
+            algorithm.as_ref(),
+            std::slice::from_ref(&demo),
+            &mut [unreachable],
+        );
         match &e {
             IrlError::InitialPrediction { demo, status } => {
                 assert_eq!(demo, "S3/P2/2");

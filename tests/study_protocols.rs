@@ -1,6 +1,8 @@
 //! The protocols on a small simulated dataset with a known schedule: MO-IRL's held-out RMSE is
 //! at most 1.3× the RMSE of the true weights' own predictions (the oracle) and strictly below
-//! that of the initial weights; SDPI and SIPI fits add one sample per posture.
+//! that of the initial weights; an SDPI fit adds one sample per posture; results do not depend
+//! on the thread count. And the splits of every protocol (SDPD, SDPI, SIPI, the baseline)
+//! against their definitions on a dataset of known ids.
 
 use moirl::cost::WeightSchedule;
 use moirl::data::simulate::{

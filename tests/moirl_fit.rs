@@ -69,7 +69,8 @@ fn moirl_fits_demonstrations_from_two_postures() {
     }
     let first = merits[0];
     let last = *merits.last().unwrap();
-    assert!(last < 0.05 * first, "merit {first} → {last}");
+    // observed 0.087 → 1.45e-4 (a ratio of 1.7e-3)
+    assert!(last < 1e-2 * first, "merit {first} → {last}");
     assert!(result.history.len() >= 2);
     assert_ne!(result.stop, StopReason::MaxIterations);
     assert!(result.schedule.windows.iter().flatten().all(|&w| w >= 0.0));

@@ -1,4 +1,6 @@
-//! MO-IRL on noiseless demonstrations made by the DOC from a known two-window schedule.
+//! MO-IRL on noiseless demonstrations made by the DOC from a known schedule: a two-window
+//! schedule of the seven study features (the merit falls), and one window of three features
+//! (the learned weights and their predicted motions against the truth).
 
 mod common;
 use common::*;
@@ -67,8 +69,85 @@ fn moirl_fits_demonstrations_from_two_postures() {
     }
     let first = merits[0];
     let last = *merits.last().unwrap();
-    assert!(last < 0.05 * first, "merit {first} → {last}");
+    // observed 0.087 → 1.45e-4 (a ratio of 1.7e-3)
+    assert!(last < 1e-2 * first, "merit {first} → {last}");
     assert!(result.history.len() >= 2);
     assert_ne!(result.stop, StopReason::MaxIterations);
     assert!(result.schedule.windows.iter().flatten().all(|&w| w >= 0.0));
+}
+
+#[test]
+fn moirl_recovers_fixed_weights_and_the_motions_from_noiseless_demonstrations() {
+    // the bilevel test's truth (tests/bilevel.rs): one window of three features
+    let features = ["joint_acceleration", "torque_change", "hand_velocity"];
+    let truth = vec![1.0, 2.0e-4, 1.5];
+    let solver = solver_by_name("sqp").unwrap();
+    let postures: [[f64; 2]; 2] = [[0.0, 0.5], [0.4, 1.6]];
+    let recorded: Vec<moirl::ocp::Trajectory> = postures
+        .iter()
+        .map(|q0| {
+            let p = arm_problem(q0, &features, std::slice::from_ref(&truth), 60, false);
+            let sol = solver.solve(&p, None, &mut |_| {});
+            assert_eq!(sol.status, SolveStatus::Converged);
+            sol.trajectory
+        })
+        .collect();
+    let demos: Vec<Demonstration> = recorded
+        .iter()
+        .enumerate()
+        .map(|(i, t)| Demonstration {
+            id: format!("P{i}"),
+            states: t.xs.iter().map(|x| x.rows(0, 4).into_owned()).collect(),
+        })
+        .collect();
+    let mut problems: Vec<OcpProblem> = postures
+        .iter()
+        .map(|q0| arm_problem(q0, &features, &[vec![1.0; 3]], 60, false))
+        .collect();
+    let result = MoIrl::default()
+        .fit(&demos, &mut problems, solver.as_ref(), &mut |_| {})
+        .unwrap();
+    let w = &result.schedule.windows[0];
+    let normalised: Vec<f64> = w.iter().map(|x| x / w[0]).collect();
+    // each schedule's own predictions against the recorded motions: max |q − q*| (rad)
+    let worst_q = |windows: &[Vec<f64>]| -> f64 {
+        let mut worst: f64 = 0.0;
+        for (q0, rec) in postures.iter().zip(&recorded) {
+            let p = arm_problem(q0, &features, windows, 60, false);
+            let sol = solver.solve(&p, None, &mut |_| {});
+            assert_eq!(sol.status, SolveStatus::Converged);
+            for (x, xr) in sol.trajectory.xs.iter().zip(&rec.xs) {
+                worst = worst.max((x[0] - xr[0]).abs()).max((x[1] - xr[1]).abs());
+            }
+        }
+        worst
+    };
+    let (learned, initial) = (
+        worst_q(&result.schedule.windows),
+        worst_q(&result.initial_schedule.windows),
+    );
+    eprintln!(
+        "learned {normalised:?} (truth {truth:?}), stop {:?}, merit {:e}, {} solves, max |q − q*| {learned:e} rad (initial weights {initial:e})",
+        result.stop,
+        result.history.last().unwrap().merit,
+        result.ocp_solves
+    );
+    // the weights only matter up to scale: ratios to the first within a factor 1.5 of the truth
+    // (observed: 1.66e-4 for 2e-4, 1.17 for 1.5 — MO-IRL stops on a failed line search, 6
+    // iterations; the bilevel baseline gets within 2e-7 on this problem, tests/bilevel.rs)
+    for i in 1..3 {
+        let log_error = (normalised[i] / truth[i]).ln().abs();
+        assert!(
+            log_error <= 1.5f64.ln(),
+            "weight {i}: {} vs truth {}",
+            normalised[i],
+            truth[i]
+        );
+    }
+    // the motions: observed 3.2e-3 rad (0.19°) against 0.11 rad under the initial weights
+    assert!(learned <= 1e-2, "max |q − q*| = {learned} rad");
+    assert!(
+        learned < 0.2 * initial,
+        "{learned} vs {initial} rad initially"
+    );
 }

@@ -2,8 +2,12 @@
 //!
 //! - Joint CSV: header `time,q1,q2` (s, rad), optionally followed by `v1,v2` (rad/s).
 //! - Marker CSV: header `time,shoulder_x,shoulder_y,shoulder_z,elbow_x,elbow_y,elbow_z,
-//!   wrist_x,wrist_y,wrist_z` (s, m; x forward, y lateral, z up), optionally
-//!   `finger_x,finger_y,finger_z`.
+//!   wrist_x,wrist_y,wrist_z` (s, m), optionally `finger_x,finger_y,finger_z`. With a
+//!   [`MarkerConfig`] (the manifest's `[markers]`), the columns are `<label>_x, <label>_y,
+//!   <label>_z` with its labels (`RSHO_x, …`) and the coordinates are along the laboratory's
+//!   axes, turned into the world frame (x forward, y lateral, z up) by
+//!   [`MarkerConfig::to_world`]; the default configuration is the world frame itself with the
+//!   labels `shoulder`, `elbow`, `wrist`, `finger`.
 //!
 //! Columns are found by name (any order); every column of the format must be there, optional
 //! groups entirely or not at all, and no other column is allowed. Fields are trimmed; lines
@@ -13,6 +17,7 @@
 //! ([`check_joint_values`], [`check_marker_values`]: degrees, millimetres).
 
 use super::error::{DataError, Location};
+use super::mocap::{check_sagittal_plane, Axis, MarkerConfig};
 use super::samples::{
     check_joint_values, check_marker_values, check_time, JointSamples, Marker, MarkerSamples,
 };
@@ -27,6 +32,12 @@ pub const JOINT_COLUMNS: [&str; 5] = ["time", "q1", "q2", "v1", "v2"];
 /// e.g. `elbow_z`.
 pub fn marker_column(m: Marker, axis: usize) -> String {
     format!("{}_{}", m.name(), ["x", "y", "z"][axis])
+}
+
+/// The column of marker `m`'s coordinate along the laboratory axis `lab_axis` (0 = x, 1 = y,
+/// 2 = z) in a marker CSV file read with `config`: `<label>_<axis>`, e.g. `RELB_z`.
+pub fn labelled_marker_column(config: &MarkerConfig, m: Marker, lab_axis: usize) -> String {
+    format!("{}_{}", config.label(m).trim(), ["x", "y", "z"][lab_axis])
 }
 
 /// A parsed numeric table: columns by header position, and the location of every row.
@@ -217,16 +228,32 @@ pub fn read_joint_csv(path: &Path) -> Result<JointSamples, DataError> {
     Ok(samples)
 }
 
-/// Reads a marker CSV file (see the module documentation) and checks it: times by
-/// [`check_time`], positions by [`check_marker_values`].
+/// Reads a marker CSV file in the world frame with the default column names (see the module
+/// documentation): [`read_marker_csv_with`] and [`MarkerConfig::default`].
 pub fn read_marker_csv(path: &Path) -> Result<MarkerSamples, DataError> {
+    read_marker_csv_with(path, &MarkerConfig::default())
+}
+
+/// Reads a marker CSV file whose columns carry `config`'s labels and whose coordinates are
+/// along the laboratory axes of `config` (see the module documentation), converted to the
+/// world frame, and checks it: times by [`check_time`], positions by [`check_marker_values`]
+/// (errors name the file's own columns) and the arm's plane by [`check_sagittal_plane`].
+pub fn read_marker_csv_with(
+    path: &Path,
+    config: &MarkerConfig,
+) -> Result<MarkerSamples, DataError> {
     let file = path.display().to_string();
-    let group = |m: Marker| (0..3).map(|a| marker_column(m, a)).collect::<Vec<_>>();
+    let group = |m: Marker| {
+        (0..3)
+            .map(|a| labelled_marker_column(config, m, a))
+            .collect::<Vec<_>>()
+    };
     let mut required = vec!["time".to_string()];
     for m in Marker::REQUIRED {
         required.extend(group(m));
     }
     let optional = vec![group(Marker::Finger)];
+    let relabelled = *config != MarkerConfig::default();
     let table = read_table(path, &|h| {
         check_unknown(h, &required, &optional, "marker CSV file")?;
         // Marker by marker: all three columns absent is a missing marker, some a missing column.
@@ -234,10 +261,19 @@ pub fn read_marker_csv(path: &Path) -> Result<MarkerSamples, DataError> {
             let cols = group(m);
             let missing: Vec<&String> = cols.iter().filter(|c| !h.contains(c)).collect();
             if missing.len() == cols.len() {
+                let hint = if relabelled {
+                    format!(
+                        "; the manifest's [markers] {} = \"{}\" names them",
+                        m.name(),
+                        config.label(m)
+                    )
+                } else {
+                    String::new()
+                };
                 return Err((
                     m.name().to_string(),
                     format!(
-                        "missing marker (its columns {} are absent)",
+                        "missing marker (its columns {} are absent{hint})",
                         cols.join(", ")
                     ),
                 ));
@@ -254,11 +290,11 @@ pub fn read_marker_csv(path: &Path) -> Result<MarkerSamples, DataError> {
     let col = |name: &str| table.column(name).expect("checked header");
     let points = |m: Marker| -> Option<Vec<[f64; 3]>> {
         let c: Vec<&[f64]> = (0..3)
-            .map(|a| table.column(&marker_column(m, a)))
+            .map(|a| table.column(&labelled_marker_column(config, m, a)))
             .collect::<Option<_>>()?;
         Some(
             (0..c[0].len())
-                .map(|i| [c[0][i], c[1][i], c[2][i]])
+                .map(|i| config.to_world([c[0][i], c[1][i], c[2][i]]))
                 .collect(),
         )
     };
@@ -270,7 +306,11 @@ pub fn read_marker_csv(path: &Path) -> Result<MarkerSamples, DataError> {
         finger: points(Marker::Finger),
     };
     check_time(&samples.time, &table.rows, &file, "time")?;
-    check_marker_values(&samples, &table.rows, &file, &marker_column)?;
+    // world axis a is the file's column of the laboratory axis mapped to it
+    check_marker_values(&samples, &table.rows, &file, &|m, a| {
+        labelled_marker_column(config, m, config.lab_axis(a).index())
+    })?;
+    check_sagittal_plane(&samples, config, &file, &table.rows)?;
     Ok(samples)
 }
 
@@ -324,9 +364,21 @@ pub fn write_joint_csv(path: &Path, samples: &JointSamples) -> Result<(), DataEr
     write_rows(path, &header, &rows)
 }
 
-/// Writes `samples` as a marker CSV file (`time,shoulder_x,…,wrist_z[,finger_x,…]`), numbers
-/// with round-trip precision. Errors when the columns have different lengths.
+/// Writes `samples` as a marker CSV file (`time,shoulder_x,…,wrist_z[,finger_x,…]`) in the
+/// world frame: [`write_marker_csv_with`] and [`MarkerConfig::default`].
 pub fn write_marker_csv(path: &Path, samples: &MarkerSamples) -> Result<(), DataError> {
+    write_marker_csv_with(path, samples, &MarkerConfig::default())
+}
+
+/// Writes `samples` (world frame, m) as a marker CSV file with `config`'s labels
+/// (`<label>_x,…`) and laboratory axes ([`MarkerConfig::to_lab`]), numbers with round-trip
+/// precision, so that [`read_marker_csv_with`] with the same `config` reads them back. Errors
+/// when the columns have different lengths.
+pub fn write_marker_csv_with(
+    path: &Path,
+    samples: &MarkerSamples,
+    config: &MarkerConfig,
+) -> Result<(), DataError> {
     let file = path.display().to_string();
     samples
         .check_lengths()
@@ -337,13 +389,16 @@ pub fn write_marker_csv(path: &Path, samples: &MarkerSamples) -> Result<(), Data
         .collect();
     let mut header = vec!["time".to_string()];
     for m in &markers {
-        header.extend((0..3).map(|a| marker_column(*m, a)));
+        header.extend((0..3).map(|a| labelled_marker_column(config, *m, a)));
     }
+    let identity = config.forward == Axis::X && config.up == Axis::Z;
     let rows: Vec<Vec<f64>> = (0..samples.len())
         .map(|i| {
             let mut r = vec![samples.time[i]];
             for m in &markers {
-                r.extend_from_slice(&samples.marker(*m).expect("present")[i]);
+                let w = samples.marker(*m).expect("present")[i];
+                // the default axes write the values exactly as given
+                r.extend_from_slice(&if identity { w } else { config.to_lab(w) });
             }
             r
         })

@@ -1,7 +1,7 @@
 //! A dataset on disk: a folder with `manifest.toml` and trial files.
 //!
 //! ```toml
-//! [markers]                 # optional: C3D/TRC labels and laboratory axes (MarkerConfig)
+//! [markers]                 # optional: marker labels and laboratory axes (MarkerConfig)
 //! shoulder = "RSHO"
 //! elbow = "RELB"
 //! wrist = "RWRI"
@@ -45,7 +45,7 @@
 //! (2007) reference proportion of the subject's sex (`hand = forearm · L_hand,ref / L_forearm,ref`:
 //! 0.189/0.253 male, 0.167/0.247 female).
 
-use super::csv_io::{read_joint_csv, read_marker_csv, write_joint_csv, write_marker_csv};
+use super::csv_io::{read_joint_csv, read_marker_csv_with, write_joint_csv, write_marker_csv_with};
 use super::error::{DataError, Location};
 use super::kinematics::{estimate_segment_lengths, SegmentLengths};
 use super::mocap::{read_c3d, read_trc, write_c3d, write_trc, LengthUnit, MarkerConfig};
@@ -74,7 +74,7 @@ pub const MAX_TARGET: f64 = 3.0;
 pub enum TrialKind {
     /// Joint CSV (`time,q1,q2[,v1,v2]`).
     Joints,
-    /// Marker CSV (`time,shoulder_x,…`).
+    /// Marker CSV (`time,shoulder_x,…`, or `time,RSHO_x,…` with the `[markers]` labels).
     Markers,
     /// C3D motion-capture file.
     C3d,
@@ -127,7 +127,7 @@ pub struct TrialEntry {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Manifest {
-    /// C3D/TRC marker labels and laboratory axes.
+    /// Marker labels and laboratory axes, for marker CSV, C3D and TRC trials.
     #[serde(default)]
     pub markers: MarkerConfig,
     /// Pipeline settings.
@@ -172,8 +172,9 @@ impl Manifest {
 }
 
 /// Writes one trial file `dir/entry.file` (creating folders) in the format `entry.kind`:
-/// joints → joint CSV (needs [`Recording::Joints`]); markers → marker CSV, c3d → C3D, trc → TRC
-/// (need [`Recording::Markers`]; C3D and TRC in millimetres with `markers`' labels and axes).
+/// joints → joint CSV (needs [`Recording::Joints`]); markers → marker CSV (metres), c3d → C3D,
+/// trc → TRC (millimetres) (need [`Recording::Markers`]; all three with `markers`' labels and
+/// laboratory axes).
 /// For dataset generators: write every trial with this, then [`Manifest::save`].
 pub fn write_trial(
     dir: &Path,
@@ -196,7 +197,7 @@ pub fn write_trial(
     };
     match (entry.kind, recording) {
         (TrialKind::Joints, Recording::Joints(j)) => write_joint_csv(&path, j)?,
-        (TrialKind::Markers, Recording::Markers(m)) => write_marker_csv(&path, m)?,
+        (TrialKind::Markers, Recording::Markers(m)) => write_marker_csv_with(&path, m, markers)?,
         (TrialKind::C3d, Recording::Markers(m)) => {
             write_c3d(&path, m, markers, LengthUnit::Millimetre)?
         }
@@ -216,7 +217,7 @@ pub fn read_recording(
 ) -> Result<Recording, DataError> {
     Ok(match kind {
         TrialKind::Joints => Recording::Joints(read_joint_csv(path)?),
-        TrialKind::Markers => Recording::Markers(read_marker_csv(path)?),
+        TrialKind::Markers => Recording::Markers(read_marker_csv_with(path, markers)?),
         TrialKind::C3d => Recording::Markers(read_c3d(path, markers)?),
         TrialKind::Trc => Recording::Markers(read_trc(path, markers)?),
     })
@@ -383,6 +384,9 @@ impl Dataset {
         // Trials: known subject, unique (subject, posture, trial), existing file; then parse.
         let mut seen: HashMap<(&str, &str, u32), usize> = HashMap::new();
         let mut parsed: Vec<Option<(usize, PathBuf, Recording)>> = Vec::new();
+        // subjects with a marker trial that could not be read (their lengths may be missing
+        // only because of it: that error is the one to report)
+        let mut unread_markers = vec![false; manifest.subjects.len()];
         for (i, t) in manifest.trials.iter().enumerate() {
             let p = |f: &'static str| [Seg::Key("trials"), Seg::Index(i), Seg::Key(f)];
             let subject = subject_index.get(t.subject.as_str()).copied();
@@ -447,6 +451,11 @@ impl Dataset {
                 Err(e) => {
                     errors.push(e);
                     parsed.push(None);
+                    if t.kind != TrialKind::Joints {
+                        if let Some(s) = subject {
+                            unread_markers[s] = true;
+                        }
+                    }
                 }
             }
         }
@@ -469,6 +478,7 @@ impl Dataset {
                 .collect();
             match resolve_subject(s, &markers) {
                 Ok(subject) => subjects.push(subject),
+                Err(_) if unread_markers[i] => {} // its unreadable marker trial is reported
                 Err((field, reason)) => {
                     let path = p(field);
                     // A missing key has no line of its own: point at the subject's table.

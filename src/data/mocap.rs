@@ -64,15 +64,48 @@ impl Axis {
             Axis::Z | Axis::NegZ => 2,
         }
     }
+
+    /// The axis as the manifest writes it: `x`, `-x`, `y`, `-y`, `z`, `-z`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Axis::X => "x",
+            Axis::NegX => "-x",
+            Axis::Y => "y",
+            Axis::NegY => "-y",
+            Axis::Z => "z",
+            Axis::NegZ => "-z",
+        }
+    }
+
+    /// The signed axis along the unit vector `v` (one entry ±1, the others 0).
+    fn of_vector(v: [f64; 3]) -> Axis {
+        let i = (0..3)
+            .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
+            .unwrap_or(0);
+        match (i, v[i] >= 0.0) {
+            (0, true) => Axis::X,
+            (0, false) => Axis::NegX,
+            (1, true) => Axis::Y,
+            (1, false) => Axis::NegY,
+            (2, true) => Axis::Z,
+            _ => Axis::NegZ,
+        }
+    }
 }
 
-/// How markers are found in C3D and TRC files (the manifest's `[markers]` table).
+/// Largest angle (degrees) between an arm segment and the world's sagittal x–z plane at the
+/// first and at the last sample of a marker recording (see [`check_sagittal_plane`]).
+pub const MAX_OUT_OF_PLANE_DEG: f64 = 45.0;
+
+/// How markers are found in marker files (the manifest's `[markers]` table), for every marker
+/// format: marker CSV, C3D and TRC.
 ///
-/// Labels match case-insensitively after trimming, and also match a label with a subject
-/// prefix (`Subject01:RSHO` matches `RSHO`). Defaults: labels `shoulder`, `elbow`, `wrist`,
-/// `finger` (the finger marker is optional in the file), `forward = "x"`, `up = "z"`. Marker CSV
-/// files always use the world frame (x forward, z up) and fixed column names; these settings
-/// do not apply to them.
+/// In C3D and TRC files labels match case-insensitively after trimming, and also match a label
+/// with a subject prefix (`Subject01:RSHO` matches `RSHO`); in a marker CSV file the columns of a
+/// marker are `<label>_x`, `<label>_y`, `<label>_z` (exactly, e.g. `RSHO_x`), its coordinates
+/// along the laboratory's x, y and z axes. Defaults: labels `shoulder`, `elbow`, `wrist`,
+/// `finger` (the finger marker is optional in the file), `forward = "x"`, `up = "z"` (the
+/// laboratory frame is the world frame).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MarkerConfig {
@@ -158,6 +191,16 @@ impl MarkerConfig {
     /// The laboratory axis mapped to world y: `up × forward`.
     fn lateral(&self) -> [f64; 3] {
         cross(self.up.vector(), self.forward.vector())
+    }
+
+    /// The laboratory axis that becomes world axis `world` (0 = x forward, 1 = y lateral,
+    /// 2 = z up): `forward`, `up × forward` or `up`.
+    pub fn lab_axis(&self, world: usize) -> Axis {
+        match world {
+            0 => self.forward,
+            1 => Axis::of_vector(self.lateral()),
+            _ => self.up,
+        }
     }
 
     /// Laboratory coordinates → world coordinates (x forward, y = z × x, z up).
@@ -264,6 +307,71 @@ fn find_markers(
     Ok(idx)
 }
 
+/// Checks that the arm of a marker recording (world frame, m) lies in the sagittal x–z plane
+/// that the planar inverse kinematics needs: at the first and at the last sample the angle
+/// between each segment (shoulder→elbow, elbow→wrist) and that plane, `atan(|d_y| / |(d_x,
+/// d_z)|)` with `d` the segment's vector, must not exceed [`MAX_OUT_OF_PLANE_DEG`]. A
+/// recording whose laboratory axes are not the manifest's `[markers] forward` / `up` fails here
+/// (an arm at rest or at the bar points along the wrong axis) with an error naming the file,
+/// the sample's location, the axes in use and the laboratory axis the segment lies along.
+pub fn check_sagittal_plane(
+    samples: &MarkerSamples,
+    config: &MarkerConfig,
+    file: &str,
+    locations: &[Location],
+) -> Result<(), DataError> {
+    let n = samples.len();
+    if n == 0
+        || [&samples.shoulder, &samples.elbow, &samples.wrist]
+            .iter()
+            .any(|m| m.len() != n)
+    {
+        return Ok(());
+    }
+    for (i, when) in [(0, "first"), (n - 1, "last")] {
+        let segments = [
+            (
+                "upper arm (shoulder→elbow)",
+                samples.shoulder[i],
+                samples.elbow[i],
+            ),
+            ("forearm (elbow→wrist)", samples.elbow[i], samples.wrist[i]),
+        ];
+        for (name, from, to) in segments {
+            let d = [to[0] - from[0], to[1] - from[1], to[2] - from[2]];
+            let in_plane = d[0].hypot(d[2]);
+            let angle = d[1].abs().atan2(in_plane).to_degrees();
+            if angle <= MAX_OUT_OF_PLANE_DEG {
+                continue;
+            }
+            // the laboratory axis the segment points along
+            let along = config.to_lab(d);
+            let k = (0..3)
+                .max_by(|&a, &b| along[a].abs().total_cmp(&along[b].abs()))
+                .unwrap_or(0);
+            let axis = ["x", "y", "z"][k];
+            return Err(DataError::invalid(
+                file,
+                locations.get(i).copied().unwrap_or(Location::File),
+                "markers",
+                format!(
+                    "at the {when} sample the {name} lies {angle:.0}° out of the sagittal x–z \
+                     plane ({:.3} m along world y, the laboratory's {} axis, against {in_plane:.3} m \
+                     in the plane; at most {MAX_OUT_OF_PLANE_DEG}°): the planar arm must move in \
+                     the x–z plane. The manifest's [markers] take the laboratory axes \
+                     forward = \"{}\", up = \"{}\"; the {name} lies along the laboratory's \
+                     {axis} axis here — set forward and up to the laboratory's axes",
+                    d[1].abs(),
+                    config.lab_axis(1).name(),
+                    config.forward.name(),
+                    config.up.name(),
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn world_column(label: &str, axis: usize) -> String {
     format!("{label} {}", ["x", "y", "z"][axis])
 }
@@ -343,6 +451,7 @@ pub fn read_c3d(path: &Path, config: &MarkerConfig) -> Result<MarkerSamples, Dat
     check_marker_values(&samples, &locations, &file, &|m, a| {
         world_column(config.label(m), a)
     })?;
+    check_sagittal_plane(&samples, config, &file, &locations)?;
     Ok(samples)
 }
 
@@ -563,5 +672,6 @@ pub fn read_trc(path: &Path, config: &MarkerConfig) -> Result<MarkerSamples, Dat
     check_marker_values(&samples, &rows, &file, &|m, a| {
         world_column(config.label(m), a)
     })?;
+    check_sagittal_plane(&samples, config, &file, &rows)?;
     Ok(samples)
 }

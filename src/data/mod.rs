@@ -83,7 +83,10 @@ pub mod samples;
 pub mod signal;
 pub mod simulate;
 
-pub use csv_io::{read_joint_csv, read_marker_csv, write_joint_csv, write_marker_csv};
+pub use csv_io::{
+    read_joint_csv, read_marker_csv, read_marker_csv_with, write_joint_csv, write_marker_csv,
+    write_marker_csv_with,
+};
 pub use dataset::{
     read_recording, write_trial, Dataset, LengthSource, Manifest, Subject, SubjectEntry, Trial,
     TrialEntry, TrialKind,

@@ -241,8 +241,8 @@ pub enum ResultsError {
         /// What is wrong.
         reason: String,
     },
-    /// Two runs (a folder and the requested run, or two shards) that are not the same run.
-    #[error("{file}: field '{field}' differs from {other}: this folder holds another run (use another output folder, or --force to discard it)")]
+    /// A folder that holds another run than the requested one.
+    #[error("{file}: field '{field}' differs from {other}{detail}: this folder holds another run (use another output folder, or --force to discard it)")]
     Mismatch {
         /// The run file.
         file: String,
@@ -250,6 +250,20 @@ pub enum ResultsError {
         field: String,
         /// What it was compared with.
         other: String,
+        /// The first differing value, both ways (` (settings.seed: 3 here, 4 there)`), or empty.
+        detail: String,
+    },
+    /// Folders given to `moirl merge` that hold different runs (not the shards of one run).
+    #[error("{file}: field '{field}' differs from {other}{detail}: these folders hold different runs, which cannot be merged (merge the shards of one run: same dataset, solver, protocols and settings)")]
+    NotOneRun {
+        /// The run file.
+        file: String,
+        /// The first field that differs.
+        field: String,
+        /// The run file it was compared with.
+        other: String,
+        /// The first differing value, both ways, or empty.
+        detail: String,
     },
     /// Cases of the plan without a result.
     #[error("{dir}: {} of {total} cases have no result yet: {}", .missing.len(), .missing.join(", "))]

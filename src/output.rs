@@ -32,6 +32,51 @@ pub fn write_atomically(path: &Path, contents: &[u8]) -> Result<(), String> {
     Ok(())
 }
 
+/// Checks that `dir` may receive the output of `moirl <command>`, whose folders are marked by
+/// the file `own` (e.g. `evaluation.json`): it is fine when `dir` does not exist, is empty, or
+/// holds `own` (an earlier output of the same command, whose files are replaced), and, with
+/// `force`, always; hidden entries (names starting with `.`) are not counted. Otherwise the
+/// error names the folder, up to four of its entries and — when
+/// it holds a run of `moirl learn` (`run.json`) — says so, and points to another `--out` or
+/// `--force`.
+pub fn check_output_dir(dir: &Path, own: &str, command: &str, force: bool) -> Result<(), String> {
+    if force || dir.join(own).is_file() {
+        return Ok(());
+    }
+    let entries: Vec<String> = match std::fs::read_dir(dir) {
+        Ok(list) => {
+            let mut names: Vec<String> = list
+                .filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().to_string())
+                // hidden files (our temporary files among them) do not count: a shard that
+                // starts while another writes run.json must not see a foreign folder
+                .filter(|n| !n.starts_with('.'))
+                .collect();
+            names.sort();
+            names
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(format!("{}: {e}", dir.display())),
+    };
+    if entries.is_empty() {
+        return Ok(());
+    }
+    let what = if dir.join("run.json").is_file() {
+        "holds a run of `moirl learn` (run.json)".to_string()
+    } else {
+        let mut shown: Vec<&str> = entries.iter().take(4).map(String::as_str).collect();
+        if entries.len() > 4 {
+            shown.push("…");
+        }
+        format!("is not empty ({})", shown.join(", "))
+    };
+    Err(format!(
+        "--out {}: the folder {what} and is not an output of `moirl {command}` (no {own}); \
+         choose another --out, or --force to write into it",
+        dir.display()
+    ))
+}
+
 /// Serde for an `f64` that may be NaN or infinite (a failed prediction's RMSE, a failed
 /// merit): JSON has no such numbers, so a non-finite value is written as `null` and `null` is
 /// read back as NaN. Use as `#[serde(with = "crate::output::non_finite_as_null")]`.

@@ -53,9 +53,10 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// `moirl simulate` of 1 subject × `postures` postures × 2 trials in `format`.
+/// `moirl simulate` of 1 subject × `postures` postures × 2 trials in `format`; `--quiet`
+/// prints nothing on stdout (as `--help` says).
 fn simulate(dir: &Path, postures: &str, format: &str) {
-    ok(&[
+    let out = ok(&[
         "simulate",
         "--out",
         s(dir),
@@ -71,6 +72,27 @@ fn simulate(dir: &Path, postures: &str, format: &str) {
         "7",
         "--quiet",
     ]);
+    assert!(
+        out.stdout.is_empty(),
+        "simulate --quiet printed: {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+}
+
+/// `moirl learn --dataset DATA --protocol P --out OUT --quiet EXTRA…`, its stderr.
+fn learn(data: &Path, protocols: &str, out: &Path, extra: &[&str]) -> String {
+    let mut args = vec![
+        "learn",
+        "--dataset",
+        s(data),
+        "--protocol",
+        protocols,
+        "--out",
+        s(out),
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    stderr(&ok(&args))
 }
 
 /// The `[markers]` table of a manifest replaced by `table`.
@@ -224,4 +246,340 @@ fn c3d_and_trc_in_other_axes_than_the_manifests_are_named() {
         );
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn evaluate_and_compare_write_only_into_their_own_folders() {
+    let data = temp("own-data");
+    simulate(&data, "1", "joints");
+    let run = temp("own-run");
+    let warned = learn(&data, "sdpd,sdpi", &run, &[]);
+    // SDPD with 2 trials per posture trains on both: a warning, recorded in run.json
+    assert!(warned.contains("sdpd/S01/P1: trains on 2 demonstration(s), fewer than the 3"));
+    let manifest: serde_json::Value = serde_json::from_str(&read(&run.join("run.json"))).unwrap();
+    let warnings = manifest["warnings"]
+        .as_array()
+        .expect("warnings in run.json");
+    assert!(warnings[0].as_str().unwrap().contains("fewer than the 3"));
+    // ... and its held-out cells say there are none, not NaN
+    let summary = read(&run.join("summary.md"));
+    assert!(
+        !summary.contains("| NaN") && summary.contains("—: no held-out trials"),
+        "{summary}"
+    );
+    let weights = run.join("weights.json");
+    let rmse = read(&run.join("rmse.csv"));
+
+    // Into a learn run folder: refused before anything is computed; the run is untouched.
+    for args in [
+        vec![
+            "evaluate",
+            "--dataset",
+            s(&data),
+            "--weights",
+            s(&weights),
+            "--fit",
+            "sdpi/S01",
+        ],
+        vec!["compare", "--dataset", s(&data), "--protocol", "sdpi"],
+    ] {
+        let mut args = args.clone();
+        args.extend_from_slice(&["--out", s(&run)]);
+        let e = fails(&args);
+        assert!(e.contains("run.json") && e.contains("--force"), "{e}");
+        assert_eq!(read(&run.join("rmse.csv")), rmse);
+    }
+    // Nor into any other non-empty folder.
+    let notes = temp("own-notes");
+    std::fs::create_dir_all(&notes).unwrap();
+    std::fs::write(notes.join("notes.txt"), "mine").unwrap();
+    let e = fails(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&weights),
+        "--out",
+        s(&notes),
+    ]);
+    assert!(e.contains("notes.txt") && e.contains("not empty"), "{e}");
+    let e = fails(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sdpi",
+        "--out",
+        s(&notes),
+    ]);
+    assert!(e.contains("notes.txt") && e.contains("--force"), "{e}");
+
+    // A weights.json of several fits: the choice is the user's, and the error lists it.
+    let eval = temp("own-eval");
+    let e = fails(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&weights),
+        "--out",
+        s(&eval),
+    ]);
+    assert!(
+        e.contains("--fit") && e.contains("sdpd/S01/P1, sdpi/S01"),
+        "{e}"
+    );
+    let e = fails(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&weights),
+        "--fit",
+        "sipi",
+        "--out",
+        s(&eval),
+    ]);
+    assert!(
+        e.contains("--fit sipi") && e.contains("sdpd/S01/P1, sdpi/S01"),
+        "{e}"
+    );
+    assert!(!eval.exists());
+    let evaluate = [
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&weights),
+        "--fit",
+        "sdpi/S01",
+        "--out",
+        s(&eval),
+        "--quiet",
+    ];
+    ok(&evaluate);
+    let described: serde_json::Value =
+        serde_json::from_str(&read(&eval.join("evaluation.json"))).unwrap();
+    assert_eq!(described["fit"], "sdpi/S01");
+    let predictions: serde_json::Value =
+        serde_json::from_str(&read(&eval.join("predictions.json"))).unwrap();
+    let predictions = predictions["predictions"].as_array().unwrap();
+    assert_eq!(predictions.len(), 2);
+    assert!(predictions[0]["q"].as_array().unwrap().len() > 10);
+    let summary = read(&eval.join("summary.md"));
+    assert_eq!(
+        summary.matches("| Initial posture |").count(),
+        1,
+        "{summary}"
+    );
+    assert!(!summary.contains("## Fits"), "{summary}");
+    // its own folder: written again
+    ok(&evaluate);
+
+    // A schedule without "features": refused, naming them.
+    let bare = eval.join("bare.json");
+    std::fs::write(&bare, r#"{"windows": [[1, 1, 1, 1, 1, 1, 1]]}"#).unwrap();
+    let e = fails(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&bare),
+        "--out",
+        s(&temp("own-bare")),
+    ]);
+    assert!(e.contains("bare.json") && e.contains("\"features\""), "{e}");
+
+    // compare --protocol baseline would run bilevel twice: refused.
+    let e = fails(&[
+        "compare",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "baseline",
+        "--out",
+        s(&temp("own-c")),
+    ]);
+    assert!(e.contains("--protocol baseline"), "{e}");
+
+    // --force: the learn run's files go (no corrupted run), a user's file stays.
+    std::fs::write(run.join("mine.txt"), "mine").unwrap();
+    ok(&[
+        "compare",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sdpi",
+        "--out",
+        s(&run),
+        "--force",
+        "--quiet",
+    ]);
+    assert!(!run.join("run.json").exists() && !run.join("cases").exists());
+    assert!(run.join("comparison.json").is_file() && run.join("compare.md").is_file());
+    assert_eq!(read(&run.join("mine.txt")), "mine");
+    for d in [&data, &run, &notes, &eval] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
+#[test]
+fn an_empty_dataset_is_an_error_naming_its_manifest() {
+    let data = temp("empty");
+    std::fs::create_dir_all(&data).unwrap();
+    let schedule = data.join("w.json");
+    std::fs::write(
+        &schedule,
+        r#"{"features": ["hand_velocity", "energy", "geodesic", "joint_acceleration", "torque_change", "joint_velocity", "torque"], "windows": [[1, 1, 1, 1, 1, 1, 1]]}"#,
+    )
+    .unwrap();
+    let subject = "[[subjects]]\nid = \"S01\"\nsex = \"male\"\nbody_mass = 70.0\nupper_arm = 0.3\nforearm = 0.27\n";
+    for manifest in ["", subject] {
+        std::fs::write(data.join("manifest.toml"), manifest).unwrap();
+        let out = temp("empty-out");
+        for args in [
+            vec!["learn", "--protocol", "sdpi"],
+            vec!["evaluate", "--weights", s(&schedule)],
+            vec!["compare", "--protocol", "sdpi"],
+        ] {
+            let mut args = args.clone();
+            args.extend_from_slice(&["--dataset", s(&data), "--out", s(&out)]);
+            let e = fails(&args);
+            assert!(
+                e.contains("manifest.toml") && e.contains("no trials"),
+                "{args:?}: {e}"
+            );
+            assert!(!out.join("rmse.csv").exists());
+        }
+    }
+    std::fs::remove_dir_all(&data).ok();
+}
+
+#[test]
+fn merge_refuses_an_empty_run_and_names_what_differs_between_runs() {
+    let data = temp("merge-data");
+    simulate(&data, "1", "joints");
+    let (a, b) = (temp("merge-a"), temp("merge-b"));
+    learn(&data, "sdpi", &a, &["--seed", "1"]);
+    learn(&data, "sdpi", &b, &["--seed", "2"]);
+    // learn into a folder of another run: the setting and both values
+    let e = fails(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sdpi",
+        "--out",
+        s(&a),
+        "--seed",
+        "2",
+    ]);
+    assert!(
+        e.contains("settings.seed: 1 in") && e.contains("2 requested"),
+        "{e}"
+    );
+    // merge of two different runs: not a matter of --force
+    let merged = temp("merge-out");
+    let e = fails(&["merge", s(&a), s(&b), "--out", s(&merged)]);
+    assert!(
+        e.contains("cannot be merged") && e.contains("settings.seed"),
+        "{e}"
+    );
+    assert!(!e.contains("--force"), "{e}");
+    // a run of no trials
+    let run_file = a.join("run.json");
+    let mut manifest: serde_json::Value = serde_json::from_str(&read(&run_file)).unwrap();
+    manifest["trials"] = serde_json::json!([]);
+    manifest["cases"] = serde_json::json!([]);
+    std::fs::write(&run_file, manifest.to_string()).unwrap();
+    let e = fails(&["merge", s(&a), "--out", s(&merged)]);
+    assert!(e.contains("run.json") && e.contains("no trials"), "{e}");
+    for d in [&data, &a, &b, &merged] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
+#[test]
+fn a_target_that_no_reach_comes_near_is_a_warning() {
+    let data = temp("target");
+    simulate(&data, "1", "joints");
+    let manifest = data.join("manifest.toml");
+    let text = read(&manifest);
+    let start = text.find("target = ").unwrap();
+    let end = start + text[start..].find('\n').unwrap();
+    std::fs::write(
+        &manifest,
+        format!("{}target = 0.40{}", &text[..start], &text[end..]),
+    )
+    .unwrap();
+    let schedule = data.join("w.json");
+    std::fs::write(
+        &schedule,
+        r#"{"features": ["hand_velocity", "energy", "geodesic", "joint_acceleration", "torque_change", "joint_velocity", "torque"], "windows": [[1, 1, 1, 1, 1, 1, 1]]}"#,
+    )
+    .unwrap();
+    let out = moirl(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&schedule),
+        "--out",
+        s(&data.join("eval")),
+        "--quiet",
+    ]);
+    let e = stderr(&out);
+    assert!(
+        e.contains("warning") && e.contains("subject 'S01'") && e.contains("target 0.400 m"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&data).ok();
+}
+
+#[test]
+fn demo_refuses_another_configuration_in_its_folder() {
+    let out = temp("demo");
+    let demo = |subjects: &str, extra: &[&str]| {
+        let mut args = vec![
+            "demo",
+            "--out",
+            s(&out),
+            "--subjects",
+            subjects,
+            "--postures",
+            "1",
+            "--trials",
+            "2",
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        moirl(&args)
+    };
+    assert!(demo("1", &[]).status.success());
+    let case = out.join("cases/sdpi--S01.json");
+    let before = read(&case);
+    let changed = demo("2", &[]);
+    assert!(!changed.status.success());
+    let e = stderr(&changed);
+    assert!(e.contains("subjects 1 → 2") && e.contains("--force"), "{e}");
+    assert_eq!(read(&case), before, "the earlier fits are kept");
+    // a folder that holds no demo
+    let other = temp("demo-other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("thesis.tex"), "mine").unwrap();
+    let e = fails(&[
+        "demo",
+        "--out",
+        s(&other),
+        "--subjects",
+        "1",
+        "--postures",
+        "1",
+        "--trials",
+        "2",
+    ]);
+    assert!(e.contains("thesis.tex") && e.contains("--force"), "{e}");
+    for d in [&out, &other] {
+        std::fs::remove_dir_all(d).ok();
+    }
 }

@@ -1,7 +1,9 @@
 //! `moirl compare`: MO-IRL and the bilevel baseline on the same demonstrations (the same planned
 //! fits of a protocol): final merit and RMSE, merit against OCP solves and against wall time,
 //! total OCP solves and wall time. Writes `compare.md`, `curves.csv`
-//! (`algorithm,fit,iteration,ocp_solves,time_s,merit`) and, per algorithm, `rmse_<algorithm>.csv`.
+//! (`algorithm,fit,iteration,ocp_solves,time_s,merit`), per algorithm `rmse_<algorithm>.csv`,
+//! and `comparison.json` (what was compared), which marks the folder as a comparison's: a
+//! non-empty folder without it is refused unless `--force`.
 
 use super::learn::{check_windows, load};
 use super::progress::{Progress, RunControl};
@@ -27,9 +29,14 @@ pub struct CompareArgs {
     /// ddp or sqp.
     #[arg(long, default_value = "ddp")]
     solver: String,
-    /// Output folder.
+    /// Output folder: comparison.json, compare.md, curves.csv, rmse_<algorithm>.csv. It must
+    /// not exist, be empty or hold an earlier comparison (see --force).
     #[arg(long)]
     out: PathBuf,
+    /// Write into a non-empty --out that is not a comparison (a run of `moirl learn` in it is
+    /// discarded first: its run files, tables and figures, nothing else).
+    #[arg(long)]
+    force: bool,
     /// Number of weight windows N_w of MO-IRL (default ⌊min T_d / 2⌋; bilevel uses 1).
     #[arg(long)]
     windows: Option<usize>,
@@ -39,6 +46,9 @@ pub struct CompareArgs {
     #[command(flatten)]
     control: RunControl,
 }
+
+/// The file that marks an output folder of `moirl compare` and describes the comparison.
+pub const COMPARISON_FILE: &str = "comparison.json";
 
 /// Progress of one algorithm's fits.
 struct Watch<'a>(&'a Progress);
@@ -62,6 +72,14 @@ pub fn run(args: CompareArgs) -> CliResult {
         .protocol
         .parse()
         .map_err(|e| format!("--protocol: {e}"))?;
+    if matches!(protocol, Protocol::Baseline | Protocol::Fixed) {
+        return Err(format!(
+            "--protocol {}: compare fits MO-IRL and bilevel on the demonstrations of sdpd, sdpi or sipi; the baseline is the bilevel fit of sdpi's demonstrations (`moirl learn --protocol sdpi,baseline` writes compare.md)",
+            protocol.name()
+        )
+        .into());
+    }
+    moirl::output::check_output_dir(&args.out, COMPARISON_FILE, "compare", args.force)?;
     let solver = solver_by_name(&args.solver).map_err(|e| format!("--solver: {e}"))?;
     let (demos, models) = load(&args.dataset)?;
     let base = StudySettings {
@@ -83,6 +101,24 @@ pub fn run(args: CompareArgs) -> CliResult {
         &Watch(&progress),
     );
     progress.finish();
+    if args.force && args.out.join(study::results::RUN_FILE).is_file() {
+        study::results::discard_run(&args.out)?;
+    }
+    let description = serde_json::json!({
+        "generator": format!("moirl {}", env!("CARGO_PKG_VERSION")),
+        "dataset": args.dataset.display().to_string(),
+        "dataset_digest": study::results::dataset_digest(&demos),
+        "protocol": protocol.name(),
+        "solver": args.solver,
+        "windows": args.windows,
+        "seed": args.seed,
+        "algorithms": runs.iter().map(|r| r.name).collect::<Vec<_>>(),
+    });
+    // first: it marks the folder as a comparison's
+    write_atomically(
+        &args.out.join(COMPARISON_FILE),
+        serde_json::to_string_pretty(&description)?.as_bytes(),
+    )?;
     for run in &runs {
         write_atomically(
             &args.out.join(format!("rmse_{}.csv", run.name)),

@@ -1,7 +1,8 @@
 //! `moirl demo`: the whole study in one command, on a small synthetic dataset.
 //!
 //! 1. Simulates a Berret-protocol dataset into `OUT/data` (reused when it exists with the same
-//!    configuration).
+//!    configuration; a demo of another configuration in `OUT` is refused without `--force`: a
+//!    different configuration is a different run).
 //! 2. Runs SDPD, SDPI and SIPI with MO-IRL and the fixed-weight bilevel baseline into the run
 //!    folder `OUT` (resumable: an interrupted demo picks up the finished fits).
 //! 3. Writes the tables (`summary.md`, `compare.md`, `rmse.csv`, …) and `OUT/figures/`, and
@@ -43,11 +44,38 @@ pub struct DemoArgs {
     /// constrains only the hand's x).
     #[arg(long)]
     rest: bool,
-    /// Start afresh: re-simulate the dataset and discard finished fits.
+    /// Start afresh: re-simulate the dataset and discard finished fits (without it, a folder
+    /// holding a demo of another configuration, or other files, is refused).
     #[arg(long)]
     force: bool,
     #[command(flatten)]
     control: RunControl,
+}
+
+/// The simulation settings that differ between the demo in the folder (`was`) and the requested
+/// one (`now`): `subjects 2 → 1, postures 5 → 2` (lists by their length).
+fn config_differences(was: &SimulationConfig, now: &SimulationConfig) -> String {
+    let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) =
+        (serde_json::to_value(was), serde_json::to_value(now))
+    else {
+        return "its settings differ".into();
+    };
+    let show = |v: Option<&serde_json::Value>| match v {
+        Some(serde_json::Value::Array(list)) => list.len().to_string(),
+        Some(v) => v.to_string(),
+        None => "–".into(),
+    };
+    let diffs: Vec<String> = a
+        .keys()
+        .chain(b.keys().filter(|k| !a.contains_key(*k)))
+        .filter(|k| a.get(*k) != b.get(*k))
+        .map(|k| format!("{k} {} → {}", show(a.get(k)), show(b.get(k))))
+        .collect();
+    if diffs.is_empty() {
+        "its settings differ".into()
+    } else {
+        diffs.join(", ")
+    }
 }
 
 /// Runs `moirl demo`.
@@ -67,11 +95,31 @@ pub fn run(args: DemoArgs) -> CliResult {
     };
     config.validate()?;
     let data = args.out.join("data");
-    let reuse = !args.force
-        && read_truth_index(&data)
-            .map(|index| index.config == config)
-            .unwrap_or(false);
-    let fresh_run = args.force || !reuse;
+    let reuse = if args.force {
+        false
+    } else {
+        match read_truth_index(&data) {
+            Ok(index) if index.config == config => true,
+            Ok(index) => {
+                return Err(format!(
+                    "demo: {} holds the demo of another configuration ({}): a different configuration is a different run; choose another --out, or --force to replace it",
+                    args.out.display(),
+                    config_differences(&index.config, &config)
+                )
+                .into())
+            }
+            Err(_) => {
+                // a folder without a demo's dataset must be new or empty
+                moirl::output::check_output_dir(
+                    &args.out,
+                    "data/truth/index.json",
+                    "demo",
+                    false,
+                )?;
+                false
+            }
+        }
+    };
     if reuse {
         if !args.control.quiet {
             eprintln!("demo: reusing the dataset in {}", data.display());
@@ -114,8 +162,10 @@ pub fn run(args: DemoArgs) -> CliResult {
         solver: &args.solver,
         out: &args.out,
         shard: Shard::ALL,
-        // a new dataset makes earlier fits meaningless
-        discard: fresh_run,
+        // --force starts afresh; otherwise a run in the folder must be this run
+        discard: args.force,
+        // the folder holds the demo's own dataset
+        other_files: true,
         control: args.control,
     };
     let run = run_study(&request)?.ok_or("demo: some fits have no result")?;

@@ -76,30 +76,88 @@ pub struct EvaluateArgs {
     /// The dataset folder (with manifest.toml).
     #[arg(long)]
     dataset: PathBuf,
-    /// A weights.json of `moirl learn` (its first schedule) or one schedule
-    /// `{"features": [...], "windows": [[...], ...]}`.
+    /// A weights.json of `moirl learn` (choose its fit with --fit when it holds several) or one
+    /// schedule `{"features": [...], "windows": [[...], ...]}`.
     #[arg(long)]
     weights: PathBuf,
+    /// The fit of a weights.json to apply, by id (e.g. sdpi/S01); needed when it holds several.
+    #[arg(long)]
+    fit: Option<String>,
     /// ddp or sqp.
     #[arg(long, default_value = "ddp")]
     solver: String,
-    /// Output folder.
+    /// Output folder: evaluation.json, rmse.csv, predictions.json, summary.md. It must not
+    /// exist, be empty or hold an earlier evaluation (see --force).
     #[arg(long)]
     out: PathBuf,
     /// Require v_T = 0 in every DOC.
     #[arg(long)]
     rest: bool,
+    /// Write into a non-empty --out that is not an evaluation (a run of `moirl learn` in it is
+    /// discarded first: its run files, tables and figures, nothing else).
+    #[arg(long)]
+    force: bool,
     #[command(flatten)]
     control: RunControl,
 }
 
+/// The file that marks an output folder of `moirl evaluate` and describes the evaluation.
+pub const EVALUATION_FILE: &str = "evaluation.json";
+
+/// Largest distance (m) between a subject's target and the median final fingertip x of its
+/// recorded reaches before `load` warns that they disagree.
+pub const END_POINT_TOLERANCE: f64 = 0.05;
+
 /// The arm model of each subject, by subject id.
 pub type SubjectModels = BTreeMap<String, Arc<Model>>;
 
-/// Demonstrations of a dataset and the arm model of each subject.
+/// Demonstrations of a dataset and the arm model of each subject. A dataset without trials is
+/// an error naming its manifest; a subject without trials, and a subject whose recorded reaches
+/// end away from its target (the median final fingertip x of its demonstrations more than
+/// [`END_POINT_TOLERANCE`] from `target`), get a warning on stderr.
 pub fn load(dir: &Path) -> Result<(Vec<Demonstration>, SubjectModels), Box<dyn std::error::Error>> {
     let dataset = Dataset::load(dir)?;
+    let manifest = dir.join(moirl::data::dataset::MANIFEST_FILE);
+    if dataset.trials.is_empty() {
+        return Err(format!(
+            "{}: the dataset has no trials ({} subjects, no [[trials]] entry): nothing to learn from or predict",
+            manifest.display(),
+            dataset.subjects.len()
+        )
+        .into());
+    }
+    for s in &dataset.subjects {
+        if !dataset.trials.iter().any(|t| t.entry.subject == s.id) {
+            eprintln!(
+                "warning: {}: subject '{}' has no trials",
+                manifest.display(),
+                s.id
+            );
+        }
+    }
     let demos = dataset.demonstrations()?;
+    for s in &dataset.subjects {
+        let mut ends: Vec<f64> = demos
+            .iter()
+            .filter(|d| d.subject == s.id)
+            .map(|d| d.final_hand_x())
+            .collect();
+        if ends.is_empty() {
+            continue;
+        }
+        ends.sort_by(f64::total_cmp);
+        let median = ends[ends.len() / 2];
+        if (median - s.target).abs() > END_POINT_TOLERANCE {
+            eprintln!(
+                "warning: {}: subject '{}': its {} reaches end with the fingertip at x = {median:.3} m (median), {:.3} m from its target {:.3} m (more than {END_POINT_TOLERANCE} m): is the subject's target (or the arm's lengths) right?",
+                manifest.display(),
+                s.id,
+                ends.len(),
+                (median - s.target).abs(),
+                s.target
+            );
+        }
+    }
     let mut models = BTreeMap::new();
     for s in &dataset.subjects {
         models.insert(s.id.clone(), Arc::new(s.model()?));
@@ -123,6 +181,9 @@ pub struct StudyRequest<'a> {
     pub shard: Shard,
     /// Discard an earlier run in `out`.
     pub discard: bool,
+    /// Write into `out` although it holds other files and no run (`--force`, or `moirl demo`,
+    /// whose folder holds its dataset).
+    pub other_files: bool,
     /// Progress flags.
     pub control: RunControl,
 }
@@ -186,6 +247,14 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
         )
         .into());
     }
+    if !request.out.join(study::results::RUN_FILE).is_file() {
+        moirl::output::check_output_dir(
+            request.out,
+            study::results::RUN_FILE,
+            "learn",
+            request.discard || request.other_files,
+        )?;
+    }
     let (demos, models) = load(request.dataset)?;
     let mut cases = Vec::new();
     for &p in &request.protocols {
@@ -193,6 +262,10 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
     }
     if let Some(n_w) = request.settings.n_windows {
         check_windows(n_w, &cases, &demos)?;
+    }
+    let warnings = plan_warnings(&cases, &demos, &request.settings);
+    for w in &warnings {
+        eprintln!("warning: {w}");
     }
     let manifest = RunManifest {
         generator: format!("moirl {}", env!("CARGO_PKG_VERSION")),
@@ -203,6 +276,7 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
         settings: request.settings.clone(),
         trials: demos.iter().map(|d| d.id()).collect(),
         cases,
+        warnings,
     };
     let dir = RunDir::open(
         request.out,
@@ -271,6 +345,31 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
     }
     finish_run(request.out, &run, &request.control)?;
     Ok(Some(run))
+}
+
+/// What the plan does not do as asked: SDPD fits with fewer training demonstrations than
+/// `settings.sdpd_demonstrations` (their posture has fewer trials). Recorded in `run.json`.
+pub fn plan_warnings(
+    cases: &[FitCase],
+    demos: &[Demonstration],
+    settings: &StudySettings,
+) -> Vec<String> {
+    cases
+        .iter()
+        .filter(|c| c.protocol == Protocol::Sdpd && c.training.len() < settings.sdpd_demonstrations)
+        .map(|c| {
+            let d = &demos[c.training[0]];
+            format!(
+                "{}: trains on {} demonstration(s), fewer than the {} of SDPD: posture {} of subject {} has only {} trial(s)",
+                c.id,
+                c.training.len(),
+                settings.sdpd_demonstrations,
+                d.posture,
+                d.subject,
+                c.covered.len()
+            )
+        })
+        .collect()
 }
 
 /// An error listing the failed fits of a complete run (its tables are written, with the
@@ -402,6 +501,7 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
         out: &args.out,
         shard: args.shard.unwrap_or(Shard::ALL),
         discard: args.force,
+        other_files: args.force,
         control: args.control,
     };
     if let Some(run) = run_study(&request)? {
@@ -414,28 +514,102 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
     Ok(())
 }
 
-/// Reads one schedule: either `{"features", "windows"}` or the first fitted schedule of a
-/// `weights.json` written by `moirl learn`.
-fn read_schedule(path: &Path) -> Result<WeightSchedule, Box<dyn std::error::Error>> {
+/// Reads one schedule: either `{"features", "windows"}` (`features` required: the column
+/// order) or, from a `weights.json` written by `moirl learn`, the fitted schedule of fit `fit`
+/// (which may be left out when the file holds one). Returns the schedule and the fit's id.
+fn read_schedule(
+    path: &Path,
+    fit: Option<&str>,
+) -> Result<(WeightSchedule, Option<String>), Box<dyn std::error::Error>> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| format!("{file}: {e}"))?;
     let value: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| format!("{file}: {e}"))?;
-    let schedule = match &value {
-        serde_json::Value::Array(fits) => fits
-            .iter()
-            .find_map(|f| f.get("schedule").filter(|s| !s.is_null()))
-            .ok_or_else(|| format!("{file}: no fitted schedule in this weights.json"))?
-            .clone(),
-        other => other.clone(),
+    let (schedule, id) = match &value {
+        serde_json::Value::Array(fits) => {
+            let id_of = |f: &serde_json::Value| {
+                f.get("fit")
+                    .and_then(|v| v.as_str())
+                    .unwrap_or("?")
+                    .to_string()
+            };
+            let fitted: Vec<&serde_json::Value> = fits
+                .iter()
+                .filter(|f| f.get("schedule").is_some_and(|s| !s.is_null()))
+                .collect();
+            let choices = || {
+                fitted
+                    .iter()
+                    .map(|f| id_of(f))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            let chosen = match fit {
+                Some(id) => match fits.iter().find(|f| id_of(f) == id) {
+                    Some(f) if fitted.iter().any(|g| std::ptr::eq(*g, f)) => f,
+                    Some(_) => {
+                        return Err(format!(
+                        "--fit {id}: that fit of {file} failed and has no schedule (fitted: {})",
+                        choices()
+                    )
+                        .into())
+                    }
+                    None => {
+                        return Err(format!(
+                            "--fit {id}: no such fit in {file} (fitted: {})",
+                            choices()
+                        )
+                        .into())
+                    }
+                },
+                None => match fitted.as_slice() {
+                    [] => {
+                        return Err(
+                            format!("{file}: no fitted schedule in this weights.json").into()
+                        )
+                    }
+                    [only] => only,
+                    _ => {
+                        return Err(format!(
+                            "{file} holds {} fitted schedules: choose one with --fit ID ({})",
+                            fitted.len(),
+                            choices()
+                        )
+                        .into())
+                    }
+                },
+            };
+            (chosen["schedule"].clone(), Some(id_of(chosen)))
+        }
+        other => {
+            if let Some(id) = fit {
+                return Err(format!(
+                    "--fit {id}: {file} is one schedule, not a weights.json of `moirl learn`"
+                )
+                .into());
+            }
+            (other.clone(), None)
+        }
     };
-    Ok(WeightSchedule::from_json_str(&schedule.to_string(), &file)?)
+    let schedule = WeightSchedule::from_json_str(&schedule.to_string(), &file)?;
+    if schedule.features.is_empty() {
+        let names = moirl::cost::FeatureSet::reaching_study().names();
+        return Err(format!(
+            "{file}: the schedule has no \"features\": name its columns in order, e.g. {{\"features\": {:?}, \"windows\": [[…]]}}",
+            names
+        )
+        .into());
+    }
+    Ok((schedule, id))
 }
 
-/// Runs `moirl evaluate`: every trial predicted with one schedule, `rmse.csv` and `summary.md`.
+/// Runs `moirl evaluate`: every trial predicted with one schedule; writes `evaluation.json`
+/// (what was evaluated), `rmse.csv`, `predictions.json` (`{"fit", "predictions": [{subject,
+/// posture, trial, q}]}`, the converged predictions as in a run's case files) and `summary.md`.
 pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
     args.control.init_threads()?;
-    let schedule = read_schedule(&args.weights)?;
+    moirl::output::check_output_dir(&args.out, EVALUATION_FILE, "evaluate", args.force)?;
+    let (schedule, fit) = read_schedule(&args.weights, args.fit.as_deref())?;
     let names = moirl::cost::FeatureSet::reaching_study().names();
     schedule
         .validate(&names)
@@ -443,7 +617,7 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
     let solver = solver_by_name(&args.solver).map_err(|e| format!("--solver: {e}"))?;
     let (demos, models) = load(&args.dataset)?;
     let progress = Progress::new("trials", demos.len(), &args.control);
-    let errors = study::evaluate_schedule(
+    let (errors, predictions) = study::evaluate_schedule(
         &schedule,
         &demos,
         &models,
@@ -457,15 +631,44 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         },
     );
     progress.finish();
+    if args.force && args.out.join(study::results::RUN_FILE).is_file() {
+        study::results::discard_run(&args.out)?;
+    }
     let summary = study::summary_markdown(&[], &errors);
+    let description = serde_json::json!({
+        "generator": format!("moirl {}", env!("CARGO_PKG_VERSION")),
+        "dataset": args.dataset.display().to_string(),
+        "dataset_digest": study::results::dataset_digest(&demos),
+        "weights": args.weights.display().to_string(),
+        "fit": fit,
+        "schedule": schedule,
+        "solver": args.solver,
+        "rest": args.rest,
+        "trials": demos.iter().map(|d| d.id()).collect::<Vec<_>>(),
+    });
+    let predictions = serde_json::json!({ "fit": fit, "predictions": predictions });
+    let pretty = |v: &serde_json::Value| serde_json::to_string_pretty(v).unwrap_or_default();
     for (name, text) in [
+        // first: it marks the folder as an evaluation's
+        (EVALUATION_FILE, pretty(&description)),
         ("rmse.csv", study::rmse_csv(&errors)),
+        ("predictions.json", pretty(&predictions)),
         ("summary.md", summary.clone()),
     ] {
         write_atomically(&args.out.join(name), text.as_bytes())?;
     }
     if !args.control.quiet {
         println!("{summary}");
+    }
+    let failed = errors
+        .iter()
+        .filter(|e| !(e.rmse_q1_deg.is_finite() && e.rmse_q2_deg.is_finite()))
+        .count();
+    if failed > 0 {
+        eprintln!(
+            "warning: {failed} of {} predictions did not converge (NaN in rmse.csv)",
+            errors.len()
+        );
     }
     Ok(())
 }

@@ -51,6 +51,13 @@ pub fn run(args: MergeArgs) -> CliResult {
             eprintln!("warning: {error}");
         }
     }
+    let is_input = args.dirs.iter().any(|d| {
+        d == &args.out
+            || (d.canonicalize().ok()).is_some_and(|c| args.out.canonicalize().ok() == Some(c))
+    });
+    if !is_input {
+        moirl::output::check_output_dir(&args.out, study::results::RUN_FILE, "merge", args.force)?;
+    }
     study::results::write_run(&args.out, &run, args.force)?;
     finish_run(&args.out, &run, &args.control)?;
     if !args.control.quiet {

@@ -1,5 +1,6 @@
 //! `moirl simulate`: write a Berret-protocol dataset with a known ground truth
-//! ([`moirl::data::simulate`]). Progress goes to stderr, a JSON summary to stdout (`out`,
+//! ([`moirl::data::simulate`]). Progress goes to stderr, a JSON summary to stdout unless
+//! `--quiet` (`out`,
 //! counts of trials, solves, fallbacks, redraws and failures, the largest terminal errors, the
 //! mean cost shares of the features, wall time).
 //!
@@ -137,7 +138,9 @@ pub fn run(args: SimulateArgs) -> super::CliResult {
             f.subject, f.posture, f.trial, f.solves, f.reason
         );
     }
-    println!("{}", serde_json::to_string_pretty(&summary)?);
+    if !args.control.quiet {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
     finish(&summary)
 }
 

@@ -160,6 +160,14 @@ impl Demonstration {
         format!("{}/{}/{}", self.subject, self.posture, self.trial)
     }
 
+    /// The fingertip's x (m, forward from the shoulder) at the last knot `T_d`, by the planar
+    /// arm's forward kinematics (`L1 sin q1 + L2 sin(q1 + q2)`, `L2 = forearm + hand`): where the
+    /// recorded reach ends, to compare with `target`.
+    pub fn final_hand_x(&self) -> f64 {
+        let q = self.q.last().copied().unwrap_or([0.0; 2]);
+        super::kinematics::hand_position(q, self.arm.upper_arm, self.arm.forearm + self.arm.hand)[0]
+    }
+
     /// The state `x_k = (q1, q2, v1, v2)` at knot `k`.
     pub fn state(&self, k: usize) -> [f64; 4] {
         [self.q[k][0], self.q[k][1], self.v[k][0], self.v[k][1]]

@@ -11,7 +11,7 @@
 //!   through run.json's `dataset`), the true weights and shares of its trials per posture,
 //!   scaled the same way — what the learned profiles should recover.
 //! - `rmse_by_posture`, `rmse_by_subject`: boxplots of the held-out trials' RMSE (mean of q1 and
-//!   q2, degrees), one box per protocol.
+//!   q2, degrees), one box per protocol that holds out trials (none when no protocol does).
 //! - `trial_<subject>_<posture>_<trial>`: the trial held out by the most protocols, recorded
 //!   against each protocol's prediction.
 //! - `merit`: merit against OCP solves of every fit, coloured by protocol and algorithm.
@@ -95,7 +95,7 @@ pub fn write_figures(dir: &Path, run: &LoadedRun) -> Result<Vec<PathBuf>, PlotEr
         ("rmse_by_subject", Key::Subject, "subject"),
     ] {
         let (groups, series) = rmse_groups(run, &protocols, key);
-        if groups.is_empty() {
+        if groups.is_empty() || series.is_empty() {
             continue;
         }
         written.extend(plot::box_figure(
@@ -333,8 +333,10 @@ fn rmse_groups(run: &LoadedRun, protocols: &[Protocol], key: Key) -> (Vec<String
     let mut groups: Vec<String> = result.errors.iter().map(key_of).collect();
     groups.sort();
     groups.dedup();
+    // a protocol without held-out trials (SDPD with every trial trained on) has no box
     let series = protocols
         .iter()
+        .filter(|&&p| result.errors.iter().any(|e| e.protocol == p && e.held_out))
         .map(|&p| BoxSeries {
             name: label(run, p),
             values: groups

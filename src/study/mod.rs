@@ -692,7 +692,9 @@ impl CostShares {
 }
 
 /// Predicts every demonstration with one fixed schedule (no fitting): `moirl evaluate`.
-/// `progress` sees each trial's row as it is computed (from the worker threads).
+/// Returns one error row per demonstration (NaN when its prediction failed) and the converged
+/// predictions, both in dataset order. `progress` sees each trial's row as it is computed
+/// (from the worker threads).
 pub fn evaluate_schedule(
     schedule: &WeightSchedule,
     demos: &[Recorded],
@@ -700,22 +702,24 @@ pub fn evaluate_schedule(
     rest: bool,
     solver: &dyn OcpSolver,
     progress: &(dyn Fn(&TrialError) + Sync),
-) -> Vec<TrialError> {
-    demos
+) -> (Vec<TrialError>, Vec<TrialPrediction>) {
+    let rows: Vec<(TrialError, Option<TrialPrediction>)> = demos
         .par_iter()
         .map(|d| {
-            let rmse = models
+            let solution = models
                 .get(&d.subject)
                 .and_then(|m| trial_problem(d, m.clone(), schedule.clone(), rest).ok())
-                .map(|p| {
-                    let sol = solver.solve(&p, None, &mut |_| {});
-                    if sol.status == SolveStatus::Converged {
-                        joint_rmse_deg(d, &sol.trajectory.xs)
-                    } else {
-                        [f64::NAN; 2]
-                    }
-                })
-                .unwrap_or([f64::NAN; 2]);
+                .map(|p| solver.solve(&p, None, &mut |_| {}))
+                .filter(|sol| sol.status == SolveStatus::Converged);
+            let rmse = solution
+                .as_ref()
+                .map_or([f64::NAN; 2], |sol| joint_rmse_deg(d, &sol.trajectory.xs));
+            let prediction = solution.map(|sol| TrialPrediction {
+                subject: d.subject.clone(),
+                posture: d.posture.clone(),
+                trial: d.trial,
+                q: sol.trajectory.xs.iter().map(|x| [x[0], x[1]]).collect(),
+            });
             let row = TrialError {
                 protocol: Protocol::Fixed,
                 fit: "evaluate".into(),
@@ -727,7 +731,14 @@ pub fn evaluate_schedule(
                 rmse_q2_deg: rmse[1],
             };
             progress(&row);
-            row
+            (row, prediction)
         })
-        .collect()
+        .collect();
+    let mut errors = Vec::with_capacity(rows.len());
+    let mut predictions = Vec::new();
+    for (e, p) in rows {
+        errors.push(e);
+        predictions.extend(p);
+    }
+    (errors, predictions)
 }

@@ -75,6 +75,7 @@ fn table(errors: &[TrialError], protocols: &[Protocol], held_out_only: bool) -> 
         .map(|p| Some(p.as_str()))
         .chain([None])
         .collect();
+    let mut empty = false;
     for row in rows {
         out.push_str(&format!("| {} |", row.unwrap_or("All")));
         for p in protocols {
@@ -86,6 +87,12 @@ fn table(errors: &[TrialError], protocols: &[Protocol], held_out_only: bool) -> 
                         && row.is_none_or(|r| e.posture == r)
                 })
                 .collect();
+            if sel.is_empty() {
+                // no trials here (held-out: every trial trained the fit); NaN means failures
+                out.push_str(&format!(" {NO_TRIALS} | {NO_TRIALS} | {NO_TRIALS} |"));
+                empty = true;
+                continue;
+            }
             let (q1, _) = mean(sel.iter().map(|e| e.rmse_q1_deg));
             let (q2, _) = mean(sel.iter().map(|e| e.rmse_q2_deg));
             let (avg, _) = mean(sel.iter().map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg)));
@@ -93,21 +100,42 @@ fn table(errors: &[TrialError], protocols: &[Protocol], held_out_only: bool) -> 
         }
         out.push('\n');
     }
+    if empty {
+        out.push_str(&format!(
+            "\n{NO_TRIALS}: no {} trials (NaN: every prediction failed)\n",
+            if held_out_only { "held-out" } else { "such" }
+        ));
+    }
     out
 }
 
+/// A table cell without trials to average.
+const NO_TRIALS: &str = "—";
+
 /// The study's tables: RMSE (deg) per posture and overall, q1, q2 and their average, for every
-/// protocol present (the baseline's columns beside), over all trials and over held-out trials;
-/// then per protocol the number of fits, failures, OCP solves and time per fit.
+/// protocol present (the baseline's columns beside), over all trials and over held-out trials
+/// (one table when every trial is held out); then, when there are fits, per protocol the
+/// number of fits, failures, OCP solves and time per fit. A cell without trials (no held-out
+/// trials: SDPD trained on all of a posture's trials) shows "—"; NaN means every prediction
+/// in it failed.
 pub fn summary_markdown(fits: &[FitOutcome], errors: &[TrialError]) -> String {
     let mut protocols: Vec<Protocol> = errors.iter().map(|e| e.protocol).collect();
     protocols.sort();
     protocols.dedup();
     let mut out = String::from("# moirl results\n\nRMSE of predicted vs recorded joint angles (degrees), mean over trials.\n\n");
-    out.push_str("## All trials\n\n");
-    out.push_str(&table(errors, &protocols, false));
-    out.push_str("\n## Held-out trials (not used for fitting)\n\n");
-    out.push_str(&table(errors, &protocols, true));
+    if errors.iter().all(|e| e.held_out) {
+        // one table: every trial is held out
+        out.push_str("## All trials (all held out: none used for fitting)\n\n");
+        out.push_str(&table(errors, &protocols, false));
+    } else {
+        out.push_str("## All trials\n\n");
+        out.push_str(&table(errors, &protocols, false));
+        out.push_str("\n## Held-out trials (not used for fitting)\n\n");
+        out.push_str(&table(errors, &protocols, true));
+    }
+    if fits.is_empty() {
+        return out;
+    }
     out.push_str("\n## Fits\n\n| protocol | fits | failed fits | failed predictions | OCP solves per fit | time per fit (s) |\n|---|---|---|---|---|---|\n");
     let mut by: BTreeMap<Protocol, Vec<&FitOutcome>> = BTreeMap::new();
     for f in fits {
@@ -133,7 +161,8 @@ pub fn summary_markdown(fits: &[FitOutcome], errors: &[TrialError]) -> String {
 }
 
 /// The comparison of runs on the same cases, `(name, result, wall time s)`: a Markdown table
-/// (fits, mean final merit, mean RMSE over all and held-out trials, OCP solves, wall time) and the
+/// (fits, mean final merit, mean RMSE over all and held-out trials — "—" without such trials —,
+/// OCP solves, wall time) and the
 /// curves as CSV `algorithm,fit,iteration,ocp_solves,time_s,merit`.
 pub fn compare_report(runs: &[(&str, &StudyResult, f64)]) -> (String, String) {
     let mut table = String::from(
@@ -155,18 +184,22 @@ pub fn compare_report(runs: &[(&str, &StudyResult, f64)]) -> (String, String) {
             }
         };
         let rmse = |held: bool| {
-            mean(
-                result
-                    .errors
-                    .iter()
-                    .filter(|e| !held || e.held_out)
-                    .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
-                    .collect(),
-            )
+            let rows: Vec<f64> = result
+                .errors
+                .iter()
+                .filter(|e| !held || e.held_out)
+                .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
+                .collect();
+            if rows.is_empty() {
+                // no such trials, not failed predictions
+                NO_TRIALS.to_string()
+            } else {
+                format!("{:.2}", mean(rows))
+            }
         };
         let solves: usize = result.fits.iter().map(|f| f.ocp_solves).sum();
         table.push_str(&format!(
-            "| {name} | {} | {:.4e} | {:.2} | {:.2} | {solves} | {wall:.1} |\n",
+            "| {name} | {} | {:.4e} | {} | {} | {solves} | {wall:.1} |\n",
             result.fits.len(),
             mean(finals),
             rmse(false),

@@ -49,16 +49,30 @@ pub struct RunManifest {
     pub trials: Vec<String>,
     /// Every planned case, over all protocols.
     pub cases: Vec<FitCase>,
+    /// What the plan could not do as asked (e.g. an SDPD fit with fewer than
+    /// `settings.sdpd_demonstrations` training demonstrations); not part of what makes two
+    /// folders the same run.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 impl RunManifest {
     /// Checks that `other` (read from `file`) is the same run; the error names the first field
-    /// that differs.
+    /// that differs and, inside it, the first differing value both ways (`settings.seed: 4 in
+    /// the folder, 3 requested`).
     pub fn check_same_run(&self, other: &RunManifest, file: &str) -> Result<(), ResultsError> {
-        let differs = |field: &str| ResultsError::Mismatch {
-            file: file.to_string(),
-            field: field.to_string(),
-            other: "the requested run".into(),
+        let json = |v: &RunManifest| serde_json::to_value(v).unwrap_or_default();
+        let (mine, theirs) = (json(self), json(other));
+        let differs = |field: &str| {
+            let detail = first_difference(&theirs[field], &mine[field], field)
+                .map(|(path, a, b)| format!(" ({path}: {a} in {file}, {b} requested)"))
+                .unwrap_or_default();
+            ResultsError::Mismatch {
+                file: file.to_string(),
+                field: field.to_string(),
+                other: "the requested run".into(),
+                detail,
+            }
         };
         if self.dataset_digest != other.dataset_digest {
             return Err(differs("dataset_digest"));
@@ -70,8 +84,7 @@ impl RunManifest {
             return Err(differs("protocols"));
         }
         // Compare the settings through JSON so that every nested field counts.
-        let json = |s: &StudySettings| serde_json::to_value(s).ok();
-        if json(&self.settings) != json(&other.settings) {
+        if mine["settings"] != theirs["settings"] {
             return Err(differs("settings"));
         }
         if self.trials != other.trials {
@@ -83,8 +96,8 @@ impl RunManifest {
         Ok(())
     }
 
-    /// Checks the manifest read from `file` on its own: unique case ids, case indices within
-    /// `trials`, and a non-empty training set per case.
+    /// Checks the manifest read from `file` on its own: at least one trial and one case, unique
+    /// case ids, case indices within `trials`, and a non-empty training set per case.
     pub fn validate(&self, file: &str) -> Result<(), ResultsError> {
         let bad = |field: String, reason: String| {
             Err(ResultsError::Format {
@@ -92,6 +105,20 @@ impl RunManifest {
                 reason: format!("{field}: {reason}"),
             })
         };
+        if self.trials.is_empty() || self.cases.is_empty() {
+            let field = if self.trials.is_empty() {
+                "trials"
+            } else {
+                "cases"
+            };
+            return bad(
+                field.into(),
+                format!(
+                    "empty: a run of no {field} (its dataset {} has no trials)",
+                    self.dataset
+                ),
+            );
+        }
         let mut ids = std::collections::BTreeSet::new();
         for (k, c) in self.cases.iter().enumerate() {
             if !ids.insert(c.id.as_str()) {
@@ -110,6 +137,56 @@ impl RunManifest {
             }
         }
         Ok(())
+    }
+}
+
+/// The first place where two JSON values differ, depth first: `(path, a, b)` with the path
+/// below `at` (`settings.algorithm.moirl.max_iterations`, `trials[3]`) and both values
+/// (shortened to 60 characters).
+fn first_difference(
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+    at: &str,
+) -> Option<(String, String, String)> {
+    use serde_json::Value;
+    let short = |v: Option<&Value>| {
+        let t = v.map_or("(none)".to_string(), |v| v.to_string());
+        if t.chars().count() > 60 {
+            format!("{}…", t.chars().take(60).collect::<String>())
+        } else {
+            t
+        }
+    };
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            for k in x.keys().chain(y.keys().filter(|k| !x.contains_key(*k))) {
+                let path = format!("{at}.{k}");
+                match (x.get(k), y.get(k)) {
+                    (Some(p), Some(q)) => {
+                        if let Some(d) = first_difference(p, q, &path) {
+                            return Some(d);
+                        }
+                    }
+                    (p, q) => return Some((path, short(p), short(q))),
+                }
+            }
+            None
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            for (i, (p, q)) in x.iter().zip(y).enumerate() {
+                if let Some(d) = first_difference(p, q, &format!("{at}[{i}]")) {
+                    return Some(d);
+                }
+            }
+            (x.len() != y.len()).then(|| {
+                (
+                    format!("{at} (length)"),
+                    x.len().to_string(),
+                    y.len().to_string(),
+                )
+            })
+        }
+        (p, q) => (p != q).then(|| (at.to_string(), short(Some(p)), short(Some(q)))),
     }
 }
 
@@ -432,6 +509,7 @@ fn read_cases(
                 file: file.display().to_string(),
                 field: "outcome.case".into(),
                 other: format!("the planned case '{}' of run.json", case.id),
+                detail: String::new(),
             });
         }
         found.insert(case.id.clone(), result);
@@ -504,10 +582,19 @@ pub fn merge(dirs: &[PathBuf]) -> Result<LoadedRun, ResultsError> {
         manifest
             .check_same_run(&other, &file.display().to_string())
             .map_err(|e| match e {
-                ResultsError::Mismatch { file, field, .. } => ResultsError::Mismatch {
+                ResultsError::Mismatch {
+                    file,
+                    field,
+                    detail,
+                    ..
+                } => ResultsError::NotOneRun {
                     file,
                     field,
                     other: first.join(RUN_FILE).display().to_string(),
+                    detail: detail.replace(
+                        " requested)",
+                        &format!(" in {})", first.join(RUN_FILE).display()),
+                    ),
                 },
                 e => e,
             })?;

@@ -182,14 +182,25 @@ pub enum ProblemError {
     /// The robot model cannot be loaded.
     #[error(transparent)]
     Urdf(#[from] UrdfError),
-    /// The features or weights are invalid.
-    #[error("{file}: {source}")]
+    /// The features or weights are invalid (the problem file named once, also when the cost
+    /// error names it already).
+    #[error("{}", with_file(file, source))]
     Cost {
         /// The problem file.
         file: String,
         /// The cost error.
         source: CostError,
     },
+}
+
+/// `file: error`, unless the error's message starts with `file:` already.
+fn with_file(file: &str, e: &CostError) -> String {
+    let m = e.to_string();
+    if m.starts_with(&format!("{file}:")) {
+        m
+    } else {
+        format!("{file}: {m}")
+    }
 }
 
 /// A fit that cannot start or cannot go on.

@@ -56,6 +56,11 @@ fn s(p: &Path) -> &str {
 /// `moirl simulate` of 1 subject × `postures` postures × 2 trials in `format`; `--quiet`
 /// prints nothing on stdout (as `--help` says).
 fn simulate(dir: &Path, postures: &str, format: &str) {
+    simulate_with_seed(dir, postures, format, "7")
+}
+
+/// [`simulate`] with the seed `seed`.
+fn simulate_with_seed(dir: &Path, postures: &str, format: &str, seed: &str) {
     let out = ok(&[
         "simulate",
         "--out",
@@ -69,7 +74,7 @@ fn simulate(dir: &Path, postures: &str, format: &str) {
         "--format",
         format,
         "--seed",
-        "7",
+        seed,
         "--quiet",
     ]);
     assert!(
@@ -404,19 +409,24 @@ fn evaluate_and_compare_write_only_into_their_own_folders() {
 
     // --force: the learn run's files go (no corrupted run), a user's file stays.
     std::fs::write(run.join("mine.txt"), "mine").unwrap();
+    let weights_copy = eval.join("weights.json");
+    std::fs::copy(&weights, &weights_copy).unwrap();
     ok(&[
-        "compare",
+        "evaluate",
         "--dataset",
         s(&data),
-        "--protocol",
-        "sdpi",
+        "--weights",
+        s(&weights_copy),
+        "--fit",
+        "sdpi/S01",
         "--out",
         s(&run),
         "--force",
         "--quiet",
     ]);
     assert!(!run.join("run.json").exists() && !run.join("cases").exists());
-    assert!(run.join("comparison.json").is_file() && run.join("compare.md").is_file());
+    assert!(!run.join("weights.json").exists() && !run.join("figures").exists());
+    assert!(run.join("evaluation.json").is_file() && run.join("rmse.csv").is_file());
     assert_eq!(read(&run.join("mine.txt")), "mine");
     for d in [&data, &run, &notes, &eval] {
         std::fs::remove_dir_all(d).ok();
@@ -555,14 +565,19 @@ fn demo_refuses_another_configuration_in_its_folder() {
         args.extend_from_slice(extra);
         moirl(&args)
     };
-    assert!(demo("1", &[]).status.success());
-    let case = out.join("cases/sdpi--S01.json");
-    let before = read(&case);
+    // the dataset a demo of 1 × 1 × 2 simulates (the demo's seed 1, default settings)
+    simulate_with_seed(&out.join("data"), "1", "both", "1");
+    let manifest = read(&out.join("data/manifest.toml"));
     let changed = demo("2", &[]);
     assert!(!changed.status.success());
     let e = stderr(&changed);
     assert!(e.contains("subjects 1 → 2") && e.contains("--force"), "{e}");
-    assert_eq!(read(&case), before, "the earlier fits are kept");
+    assert_eq!(
+        read(&out.join("data/manifest.toml")),
+        manifest,
+        "not simulated again"
+    );
+    assert!(!out.join("run.json").exists(), "nothing fitted");
     // a folder that holds no demo
     let other = temp("demo-other");
     std::fs::create_dir_all(&other).unwrap();
@@ -582,4 +597,159 @@ fn demo_refuses_another_configuration_in_its_folder() {
     for d in [&out, &other] {
         std::fs::remove_dir_all(d).ok();
     }
+}
+
+/// A dataset of one subject and one joint CSV trial with `csv` as its file, loaded.
+fn joint_trial(name: &str, csv: &str) -> Result<Vec<moirl::data::Demonstration>, String> {
+    let dir = temp(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("manifest.toml"),
+        "[[subjects]]\nid = \"S01\"\nsex = \"male\"\nbody_mass = 70.0\nupper_arm = 0.3\n\
+         forearm = 0.27\n\n[[trials]]\nsubject = \"S01\"\nposture = \"P1\"\ntrial = 1\n\
+         file = \"t.csv\"\nkind = \"joints\"\n",
+    )
+    .unwrap();
+    std::fs::write(dir.join("t.csv"), csv).unwrap();
+    let loaded = demonstrations(&dir);
+    std::fs::remove_dir_all(&dir).ok();
+    loaded
+}
+
+/// The error of [`joint_trial`].
+fn joint_trial_error(name: &str, csv: &str) -> String {
+    joint_trial(name, csv).expect_err("the trial is refused")
+}
+
+/// A joint CSV of a minimum-jerk reach (q1 0 → 1 rad, q2 0.3 → 1.3 rad over 0.5–1.3 s) at
+/// 100 Hz; `v` gives the v columns.
+fn reach_csv(header: bool, v: Option<&dyn Fn(f64) -> f64>) -> String {
+    let mut out = String::new();
+    if header {
+        out.push_str(if v.is_some() {
+            "time,q1,q2,v1,v2\n"
+        } else {
+            "time,q1,q2\n"
+        });
+    }
+    for i in 0..200 {
+        let t = i as f64 * 0.01;
+        let tau = ((t - 0.5) / 0.8).clamp(0.0, 1.0);
+        let s = 10.0 * tau.powi(3) - 15.0 * tau.powi(4) + 6.0 * tau.powi(5);
+        out.push_str(&format!("{t},{},{}", s, 0.3 + s));
+        if let Some(v) = v {
+            out.push_str(&format!(",{},{}", v(t), v(t)));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+#[test]
+fn trial_files_get_errors_that_say_what_was_expected() {
+    // no header line
+    let e = joint_trial_error("no-header", &reach_csv(false, None));
+    assert!(
+        e.contains("t.csv") && e.contains("no header line") && e.contains("time,q1,q2"),
+        "{e}"
+    );
+    assert!(!e.contains("duplicate column"), "{e}");
+    // a flat recording
+    let flat: String = std::iter::once("time,q1,q2\n".to_string())
+        .chain((0..200).map(|i| format!("{},0.2,0.5\n", i as f64 * 0.01)))
+        .collect();
+    let e = joint_trial_error("flat", &flat);
+    assert!(e.contains("no movement") && e.contains("flat"), "{e}");
+    assert!(!e.contains("ends during the movement"), "{e}");
+    // velocities of zeros beside moving angles
+    let e = joint_trial_error("zero-v", &reach_csv(true, Some(&|_| 0.0)));
+    assert!(
+        e.contains("v1 contradicts q1") && e.contains("rad/s"),
+        "{e}"
+    );
+    // the same reach with its true velocities loads
+    let v = |t: f64| {
+        let tau = ((t - 0.5) / 0.8).clamp(0.0, 1.0);
+        (30.0 * tau.powi(2) - 60.0 * tau.powi(3) + 30.0 * tau.powi(4)) / 0.8
+    };
+    joint_trial("good-v", &reach_csv(true, Some(&v))).unwrap();
+}
+
+#[test]
+fn solve_dynamics_and_plot_say_what_they_expected() {
+    let dir = temp("problems");
+    std::fs::create_dir_all(&dir).unwrap();
+    let robots = Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/human_arm_planar.urdf");
+    let reach = read(&Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/reach.toml"));
+    let start = reach.find("robot = ").unwrap();
+    let end = start + reach[start..].find('\n').unwrap();
+    let problem = |robot: &str, edit: &dyn Fn(&str) -> String| {
+        edit(&format!(
+            "{}robot = \"{robot}\"{}",
+            &reach[..start],
+            &reach[end..]
+        ))
+    };
+    let write = |name: &str, text: String| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    // a mistyped robot path names the problem file's key
+    let p = write("typo.toml", problem("arm.urdfx", &|t| t.to_string()));
+    let e = fails(&["solve", "--problem", s(&p)]);
+    assert!(
+        e.contains("typo.toml")
+            && e.contains("'robot'")
+            && e.contains("relative to the problem file"),
+        "{e}"
+    );
+    // the problem file named once
+    let p = write(
+        "p3.toml",
+        problem(s(&robots), &|t| {
+            t.replacen("type = \"hand_velocity\"", "type = \"hand_velocityx\"", 1)
+        }),
+    );
+    let e = fails(&["solve", "--problem", s(&p)]);
+    assert_eq!(e.matches("p3.toml").count(), 1, "{e}");
+    // an infeasible problem: the JSON is written, the exit status says so
+    let p = write(
+        "far.toml",
+        problem(s(&robots), &|t| {
+            let a = t.find("value = ").unwrap();
+            let b = a + t[a..].find('\n').unwrap();
+            format!("{}value = 5.0{}", &t[..a], &t[b..])
+        }),
+    );
+    let solution = dir.join("far.json");
+    let e = fails(&["solve", "--problem", s(&p), "--out", s(&solution)]);
+    assert!(e.contains("Infeasible") && e.contains("far.json"), "{e}");
+    let json: serde_json::Value = serde_json::from_str(&read(&solution)).unwrap();
+    assert_eq!(json["status"], "infeasible");
+    // dynamics input given as a list
+    let samples = write(
+        "s.json",
+        r#"[{"q": [0, 0], "v": [0, 0], "a": [0, 0], "tau": [0, 0]}]"#.into(),
+    );
+    let e = fails(&[
+        "dynamics",
+        "--urdf",
+        s(&robots),
+        "--frames",
+        "hand",
+        "--input",
+        s(&samples),
+    ]);
+    assert!(
+        e.contains("s.json") && e.contains("{\"samples\": [...]}"),
+        "{e}"
+    );
+    // plot of a folder that is not a run folder
+    let e = fails(&["plot", s(&dir)]);
+    assert!(
+        e.contains("not a run folder") && e.contains("run.json"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -61,7 +61,19 @@ pub fn run(args: DynamicsArgs) -> CliResult {
         .collect::<Result<Vec<_>, _>>()?;
     let input_name = args.input.display().to_string();
     let text = std::fs::read_to_string(&args.input).map_err(|e| format!("{input_name}: {e}"))?;
-    let input: Samples = serde_json::from_str(&text).map_err(|e| format!("{input_name}: {e}"))?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{input_name}: {e}"))?;
+    if !value.is_object() {
+        let found = match &value {
+            serde_json::Value::Array(_) => "a list: wrap it as {\"samples\": [...]}",
+            _ => "no object",
+        };
+        return Err(format!(
+            "{input_name}: expected an object {{\"samples\": [{{\"q\": [...], \"v\": [...], \"a\": [...], \"tau\": [...]}}]}}, found {found}"
+        )
+        .into());
+    }
+    let input: Samples = serde_json::from_value(value).map_err(|e| format!("{input_name}: {e}"))?;
     let mut data = Data::<f64>::new(&model);
     let mut out = Vec::with_capacity(input.samples.len());
     for (i, s) in input.samples.iter().enumerate() {

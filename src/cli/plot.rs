@@ -18,6 +18,22 @@ pub struct PlotArgs {
 
 /// Runs `moirl plot`.
 pub fn run(args: PlotArgs) -> CliResult {
+    if !args.dir.join(study::results::RUN_FILE).is_file() {
+        let hint = if args.dir.join("evaluation.json").is_file()
+            || args.dir.join("comparison.json").is_file()
+        {
+            " (an output of `moirl evaluate` or `moirl compare`, which draw no figures)"
+        } else if args.dir.join(moirl::data::dataset::MANIFEST_FILE).is_file() {
+            " (a dataset)"
+        } else {
+            ""
+        };
+        return Err(format!(
+            "{}: not a run folder{hint}: plot redraws the figures of a folder written by `moirl learn`, `merge` or `demo`, which holds run.json",
+            args.dir.display()
+        )
+        .into());
+    }
     let run = study::load_run(&args.dir)?;
     let missing = run.missing();
     if !missing.is_empty() {

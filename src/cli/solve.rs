@@ -1,10 +1,12 @@
 //! `moirl solve`: solve one DOC problem file and print (or write) the solution as JSON:
 //! `status`, `iterations`, `cost`, `kkt` (stationarity, dynamics, constraints), `xs` (rows
-//! `[q…, v…]`, knots 0…T), `us` (rows, knots 0…T−1), `time_s` (wall time of the solve).
+//! `[q…, v…]`, knots 0…T), `us` (rows, knots 0…T−1), `time_s` (wall time of the solve). A solve
+//! that does not converge (infeasible, iteration limit, numerical failure) still writes its
+//! JSON, then exits non-zero with the status.
 
 use super::CliResult;
 use clap::Args;
-use moirl::ocp::{solver_by_name, OcpProblem};
+use moirl::ocp::{solver_by_name, OcpProblem, SolveStatus};
 use moirl::output::write_atomically;
 use serde_json::json;
 use std::path::PathBuf;
@@ -59,9 +61,29 @@ pub fn run(args: SolveArgs) -> CliResult {
         "time_s": time_s,
     });
     let text = serde_json::to_string_pretty(&doc)?;
-    match args.out {
-        Some(path) => write_atomically(&path, text.as_bytes())?,
-        None => println!("{text}"),
+    let written = match &args.out {
+        Some(path) => {
+            write_atomically(path, text.as_bytes())?;
+            path.display().to_string()
+        }
+        None => {
+            println!("{text}");
+            "stdout".to_string()
+        }
+    };
+    if solution.status != SolveStatus::Converged {
+        // the JSON is there for inspection; the exit status says it is not a solution
+        return Err(format!(
+            "{}: the {} solve ended with status {:?} after {} iterations (KKT: stationarity {:.2e}, dynamics {:.2e}, constraints {:.2e}); its last iterate is written to {written}",
+            args.problem.display(),
+            solver.name(),
+            solution.status,
+            solution.iterations,
+            solution.kkt.stationarity,
+            solution.kkt.dynamics,
+            solution.kkt.constraints,
+        )
+        .into());
     }
     Ok(())
 }

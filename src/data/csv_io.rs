@@ -73,8 +73,9 @@ fn csv_error(file: &str, e: &csv::Error) -> DataError {
 /// A header check: `(field, reason)` for a header it rejects.
 type HeaderCheck<'a> = &'a dyn Fn(&[String]) -> Result<(), (String, String)>;
 
-/// Reads a numeric CSV table whose header `check_header` accepts.
-fn read_table(path: &Path, check_header: HeaderCheck) -> Result<Table, DataError> {
+/// Reads a numeric CSV table whose header `check_header` accepts; `expected` shows a valid
+/// header in the error for a file without one.
+fn read_table(path: &Path, expected: &str, check_header: HeaderCheck) -> Result<Table, DataError> {
     let file = path.display().to_string();
     let f = File::open(path).map_err(|e| DataError::read(&file, e))?;
     let mut reader = csv::ReaderBuilder::new()
@@ -92,6 +93,17 @@ fn read_table(path: &Path, check_header: HeaderCheck) -> Result<Table, DataError
             Location::Line(1),
             "header",
             "empty file: expected a header line naming the columns",
+        ));
+    }
+    if header.iter().all(|h| h.parse::<f64>().is_ok()) {
+        return Err(DataError::invalid(
+            &file,
+            Location::Line(header_line),
+            "header",
+            format!(
+                "no header line: the first line holds numbers ({}), where the column names are expected (e.g. {expected})",
+                header.join(",")
+            ),
         ));
     }
     for (i, h) in header.iter().enumerate() {
@@ -211,7 +223,7 @@ pub fn read_joint_csv(path: &Path) -> Result<JointSamples, DataError> {
     let s = |v: &[&str]| v.iter().map(|c| c.to_string()).collect::<Vec<_>>();
     let required = s(&JOINT_COLUMNS[..3]);
     let optional = vec![s(&JOINT_COLUMNS[3..])];
-    let table = read_table(path, &|h| {
+    let table = read_table(path, "time,q1,q2 or time,q1,q2,v1,v2", &|h| {
         check_columns(h, &required, &optional, "joint CSV file")
     })?;
     let col = |name: &str| table.column(name).expect("checked header");
@@ -225,7 +237,42 @@ pub fn read_joint_csv(path: &Path) -> Result<JointSamples, DataError> {
     check_time(&time, &table.rows, &file, "time")?;
     let samples = JointSamples { time, q, v };
     check_joint_values(&samples, &table.rows, &file)?;
+    check_velocities_match(&samples, &file)?;
     Ok(samples)
+}
+
+/// Checks that a joint file's own velocities are those of its angles: for each joint `j`, the
+/// running trapezoidal integral `∫_{t_0}^{t_i} v_j dt` must follow `q_j(t_i) − q_j(t_0)`
+/// within `max(0.5 · max_i |q_j(t_i) − q_j(t_0)|, 0.05 rad)` at every sample (robust to noise
+/// in either; velocities of zeros beside a moving angle, or of another joint, fail).
+fn check_velocities_match(samples: &JointSamples, file: &str) -> Result<(), DataError> {
+    let Some(v) = &samples.v else { return Ok(()) };
+    let (t, q) = (&samples.time, &samples.q);
+    for j in 0..2 {
+        let (mut integral, mut span, mut worst) = (0.0_f64, 0.0_f64, 0.0_f64);
+        for i in 1..t.len().min(q.len()).min(v.len()) {
+            integral += 0.5 * (v[i - 1][j] + v[i][j]) * (t[i] - t[i - 1]);
+            let moved = q[i][j] - q[0][j];
+            span = span.max(moved.abs());
+            worst = worst.max((integral - moved).abs());
+        }
+        let tolerance = (0.5 * span).max(0.05);
+        if worst > tolerance {
+            return Err(DataError::invalid(
+                file,
+                Location::File,
+                format!("v{}", j + 1),
+                format!(
+                    "v{0} contradicts q{0}: q{0} moves up to {span:.3} rad from its first sample, \
+                     but the integral of v{0} departs from it by up to {worst:.3} rad (more than \
+                     {tolerance:.3} rad): v1, v2 must be the velocities of q1, q2 in rad/s (or \
+                     leave the v columns out: they are then computed from q)",
+                    j + 1
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Reads a marker CSV file in the world frame with the default column names (see the module
@@ -254,7 +301,8 @@ pub fn read_marker_csv_with(
     }
     let optional = vec![group(Marker::Finger)];
     let relabelled = *config != MarkerConfig::default();
-    let table = read_table(path, &|h| {
+    let expected = required.join(",");
+    let table = read_table(path, &expected, &|h| {
         check_unknown(h, &required, &optional, "marker CSV file")?;
         // Marker by marker: all three columns absent is a missing marker, some a missing column.
         for m in Marker::REQUIRED {

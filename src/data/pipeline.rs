@@ -33,6 +33,14 @@ use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
+/// Smallest peak fingertip speed (m/s) of a recording with a movement in it; below it the
+/// recording is flat (a reach peaks at ~1 m/s).
+pub const MIN_PEAK_HAND_SPEED: f64 = 0.01;
+
+/// Smallest peak joint speed (rad/s) of a recording with a movement in it (`onset_speed =
+/// "joint"`); below it the recording is flat.
+pub const MIN_PEAK_JOINT_SPEED: f64 = 0.01;
+
 /// Which speed defines movement onset and offset.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -276,6 +284,26 @@ pub fn process_recording(
             .collect(),
         SpeedSignal::Joint => v.iter().map(|v| v[0].hypot(v[1])).collect(),
     };
+    let peak = speed
+        .iter()
+        .copied()
+        .filter(|s| s.is_finite())
+        .fold(0.0, f64::max);
+    let (floor, unit, signal) = match config.onset_speed {
+        SpeedSignal::Hand => (MIN_PEAK_HAND_SPEED, "m/s", "hand speed"),
+        SpeedSignal::Joint => (MIN_PEAK_JOINT_SPEED, "rad/s", "joint speed"),
+    };
+    if peak < floor {
+        return Err(DataError::invalid(
+            file,
+            Location::File,
+            signal,
+            format!(
+                "no movement: the {signal} peaks at {peak:.3e} {unit} (a reach reaches more than \
+                 {floor} {unit}): the recording is flat (the arm does not move)"
+            ),
+        ));
+    }
     let movement = detect_movement(t, &speed, config.onset_threshold).map_err(|e| {
         let signal = match config.onset_speed {
             SpeedSignal::Hand => "hand speed",

@@ -131,7 +131,18 @@ impl OcpProblem {
             field: field.into(),
             reason,
         };
-        let model = Arc::new(load_urdf(dir.join(&raw.robot))?);
+        let robot = dir.join(&raw.robot);
+        if !robot.is_file() {
+            return Err(field(
+                "robot",
+                format!(
+                    "'{}' does not exist ({}; the path is relative to the problem file's folder)",
+                    raw.robot,
+                    robot.display()
+                ),
+            ));
+        }
+        let model = Arc::new(load_urdf(robot)?);
         if !(raw.dt.is_finite() && raw.dt > 0.0 && raw.dt <= 1.0) {
             return Err(field(
                 "dt",

@@ -543,6 +543,29 @@ fn a_target_that_no_reach_comes_near_is_a_warning() {
         e.contains("warning") && e.contains("subject 'S01'") && e.contains("target 0.400 m"),
         "{e}"
     );
+    // `moirl validate`: one row per trial, the end point against the target, nothing fitted
+    let out = ok(&["validate", s(&data)]);
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(table.matches("| S01/P1/").count(), 2, "{table}");
+    assert_eq!(table.matches("m from the target |").count(), 2, "{table}");
+    assert!(
+        table.contains("2 trials: 2 usable, 0 refused, 2 with an end point"),
+        "{table}"
+    );
+    // a flat trial: its row says why, and the command fails
+    let flat: String = std::iter::once("time,q1,q2\n".to_string())
+        .chain((0..200).map(|i| format!("{},0.2,0.5\n", i as f64 * 0.01)))
+        .collect();
+    std::fs::write(data.join("S01/P1_02.csv"), flat).unwrap();
+    let out = moirl(&["validate", s(&data)]);
+    assert!(!out.status.success());
+    let table = String::from_utf8_lossy(&out.stdout);
+    let row = table
+        .lines()
+        .find(|l| l.starts_with("| S01/P1/2 |"))
+        .unwrap();
+    assert!(row.contains("no movement"), "{table}");
+    assert!(stderr(&out).contains("1 of 2 trials cannot be used"));
     std::fs::remove_dir_all(&data).ok();
 }
 

@@ -10,6 +10,7 @@ mod progress;
 mod robot;
 mod simulate;
 mod solve;
+mod validate;
 
 use clap::{Parser, Subcommand};
 
@@ -45,6 +46,9 @@ enum Command {
     Merge(merge::MergeArgs),
     /// Redraw the figures of a run folder from its saved results.
     Plot(plot::PlotArgs),
+    /// Load and check a dataset (every trial through the pipeline) without fitting: one row
+    /// per trial.
+    Validate(validate::ValidateArgs),
 }
 
 /// Errors of the command-line tool: a message that names the file and field at fault.
@@ -63,5 +67,6 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Demo(args) => demo::run(args),
         Command::Merge(args) => merge::run(args),
         Command::Plot(args) => plot::run(args),
+        Command::Validate(args) => validate::run(args),
     }
 }

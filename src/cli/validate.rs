@@ -1,0 +1,106 @@
+//! `moirl validate DIR`: loads and checks a dataset without fitting anything — the manifest,
+//! every trial file and every trial through the pipeline — and prints one row per trial:
+//! samples, sampling rate, movement onset and offset (s, the recording's clock), duration,
+//! knots `T_d`, peak speed, the final fingertip x against the subject's target (m), and what is
+//! wrong with it. Exits non-zero when a trial cannot be used.
+
+use super::learn::END_POINT_TOLERANCE;
+use super::CliResult;
+use clap::Args;
+use moirl::data::{process_recording, Dataset, SpeedSignal};
+use std::path::PathBuf;
+
+/// Arguments of `moirl validate`.
+#[derive(Args, Debug)]
+pub struct ValidateArgs {
+    /// The dataset folder (with manifest.toml).
+    dataset: PathBuf,
+}
+
+/// Runs `moirl validate`: the per-trial table on stdout, the subjects' lengths and their
+/// sources above it.
+pub fn run(args: ValidateArgs) -> CliResult {
+    let dataset = Dataset::load(&args.dataset)?;
+    let manifest = args.dataset.join(moirl::data::dataset::MANIFEST_FILE);
+    if dataset.trials.is_empty() {
+        return Err(format!("{}: the dataset has no trials", manifest.display()).into());
+    }
+    let pipeline = &dataset.manifest.pipeline;
+    let unit = match pipeline.onset_speed {
+        SpeedSignal::Hand => "m/s",
+        SpeedSignal::Joint => "rad/s",
+    };
+    let mut out = format!("# {}\n\n", args.dataset.display());
+    out.push_str("| subject | upper arm (m) | forearm (m) | hand (m) | target (m) | from |\n|---|---|---|---|---|---|\n");
+    for s in &dataset.subjects {
+        out.push_str(&format!(
+            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {} |\n",
+            s.id,
+            s.arm.upper_arm,
+            s.arm.forearm,
+            s.arm.hand,
+            s.target,
+            s.sources
+                .iter()
+                .map(|src| format!("{src:?}").to_lowercase())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    out.push_str(&format!(
+        "\n| trial | file | samples | rate (Hz) | onset (s) | offset (s) | duration (s) | T_d | peak ({unit}) | end x (m) | target (m) | check |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+    ));
+    let mut failed = 0;
+    let mut warned = 0;
+    for t in &dataset.trials {
+        let subject = &dataset.subjects[t.subject];
+        let file = t.path.display().to_string();
+        let id = format!("{}/{}/{}", t.entry.subject, t.entry.posture, t.entry.trial);
+        let n = t.recording.time().len();
+        let rate = 1.0 / t.recording.sample_interval();
+        match process_recording(&t.recording, subject, &t.entry, &file, pipeline) {
+            Ok(d) => {
+                let end = d.final_hand_x();
+                let check = if (end - d.target).abs() > END_POINT_TOLERANCE {
+                    warned += 1;
+                    format!("end point {:.3} m from the target", (end - d.target).abs())
+                } else {
+                    "ok".to_string()
+                };
+                out.push_str(&format!(
+                    "| {id} | {} | {n} | {rate:.1} | {:.3} | {:.3} | {:.3} | {} | {:.3} | {end:.3} | {:.3} | {check} |\n",
+                    t.entry.file,
+                    d.movement.onset,
+                    d.movement.offset,
+                    d.duration(),
+                    d.t_d(),
+                    d.movement.peak_speed,
+                    d.target
+                ));
+            }
+            Err(e) => {
+                failed += 1;
+                let reason = e.to_string().replace('|', "/");
+                out.push_str(&format!(
+                    "| {id} | {} | {n} | {rate:.1} | – | – | – | – | – | – | {:.3} | {reason} |\n",
+                    t.entry.file, subject.target
+                ));
+            }
+        }
+    }
+    out.push_str(&format!(
+        "\n{} trials: {} usable, {failed} refused, {warned} with an end point more than {END_POINT_TOLERANCE} m from the target.\n",
+        dataset.trials.len(),
+        dataset.trials.len() - failed
+    ));
+    print!("{out}");
+    if failed > 0 {
+        return Err(format!(
+            "{}: {failed} of {} trials cannot be used (see the table)",
+            args.dataset.display(),
+            dataset.trials.len()
+        )
+        .into());
+    }
+    Ok(())
+}

@@ -258,7 +258,22 @@ fn evaluate_and_compare_write_only_into_their_own_folders() {
     let data = temp("own-data");
     simulate(&data, "1", "joints");
     let run = temp("own-run");
-    let warned = learn(&data, "sdpd,sdpi", &run, &[]);
+    let learned = ok(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sdpd,sdpi",
+        "--out",
+        s(&run),
+    ]);
+    let warned = stderr(&learned);
+    // progress lines in a log (stderr is not a terminal): the fit's name and an ETA
+    assert!(
+        warned.contains("fits: 1/2 (") && warned.contains(" s, eta ") && warned.contains(" — sd"),
+        "{warned}"
+    );
+    assert!(warned.contains("fits: 2/2 ("), "{warned}");
     // SDPD with 2 trials per posture trains on both: a warning, recorded in run.json
     assert!(warned.contains("sdpd/S01/P1: trains on 2 demonstration(s), fewer than the 3"));
     let manifest: serde_json::Value = serde_json::from_str(&read(&run.join("run.json"))).unwrap();
@@ -272,6 +287,9 @@ fn evaluate_and_compare_write_only_into_their_own_folders() {
         !summary.contains("| NaN") && summary.contains("—: no held-out trials"),
         "{summary}"
     );
+    // ... and the held-out boxplots have no (empty) sdpd entry
+    let boxes = read(&run.join("figures/rmse_by_posture.svg"));
+    assert!(boxes.contains("sdpi (moirl)") && !boxes.contains("sdpd (moirl)"));
     let weights = run.join("weights.json");
     let rmse = read(&run.join("rmse.csv"));
 

@@ -96,16 +96,22 @@ impl Progress {
             let last = self.last_line.load(Ordering::Relaxed);
             if self.verbose || done == self.total || done >= last + step {
                 self.last_line.store(done, Ordering::Relaxed);
-                let detail = if self.verbose && !what.is_empty() {
+                // as the bar: the item just finished and the time left at the mean rate so far
+                let detail = if what.is_empty() {
+                    String::new()
+                } else {
                     format!(" — {what}")
+                };
+                let elapsed = self.start.elapsed().as_secs_f64();
+                let eta = if done < self.total {
+                    let left = elapsed / done as f64 * (self.total - done) as f64;
+                    format!(", eta {left:.0} s")
                 } else {
                     String::new()
                 };
                 eprintln!(
-                    "{}: {done}/{} ({:.0} s){detail}",
-                    self.label,
-                    self.total,
-                    self.start.elapsed().as_secs_f64()
+                    "{}: {done}/{} ({elapsed:.0} s{eta}){detail}",
+                    self.label, self.total,
                 );
             }
         }

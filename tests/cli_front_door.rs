@@ -292,6 +292,37 @@ fn evaluate_and_compare_write_only_into_their_own_folders() {
     assert!(boxes.contains("sdpi (moirl)") && !boxes.contains("sdpd (moirl)"));
     let weights = run.join("weights.json");
     let rmse = read(&run.join("rmse.csv"));
+    // long-format CSV exports beside the JSON: one row per window and feature, per knot
+    let fits: serde_json::Value = serde_json::from_str(&read(&weights)).unwrap();
+    let cells: usize = fits
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            let w = f["schedule"]["windows"].as_array().unwrap();
+            w.len() * w[0].as_array().unwrap().len()
+        })
+        .sum();
+    let weights_csv = read(&run.join("weights.csv"));
+    assert!(weights_csv.starts_with("protocol,fit,window,feature,weight,share\n"));
+    assert_eq!(weights_csv.lines().count(), 1 + cells);
+    let knots: usize = std::fs::read_dir(run.join("cases"))
+        .unwrap()
+        .map(|e| {
+            let case: serde_json::Value = serde_json::from_str(&read(&e.unwrap().path())).unwrap();
+            case["predictions"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| p["q"].as_array().unwrap().len())
+                .sum::<usize>()
+        })
+        .sum();
+    let predictions_csv = read(&run.join("predictions.csv"));
+    assert_eq!(predictions_csv.lines().count(), 1 + knots);
+    let row: Vec<&str> = predictions_csv.lines().nth(1).unwrap().split(',').collect();
+    assert_eq!(row.len(), 12, "{row:?}");
+    assert_eq!((row[6], row[7]), ("0", "0.000000"));
 
     // Into a learn run folder: refused before anything is computed; the run is untouched.
     for args in [
@@ -389,6 +420,14 @@ fn evaluate_and_compare_write_only_into_their_own_folders() {
     let predictions = predictions["predictions"].as_array().unwrap();
     assert_eq!(predictions.len(), 2);
     assert!(predictions[0]["q"].as_array().unwrap().len() > 10);
+    let knots: usize = predictions
+        .iter()
+        .map(|p| p["q"].as_array().unwrap().len())
+        .sum();
+    assert_eq!(
+        read(&eval.join("predictions.csv")).lines().count(),
+        1 + knots
+    );
     let summary = read(&eval.join("summary.md"));
     assert_eq!(
         summary.matches("| Initial posture |").count(),

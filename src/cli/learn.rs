@@ -436,9 +436,11 @@ pub fn check_windows(n_w: usize, cases: &[FitCase], demos: &[Demonstration]) -> 
     Ok(())
 }
 
-/// Tables into `out`, figures into `out/figures`.
+/// Tables and their CSV exports (`weights.csv`, `predictions.csv`) into `out`, figures into
+/// `out/figures`.
 pub fn finish_run(out: &Path, run: &LoadedRun, control: &RunControl) -> CliResult {
-    let tables = study::write_tables(out, run)?;
+    let mut tables = study::write_tables(out, run)?;
+    tables.extend(study::export::write_exports(out, run)?);
     let figures = study::write_figures(&out.join("figures"), run)?;
     if control.verbose {
         for f in tables.iter().chain(&figures) {
@@ -605,7 +607,8 @@ fn read_schedule(
 
 /// Runs `moirl evaluate`: every trial predicted with one schedule; writes `evaluation.json`
 /// (what was evaluated), `rmse.csv`, `predictions.json` (`{"fit", "predictions": [{subject,
-/// posture, trial, q}]}`, the converged predictions as in a run's case files) and `summary.md`.
+/// posture, trial, q}]}`, the converged predictions as in a run's case files), the same as
+/// `predictions.csv` ([`moirl::study::export`]) and `summary.md`.
 pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
     args.control.init_threads()?;
     moirl::output::check_output_dir(&args.out, EVALUATION_FILE, "evaluate", args.force)?;
@@ -646,6 +649,19 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         "rest": args.rest,
         "trials": demos.iter().map(|d| d.id()).collect::<Vec<_>>(),
     });
+    let recorded: BTreeMap<String, (f64, &[[f64; 2]])> = demos
+        .iter()
+        .map(|d| (d.id(), (d.dt, d.q.as_slice())))
+        .collect();
+    let mut predictions_csv = study::export::PREDICTIONS_HEADER.to_string();
+    study::export::push_prediction_rows(
+        &mut predictions_csv,
+        study::Protocol::Fixed,
+        fit.as_deref().unwrap_or("evaluate"),
+        &predictions,
+        &recorded,
+        &BTreeMap::new(),
+    );
     let predictions = serde_json::json!({ "fit": fit, "predictions": predictions });
     let pretty = |v: &serde_json::Value| serde_json::to_string_pretty(v).unwrap_or_default();
     for (name, text) in [
@@ -653,6 +669,7 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         (EVALUATION_FILE, pretty(&description)),
         ("rmse.csv", study::rmse_csv(&errors)),
         ("predictions.json", pretty(&predictions)),
+        ("predictions.csv", predictions_csv),
         ("summary.md", summary.clone()),
     ] {
         write_atomically(&args.out.join(name), text.as_bytes())?;

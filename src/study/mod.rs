@@ -21,6 +21,7 @@
 //! The random choices come from one seed, drawn before any fit runs; fits run in parallel
 //! (rayon) and their results do not depend on the thread count.
 
+pub mod export;
 mod figures;
 mod report;
 pub mod results;

@@ -6,8 +6,9 @@
 //! [`moirl::ocp::sensitivity`]): `weights.dxs[s][i][k][j] = ∂x_k[j]/∂W[s][i]`,
 //! `target.dxs[a][k][j] = ∂x_k[j]/∂value_a`, `q0.dxs[m][k][j] = ∂x_k[j]/∂q0[m]` over the (q, v)
 //! entries j of the knots k = 0…T, the `weakly_active` and `strongly_active` bounds, and
-//! `time_s`. A solve that does not converge exits non-zero after writing its JSON; so does a
-//! solution whose sensitivities cannot be computed (the reason on one line, no sensitivities).
+//! `time_s`. A solve that does not converge (infeasible, iteration limit, numerical failure)
+//! still writes its JSON, then exits non-zero with the status; so does a solution whose
+//! sensitivities cannot be computed (the reason on one line, no sensitivities).
 
 use super::CliResult;
 use clap::Args;
@@ -70,30 +71,40 @@ pub fn run(args: SolveArgs) -> CliResult {
         "terminal_multipliers": solution.terminal_multipliers,
         "time_s": time_s,
     });
-    let mut failure: Option<String> = None;
-    if solution.status != SolveStatus::Converged {
-        failure = Some(format!(
-            "the solve ended with status {:?} after {} iterations{}",
-            solution.status,
-            solution.iterations,
-            if args.sensitivities {
-                ": no sensitivities"
-            } else {
-                ""
-            }
-        ));
-    } else if args.sensitivities {
+    let mut sensitivity_failure: Option<String> = None;
+    if solution.status == SolveStatus::Converged && args.sensitivities {
         match sensitivities_json(&problem, &solution) {
             Ok(v) => doc["sensitivities"] = v,
-            Err(e) => failure = Some(e.to_string()),
+            Err(e) => sensitivity_failure = Some(e.to_string()),
         }
     }
     let text = serde_json::to_string_pretty(&doc)?;
-    match &args.out {
-        Some(path) => write_atomically(path, text.as_bytes())?,
-        None => println!("{text}"),
+    let written = match &args.out {
+        Some(path) => {
+            write_atomically(path, text.as_bytes())?;
+            path.display().to_string()
+        }
+        None => {
+            println!("{text}");
+            "stdout".to_string()
+        }
+    };
+    if solution.status != SolveStatus::Converged {
+        // the JSON is there for inspection; the exit status says it is not a solution
+        return Err(format!(
+            "{}: the {} solve ended with status {:?} after {} iterations (KKT: stationarity {:.2e}, dynamics {:.2e}, constraints {:.2e}); its last iterate is written to {written}{}",
+            args.problem.display(),
+            solver.name(),
+            solution.status,
+            solution.iterations,
+            solution.kkt.stationarity,
+            solution.kkt.dynamics,
+            solution.kkt.constraints,
+            if args.sensitivities { "; no sensitivities" } else { "" },
+        )
+        .into());
     }
-    match failure {
+    match sensitivity_failure {
         Some(reason) => Err(format!("{}: {reason}", args.problem.display()).into()),
         None => Ok(()),
     }

@@ -33,6 +33,14 @@ use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
+/// Smallest peak fingertip speed (m/s) of a recording with a movement in it; below it the
+/// recording is flat (a reach peaks at ~1 m/s).
+pub const MIN_PEAK_HAND_SPEED: f64 = 0.01;
+
+/// Smallest peak joint speed (rad/s) of a recording with a movement in it (`onset_speed =
+/// "joint"`); below it the recording is flat.
+pub const MIN_PEAK_JOINT_SPEED: f64 = 0.01;
+
 /// Which speed defines movement onset and offset.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -160,6 +168,14 @@ impl Demonstration {
         format!("{}/{}/{}", self.subject, self.posture, self.trial)
     }
 
+    /// The fingertip's x (m, forward from the shoulder) at the last knot `T_d`, by the planar
+    /// arm's forward kinematics (`L1 sin q1 + L2 sin(q1 + q2)`, `L2 = forearm + hand`): where the
+    /// recorded reach ends, to compare with `target`.
+    pub fn final_hand_x(&self) -> f64 {
+        let q = self.q.last().copied().unwrap_or([0.0; 2]);
+        super::kinematics::hand_position(q, self.arm.upper_arm, self.arm.forearm + self.arm.hand)[0]
+    }
+
     /// The state `x_k = (q1, q2, v1, v2)` at knot `k`.
     pub fn state(&self, k: usize) -> [f64; 4] {
         [self.q[k][0], self.q[k][1], self.v[k][0], self.v[k][1]]
@@ -268,6 +284,26 @@ pub fn process_recording(
             .collect(),
         SpeedSignal::Joint => v.iter().map(|v| v[0].hypot(v[1])).collect(),
     };
+    let peak = speed
+        .iter()
+        .copied()
+        .filter(|s| s.is_finite())
+        .fold(0.0, f64::max);
+    let (floor, unit, signal) = match config.onset_speed {
+        SpeedSignal::Hand => (MIN_PEAK_HAND_SPEED, "m/s", "hand speed"),
+        SpeedSignal::Joint => (MIN_PEAK_JOINT_SPEED, "rad/s", "joint speed"),
+    };
+    if peak < floor {
+        return Err(DataError::invalid(
+            file,
+            Location::File,
+            signal,
+            format!(
+                "no movement: the {signal} peaks at {peak:.3e} {unit} (a reach reaches more than \
+                 {floor} {unit}): the recording is flat (the arm does not move)"
+            ),
+        ));
+    }
     let movement = detect_movement(t, &speed, config.onset_threshold).map_err(|e| {
         let signal = match config.onset_speed {
             SpeedSignal::Hand => "hand speed",

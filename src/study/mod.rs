@@ -476,7 +476,7 @@ pub fn run_cases(
 /// One algorithm's fits in [`compare_algorithms`].
 #[derive(Clone, Debug)]
 pub struct AlgorithmRun {
-    /// `moirl` or `bilevel`.
+    /// `moirl`, `gradient`, `bilevel` or `gradient_fixed`.
     pub name: &'static str,
     /// Its fits and predictions.
     pub result: StudyResult,

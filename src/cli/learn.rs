@@ -86,8 +86,8 @@ pub struct EvaluateArgs {
     /// ddp or sqp.
     #[arg(long, default_value = "ddp")]
     solver: String,
-    /// Output folder: evaluation.json, rmse.csv, predictions.json, summary.md. It must not
-    /// exist, be empty or hold an earlier evaluation (see --force).
+    /// Output folder: evaluation.json, rmse.csv, predictions.json, predictions.csv, summary.md.
+    /// It must not exist, be empty or hold an earlier evaluation (see --force).
     #[arg(long)]
     out: PathBuf,
     /// Require v_T = 0 in every DOC.

@@ -833,3 +833,55 @@ fn solve_dynamics_and_plot_say_what_they_expected() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The reach of `tests/data/foreign/reach_yup.trc`: minimum jerk from (0.1, 0.4) to
+/// (1.1, 1.2) rad between 0.2 s and 1.0 s, upper arm 0.30 m, forearm 0.26 m, hand 0.18 m.
+fn foreign_reach(t: f64) -> [f64; 2] {
+    let tau = ((t - 0.2) / 0.8).clamp(0.0, 1.0);
+    let s = 10.0 * tau.powi(3) - 15.0 * tau.powi(4) + 6.0 * tau.powi(5);
+    [0.1 + s, 0.4 + 0.8 * s]
+}
+
+#[test]
+fn a_trc_file_written_by_another_tool_reads_as_recorded() {
+    use moirl::data::{inverse_kinematics, read_trc, Axis, MarkerConfig};
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/foreign");
+    let config = MarkerConfig {
+        shoulder: "RSHO".into(),
+        elbow: "RELB".into(),
+        wrist: "RWRI".into(),
+        finger: "RFIN".into(),
+        forward: Axis::X,
+        up: Axis::Y,
+    };
+    let m = read_trc(&dir.join("reach_yup.trc"), &config).unwrap();
+    assert_eq!(m.time.len(), 140);
+    // millimetres to metres, laboratory Y up to world z up
+    assert!((m.shoulder[0][2] - 1.4).abs() < 1e-9 && (m.shoulder[0][1] - 0.2).abs() < 1e-9);
+    for (t, q) in m.time.iter().zip(inverse_kinematics(&m)) {
+        let want = foreign_reach(*t);
+        assert!(
+            (q[0] - want[0]).abs() < 1e-6 && (q[1] - want[1]).abs() < 1e-6,
+            "t = {t}: {q:?} against {want:?}"
+        );
+    }
+    // the dataset around it: lengths from the markers, the movement found
+    let dataset = moirl::data::Dataset::load(&dir).unwrap();
+    let arm = dataset.subjects[0].arm;
+    assert!((arm.upper_arm - 0.30).abs() < 1e-6 && (arm.forearm - 0.26).abs() < 1e-6);
+    assert!((arm.hand - 0.18).abs() < 1e-6);
+    let d = &dataset.demonstrations().unwrap()[0];
+    assert!((d.duration() - 0.8).abs() < 0.15, "{}", d.duration());
+    assert!((d.final_hand_x() - 0.595).abs() < 0.01);
+    // read with the default axes (z up), the arm hangs out of the sagittal plane: named
+    let e = read_trc(
+        &dir.join("reach_yup.trc"),
+        &MarkerConfig {
+            up: Axis::Z,
+            ..config
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("up = \"z\"") && e.contains("sagittal"), "{e}");
+}

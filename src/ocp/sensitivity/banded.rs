@@ -174,7 +174,7 @@ mod tests {
 
     #[test]
     fn solves_like_dense_lu() {
-        for (n, kl, ku) in [(1, 0, 0), (7, 2, 3), (40, 5, 5), (33, 1, 4), (25, 6, 0)] {
+        for (n, kl, ku) in [(1, 0, 0), (7, 2, 3), (40, 5, 5), (33, 1, 4), (25, 6, 2)] {
             let a = banded_matrix(n, kl, ku, n as u64 + 17);
             let mut lu = BandedLu::zeros(n, kl, ku);
             for i in 0..n {

@@ -55,6 +55,15 @@ pub struct LearnArgs {
     /// MO-IRL partition sums over every sample instead of each problem's own.
     #[arg(long)]
     all_samples: bool,
+    /// MO-IRL variant: `robust` (default: coarse-to-fine windows from the best fixed-weight
+    /// fit, a fallback step when the MO-IRL step is rejected, N_w chosen on held-out training
+    /// demonstrations) or `literal` (the study's algorithm: one stage at N_w, the first failed
+    /// line search ends the fit).
+    #[arg(long, default_value = "robust")]
+    variant: String,
+    /// MO-IRL smoothness prior λ across neighbouring windows' scaled weights (default 0).
+    #[arg(long)]
+    smoothness: Option<f64>,
     /// Seed of the random choice of training demonstrations.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -187,11 +196,18 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
         .into());
     }
     let (demos, models) = load(request.dataset)?;
-    let mut cases = Vec::new();
-    for &p in &request.protocols {
-        cases.extend(study::plan(p, &demos, &request.settings));
+    // A dataset with a ground truth gets the oracle case (the true profile's predictions).
+    let mut settings = request.settings.clone();
+    let mut protocols = request.protocols.clone();
+    settings.truth = study::truth_profile(request.dataset)?;
+    if settings.truth.is_some() && !protocols.contains(&Protocol::Oracle) {
+        protocols.push(Protocol::Oracle);
     }
-    if let Some(n_w) = request.settings.n_windows {
+    let mut cases = Vec::new();
+    for &p in &protocols {
+        cases.extend(study::plan(p, &demos, &settings));
+    }
+    if let Some(n_w) = settings.n_windows {
         check_windows(n_w, &cases, &demos)?;
     }
     let manifest = RunManifest {
@@ -199,8 +215,8 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
         dataset: request.dataset.display().to_string(),
         dataset_digest: study::results::dataset_digest(&demos),
         solver: request.solver.to_string(),
-        protocols: request.protocols.clone(),
-        settings: request.settings.clone(),
+        protocols,
+        settings: settings.clone(),
         trials: demos.iter().map(|d| d.id()).collect(),
         cases,
     };
@@ -249,7 +265,7 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
         &todo,
         &demos,
         &models,
-        &request.settings,
+        &settings,
         solver.as_ref(),
         &writer,
     );
@@ -314,7 +330,10 @@ pub fn check_windows(n_w: usize, cases: &[FitCase], demos: &[Demonstration]) -> 
     if n_w == 0 {
         return Err("--windows: at least one window is needed".into());
     }
-    for c in cases.iter().filter(|c| c.protocol != Protocol::Baseline) {
+    for c in cases
+        .iter()
+        .filter(|c| !matches!(c.protocol, Protocol::Baseline | Protocol::Oracle))
+    {
         if let Some(d) = c
             .training
             .iter()
@@ -357,6 +376,12 @@ pub fn parse_protocols(names: &[String], baseline: bool) -> Result<Vec<Protocol>
         if p == Protocol::Fixed {
             return Err("--protocol: 'fixed' is `moirl evaluate`".into());
         }
+        if p == Protocol::Oracle {
+            return Err(
+                "--protocol: 'oracle' is added by itself when the dataset has truth/profile.json"
+                    .into(),
+            );
+        }
         if !protocols.contains(&p) {
             protocols.push(p);
         }
@@ -371,6 +396,20 @@ pub fn parse_protocols(names: &[String], baseline: bool) -> Result<Vec<Protocol>
 pub fn run_learn(args: LearnArgs) -> CliResult {
     args.control.init_threads()?;
     let protocols = parse_protocols(&args.protocol, args.baseline)?;
+    let variant = match args.variant.as_str() {
+        "robust" => MoIrlSettings::robust(),
+        "literal" => MoIrlSettings::literal(),
+        other => {
+            return Err(
+                format!("--variant: unknown MO-IRL variant '{other}' (known: robust, literal)")
+                    .into(),
+            )
+        }
+    };
+    let smoothness = args.smoothness.unwrap_or(variant.smoothness);
+    if !(smoothness.is_finite() && smoothness >= 0.0) {
+        return Err(format!("--smoothness: {smoothness} is not a finite λ ≥ 0").into());
+    }
     let algorithm = match args.algorithm.as_str() {
         "moirl" => Algorithm::Moirl(MoIrlSettings {
             partition: if args.all_samples {
@@ -378,7 +417,8 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
             } else {
                 PartitionSamples::OwnProblem
             },
-            ..Default::default()
+            smoothness,
+            ..variant
         }),
         "bilevel" => Algorithm::Bilevel(BilevelSettings::default()),
         other => {
@@ -406,8 +446,7 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
     };
     if let Some(run) = run_study(&request)? {
         if !args.control.quiet {
-            let result = run.study_result();
-            println!("{}", study::summary_markdown(&result.fits, &result.errors));
+            println!("{}", study::run_summary(&run));
         }
         failed_fits(&run)?;
     }

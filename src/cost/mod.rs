@@ -17,7 +17,7 @@ pub mod features;
 
 pub use context::{KnotContext, KnotVariables};
 pub use feature_set::{registered_feature_names, FeatureSet, FeatureTotals};
-pub use schedule::WeightSchedule;
+pub use schedule::{resample_windows, WeightSchedule};
 
 use crate::dynamics::Model;
 use crate::error::CostError;

@@ -127,6 +127,15 @@ impl WeightSchedule {
         parse(&text, &file)
     }
 
+    /// The schedule on `n_windows` windows by phase ([`resample_windows`]): exact when refining
+    /// to a multiple of N_w, an overlap-weighted mean when coarsening.
+    pub fn resampled(&self, n_windows: usize) -> Self {
+        WeightSchedule {
+            features: self.features.clone(),
+            windows: resample_windows(&self.windows, n_windows),
+        }
+    }
+
     /// Number of windows N_w.
     pub fn n_windows(&self) -> usize {
         self.windows.len()
@@ -292,6 +301,36 @@ impl WeightSchedule {
     }
 }
 
+/// Resamples per-window rows (`from.len()` windows of equal phase length) onto `n_windows`
+/// windows: window `t` of the result covers the phase `[t/N, (t+1)/N)` and takes the
+/// overlap-weighted mean of the rows whose phases it meets, `r_t = N Σ_s |I_t ∩ J_s| w_s` with
+/// `J_s = [s/M, (s+1)/M)`. Refining (`N` a multiple of `M`) repeats each row exactly, so the
+/// schedule's weight at every knot of every horizon is unchanged; coarsening averages. An empty
+/// `from` gives an empty result; `n_windows == 0` gives no rows.
+pub fn resample_windows(from: &[Vec<f64>], n_windows: usize) -> Vec<Vec<f64>> {
+    let m = from.len();
+    if m == 0 {
+        return Vec::new();
+    }
+    let width = from[0].len();
+    (0..n_windows)
+        .map(|t| {
+            let (a, b) = (t as f64 / n_windows as f64, (t + 1) as f64 / n_windows as f64);
+            let mut row = vec![0.0; width];
+            for (s, w) in from.iter().enumerate() {
+                let (c, d) = (s as f64 / m as f64, (s + 1) as f64 / m as f64);
+                let overlap = (b.min(d) - a.max(c)).max(0.0) * n_windows as f64;
+                if overlap > 0.0 {
+                    for (r, v) in row.iter_mut().zip(w) {
+                        *r += overlap * v;
+                    }
+                }
+            }
+            row
+        })
+        .collect()
+}
+
 fn schedule_error(field: &str, reason: String) -> Result<(), CostError> {
     Err(CostError::Schedule {
         field: field.into(),
@@ -312,6 +351,24 @@ pub fn window_of(k: usize, horizon: usize, n_windows: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn resampling_refines_exactly_and_coarsens_by_overlap() {
+        let rows = vec![vec![1.0, 10.0], vec![3.0, 30.0]];
+        let fine = resample_windows(&rows, 4);
+        assert_eq!(fine, vec![rows[0].clone(), rows[0].clone(), rows[1].clone(), rows[1].clone()]);
+        let s = WeightSchedule { features: vec![], windows: fine.clone() };
+        for k in 0..37 {
+            assert_eq!(s.weight(k, 37, 1), if k * 2 / 37 == 0 { 10.0 } else { 30.0 });
+        }
+        assert_eq!(resample_windows(&fine, 2), rows);
+        assert_eq!(resample_windows(&rows, 1), vec![vec![2.0, 20.0]]);
+        // 3 → 2 windows: [0, 1/2) meets the first window fully and half of the second
+        let three = vec![vec![3.0], vec![6.0], vec![9.0]];
+        let two = resample_windows(&three, 2);
+        assert!((two[0][0] - (3.0 * 2.0 / 3.0 + 6.0 / 3.0)).abs() < 1e-12);
+        assert!((two[1][0] - (6.0 / 3.0 + 9.0 * 2.0 / 3.0)).abs() < 1e-12);
+    }
 
     #[test]
     fn windows_cut_the_horizon_by_phase() {

@@ -212,6 +212,9 @@ impl IrlAlgorithm for Bilevel {
                 accepted: true,
                 ocp_solves: inner.solves,
                 time_s: start.elapsed().as_secs_f64(),
+                n_windows: inner.n_windows,
+                kind: super::IterationKind::Step,
+                selection: false,
             };
             observer(&entry);
             history.push(entry);

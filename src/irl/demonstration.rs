@@ -74,6 +74,16 @@ impl Demonstration {
 
     /// Per-window feature totals Φ*_d of the recording under `problem`'s features and windows.
     pub fn features(&self, problem: &OcpProblem) -> Result<FeatureTotals, IrlError> {
+        self.features_in(problem, problem.weights.n_windows())
+    }
+
+    /// Per-window feature totals Φ*_d of the recording under `problem`'s features, cut into
+    /// `n_windows` windows by phase (whatever the problem's own schedule has).
+    pub fn features_in(
+        &self,
+        problem: &OcpProblem,
+        n_windows: usize,
+    ) -> Result<FeatureTotals, IrlError> {
         let us = self.torques(problem);
         let model = problem.dynamics.model();
         let xs: Vec<&[f64]> = self.states.iter().map(|x| x.as_slice()).collect();
@@ -86,7 +96,7 @@ impl Demonstration {
                 &xs,
                 &us_ref,
                 &problem.u_init,
-                problem.weights.n_windows(),
+                n_windows,
             )
             .map_err(|source: CostError| IrlError::Features {
                 demo: self.id.clone(),

@@ -12,7 +12,9 @@ pub mod subproblem;
 
 pub use bilevel::{Bilevel, BilevelObjective, BilevelSettings};
 pub use demonstration::{fit_basis, merit, Demonstration, FitBasis};
-pub use moirl::{MoIrl, MoIrlSettings, PartitionSamples};
+pub use moirl::{
+    Fallback, InitialWeights, MoIrl, MoIrlSettings, PartitionSamples, Refinement, WindowChoice,
+};
 
 use crate::cost::WeightSchedule;
 use crate::error::IrlError;
@@ -32,6 +34,34 @@ pub struct IrlIteration {
     pub ocp_solves: usize,
     /// Wall time so far (s).
     pub time_s: f64,
+    /// Number of weight windows of the iteration's weights (0 in files written before it was
+    /// recorded).
+    #[serde(default)]
+    pub n_windows: usize,
+    /// What the iteration did.
+    #[serde(default)]
+    pub kind: IterationKind,
+    /// True for the iterations of a fit on part of the demonstrations made only to choose N_w
+    /// (MO-IRL's [`moirl::WindowChoice::Validation`]; their merits are over that part, or, for
+    /// [`IterationKind::Validation`], over the held-out demonstrations).
+    #[serde(default)]
+    pub selection: bool,
+}
+
+/// What one recorded iteration of a fit did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IterationKind {
+    /// The prediction of the starting weights (of a fit or of an MO-IRL stage).
+    Initial,
+    /// The algorithm's own step: an MO-IRL step (not accepted: a failed line search), a
+    /// bilevel iteration.
+    #[default]
+    Step,
+    /// MO-IRL's fallback step after a rejected MO-IRL step.
+    Fallback,
+    /// The merit on held-out demonstrations of one stage's weights (N_w selection).
+    Validation,
 }
 
 /// The outcome of a fit: the learned schedule and the per-iteration history.
@@ -53,7 +83,8 @@ pub struct IrlResult {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StopReason {
-    /// No step length decreased the merit.
+    /// No step length (nor, when enabled, MO-IRL's fallback) decreased the merit: the last
+    /// stage is stationary to the solver's precision.
     NoAcceptedStep,
     /// The relative merit decrease fell below the tolerance.
     MeritTolerance,
@@ -67,7 +98,9 @@ pub trait IrlAlgorithm: Send + Sync {
     fn name(&self) -> &str;
     /// Fits one weight schedule to `demonstrations`, where `problems[d]` is demonstration d's
     /// own problem (start posture, target, subject model, T_d knots; its `weights` are replaced
-    /// while fitting, and their number of windows N_w is kept), predicting with `solver`;
+    /// while fitting; their number of windows N_w is the target — kept, unless the algorithm
+    /// chooses N_w itself, as MO-IRL's [`moirl::WindowChoice::Validation`] does, returning at
+    /// most that many), predicting with `solver`;
     /// `observer` sees every outer iteration.
     fn fit(
         &self,

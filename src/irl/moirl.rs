@@ -1,11 +1,54 @@
 //! MO-IRL (Minimal Observation IRL) with time-varying weights.
 //!
+//! # The MO-IRL step (the study's)
 //! Weights `w` (N_w windows × N_Φ features, flattened window-major) are improved by
 //! `w ← w + αΔw`, where `w + Δw` solves the convex subproblem of [`super::subproblem`] over the
 //! samples seen so far, and α starts at 1 and is multiplied by 0.25 (up to 10 times) until the
 //! merit `(1/D) Σ_d (1/T_d) ‖x*_d − x_d(w)‖²` (positions and velocities) decreases. Every
 //! accepted step adds its predictions — one per demonstration, each from that demonstration's
-//! own problem — to the sample set; a failed line search ends the fit.
+//! own problem — to the sample set.
+//!
+//! # Two variants ([`MoIrlSettings::literal`] and the default, [`MoIrlSettings::robust`])
+//! **Literal** (the study's algorithm as moirl ran it before issue 13): one stage at the target
+//! N_w from equal contributions, and the first failed line search ends the fit.
+//!
+//! **Robust** (the default). On data the DOC did not make (another arm, noise, drift) the full
+//! MO-IRL step seldom lowers the merit, and the literal fit stalls far from what one fixed weight
+//! vector reaches. The robust variant changes three things around the same step:
+//! 1. *Coarse to fine* ([`Refinement::CoarseToFine`]): the fit runs in stages of
+//!    N_w = 1, f, f², …, target windows (f = [`MoIrlSettings::refinement_factor`]), each stage
+//!    starting from the previous stage's weights resampled by phase (exact, so the stage's first
+//!    prediction is the previous one's last), with every trajectory sampled so far re-measured
+//!    in the stage's windows as its sample set. The first stage is the best fixed-weight fit of
+//!    the same demonstrations, so a time-varying fit starts where a fixed one ends.
+//! 2. *A fallback step* ([`Fallback`]) when no MO-IRL step length lowers the merit: a
+//!    Levenberg–Marquardt (Gauss–Newton) step on the merit, which is a sum of squares of state
+//!    residuals, in log-weights `w̃ = w̃_0 ∘ exp(θ)`, from the Jacobian `∂x_d/∂θ` of every
+//!    demonstration's prediction. Today the Jacobian is by forward finite differences
+//!    ([`Fallback::FiniteDifference`], one solve per parameter and demonstration, used when that
+//!    fits in [`MoIrlSettings::fallback_budget`] solves); **the plug point for exact
+//!    DOC-solution sensitivities is `Fit::trajectory_jacobian`**, the only place that computes
+//!    it.
+//! 3. *A stationarity test*: a stage ends when neither the MO-IRL step nor the fallback finds a
+//!    decrease (no descent direction at the solver's precision), when an accepted step lowers
+//!    the merit by less than [`MoIrlSettings::merit_tolerance`] (relative), or after
+//!    [`MoIrlSettings::max_iterations`] iterations; the fit goes on with the next stage.
+//!
+//! # Choosing N_w ([`WindowChoice`])
+//! With [`WindowChoice::Validation`] (robust default) and at least two demonstrations, a seeded
+//! share of them ([`MoIrlSettings::validation_fraction`], at least one; chosen by
+//! [`MoIrlSettings::validation_seed`] and the demonstrations' ids, so deterministic) is held
+//! out: the coarse-to-fine stages run on the others, each stage's weights predict the held-out
+//! demonstrations, and the N_w with the lowest held-out merit (the coarser one on a tie) is
+//! chosen. Then the fit goes on over every demonstration from that stage's weights, one stage at
+//! that N_w (its fallback included when within budget). The
+//! returned schedule may therefore have fewer windows than the problems'. [`WindowChoice::Target`]
+//! keeps the problems' N_w (the study's ⌊T_d/2⌋ by default in the protocols).
+//!
+//! # Smoothness prior
+//! [`MoIrlSettings::smoothness`] λ adds `(λ/2) Σ_s ‖w̃_s − w̃_{s−1}‖²` over neighbouring windows'
+//! scaled weights to the MO-IRL subproblem ([`super::subproblem::SmoothnessPrior`]): a
+//! random-walk prior that keeps the proposed profile smooth. Default 0 in both variants.
 //!
 //! **Scaling.** Features of different units are made comparable by dividing feature i by
 //! `c_i = mean_d Σ_s Φ*_{d,s,i}`, its mean total over the demonstrations; the subproblem works on
@@ -14,15 +57,16 @@
 //!
 //! **Initial weights.** By default `w̃ = 1/N_Φ` in every window: every feature contributes about
 //! equally to the cost of the demonstrations (and so, roughly, of the first prediction). Or the
-//! problems' own weights ([`InitialWeights::FromProblems`]).
+//! problems' own weights ([`InitialWeights::FromProblems`], resampled to the first stage's
+//! windows).
 //!
 //! **Windows by phase.** Demonstrations of different durations share one schedule: knot k of
 //! demonstration d belongs to window ⌊k·N_w/T_d⌋.
 
 use super::demonstration::{fit_basis, merit, Demonstration, FitBasis};
-use super::subproblem::WeightUpdateProblem;
-use super::{IrlAlgorithm, IrlIteration, IrlResult, StopReason};
-use crate::cost::WeightSchedule;
+use super::subproblem::{SmoothnessPrior, WeightUpdateProblem};
+use super::{IrlAlgorithm, IrlIteration, IrlResult, IterationKind, StopReason};
+use crate::cost::{resample_windows, WeightSchedule};
 use crate::error::IrlError;
 use crate::ocp::{OcpProblem, OcpSolver, SolveStatus, Trajectory};
 use nalgebra::{DMatrix, DVector};
@@ -52,9 +96,47 @@ pub enum InitialWeights {
     FromProblems,
 }
 
-/// MO-IRL settings (defaults: the study's).
+/// How the number of windows evolves over a fit.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Refinement {
+    /// One stage at the target N_w (the study's).
+    #[default]
+    Single,
+    /// Stages of 1, f, f², …, target windows, each from the previous one.
+    CoarseToFine,
+}
+
+/// What is tried when no MO-IRL step length lowers the merit.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Fallback {
+    /// Nothing: the stage (the fit, with [`Refinement::Single`]) ends (the study's).
+    #[default]
+    None,
+    /// A Levenberg–Marquardt step on the merit from a forward-difference Jacobian of the
+    /// predictions in log-weights (one solve per parameter and demonstration), when that costs
+    /// at most [`MoIrlSettings::fallback_budget`] solves.
+    FiniteDifference,
+}
+
+/// How the number of windows of the returned schedule is chosen.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WindowChoice {
+    /// The problems' N_w.
+    #[default]
+    Target,
+    /// The stage N_w with the lowest merit on held-out training demonstrations (needs
+    /// [`Refinement::CoarseToFine`] and at least two demonstrations; otherwise as `Target`).
+    Validation,
+}
+
+/// MO-IRL settings. `Default` is [`MoIrlSettings::robust`]; a settings file or run file that
+/// leaves a field out gets the [`MoIrlSettings::literal`] value, so files written before the
+/// robust variant existed still mean the algorithm they ran.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(default = "MoIrlSettings::literal", deny_unknown_fields)]
 pub struct MoIrlSettings {
     /// L2 regularisation β of Δw (default 1e-9), in scaled units.
     pub beta: f64,
@@ -62,11 +144,12 @@ pub struct MoIrlSettings {
     pub initial_step: f64,
     /// Factor applied to α after a rejected trial (default 0.25).
     pub step_shrink: f64,
-    /// Trials per line search (default 10).
+    /// Trials per line search (literal 10, robust 5).
     pub max_step_trials: usize,
-    /// Outer iterations at most (default 30).
+    /// Outer iterations at most, per stage (default 30).
     pub max_iterations: usize,
-    /// Stop when an accepted step decreases the merit by less than this fraction (default 1e-4).
+    /// Stop (the stage) when an accepted step decreases the merit by less than this fraction
+    /// (literal 1e-4, robust 1e-3).
     pub merit_tolerance: f64,
     /// Partition sums over own-problem samples (default) or all samples.
     pub partition: PartitionSamples,
@@ -74,10 +157,40 @@ pub struct MoIrlSettings {
     pub initial_weights: InitialWeights,
     /// Projected-gradient tolerance of the subproblem (default 1e-9).
     pub subproblem_tolerance: f64,
+    /// Stages of windows (literal: single; robust: coarse to fine).
+    pub refinement: Refinement,
+    /// Factor f ≥ 2 between the windows of successive stages (default 2).
+    pub refinement_factor: usize,
+    /// The step tried when MO-IRL's line search fails (literal: none; robust: finite
+    /// differences).
+    pub fallback: Fallback,
+    /// Largest number of solves one fallback Jacobian may take, `N_w·N_Φ·D` (default 150); a
+    /// stage with more parameters × demonstrations has no fallback.
+    pub fallback_budget: usize,
+    /// Forward-difference step in log-weight (default 1e-3, a relative change of 0.1 %).
+    pub fallback_step: f64,
+    /// Smoothness prior λ ≥ 0 across windows in the subproblem (default 0).
+    pub smoothness: f64,
+    /// How N_w is chosen (literal: the target; robust: held-out validation).
+    pub window_choice: WindowChoice,
+    /// Share of the demonstrations held out to choose N_w (default 0.25; at least one).
+    pub validation_fraction: f64,
+    /// Seed of the held-out choice (default 1).
+    pub validation_seed: u64,
 }
 
 impl Default for MoIrlSettings {
     fn default() -> Self {
+        Self::robust()
+    }
+}
+
+impl MoIrlSettings {
+    /// The study's algorithm as moirl ran it before issue 13: one stage at the target N_w, no
+    /// fallback, the first failed line search (10 trials, α ← α/4) ends the fit, relative merit
+    /// tolerance 1e-4, own-problem partition sums (set [`PartitionSamples::All`] for the study's
+    /// literal sample pool).
+    pub fn literal() -> Self {
         Self {
             beta: 1e-9,
             initial_step: 1.0,
@@ -88,6 +201,50 @@ impl Default for MoIrlSettings {
             partition: PartitionSamples::OwnProblem,
             initial_weights: InitialWeights::EqualContribution,
             subproblem_tolerance: 1e-9,
+            refinement: Refinement::Single,
+            refinement_factor: 2,
+            fallback: Fallback::None,
+            fallback_budget: 150,
+            fallback_step: 1e-3,
+            smoothness: 0.0,
+            window_choice: WindowChoice::Target,
+            validation_fraction: 0.25,
+            validation_seed: 1,
+        }
+    }
+
+    /// The default: coarse-to-fine stages from N_w = 1, the finite-difference fallback, a
+    /// stationarity stop per stage, N_w chosen on held-out demonstrations (see the module
+    /// documentation); 5 line-search trials and a relative merit tolerance of 1e-3 per stage.
+    pub fn robust() -> Self {
+        Self {
+            max_step_trials: 5,
+            merit_tolerance: 1e-3,
+            refinement: Refinement::CoarseToFine,
+            fallback: Fallback::FiniteDifference,
+            window_choice: WindowChoice::Validation,
+            ..Self::literal()
+        }
+    }
+
+    /// The N_w of every stage for a target of `target` windows.
+    pub fn stages(&self, target: usize) -> Vec<usize> {
+        let target = target.max(1);
+        match self.refinement {
+            Refinement::Single => vec![target],
+            Refinement::CoarseToFine => {
+                let f = self.refinement_factor.max(2);
+                let mut stages = vec![1];
+                let mut n = f;
+                while n < target {
+                    stages.push(n);
+                    n *= f;
+                }
+                if target > 1 {
+                    stages.push(target);
+                }
+                stages
+            }
         }
     }
 }
@@ -102,14 +259,14 @@ pub struct MoIrl {
 /// Predictions of every demonstration for one weight vector.
 struct Predictions {
     trajectories: Vec<Trajectory>,
-    /// Scaled, flattened feature totals per demonstration.
+    /// Scaled, flattened feature totals per demonstration (in the stage's windows).
     features: Vec<DVector<f64>>,
     merit: f64,
 }
 
 struct Fit<'a> {
-    demos: &'a [Demonstration],
-    problems: &'a mut [OcpProblem],
+    demos: Vec<&'a Demonstration>,
+    problems: Vec<&'a mut OcpProblem>,
     solver: &'a dyn OcpSolver,
     scale: Vec<f64>,
     n_windows: usize,
@@ -118,9 +275,13 @@ struct Fit<'a> {
 }
 
 impl Fit<'_> {
+    fn nf(&self) -> usize {
+        self.scale.len()
+    }
+
     /// Raw schedule of scaled flattened weights.
     fn schedule(&self, w: &DVector<f64>) -> WeightSchedule {
-        let nf = self.scale.len();
+        let nf = self.nf();
         WeightSchedule {
             features: self.names.clone(),
             windows: (0..self.n_windows)
@@ -130,10 +291,28 @@ impl Fit<'_> {
     }
 
     fn flatten_scaled(&self, totals: &DMatrix<f64>) -> DVector<f64> {
-        let nf = self.scale.len();
+        let nf = self.nf();
         DVector::from_fn(self.n_windows * nf, |j, _| {
             totals[(j / nf, j % nf)] / self.scale[j % nf]
         })
+    }
+
+    /// Scaled flattened feature totals of demonstration d's trajectory `traj` in the current
+    /// windows.
+    fn trajectory_features(&self, d: usize, traj: &Trajectory) -> Option<DVector<f64>> {
+        let problem = &self.problems[d];
+        let totals = problem
+            .features
+            .totals(
+                problem.dynamics.model(),
+                problem.dynamics.dt(),
+                &traj.xs,
+                &traj.us,
+                &problem.u_init,
+                self.n_windows,
+            )
+            .ok()?;
+        Some(self.flatten_scaled(&totals.per_window))
     }
 
     /// Solves every demonstration's problem under `w` (warm-started from `warm`); None if a solve
@@ -144,27 +323,16 @@ impl Fit<'_> {
         let mut features = Vec::with_capacity(self.demos.len());
         let mut total = 0.0;
         for d in 0..self.demos.len() {
-            let problem = &mut self.problems[d];
-            problem.weights = schedule.clone();
-            let solution = self.solver.solve(problem, warm.map(|w| &w[d]), &mut |_| {});
+            self.problems[d].weights = schedule.clone();
+            let solution = self
+                .solver
+                .solve(&*self.problems[d], warm.map(|w| &w[d]), &mut |_| {});
             self.solves += 1;
             if solution.status != SolveStatus::Converged {
                 return None;
             }
             let traj = solution.trajectory;
-            let model = problem.dynamics.model();
-            let totals = problem
-                .features
-                .totals(
-                    model,
-                    problem.dynamics.dt(),
-                    &traj.xs,
-                    &traj.us,
-                    &problem.u_init,
-                    self.n_windows,
-                )
-                .ok()?;
-            features.push(self.flatten_scaled(&totals.per_window));
+            features.push(self.trajectory_features(d, &traj)?);
             total += merit(&self.demos[d], &traj);
             trajectories.push(traj);
         }
@@ -173,6 +341,368 @@ impl Fit<'_> {
             features,
             merit: total / self.demos.len() as f64,
         })
+    }
+
+    /// The merit's residual vector `r = (x*_d − x_d)/√(T_d D)` over positions and velocities of
+    /// every knot of every demonstration, so that `‖r‖²` is the merit.
+    fn residuals(&self, trajectories: &[Trajectory]) -> DVector<f64> {
+        let mut r = Vec::new();
+        let n_demos = self.demos.len() as f64;
+        for (demo, traj) in self.demos.iter().zip(trajectories) {
+            let s = 1.0 / (demo.horizon().max(1) as f64 * n_demos).sqrt();
+            for (x_demo, x_pred) in demo.states.iter().zip(&traj.xs) {
+                for i in 0..x_demo.len() {
+                    r.push(s * (x_demo[i] - x_pred[i]));
+                }
+            }
+        }
+        DVector::from_vec(r)
+    }
+
+    /// **The plug point for exact sensitivities.** The Jacobian `∂r/∂θ` of the merit residuals
+    /// ([`Fit::residuals`]) with respect to log-weights `θ` (`w̃ = base ∘ exp(θ)`, at θ = 0,
+    /// where the predictions are `current`), one column per flattened (window, feature) entry.
+    /// Today by forward differences of step `h` (one solve per column and demonstration,
+    /// warm-started from `current`); a column whose perturbed solve fails is zero. None when no
+    /// column could be computed.
+    fn trajectory_jacobian(
+        &mut self,
+        base: &DVector<f64>,
+        current: &Predictions,
+        h: f64,
+    ) -> Option<DMatrix<f64>> {
+        let r0 = self.residuals(&current.trajectories);
+        let n = base.len();
+        let mut jac = DMatrix::zeros(r0.len(), n);
+        let mut any = false;
+        for j in 0..n {
+            let mut w = base.clone();
+            w[j] *= h.exp();
+            if let Some(p) = self.predict(&w, Some(&current.trajectories)) {
+                let r = self.residuals(&p.trajectories);
+                jac.set_column(j, &((r - &r0) / h));
+                any = true;
+            }
+        }
+        any.then_some(jac)
+    }
+
+    /// The fallback step when MO-IRL's line search failed: Levenberg–Marquardt on `‖r(θ)‖²`
+    /// with the Jacobian of [`Fit::trajectory_jacobian`], damping `μ·diag(JᵀJ)` (μ from 1e-3,
+    /// ×10 after a rejected trial, at most 6 trials), every step capped at 1 in log-weight
+    /// (a factor e). Returns the accepted weights and their predictions.
+    fn fallback_step(
+        &mut self,
+        w: &DVector<f64>,
+        current: &Predictions,
+        settings: &MoIrlSettings,
+    ) -> Option<(DVector<f64>, Predictions)> {
+        if settings.fallback == Fallback::None {
+            return None;
+        }
+        let n = w.len();
+        if n * self.demos.len() > settings.fallback_budget {
+            return None;
+        }
+        let top = w.amax();
+        if !(top > 0.0) {
+            return None;
+        }
+        // log-parametrisation around w; entries at 0 start from a tiny positive floor
+        let base = w.map(|x| x.max(1e-6 * top));
+        let jac = self.trajectory_jacobian(&base, current, settings.fallback_step)?;
+        let r0 = self.residuals(&current.trajectories);
+        let jtj = jac.transpose() * &jac;
+        let g = jac.transpose() * &r0;
+        let diag_max = (0..n).map(|j| jtj[(j, j)]).fold(0.0, f64::max);
+        if !(diag_max > 0.0) {
+            return None;
+        }
+        let mut mu = 1e-3;
+        for _ in 0..6 {
+            let mut a = jtj.clone();
+            for j in 0..n {
+                a[(j, j)] += mu * jtj[(j, j)].max(1e-9 * diag_max);
+            }
+            let delta = match a.cholesky() {
+                Some(ch) => -ch.solve(&g),
+                None => {
+                    mu *= 10.0;
+                    continue;
+                }
+            };
+            let cap = delta.amax();
+            let delta = if cap > 1.0 { delta / cap } else { delta };
+            let trial = DVector::from_fn(n, |j, _| base[j] * delta[j].exp());
+            if let Some(pred) = self.predict(&trial, Some(&current.trajectories)) {
+                if pred.merit < current.merit {
+                    return Some((trial, pred));
+                }
+            }
+            mu *= 10.0;
+        }
+        None
+    }
+}
+
+/// A fit's samples: every trajectory sampled per demonstration (so that a new stage can
+/// re-measure them in its windows), with their scaled features in the current windows.
+struct Samples {
+    trajectories: Vec<Vec<Trajectory>>,
+    features: Vec<Vec<DVector<f64>>>,
+}
+
+impl Samples {
+    fn new(n: usize) -> Self {
+        Self {
+            trajectories: vec![Vec::new(); n],
+            features: vec![Vec::new(); n],
+        }
+    }
+
+    fn push(&mut self, pred: &Predictions) {
+        for (d, (t, f)) in pred.trajectories.iter().zip(&pred.features).enumerate() {
+            self.trajectories[d].push(t.clone());
+            self.features[d].push(f.clone());
+        }
+    }
+
+    /// Re-measures every sample in `fit`'s current windows (a sample whose features cannot be
+    /// evaluated is dropped).
+    fn remeasure(&mut self, fit: &Fit) {
+        for d in 0..self.trajectories.len() {
+            let keep: Vec<(Trajectory, DVector<f64>)> = self.trajectories[d]
+                .drain(..)
+                .filter_map(|t| fit.trajectory_features(d, &t).map(|f| (t, f)))
+                .collect();
+            let (t, f) = keep.into_iter().unzip();
+            self.trajectories[d] = t;
+            self.features[d] = f;
+        }
+    }
+}
+
+/// The outcome of a sequence of stages.
+struct StagesOutcome {
+    /// `(N_w, scaled weights)` at the end of every stage.
+    ends: Vec<(usize, DVector<f64>)>,
+    stop: StopReason,
+}
+
+impl MoIrl {
+    /// Runs the stages `stages` of MO-IRL on `fit`'s demonstrations from the scaled weights
+    /// `w0` (of `from_windows` windows), appending to `history`.
+    #[allow(clippy::too_many_arguments)]
+    fn run_stages(
+        &self,
+        fit: &mut Fit,
+        stages: &[usize],
+        w0: &DVector<f64>,
+        from_windows: usize,
+        kind_offset: bool,
+        start: Instant,
+        history: &mut Vec<IrlIteration>,
+        observer: &mut dyn FnMut(&IrlIteration),
+    ) -> Result<StagesOutcome, IrlError> {
+        let set = &self.settings;
+        let nf = fit.nf();
+        let mut w = w0.clone();
+        let mut w_windows = from_windows;
+        let mut samples = Samples::new(fit.demos.len());
+        let mut ends = Vec::new();
+        let mut stop = StopReason::MaxIterations;
+        let mut last: Option<Predictions> = None;
+        let record = |fit: &Fit,
+                      merit: f64,
+                      step: f64,
+                      accepted: bool,
+                      kind: IterationKind,
+                      history: &mut Vec<IrlIteration>,
+                      observer: &mut dyn FnMut(&IrlIteration)| {
+            let entry = IrlIteration {
+                merit,
+                step,
+                accepted,
+                ocp_solves: fit.solves,
+                time_s: start.elapsed().as_secs_f64(),
+                n_windows: fit.n_windows,
+                kind,
+                selection: kind_offset,
+            };
+            observer(&entry);
+            history.push(entry);
+        };
+        for (stage_index, &n_w) in stages.iter().enumerate() {
+            // the previous stage's weights on this stage's windows
+            let rows: Vec<Vec<f64>> = (0..w_windows)
+                .map(|s| w.rows(s * nf, nf).iter().copied().collect())
+                .collect();
+            w = DVector::from_iterator(n_w * nf, resample_windows(&rows, n_w).into_iter().flatten());
+            let prev_windows = w_windows;
+            w_windows = n_w;
+            fit.n_windows = n_w;
+            samples.remeasure(fit);
+            let demo_features: Vec<DVector<f64>> = fit
+                .demos
+                .iter()
+                .enumerate()
+                .map(|(d, demo)| {
+                    demo.features_in(&fit.problems[d], n_w)
+                        .map(|t| fit.flatten_scaled(&t.per_window))
+                })
+                .collect::<Result<_, _>>()?;
+            // Refining to a multiple of the previous windows keeps every knot's weight, hence
+            // the previous stage's last predictions: re-measure them instead of solving again.
+            let reused = match (&last, n_w % prev_windows == 0) {
+                (Some(p), true) => p
+                    .trajectories
+                    .iter()
+                    .enumerate()
+                    .map(|(d, t)| fit.trajectory_features(d, t))
+                    .collect::<Option<Vec<_>>>()
+                    .map(|features| Predictions {
+                        trajectories: p.trajectories.clone(),
+                        features,
+                        merit: p.merit,
+                    }),
+                _ => None,
+            };
+            let fresh = reused.is_none();
+            let predicted = match reused {
+                Some(p) => Some(p),
+                None => fit.predict(&w, last.as_ref().map(|p| p.trajectories.as_slice())),
+            };
+            let Some(mut current) = predicted else {
+                if stage_index == 0 {
+                    return Err(IrlError::InitialPrediction {
+                        demo: fit.demos[0].id.clone(),
+                        status: "a prediction of the initial weights did not converge".into(),
+                    });
+                }
+                // the previous stage's prediction converged with the same weights: keep it
+                stop = StopReason::NoAcceptedStep;
+                break;
+            };
+            if fresh {
+                samples.push(&current);
+            }
+            record(
+                fit,
+                current.merit,
+                0.0,
+                true,
+                IterationKind::Initial,
+                history,
+                observer,
+            );
+            let prior = SmoothnessPrior {
+                strength: set.smoothness,
+                n_features: nf,
+            };
+            // With a fallback, an MO-IRL step must lower the merit by the relative tolerance
+            // (else the fallback is tried), and only a fallback step too small ends the stage:
+            // tiny MO-IRL steps are not stationarity.
+            let sufficient = if set.fallback == Fallback::None {
+                0.0
+            } else {
+                set.merit_tolerance
+            };
+            stop = StopReason::MaxIterations;
+            for _ in 0..set.max_iterations {
+                let differences: Vec<Vec<DVector<f64>>> = (0..fit.demos.len())
+                    .map(|d| {
+                        let pool: Vec<&DVector<f64>> = match set.partition {
+                            PartitionSamples::OwnProblem => samples.features[d].iter().collect(),
+                            PartitionSamples::All => samples.features.iter().flatten().collect(),
+                        };
+                        pool.into_iter().map(|s| s - &demo_features[d]).collect()
+                    })
+                    .collect();
+                let update = WeightUpdateProblem {
+                    w: w.clone(),
+                    beta: set.beta,
+                    differences,
+                }
+                .solve_projected_newton_with(
+                    (set.smoothness > 0.0).then_some(&prior),
+                    set.subproblem_tolerance,
+                    500,
+                );
+                let direction = &update.weights - &w;
+                let mut alpha = set.initial_step;
+                let mut accepted = None;
+                for _ in 0..set.max_step_trials {
+                    let trial = (&w + &direction * alpha).map(|x| x.max(0.0));
+                    if let Some(pred) = fit.predict(&trial, Some(&current.trajectories)) {
+                        if pred.merit < current.merit * (1.0 - sufficient) {
+                            accepted = Some((trial, pred, alpha, IterationKind::Step));
+                            break;
+                        }
+                    }
+                    alpha *= set.step_shrink;
+                }
+                if accepted.is_none() {
+                    // the MO-IRL step is rejected: the fallback (see `Fit::fallback_step`)
+                    accepted = fit
+                        .fallback_step(&w, &current, set)
+                        .map(|(trial, pred)| (trial, pred, 1.0, IterationKind::Fallback));
+                }
+                let Some((trial, pred, step, kind)) = accepted else {
+                    record(
+                        fit,
+                        current.merit,
+                        alpha / set.step_shrink,
+                        false,
+                        IterationKind::Step,
+                        history,
+                        observer,
+                    );
+                    stop = StopReason::NoAcceptedStep;
+                    break;
+                };
+                let decrease = (current.merit - pred.merit) / current.merit.max(f64::MIN_POSITIVE);
+                samples.push(&pred);
+                w = trial;
+                current = pred;
+                record(fit, current.merit, step, true, kind, history, observer);
+                if decrease < set.merit_tolerance
+                    && (set.fallback == Fallback::None || kind == IterationKind::Fallback)
+                {
+                    stop = StopReason::MeritTolerance;
+                    break;
+                }
+            }
+            ends.push((n_w, w.clone()));
+            last = Some(current);
+        }
+        if ends.is_empty() {
+            ends.push((w_windows, w));
+        }
+        Ok(StagesOutcome { ends, stop })
+    }
+
+    /// The held-out demonstrations of a validation split: `⌈fraction·D⌉` of them (at least one,
+    /// at most D − 1), drawn by a SplitMix64 stream of `seed` and the demonstrations' ids
+    /// (independent of their order and of the thread count).
+    fn held_out(&self, demos: &[Demonstration]) -> Vec<usize> {
+        let d = demos.len();
+        let k = ((self.settings.validation_fraction * d as f64).round() as usize).clamp(1, d - 1);
+        let mix = |mut z: u64| {
+            z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        };
+        let key = |id: &str| {
+            id.bytes().fold(mix(self.settings.validation_seed), |h, b| {
+                mix(h ^ u64::from(b))
+            })
+        };
+        let mut order: Vec<usize> = (0..d).collect();
+        order.sort_by_key(|&i| (key(&demos[i].id), i));
+        let mut chosen: Vec<usize> = order.into_iter().take(k).collect();
+        chosen.sort_unstable();
+        chosen
     }
 }
 
@@ -192,118 +722,159 @@ impl IrlAlgorithm for MoIrl {
         let set = &self.settings;
         let FitBasis {
             names,
-            n_windows,
-            demo_totals,
+            n_windows: target,
+            demo_totals: _,
             scale,
         } = fit_basis(demonstrations, problems)?;
         let nf = names.len();
-        let initial_raw = problems[0].weights.clone();
-        let mut fit = Fit {
-            demos: demonstrations,
-            problems,
-            solver,
-            scale,
-            n_windows,
-            names,
-            solves: 0,
+        let stages = set.stages(target);
+        let first = stages[0];
+        let initial_rows: Vec<Vec<f64>> = match set.initial_weights {
+            InitialWeights::EqualContribution => vec![vec![1.0 / nf as f64; nf]; first],
+            InitialWeights::FromProblems => resample_windows(
+                &problems[0]
+                    .weights
+                    .windows
+                    .iter()
+                    .map(|row| row.iter().zip(&scale).map(|(w, c)| w * c).collect())
+                    .collect::<Vec<Vec<f64>>>(),
+                first,
+            ),
         };
-        let demo_features: Vec<DVector<f64>> =
-            demo_totals.iter().map(|t| fit.flatten_scaled(t)).collect();
-        let mut w = match set.initial_weights {
-            InitialWeights::EqualContribution => {
-                DVector::from_element(n_windows * nf, 1.0 / nf as f64)
-            }
-            InitialWeights::FromProblems => DVector::from_fn(n_windows * nf, |j, _| {
-                initial_raw.windows[j / nf][j % nf] * fit.scale[j % nf]
-            }),
-        };
-        let initial_schedule = fit.schedule(&w);
-        let Some(mut current) = fit.predict(&w, None) else {
-            return Err(IrlError::InitialPrediction {
-                demo: demonstrations[0].id.clone(),
-                status: "a prediction of the initial weights did not converge".into(),
-            });
-        };
-        // samples[d]: scaled feature vectors of the trajectories sampled from problem d
-        let mut samples: Vec<Vec<DVector<f64>>> =
-            current.features.iter().map(|f| vec![f.clone()]).collect();
-        let mut history = vec![IrlIteration {
-            merit: current.merit,
-            step: 0.0,
-            accepted: true,
-            ocp_solves: fit.solves,
-            time_s: start.elapsed().as_secs_f64(),
-        }];
-        observer(&history[0]);
-        let mut stop = StopReason::MaxIterations;
-        for _ in 0..set.max_iterations {
-            let differences: Vec<Vec<DVector<f64>>> = (0..demonstrations.len())
-                .map(|d| {
-                    let pool: Vec<&DVector<f64>> = match set.partition {
-                        PartitionSamples::OwnProblem => samples[d].iter().collect(),
-                        PartitionSamples::All => samples.iter().flatten().collect(),
-                    };
-                    pool.into_iter().map(|s| s - &demo_features[d]).collect()
-                })
+        let w0 = DVector::from_iterator(first * nf, initial_rows.into_iter().flatten());
+        let mut history = Vec::new();
+        let mut solves = 0;
+        let mut stages_to_run = stages.clone();
+        let mut start_weights = (w0.clone(), first);
+        let validate = set.window_choice == WindowChoice::Validation
+            && stages.len() > 1
+            && demonstrations.len() >= 2;
+        if validate {
+            let held = self.held_out(demonstrations);
+            let train: Vec<usize> = (0..demonstrations.len())
+                .filter(|i| !held.contains(i))
                 .collect();
-            let update = WeightUpdateProblem {
-                w: w.clone(),
-                beta: set.beta,
-                differences,
-            }
-            .solve_projected_newton(set.subproblem_tolerance, 500);
-            let direction = &update.weights - &w;
-            let mut alpha = set.initial_step;
-            let mut accepted = None;
-            for _ in 0..set.max_step_trials {
-                let trial = (&w + &direction * alpha).map(|x| x.max(0.0));
-                if let Some(pred) = fit.predict(&trial, Some(&current.trajectories)) {
-                    if pred.merit < current.merit {
-                        accepted = Some((trial, pred));
-                        break;
-                    }
+            let mut train_problems = Vec::new();
+            let mut held_problems = Vec::new();
+            for (i, p) in problems.iter_mut().enumerate() {
+                if held.contains(&i) {
+                    held_problems.push(p);
+                } else {
+                    train_problems.push(p);
                 }
-                alpha *= set.step_shrink;
             }
-            let Some((trial, pred)) = accepted else {
+            let mut fit = Fit {
+                demos: train.iter().map(|&i| &demonstrations[i]).collect(),
+                problems: train_problems,
+                solver,
+                scale: scale.clone(),
+                n_windows: first,
+                names: names.clone(),
+                solves: 0,
+            };
+            let outcome = self.run_stages(
+                &mut fit,
+                &stages,
+                &w0,
+                first,
+                true,
+                start,
+                &mut history,
+                observer,
+            )?;
+            solves += fit.solves;
+            let mut check = Fit {
+                demos: held.iter().map(|&i| &demonstrations[i]).collect(),
+                problems: held_problems,
+                solver,
+                scale: scale.clone(),
+                n_windows: first,
+                names: names.clone(),
+                solves: 0,
+            };
+            // cold-started, as the protocols predict a trial
+            let mut best: Option<(f64, usize, DVector<f64>)> = None;
+            for (n_w, w) in &outcome.ends {
+                check.n_windows = *n_w;
+                let pred = check.predict(w, None);
+                let m = pred.as_ref().map_or(f64::INFINITY, |p| p.merit);
                 let entry = IrlIteration {
-                    merit: current.merit,
-                    step: alpha / set.step_shrink,
-                    accepted: false,
-                    ocp_solves: fit.solves,
+                    merit: m,
+                    step: 0.0,
+                    accepted: best.as_ref().is_none_or(|(b, _, _)| m < *b),
+                    ocp_solves: solves + check.solves,
                     time_s: start.elapsed().as_secs_f64(),
+                    n_windows: *n_w,
+                    kind: IterationKind::Validation,
+                    selection: true,
                 };
                 observer(&entry);
                 history.push(entry);
-                stop = StopReason::NoAcceptedStep;
-                break;
-            };
-            let decrease = (current.merit - pred.merit) / current.merit.max(f64::MIN_POSITIVE);
-            for (d, f) in pred.features.iter().enumerate() {
-                samples[d].push(f.clone());
+                if best.as_ref().is_none_or(|(b, _, _)| m < *b) {
+                    best = Some((m, *n_w, w.clone()));
+                }
             }
-            w = trial;
-            current = pred;
-            let entry = IrlIteration {
-                merit: current.merit,
-                step: alpha,
-                accepted: true,
-                ocp_solves: fit.solves,
-                time_s: start.elapsed().as_secs_f64(),
-            };
-            observer(&entry);
-            history.push(entry);
-            if decrease < set.merit_tolerance {
-                stop = StopReason::MeritTolerance;
-                break;
+            solves += check.solves;
+            // the fit on every demonstration continues from the chosen stage's weights
+            if let Some((_, n_best, w_best)) = best {
+                stages_to_run = vec![n_best];
+                start_weights = (w_best, n_best);
             }
         }
+        let mut fit = Fit {
+            demos: demonstrations.iter().collect(),
+            problems: problems.iter_mut().collect(),
+            solver,
+            scale,
+            n_windows: first,
+            names,
+            solves,
+        };
+        let outcome = self.run_stages(
+            &mut fit,
+            &stages_to_run,
+            &start_weights.0,
+            start_weights.1,
+            false,
+            start,
+            &mut history,
+            observer,
+        )?;
+        let (n_final, w_final) = outcome
+            .ends
+            .last()
+            .cloned()
+            .unwrap_or((first, w0.clone()));
+        fit.n_windows = first;
+        let initial_schedule = fit.schedule(&w0);
+        fit.n_windows = n_final;
         Ok(IrlResult {
-            schedule: fit.schedule(&w),
+            schedule: fit.schedule(&w_final),
             initial_schedule,
             history,
             ocp_solves: fit.solves,
-            stop,
+            stop: outcome.stop,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stages_refine_by_the_factor_up_to_the_target() {
+        let robust = MoIrlSettings::robust();
+        assert_eq!(robust.stages(37), vec![1, 2, 4, 8, 16, 32, 37]);
+        assert_eq!(robust.stages(8), vec![1, 2, 4, 8]);
+        assert_eq!(robust.stages(1), vec![1]);
+        assert_eq!(MoIrlSettings::literal().stages(37), vec![37]);
+    }
+
+    #[test]
+    fn missing_fields_read_as_the_literal_variant() {
+        let s: MoIrlSettings = serde_json::from_str(r#"{"beta": 1e-9}"#).unwrap();
+        assert_eq!(s, MoIrlSettings::literal());
+        assert_ne!(MoIrlSettings::default(), MoIrlSettings::literal());
     }
 }

@@ -28,6 +28,51 @@ pub struct WeightUpdateProblem {
     pub differences: Vec<Vec<DVector<f64>>>,
 }
 
+/// An optional smoothness prior of the subproblem across windows:
+/// `(λ/2) Σ_{s=1}^{N_w−1} ‖y_s − y_{s−1}‖²` over the scaled weights `y_s` of neighbouring windows
+/// (a Gaussian random-walk prior on the weight profile; `y` flattened window-major with
+/// `n_features` entries per window). Convex, so the subproblem stays convex.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SmoothnessPrior {
+    /// λ ≥ 0, in the subproblem's units (log-likelihood per squared scaled weight).
+    pub strength: f64,
+    /// Entries per window N_Φ (the length of `y` must be a multiple of it).
+    pub n_features: usize,
+}
+
+impl SmoothnessPrior {
+    /// Adds the prior's value to the return, its gradient to `gradient` and its Hessian
+    /// `λ (L ⊗ I)` (L the path-graph Laplacian over windows) to `hessian`.
+    fn add(
+        &self,
+        y: &DVector<f64>,
+        gradient: &mut DVector<f64>,
+        hessian: Option<&mut DMatrix<f64>>,
+    ) -> f64 {
+        let nf = self.n_features;
+        if self.strength <= 0.0 || nf == 0 || y.len() < 2 * nf {
+            return 0.0;
+        }
+        let lambda = self.strength;
+        let mut value = 0.0;
+        let mut hess = hessian;
+        for j in nf..y.len() {
+            let (a, b) = (j - nf, j);
+            let d = y[b] - y[a];
+            value += 0.5 * lambda * d * d;
+            gradient[b] += lambda * d;
+            gradient[a] -= lambda * d;
+            if let Some(h) = hess.as_deref_mut() {
+                h[(a, a)] += lambda;
+                h[(b, b)] += lambda;
+                h[(a, b)] -= lambda;
+                h[(b, a)] -= lambda;
+            }
+        }
+        value
+    }
+}
+
 /// How a subproblem solve ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SubproblemStatus {
@@ -67,6 +112,17 @@ impl WeightUpdateProblem {
         gradient: &mut DVector<f64>,
         hessian: Option<&mut DMatrix<f64>>,
     ) -> f64 {
+        self.evaluate_with(None, y, gradient, hessian)
+    }
+
+    /// [`Self::evaluate`] plus an optional [`SmoothnessPrior`] term.
+    pub fn evaluate_with(
+        &self,
+        prior: Option<&SmoothnessPrior>,
+        y: &DVector<f64>,
+        gradient: &mut DVector<f64>,
+        hessian: Option<&mut DMatrix<f64>>,
+    ) -> f64 {
         let n = self.dim();
         let dy = y - &self.w;
         let mut value = 0.5 * self.beta * dy.norm_squared();
@@ -98,6 +154,9 @@ impl WeightUpdateProblem {
                 h.ger(-1.0, &mean, &mean, 1.0);
             }
         }
+        if let Some(p) = prior {
+            value += p.add(y, gradient, hess);
+        }
         value
     }
 
@@ -106,12 +165,23 @@ impl WeightUpdateProblem {
     /// others, a projected Armijo line search, and the stopping test
     /// `‖y − max(0, y − ∇f)‖∞ ≤ tol`.
     pub fn solve_projected_newton(&self, tol: f64, max_iterations: usize) -> WeightUpdate {
+        self.solve_projected_newton_with(None, tol, max_iterations)
+    }
+
+    /// [`Self::solve_projected_newton`] on the objective with an optional [`SmoothnessPrior`]
+    /// (`objective` then includes the prior).
+    pub fn solve_projected_newton_with(
+        &self,
+        prior: Option<&SmoothnessPrior>,
+        tol: f64,
+        max_iterations: usize,
+    ) -> WeightUpdate {
         let n = self.dim();
         let mut y = self.w.map(|x| x.max(0.0));
         let mut g = DVector::zeros(n);
         let mut h = DMatrix::zeros(n, n);
         let mut trial_g = DVector::zeros(n);
-        let mut f = self.evaluate(&y, &mut g, Some(&mut h));
+        let mut f = self.evaluate_with(prior, &y, &mut g, Some(&mut h));
         let projected_gradient = |y: &DVector<f64>, g: &DVector<f64>| {
             y.iter()
                 .zip(g.iter())
@@ -177,7 +247,7 @@ impl WeightUpdateProblem {
                         }
                     })
                     .sum();
-                let ft = self.evaluate(&trial, &mut trial_g, None);
+                let ft = self.evaluate_with(prior, &trial, &mut trial_g, None);
                 if ft.is_finite() && f - ft >= 1e-4 * decrease.max(0.0) && ft <= f {
                     y = trial;
                     accepted = true;
@@ -199,7 +269,7 @@ impl WeightUpdateProblem {
                     iterations: iteration,
                 };
             }
-            f = self.evaluate(&y, &mut g, Some(&mut h));
+            f = self.evaluate_with(prior, &y, &mut g, Some(&mut h));
         }
         WeightUpdate {
             weights: y,

@@ -128,6 +128,7 @@ pub fn write_figures(dir: &Path, run: &LoadedRun) -> Result<Vec<PathBuf>, PlotEr
 /// `sdpd (moirl)`, `baseline (bilevel)`.
 fn label(run: &LoadedRun, p: Protocol) -> String {
     let algorithm = match (p, &run.manifest.settings.algorithm) {
+        (Protocol::Oracle, _) => "truth",
         (Protocol::Baseline, _) | (_, Algorithm::Bilevel(_)) => "bilevel",
         (_, Algorithm::Moirl(_)) => "moirl",
     };
@@ -422,6 +423,8 @@ fn merit_curves(run: &LoadedRun, protocols: &[Protocol]) -> Vec<MeritCurve> {
                 .outcome
                 .history
                 .iter()
+                // the N_w-selection fit's merits are over other demonstrations
+                .filter(|h| !h.selection)
                 .map(|h| (h.ocp_solves as f64, h.merit))
                 .collect(),
         })

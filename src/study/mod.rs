@@ -8,6 +8,10 @@
 //!   demonstration per posture; it predicts every trial of the subject.
 //! - **SIPI** (subject- and posture-independent): one fit from one random demonstration per
 //!   subject × posture; it predicts every trial.
+//! - **Oracle** (only when the dataset has a ground truth, `truth/profile.json` beside its
+//!   manifest, as `moirl simulate` writes and the devset has): no fit; the true profile
+//!   ([`StudySettings::truth`]) predicts every trial under the run's DOC. It is the row a learned
+//!   cost is measured against (`summary.md`, "Against the truth").
 //! - **Baseline**: a subject-dependent fixed-weight (N_w = 1) bilevel fit from one random
 //!   demonstration per posture, predicting every trial of the subject (as the study's baseline).
 //!   It learns from the same demonstrations as SDPI under the same seed, so the two fits of a
@@ -27,7 +31,8 @@ pub mod results;
 
 pub use figures::write_figures;
 pub use report::{
-    compare_report, history_json, rmse_csv, summary_markdown, weights_json, write_tables,
+    compare_report, history_json, profile_correlation, rmse_csv, run_summary, summary_markdown,
+    truth_markdown, weights_json, write_tables,
 };
 pub use results::{load_run, merge, LoadedRun, Recordings, RunDir, RunManifest, Shard};
 
@@ -61,6 +66,9 @@ pub enum Protocol {
     Baseline,
     /// A given schedule applied to every trial (`moirl evaluate`; no fit).
     Fixed,
+    /// The dataset's true profile applied to every trial (no fit; needs
+    /// [`StudySettings::truth`]).
+    Oracle,
 }
 
 impl Protocol {
@@ -72,6 +80,7 @@ impl Protocol {
             Protocol::Sipi => "sipi",
             Protocol::Baseline => "baseline",
             Protocol::Fixed => "fixed",
+            Protocol::Oracle => "oracle",
         }
     }
 }
@@ -85,6 +94,7 @@ impl std::str::FromStr for Protocol {
             "sipi" => Ok(Protocol::Sipi),
             "baseline" => Ok(Protocol::Baseline),
             "fixed" => Ok(Protocol::Fixed),
+            "oracle" => Ok(Protocol::Oracle),
             other => Err(format!(
                 "unknown protocol '{other}' (known: sdpd, sdpi, sipi, baseline)"
             )),
@@ -128,6 +138,11 @@ pub struct StudySettings {
     pub seed: u64,
     /// Demonstrations per SDPD fit (default 3).
     pub sdpd_demonstrations: usize,
+    /// The dataset's true weight profile (`truth/profile.json`, raw-feature units, columns in
+    /// [`FeatureSet::reaching_study`]'s order), which the [`Protocol::Oracle`] case predicts with;
+    /// None for a dataset without a ground truth.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth: Option<WeightSchedule>,
 }
 
 impl Default for StudySettings {
@@ -138,6 +153,7 @@ impl Default for StudySettings {
             rest: false,
             seed: 1,
             sdpd_demonstrations: 3,
+            truth: None,
         }
     }
 }
@@ -215,6 +231,16 @@ pub fn plan(protocol: Protocol, demos: &[Recorded], settings: &StudySettings) ->
             }
         }
         Protocol::Fixed => {}
+        Protocol::Oracle => {
+            if settings.truth.is_some() {
+                cases.push(FitCase {
+                    protocol,
+                    id: "oracle".into(),
+                    training: Vec::new(),
+                    covered: (0..demos.len()).collect(),
+                });
+            }
+        }
         Protocol::Sipi => {
             let training = by_subject
                 .values()
@@ -230,6 +256,43 @@ pub fn plan(protocol: Protocol, demos: &[Recorded], settings: &StudySettings) ->
         }
     }
     cases
+}
+
+/// The true weight profile of a dataset with a ground truth: `DIR/truth/profile.json`
+/// (`{"features": [...], "windows": [[...]]}`, as `moirl simulate` writes it and as the devset
+/// has it), its columns put in [`FeatureSet::reaching_study`]'s order by name. None when the
+/// file does not exist; an error naming the file when it cannot be read or lacks a feature.
+pub fn truth_profile(dataset: &std::path::Path) -> Result<Option<WeightSchedule>, String> {
+    let path = dataset.join("truth").join("profile.json");
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let file = path.display().to_string();
+    let raw = WeightSchedule::from_file(&path).map_err(|e| e.to_string())?;
+    let names = FeatureSet::reaching_study().names();
+    if raw.features.is_empty() {
+        raw.validate(&names).map_err(|e| format!("{file}: {e}"))?;
+        return Ok(Some(WeightSchedule {
+            features: names,
+            windows: raw.windows,
+        }));
+    }
+    let columns: Vec<usize> = names
+        .iter()
+        .map(|n| {
+            raw.features.iter().position(|f| f == n).ok_or_else(|| {
+                format!("{file}: features: no column '{n}' (has {:?})", raw.features)
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(Some(WeightSchedule {
+        windows: raw
+            .windows
+            .iter()
+            .map(|row| columns.iter().map(|&c| row[c]).collect())
+            .collect(),
+        features: names,
+    }))
 }
 
 /// The DOC of a recorded trial: the subject's arm, the recorded start posture, the subject's
@@ -530,6 +593,9 @@ pub fn fit_case(
     observer: &dyn RunObserver,
 ) -> CaseResult {
     let start = std::time::Instant::now();
+    if case.protocol == Protocol::Oracle {
+        return oracle_case(case, demos, models, settings, solver, start);
+    }
     let (algorithm, n_windows) = match case.protocol {
         Protocol::Baseline => (Algorithm::Bilevel(BilevelSettings::default()), Some(1)),
         _ => (settings.algorithm.clone(), settings.n_windows),
@@ -594,30 +660,8 @@ pub fn fit_case(
         Err(e) => return failed(e.to_string()),
     };
     let time_s = start.elapsed().as_secs_f64();
-    let mut errors = Vec::with_capacity(case.covered.len());
-    let mut predictions = Vec::new();
-    let mut shares = CostShares::new(result.schedule.n_windows(), names.len());
-    for &i in &case.covered {
-        let d = &demos[i];
-        let mut rmse = [f64::NAN; 2];
-        let problem = model_of(d)
-            .and_then(|m| trial_problem(d, m, result.schedule.clone(), settings.rest).ok());
-        if let Some(p) = problem {
-            let sol = solver.solve(&p, None, &mut |_| {});
-            if sol.status == SolveStatus::Converged {
-                rmse = joint_rmse_deg(d, &sol.trajectory.xs);
-                shares.add(&p, &sol.trajectory.xs, &sol.trajectory.us);
-                predictions.push(TrialPrediction {
-                    subject: d.subject.clone(),
-                    posture: d.posture.clone(),
-                    trial: d.trial,
-                    q: sol.trajectory.xs.iter().map(|x| [x[0], x[1]]).collect(),
-                });
-            }
-        }
-        errors.push(row(i, rmse));
-    }
-    let (window_shares, feature_totals) = shares.means();
+    let (errors, predictions, window_shares, feature_totals) =
+        predict_covered(case, demos, models, settings, solver, &result.schedule);
     CaseResult {
         outcome: FitOutcome {
             case: case.clone(),
@@ -633,6 +677,107 @@ pub fn fit_case(
         window_shares,
         feature_totals,
     }
+}
+
+/// The [`Protocol::Oracle`] case: the true profile predicts every covered trial (no fit; 0
+/// OCP solves of fitting). A run without [`StudySettings::truth`] gets a failed case.
+fn oracle_case(
+    case: &FitCase,
+    demos: &[Recorded],
+    models: &BTreeMap<String, Arc<Model>>,
+    settings: &StudySettings,
+    solver: &dyn OcpSolver,
+    start: std::time::Instant,
+) -> CaseResult {
+    let Some(truth) = settings.truth.clone() else {
+        return CaseResult {
+            outcome: FitOutcome {
+                case: case.clone(),
+                schedule: None,
+                initial_schedule: None,
+                error: Some("the oracle needs the dataset's truth/profile.json".into()),
+                history: Vec::new(),
+                ocp_solves: 0,
+                time_s: 0.0,
+            },
+            errors: Vec::new(),
+            predictions: Vec::new(),
+            window_shares: Vec::new(),
+            feature_totals: Vec::new(),
+        };
+    };
+    let (errors, predictions, window_shares, feature_totals) =
+        predict_covered(case, demos, models, settings, solver, &truth);
+    CaseResult {
+        outcome: FitOutcome {
+            case: case.clone(),
+            schedule: Some(truth.clone()),
+            initial_schedule: Some(truth),
+            error: None,
+            history: Vec::new(),
+            ocp_solves: 0,
+            time_s: start.elapsed().as_secs_f64(),
+        },
+        errors,
+        predictions,
+        window_shares,
+        feature_totals,
+    }
+}
+
+/// Predictions of a case's covered trials under `schedule` (cold-started solves): one error
+/// row per trial (NaN when the solve fails), the converged predictions, and the mean cost
+/// shares per window and feature totals over them.
+#[allow(clippy::type_complexity)]
+fn predict_covered(
+    case: &FitCase,
+    demos: &[Recorded],
+    models: &BTreeMap<String, Arc<Model>>,
+    settings: &StudySettings,
+    solver: &dyn OcpSolver,
+    schedule: &WeightSchedule,
+) -> (
+    Vec<TrialError>,
+    Vec<TrialPrediction>,
+    Vec<Vec<f64>>,
+    Vec<f64>,
+) {
+    let names = FeatureSet::reaching_study().names();
+    let model_of = |d: &Recorded| models.get(&d.subject).cloned();
+    let mut errors = Vec::with_capacity(case.covered.len());
+    let mut predictions = Vec::new();
+    let mut shares = CostShares::new(schedule.n_windows(), names.len());
+    for &i in &case.covered {
+        let d = &demos[i];
+        let mut rmse = [f64::NAN; 2];
+        let problem =
+            model_of(d).and_then(|m| trial_problem(d, m, schedule.clone(), settings.rest).ok());
+        if let Some(p) = problem {
+            let sol = solver.solve(&p, None, &mut |_| {});
+            if sol.status == SolveStatus::Converged {
+                rmse = joint_rmse_deg(d, &sol.trajectory.xs);
+                shares.add(&p, &sol.trajectory.xs, &sol.trajectory.us);
+                predictions.push(TrialPrediction {
+                    subject: d.subject.clone(),
+                    posture: d.posture.clone(),
+                    trial: d.trial,
+                    q: sol.trajectory.xs.iter().map(|x| [x[0], x[1]]).collect(),
+                });
+            }
+        }
+        errors.push(TrialError {
+            protocol: case.protocol,
+            fit: case.id.clone(),
+            subject: d.subject.clone(),
+            posture: d.posture.clone(),
+            trial: d.trial,
+            held_out: !case.training.contains(&i),
+            rmse_q1_deg: rmse[0],
+            rmse_q2_deg: rmse[1],
+        });
+    }
+    let (window_shares, feature_totals) = shares.means();
+    (errors, predictions, window_shares, feature_totals)
 }
 
 /// Running sums of per-window cost shares and feature totals over predictions.

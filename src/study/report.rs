@@ -1,7 +1,9 @@
 //! Result files of a protocol run: `rmse.csv` (one row per trial), `weights.json` (every fitted
 //! schedule with the cases it covers), and a Markdown summary with the study's tables.
 
-use super::{FitOutcome, Protocol, StudyResult, TrialError};
+use super::results::LoadedRun;
+use super::{CaseResult, FitOutcome, Protocol, StudyResult, TrialError};
+use crate::cost::resample_windows;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 
@@ -201,7 +203,7 @@ pub fn write_tables(
             pretty(&weights_json(&result.fits, &run.manifest.trials)),
         ),
         ("history.json", pretty(&history_json(&result.fits))),
-        ("summary.md", summary_markdown(&result.fits, &result.errors)),
+        ("summary.md", run_summary(run)),
     ];
     let of = |p: Protocol| {
         let cases: Vec<_> = run
@@ -258,4 +260,193 @@ pub fn history_json(fits: &[FitOutcome]) -> Value {
             .map(|f| json!({"protocol": f.case.protocol.name(), "fit": f.case.id, "history": f.history, "ocp_solves": f.ocp_solves, "time_s": f.time_s}))
             .collect(),
     )
+}
+
+/// `summary.md` of a run: [`summary_markdown`], then, when the run has an oracle case (a
+/// dataset with a ground truth), [`truth_markdown`].
+pub fn run_summary(run: &LoadedRun) -> String {
+    let result = run.study_result();
+    let mut out = summary_markdown(&result.fits, &result.errors);
+    if let Some(truth) = truth_markdown(&run.cases) {
+        out.push('\n');
+        out.push_str(&truth);
+    }
+    out
+}
+
+/// Mean of `(q1 + q2)/2` RMSE over held-out rows of `protocol` selected by `keep`, and the rows
+/// counted (failed predictions are left out).
+fn held_mean(
+    errors: &[&TrialError],
+    protocol: Protocol,
+    keep: &dyn Fn(&TrialError) -> bool,
+) -> (f64, usize) {
+    let v: Vec<f64> = errors
+        .iter()
+        .filter(|e| e.protocol == protocol && e.held_out && keep(e))
+        .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
+        .filter(|v| v.is_finite())
+        .collect();
+    let n = v.len();
+    (
+        if n > 0 {
+            v.iter().sum::<f64>() / n as f64
+        } else {
+            f64::NAN
+        },
+        n,
+    )
+}
+
+/// Pearson correlation of a learned schedule with the truth's, over every (window, feature)
+/// entry of their **scaled weights**: the learned windows are resampled by phase onto the
+/// truth's windows ([`resample_windows`], an overlap-weighted mean), and every weight is
+/// multiplied by `scale_i`, the mean total of feature i over the truth's predictions, so that
+/// `w_si · scale_i` is (about) feature i's contribution to the cost in window s in both
+/// schedules. A global factor of either schedule — which does not change its optimal
+/// trajectories — does not change the correlation. NaN when a schedule is constant or the shapes
+/// do not match.
+pub fn profile_correlation(learned: &[Vec<f64>], truth: &[Vec<f64>], scale: &[f64]) -> f64 {
+    let resampled = resample_windows(learned, truth.len());
+    let flat = |rows: &[Vec<f64>]| -> Option<Vec<f64>> {
+        let mut out = Vec::new();
+        for row in rows {
+            if row.len() != scale.len() {
+                return None;
+            }
+            out.extend(row.iter().zip(scale).map(|(w, c)| w * c));
+        }
+        Some(out)
+    };
+    let (Some(a), Some(b)) = (flat(&resampled), flat(truth)) else {
+        return f64::NAN;
+    };
+    if a.len() != b.len() || a.is_empty() {
+        return f64::NAN;
+    }
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(&b) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma).powi(2);
+        sbb += (y - mb).powi(2);
+    }
+    if saa <= 0.0 || sbb <= 0.0 {
+        return f64::NAN;
+    }
+    sab / (saa * sbb).sqrt()
+}
+
+/// "Against the truth": for a run with an oracle case, per protocol the held-out RMSE, its
+/// ratio to the oracle's RMSE on the same trials and to the baseline's (trials held out by
+/// both), the in-sample RMSE (trials fitted on), the mean (and lowest) correlation of its
+/// fits' profiles with the truth ([`profile_correlation`]), OCP solves and time per fit; then the
+/// held-out RMSE per subject (a `*` marks a time-varying protocol above the baseline for that
+/// subject). None without an oracle case.
+pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
+    let oracle = cases.iter().find(|c| c.outcome.case.protocol == Protocol::Oracle)?;
+    let truth = oracle.outcome.schedule.as_ref()?;
+    let scale: Vec<f64> = if oracle.feature_totals.len() == truth.n_features() {
+        oracle.feature_totals.clone()
+    } else {
+        vec![1.0; truth.n_features()]
+    };
+    let errors: Vec<&TrialError> = cases.iter().flat_map(|c| &c.errors).collect();
+    let key = |e: &TrialError| (e.subject.clone(), e.posture.clone(), e.trial);
+    let held_by = |p: Protocol| -> std::collections::BTreeSet<(String, String, u32)> {
+        errors
+            .iter()
+            .filter(|e| e.protocol == p && e.held_out)
+            .map(|e| key(e))
+            .collect()
+    };
+    let mut protocols: Vec<Protocol> = cases
+        .iter()
+        .map(|c| c.outcome.case.protocol)
+        .filter(|p| *p != Protocol::Oracle)
+        .collect();
+    protocols.sort();
+    protocols.dedup();
+    let baseline_held = held_by(Protocol::Baseline);
+    let mut out = String::from(
+        "## Against the truth\n\nThe oracle predicts every trial with the dataset's true profile (truth/profile.json) under the run's DOC. RMSE: mean of q1 and q2 (deg) over held-out trials; \"/ oracle\": ratio to the oracle's RMSE on the same trials; \"/ baseline\": ratio to the baseline's on the trials both hold out. Profile correlation: Pearson over (window, feature) entries of the scaled weights w_si·c_i (c_i: feature i's mean total over the oracle's predictions), the learned profile resampled by phase onto the truth's windows; mean (lowest) over the protocol's fits.\n\n| protocol | held-out RMSE | / oracle | / baseline | in-sample RMSE | profile correlation | OCP solves per fit | time per fit (s) |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    let (oracle_all, _) = held_mean(&errors, Protocol::Oracle, &|_| true);
+    out.push_str(&format!(
+        "| oracle | {oracle_all:.2} | 1.00 | {} | | 1.00 | 0 | |\n",
+        if baseline_held.is_empty() {
+            String::new()
+        } else {
+            let (o, _) = held_mean(&errors, Protocol::Oracle, &|e| baseline_held.contains(&key(e)));
+            let (b, _) = held_mean(&errors, Protocol::Baseline, &|_| true);
+            format!("{:.2}", o / b)
+        }
+    ));
+    for &p in &protocols {
+        let held = held_by(p);
+        let (rmse, _) = held_mean(&errors, p, &|_| true);
+        let (o, _) = held_mean(&errors, Protocol::Oracle, &|e| held.contains(&key(e)));
+        let both: std::collections::BTreeSet<_> = held.intersection(&baseline_held).cloned().collect();
+        let vs_baseline = if both.is_empty() {
+            String::new()
+        } else {
+            let (a, _) = held_mean(&errors, p, &|e| both.contains(&key(e)));
+            let (b, _) = held_mean(&errors, Protocol::Baseline, &|e| both.contains(&key(e)));
+            format!("{:.2}", a / b)
+        };
+        let in_sample: Vec<f64> = errors
+            .iter()
+            .filter(|e| e.protocol == p && !e.held_out)
+            .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
+            .filter(|v| v.is_finite())
+            .collect();
+        let in_sample = if in_sample.is_empty() {
+            f64::NAN
+        } else {
+            in_sample.iter().sum::<f64>() / in_sample.len() as f64
+        };
+        let fits: Vec<&CaseResult> = cases.iter().filter(|c| c.outcome.case.protocol == p).collect();
+        let corr: Vec<f64> = fits
+            .iter()
+            .filter_map(|c| c.outcome.schedule.as_ref())
+            .map(|s| profile_correlation(&s.windows, &truth.windows, &scale))
+            .filter(|v| v.is_finite())
+            .collect();
+        let corr = if corr.is_empty() {
+            String::from("–")
+        } else {
+            let mean = corr.iter().sum::<f64>() / corr.len() as f64;
+            let low = corr.iter().copied().fold(f64::INFINITY, f64::min);
+            format!("{mean:.2} ({low:.2})")
+        };
+        let (solves, _) = mean(fits.iter().map(|c| c.outcome.ocp_solves as f64));
+        let (time, _) = mean(fits.iter().map(|c| c.outcome.time_s));
+        out.push_str(&format!(
+            "| {} | {rmse:.2} | {:.2} | {vs_baseline} | {in_sample:.2} | {corr} | {solves:.0} | {time:.1} |\n",
+            p.name(),
+            rmse / o
+        ));
+    }
+    // per subject
+    let mut subjects: Vec<String> = errors.iter().map(|e| e.subject.clone()).collect();
+    subjects.sort();
+    subjects.dedup();
+    out.push_str("\n### Held-out RMSE per subject (deg; `*`: above the baseline)\n\n| subject | oracle |");
+    for p in &protocols {
+        out.push_str(&format!(" {} |", p.name()));
+    }
+    out.push_str(&format!("\n|---|---|{}\n", "---|".repeat(protocols.len())));
+    for s in &subjects {
+        let (o, _) = held_mean(&errors, Protocol::Oracle, &|e| &e.subject == s);
+        out.push_str(&format!("| {s} | {o:.2} |"));
+        let (b, _) = held_mean(&errors, Protocol::Baseline, &|e| &e.subject == s);
+        for &p in &protocols {
+            let (v, _) = held_mean(&errors, p, &|e| &e.subject == s);
+            let mark = if p != Protocol::Baseline && b.is_finite() && v > b { "*" } else { "" };
+            out.push_str(&format!(" {v:.2}{mark} |"));
+        }
+        out.push('\n');
+    }
+    Some(out)
 }

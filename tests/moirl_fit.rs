@@ -2,7 +2,7 @@
 
 mod common;
 use common::*;
-use moirl::irl::{Demonstration, IrlAlgorithm, MoIrl, StopReason};
+use moirl::irl::{Demonstration, IrlAlgorithm, MoIrl, MoIrlSettings, StopReason};
 use moirl::ocp::{solver_by_name, OcpProblem, SolveStatus};
 use serde_json::json;
 
@@ -42,8 +42,11 @@ fn moirl_fits_demonstrations_from_two_postures() {
         .map(|q0| problem(*q0, &[[1.0; 7]; 2]))
         .collect();
     let mut seen = Vec::new();
-    let result = MoIrl::default()
-        .fit(&demos, &mut problems, solver.as_ref(), &mut |it| {
+    // the study's literal algorithm (the robust default is tested in moirl_robust.rs)
+    let result = MoIrl {
+        settings: MoIrlSettings::literal(),
+    }
+    .fit(&demos, &mut problems, solver.as_ref(), &mut |it| {
             seen.push(it.clone())
         })
         .unwrap();

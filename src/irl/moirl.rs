@@ -28,7 +28,8 @@
 //!    ([`Fallback::FiniteDifference`], one solve per parameter and demonstration, used when that
 //!    fits in [`MoIrlSettings::fallback_budget`] solves); **the plug point for exact
 //!    DOC-solution sensitivities is `Fit::trajectory_jacobian`**, the only place that computes
-//!    it.
+//!    it. Between fresh Jacobians, accepted fallback steps update it by Broyden's rule, so a
+//!    run of fallback steps costs about one solve per demonstration each.
 //! 3. *A stationarity test*: a stage ends when neither the MO-IRL step nor the fallback finds a
 //!    decrease (no descent direction at the solver's precision), when an accepted step lowers
 //!    the merit by less than [`MoIrlSettings::merit_tolerance`] (relative), or after
@@ -39,9 +40,9 @@
 //! share of them ([`MoIrlSettings::validation_fraction`], at least one; chosen by
 //! [`MoIrlSettings::validation_seed`] and the demonstrations' ids, so deterministic) is held
 //! out: the coarse-to-fine stages run on the others, each stage's weights predict the held-out
-//! demonstrations, and the N_w with the lowest held-out merit (the coarser one on a tie) is
-//! chosen. Then the fit goes on over every demonstration from that stage's weights, one stage at
-//! that N_w (its fallback included when within budget). The
+//! demonstrations, and the coarsest N_w whose held-out merit is within [`VALIDATION_TIE`] of the
+//! lowest is chosen. Then the fit runs again on every demonstration, coarse to fine up to that
+//! N_w. The
 //! returned schedule may therefore have fewer windows than the problems'. [`WindowChoice::Target`]
 //! keeps the problems' N_w (the study's ⌊T_d/2⌋ by default in the protocols).
 //!
@@ -146,7 +147,7 @@ pub struct MoIrlSettings {
     pub step_shrink: f64,
     /// Trials per line search (literal 10, robust 5).
     pub max_step_trials: usize,
-    /// Outer iterations at most, per stage (default 30).
+    /// Outer iterations at most, per stage (literal 30, robust 15).
     pub max_iterations: usize,
     /// Stop (the stage) when an accepted step decreases the merit by less than this fraction
     /// (literal 1e-4, robust 1e-3).
@@ -167,7 +168,8 @@ pub struct MoIrlSettings {
     /// Largest number of solves one fallback Jacobian may take, `N_w·N_Φ·D` (default 150); a
     /// stage with more parameters × demonstrations has no fallback.
     pub fallback_budget: usize,
-    /// Forward-difference step in log-weight (default 1e-3, a relative change of 0.1 %).
+    /// Forward-difference step in log-weight (literal 1e-3, unused; robust 5e-3, a relative
+    /// change of 0.5 %, well above the solver's precision).
     pub fallback_step: f64,
     /// Smoothness prior λ ≥ 0 across windows in the subproblem (default 0).
     pub smoothness: f64,
@@ -215,10 +217,13 @@ impl MoIrlSettings {
 
     /// The default: coarse-to-fine stages from N_w = 1, the finite-difference fallback, a
     /// stationarity stop per stage, N_w chosen on held-out demonstrations (see the module
-    /// documentation); 5 line-search trials and a relative merit tolerance of 1e-3 per stage.
+    /// documentation); per stage at most 15 iterations, 5 line-search trials, a relative merit
+    /// tolerance of 1e-3; forward-difference step 5e-3.
     pub fn robust() -> Self {
         Self {
             max_step_trials: 5,
+            max_iterations: 15,
+            fallback_step: 5e-3,
             merit_tolerance: 1e-3,
             refinement: Refinement::CoarseToFine,
             fallback: Fallback::FiniteDifference,
@@ -249,6 +254,10 @@ impl MoIrlSettings {
     }
 }
 
+/// Relative margin within which a coarser N_w's held-out merit counts as a tie with the lowest
+/// (2 %): fewer windows win ties.
+pub const VALIDATION_TIE: f64 = 0.02;
+
 /// The MO-IRL algorithm.
 #[derive(Clone, Debug, Default)]
 pub struct MoIrl {
@@ -272,6 +281,12 @@ struct Fit<'a> {
     n_windows: usize,
     names: Vec<String>,
     solves: usize,
+    /// The fallback's last Jacobian `∂r/∂θ` and the weights it is at (kept up to date by
+    /// Broyden updates across accepted fallback steps; dropped when anything else moves the
+    /// weights or the windows change).
+    jacobian: Option<(DMatrix<f64>, DVector<f64>)>,
+    /// The fallback's Levenberg–Marquardt damping μ (kept across its steps within a stage).
+    damping: f64,
 }
 
 impl Fit<'_> {
@@ -388,9 +403,11 @@ impl Fit<'_> {
     }
 
     /// The fallback step when MO-IRL's line search failed: Levenberg–Marquardt on `‖r(θ)‖²`
-    /// with the Jacobian of [`Fit::trajectory_jacobian`], damping `μ·diag(JᵀJ)` (μ from 1e-3,
-    /// ×10 after a rejected trial, at most 6 trials), every step capped at 1 in log-weight
-    /// (a factor e). Returns the accepted weights and their predictions.
+    /// with damping `μ·diag(JᵀJ)` (μ kept across the stage's fallback steps: ÷10 after an
+    /// accepted step, ×10 after a rejected trial, at most 4 trials), every step capped at 3 in
+    /// log-weight. The Jacobian is the last one, Broyden-updated, when it is at `w`; a fresh one
+    /// from [`Fit::trajectory_jacobian`] otherwise, or when the updated one gives no decrease.
+    /// Returns the accepted weights and their predictions.
     fn fallback_step(
         &mut self,
         w: &DVector<f64>,
@@ -410,36 +427,74 @@ impl Fit<'_> {
         }
         // log-parametrisation around w; entries at 0 start from a tiny positive floor
         let base = w.map(|x| x.max(1e-6 * top));
-        let jac = self.trajectory_jacobian(&base, current, settings.fallback_step)?;
         let r0 = self.residuals(&current.trajectories);
-        let jtj = jac.transpose() * &jac;
-        let g = jac.transpose() * &r0;
+        let kept = self
+            .jacobian
+            .take()
+            .filter(|(j, at)| at == w && j.ncols() == n && j.nrows() == r0.len())
+            .map(|(j, _)| j);
+        let tries: [bool; 2] = [kept.is_some(), false];
+        let mut kept = kept;
+        for reuse in tries {
+            let jac = if reuse {
+                kept.take()?
+            } else {
+                self.trajectory_jacobian(&base, current, settings.fallback_step)?
+            };
+            if let Some((trial, pred, delta)) = self.levenberg_marquardt(&jac, &base, &r0, current)
+            {
+                // Broyden: J ← J + (Δr − J δ) δᵀ / δᵀδ
+                let dr = self.residuals(&pred.trajectories) - &r0;
+                let jd = &jac * &delta;
+                let dd = delta.norm_squared();
+                let mut updated = jac;
+                if dd > 0.0 {
+                    updated += (dr - jd) * delta.transpose() / dd;
+                }
+                self.jacobian = Some((updated, trial.clone()));
+                return Some((trial, pred));
+            }
+        }
+        None
+    }
+
+    /// Levenberg–Marquardt trials from `base` with the Jacobian `jac` of the residuals `r0`;
+    /// the accepted weights, their predictions and the log-weight step.
+    fn levenberg_marquardt(
+        &mut self,
+        jac: &DMatrix<f64>,
+        base: &DVector<f64>,
+        r0: &DVector<f64>,
+        current: &Predictions,
+    ) -> Option<(DVector<f64>, Predictions, DVector<f64>)> {
+        let n = base.len();
+        let jtj = jac.transpose() * jac;
+        let g = jac.transpose() * r0;
         let diag_max = (0..n).map(|j| jtj[(j, j)]).fold(0.0, f64::max);
         if !(diag_max > 0.0) {
             return None;
         }
-        let mut mu = 1e-3;
-        for _ in 0..6 {
+        for _ in 0..4 {
+            let mu = self.damping;
             let mut a = jtj.clone();
             for j in 0..n {
                 a[(j, j)] += mu * jtj[(j, j)].max(1e-9 * diag_max);
             }
-            let delta = match a.cholesky() {
-                Some(ch) => -ch.solve(&g),
-                None => {
-                    mu *= 10.0;
-                    continue;
-                }
+            let Some(ch) = a.cholesky() else {
+                self.damping = (mu * 10.0).min(1e8);
+                continue;
             };
+            let delta = -ch.solve(&g);
             let cap = delta.amax();
-            let delta = if cap > 1.0 { delta / cap } else { delta };
+            let delta = if cap > 3.0 { delta * (3.0 / cap) } else { delta };
             let trial = DVector::from_fn(n, |j, _| base[j] * delta[j].exp());
             if let Some(pred) = self.predict(&trial, Some(&current.trajectories)) {
                 if pred.merit < current.merit {
-                    return Some((trial, pred));
+                    self.damping = (mu / 10.0).max(1e-6);
+                    return Some((trial, pred, delta));
                 }
             }
-            mu *= 10.0;
+            self.damping = (mu * 10.0).min(1e8);
         }
         None
     }
@@ -541,6 +596,8 @@ impl MoIrl {
             let prev_windows = w_windows;
             w_windows = n_w;
             fit.n_windows = n_w;
+            fit.jacobian = None;
+            fit.damping = 1e-3;
             samples.remeasure(fit);
             let demo_features: Vec<DVector<f64>> = fit
                 .demos
@@ -660,6 +717,9 @@ impl MoIrl {
                     stop = StopReason::NoAcceptedStep;
                     break;
                 };
+                if kind != IterationKind::Fallback {
+                    fit.jacobian = None;
+                }
                 let decrease = (current.merit - pred.merit) / current.merit.max(f64::MIN_POSITIVE);
                 samples.push(&pred);
                 w = trial;
@@ -745,7 +805,6 @@ impl IrlAlgorithm for MoIrl {
         let mut history = Vec::new();
         let mut solves = 0;
         let mut stages_to_run = stages.clone();
-        let mut start_weights = (w0.clone(), first);
         let validate = set.window_choice == WindowChoice::Validation
             && stages.len() > 1
             && demonstrations.len() >= 2;
@@ -771,6 +830,8 @@ impl IrlAlgorithm for MoIrl {
                 n_windows: first,
                 names: names.clone(),
                 solves: 0,
+                jacobian: None,
+                damping: 1e-3,
             };
             let outcome = self.run_stages(
                 &mut fit,
@@ -791,9 +852,11 @@ impl IrlAlgorithm for MoIrl {
                 n_windows: first,
                 names: names.clone(),
                 solves: 0,
+                jacobian: None,
+                damping: 1e-3,
             };
             // cold-started, as the protocols predict a trial
-            let mut best: Option<(f64, usize, DVector<f64>)> = None;
+            let mut checked: Vec<(f64, usize)> = Vec::new();
             for (n_w, w) in &outcome.ends {
                 check.n_windows = *n_w;
                 let pred = check.predict(w, None);
@@ -801,7 +864,7 @@ impl IrlAlgorithm for MoIrl {
                 let entry = IrlIteration {
                     merit: m,
                     step: 0.0,
-                    accepted: best.as_ref().is_none_or(|(b, _, _)| m < *b),
+                    accepted: checked.iter().all(|(b, _)| m < *b),
                     ocp_solves: solves + check.solves,
                     time_s: start.elapsed().as_secs_f64(),
                     n_windows: *n_w,
@@ -810,15 +873,17 @@ impl IrlAlgorithm for MoIrl {
                 };
                 observer(&entry);
                 history.push(entry);
-                if best.as_ref().is_none_or(|(b, _, _)| m < *b) {
-                    best = Some((m, *n_w, w.clone()));
-                }
+                checked.push((m, *n_w));
             }
             solves += check.solves;
-            // the fit on every demonstration continues from the chosen stage's weights
-            if let Some((_, n_best, w_best)) = best {
-                stages_to_run = vec![n_best];
-                start_weights = (w_best, n_best);
+            // the coarsest N_w within VALIDATION_TIE of the lowest held-out merit; the fit on
+            // every demonstration then runs coarse to fine up to it
+            let lowest = checked.iter().map(|c| c.0).fold(f64::INFINITY, f64::min);
+            if let Some(&(_, n_best)) = checked
+                .iter()
+                .find(|(m, _)| *m <= lowest * (1.0 + VALIDATION_TIE))
+            {
+                stages_to_run.retain(|&n| n <= n_best);
             }
         }
         let mut fit = Fit {
@@ -829,12 +894,14 @@ impl IrlAlgorithm for MoIrl {
             n_windows: first,
             names,
             solves,
+            jacobian: None,
+            damping: 1e-3,
         };
         let outcome = self.run_stages(
             &mut fit,
             &stages_to_run,
-            &start_weights.0,
-            start_weights.1,
+            &w0,
+            first,
             false,
             start,
             &mut history,

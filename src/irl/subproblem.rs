@@ -393,3 +393,96 @@ impl WeightUpdateProblem {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn problem() -> WeightUpdateProblem {
+        // 3 windows × 2 features, two demonstrations with two samples each
+        let d = |v: [f64; 6]| DVector::from_row_slice(&v);
+        WeightUpdateProblem {
+            w: d([0.5, 0.2, 0.1, 0.4, 0.3, 0.3]),
+            beta: 1e-3,
+            differences: vec![
+                vec![
+                    d([0.3, -0.2, 0.5, 0.1, -0.4, 0.2]),
+                    d([-0.1, 0.4, 0.2, -0.3, 0.6, 0.1]),
+                ],
+                vec![
+                    d([0.2, 0.1, -0.5, 0.4, 0.3, -0.2]),
+                    d([0.6, -0.3, 0.1, 0.2, -0.1, 0.5]),
+                ],
+            ],
+        }
+    }
+
+    #[test]
+    fn smoothness_prior_gradient_and_hessian_match_finite_differences() {
+        let p = problem();
+        let prior = SmoothnessPrior {
+            strength: 2.5,
+            n_features: 2,
+        };
+        let y = DVector::from_row_slice(&[0.4, 0.3, 0.2, 0.5, 0.1, 0.35]);
+        let mut g = DVector::zeros(6);
+        let mut h = DMatrix::zeros(6, 6);
+        let f = p.evaluate_with(Some(&prior), &y, &mut g, Some(&mut h));
+        let mut g0 = DVector::zeros(6);
+        let f0 = p.evaluate(&y, &mut g0, None);
+        // the prior's value: (λ/2) Σ over neighbouring windows of ‖y_s − y_{s−1}‖²
+        let rough = (0.2f64 - 0.4).powi(2)
+            + (0.5f64 - 0.3).powi(2)
+            + (0.1f64 - 0.2).powi(2)
+            + (0.35f64 - 0.5).powi(2);
+        assert!((f - f0 - 0.5 * 2.5 * rough).abs() < 1e-12);
+        let eps = 1e-6;
+        let mut scratch = DVector::zeros(6);
+        for j in 0..6 {
+            let mut yp = y.clone();
+            yp[j] += eps;
+            let mut ym = y.clone();
+            ym[j] -= eps;
+            let fd = (p.evaluate_with(Some(&prior), &yp, &mut scratch, None)
+                - p.evaluate_with(Some(&prior), &ym, &mut scratch, None))
+                / (2.0 * eps);
+            assert!((fd - g[j]).abs() < 1e-6, "gradient {j}: {fd} vs {}", g[j]);
+            let mut gp = DVector::zeros(6);
+            let mut gm = DVector::zeros(6);
+            p.evaluate_with(Some(&prior), &yp, &mut gp, None);
+            p.evaluate_with(Some(&prior), &ym, &mut gm, None);
+            for i in 0..6 {
+                let fd = (gp[i] - gm[i]) / (2.0 * eps);
+                assert!((fd - h[(i, j)]).abs() < 1e-5, "hessian ({i},{j})");
+            }
+        }
+    }
+
+    #[test]
+    fn a_strong_smoothness_prior_flattens_the_update_across_windows() {
+        let p = problem();
+        let roughness = |y: &DVector<f64>| {
+            (2..6)
+                .map(|j| (y[j] - y[j - 2]).powi(2))
+                .sum::<f64>()
+        };
+        let free = p.solve_projected_newton(1e-10, 500);
+        let smooth = p.solve_projected_newton_with(
+            Some(&SmoothnessPrior {
+                strength: 1e3,
+                n_features: 2,
+            }),
+            1e-10,
+            500,
+        );
+        assert_eq!(free.status, SubproblemStatus::Solved);
+        assert_eq!(smooth.status, SubproblemStatus::Solved);
+        assert!(roughness(&free.weights) > 1e-2, "{}", free.weights);
+        assert!(
+            roughness(&smooth.weights) < 1e-3 * roughness(&free.weights),
+            "{} vs {}",
+            smooth.weights,
+            free.weights
+        );
+    }
+}

@@ -450,3 +450,110 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
     }
     Some(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cost::WeightSchedule;
+    use crate::study::{FitCase, FitOutcome};
+
+    #[test]
+    fn profile_correlation_resamples_scales_and_ignores_a_global_factor() {
+        let truth = vec![vec![1.0, 10.0], vec![3.0, 20.0]];
+        let scale = [2.0, 0.1];
+        // the same profile on 4 windows, times 7: correlation 1
+        let fine: Vec<Vec<f64>> = [0, 0, 1, 1]
+            .iter()
+            .map(|&s| truth[s].iter().map(|w| 7.0 * w).collect())
+            .collect();
+        assert!((profile_correlation(&fine, &truth, &scale) - 1.0).abs() < 1e-12);
+        // scaled truth is (2, 1), (6, 2): a reversed profile correlates negatively
+        let reversed = vec![vec![3.0, 20.0], vec![1.0, 10.0]];
+        let r = profile_correlation(&reversed, &truth, &scale);
+        let (a, b) = ([6.0, 2.0, 2.0, 1.0], [2.0, 1.0, 6.0, 2.0]);
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / 4.0;
+        let (ma, mb) = (mean(&a), mean(&b));
+        let cov: f64 = a.iter().zip(&b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+        let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
+        let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
+        assert!((r - cov / (va * vb).sqrt()).abs() < 1e-12, "{r}");
+        // a constant profile has no correlation
+        assert!(profile_correlation(&[vec![1.0, 1.0 / 0.05]], &truth, &scale).is_nan());
+    }
+
+    fn case(protocol: Protocol, id: &str, rows: &[(&str, u32, bool, f64)]) -> CaseResult {
+        let truth = WeightSchedule {
+            features: vec!["a".into(), "b".into()],
+            windows: vec![vec![1.0, 2.0], vec![2.0, 1.0]],
+        };
+        CaseResult {
+            outcome: FitOutcome {
+                case: FitCase {
+                    protocol,
+                    id: id.into(),
+                    training: vec![],
+                    covered: vec![],
+                },
+                schedule: Some(truth.clone()),
+                initial_schedule: None,
+                error: None,
+                history: vec![],
+                ocp_solves: 10,
+                time_s: 1.0,
+            },
+            errors: rows
+                .iter()
+                .map(|&(subject, trial, held_out, rmse)| TrialError {
+                    protocol,
+                    fit: id.into(),
+                    subject: subject.into(),
+                    posture: "P1".into(),
+                    trial,
+                    held_out,
+                    rmse_q1_deg: rmse,
+                    rmse_q2_deg: rmse,
+                })
+                .collect(),
+            predictions: vec![],
+            window_shares: vec![],
+            feature_totals: if protocol == Protocol::Oracle {
+                vec![1.0, 1.0]
+            } else {
+                vec![]
+            },
+        }
+    }
+
+    #[test]
+    fn truth_section_has_an_oracle_row_ratios_and_per_subject_marks() {
+        assert!(truth_markdown(&[case(Protocol::Sdpi, "sdpi/S1", &[])]).is_none());
+        let cases = [
+            case(
+                Protocol::Oracle,
+                "oracle",
+                &[("S1", 1, true, 1.0), ("S1", 2, true, 2.0), ("S2", 1, true, 1.0)],
+            ),
+            case(
+                Protocol::Sdpi,
+                "sdpi/S1",
+                &[("S1", 1, false, 0.5), ("S1", 2, true, 3.0), ("S2", 1, true, 1.0)],
+            ),
+            case(
+                Protocol::Baseline,
+                "baseline/S1",
+                &[("S1", 1, false, 0.5), ("S1", 2, true, 2.5), ("S2", 1, true, 2.0)],
+            ),
+        ];
+        let md = truth_markdown(&cases).unwrap();
+        // sdpi holds out S1/2 and S2/1: 2.0 against the oracle's 1.5 on them, against the
+        // baseline's 2.25; in sample 0.5; the truth's own profile correlates 1
+        assert!(
+            md.contains("| sdpi | 2.00 | 1.33 | 0.89 | 0.50 | 1.00 (1.00) | 10 | 1.0 |"),
+            "{md}"
+        );
+        assert!(md.contains("| oracle | 1.33 | 1.00 | 0.67 |"), "{md}");
+        // per subject: S1 sdpi 3.00 above the baseline's 2.50, S2 below
+        assert!(md.contains("| S1 | 1.50 | 3.00* | 2.50 |"), "{md}");
+        assert!(md.contains("| S2 | 1.00 | 1.00 | 2.00 |"), "{md}");
+    }
+}

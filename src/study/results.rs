@@ -97,7 +97,8 @@ impl RunManifest {
             if !ids.insert(c.id.as_str()) {
                 return bad(format!("cases[{k}].id"), format!("'{}' repeats", c.id));
             }
-            if c.training.is_empty() {
+            // only the oracle, which fits nothing, has no training demonstration
+            if c.training.is_empty() && c.protocol != Protocol::Oracle {
                 return bad(format!("cases[{k}].training"), "empty".into());
             }
             for (field, list) in [("training", &c.training), ("covered", &c.covered)] {

@@ -47,9 +47,9 @@ fn moirl_fits_demonstrations_from_two_postures() {
         settings: MoIrlSettings::literal(),
     }
     .fit(&demos, &mut problems, solver.as_ref(), &mut |it| {
-            seen.push(it.clone())
-        })
-        .unwrap();
+        seen.push(it.clone())
+    })
+    .unwrap();
     let merits: Vec<f64> = result.history.iter().map(|h| h.merit).collect();
     eprintln!(
         "merits {merits:?}\nstop {:?}, solves {}\nlearned {:?}",

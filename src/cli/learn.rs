@@ -261,14 +261,7 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
         progress: &progress,
         failures: std::sync::Mutex::new(Vec::new()),
     };
-    study::run_cases(
-        &todo,
-        &demos,
-        &models,
-        &settings,
-        solver.as_ref(),
-        &writer,
-    );
+    study::run_cases(&todo, &demos, &models, &settings, solver.as_ref(), &writer);
     progress.finish();
     let failures = writer.failures.into_inner().unwrap_or_default();
     if !failures.is_empty() {
@@ -400,10 +393,10 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
         "robust" => MoIrlSettings::robust(),
         "literal" => MoIrlSettings::literal(),
         other => {
-            return Err(
-                format!("--variant: unknown MO-IRL variant '{other}' (known: robust, literal)")
-                    .into(),
+            return Err(format!(
+                "--variant: unknown MO-IRL variant '{other}' (known: robust, literal)"
             )
+            .into())
         }
     };
     let smoothness = args.smoothness.unwrap_or(variant.smoothness);

@@ -315,7 +315,10 @@ pub fn resample_windows(from: &[Vec<f64>], n_windows: usize) -> Vec<Vec<f64>> {
     let width = from[0].len();
     (0..n_windows)
         .map(|t| {
-            let (a, b) = (t as f64 / n_windows as f64, (t + 1) as f64 / n_windows as f64);
+            let (a, b) = (
+                t as f64 / n_windows as f64,
+                (t + 1) as f64 / n_windows as f64,
+            );
             let mut row = vec![0.0; width];
             for (s, w) in from.iter().enumerate() {
                 let (c, d) = (s as f64 / m as f64, (s + 1) as f64 / m as f64);
@@ -356,10 +359,24 @@ mod tests {
     fn resampling_refines_exactly_and_coarsens_by_overlap() {
         let rows = vec![vec![1.0, 10.0], vec![3.0, 30.0]];
         let fine = resample_windows(&rows, 4);
-        assert_eq!(fine, vec![rows[0].clone(), rows[0].clone(), rows[1].clone(), rows[1].clone()]);
-        let s = WeightSchedule { features: vec![], windows: fine.clone() };
+        assert_eq!(
+            fine,
+            vec![
+                rows[0].clone(),
+                rows[0].clone(),
+                rows[1].clone(),
+                rows[1].clone()
+            ]
+        );
+        let s = WeightSchedule {
+            features: vec![],
+            windows: fine.clone(),
+        };
         for k in 0..37 {
-            assert_eq!(s.weight(k, 37, 1), if k * 2 / 37 == 0 { 10.0 } else { 30.0 });
+            assert_eq!(
+                s.weight(k, 37, 1),
+                if k * 2 / 37 == 0 { 10.0 } else { 30.0 }
+            );
         }
         assert_eq!(resample_windows(&fine, 2), rows);
         assert_eq!(resample_windows(&rows, 1), vec![vec![2.0, 20.0]]);

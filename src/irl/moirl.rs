@@ -42,7 +42,7 @@
 //! out: the coarse-to-fine stages run on the others, each stage's weights predict the held-out
 //! demonstrations, and the coarsest N_w whose held-out merit is within [`VALIDATION_TIE`] of the
 //! lowest is chosen. Then the fit runs again on every demonstration, coarse to fine up to that
-//! N_w. The
+//! N_w, starting from the selection fit's fixed (N_w = 1) weights. The
 //! returned schedule may therefore have fewer windows than the problems'. [`WindowChoice::Target`]
 //! keeps the problems' N_w (the study's ⌊T_d/2⌋ by default in the protocols).
 //!
@@ -285,7 +285,7 @@ struct Fit<'a> {
     /// Broyden updates across accepted fallback steps; dropped when anything else moves the
     /// weights or the windows change).
     jacobian: Option<(DMatrix<f64>, DVector<f64>)>,
-    /// The fallback's Levenberg–Marquardt damping μ (kept across its steps within a stage).
+    /// The fallback's Levenberg–Marquardt damping μ (from 1e-3 at every fallback step).
     damping: f64,
 }
 
@@ -403,9 +403,9 @@ impl Fit<'_> {
     }
 
     /// The fallback step when MO-IRL's line search failed: Levenberg–Marquardt on `‖r(θ)‖²`
-    /// with damping `μ·diag(JᵀJ)` (μ kept across the stage's fallback steps: ÷10 after an
-    /// accepted step, ×10 after a rejected trial, at most 4 trials), every step capped at 3 in
-    /// log-weight. The Jacobian is the last one, Broyden-updated, when it is at `w`; a fresh one
+    /// with damping `μ·diag(JᵀJ)` (μ from 1e-3, ×10 after a rejected trial, at most 5 trials),
+    /// every step capped at 3 in log-weight; weights below 1 % of the mean weight move from that
+    /// floor. The Jacobian is the last one, Broyden-updated, when it is at `w`; a fresh one
     /// from [`Fit::trajectory_jacobian`] otherwise, or when the updated one gives no decrease.
     /// Returns the accepted weights and their predictions.
     fn fallback_step(
@@ -425,8 +425,10 @@ impl Fit<'_> {
         if !(top > 0.0) {
             return None;
         }
-        // log-parametrisation around w; entries at 0 start from a tiny positive floor
-        let base = w.map(|x| x.max(1e-6 * top));
+        // log-parametrisation around w; entries at (or near) 0 start from 1 % of the mean
+        // weight, so that a weight an MO-IRL step projected to 0 can come back
+        let floor = 1e-2 * w.mean();
+        let base = w.map(|x| x.max(floor));
         let r0 = self.residuals(&current.trajectories);
         let kept = self
             .jacobian
@@ -474,7 +476,8 @@ impl Fit<'_> {
         if !(diag_max > 0.0) {
             return None;
         }
-        for _ in 0..4 {
+        self.damping = 1e-3;
+        for _ in 0..5 {
             let mu = self.damping;
             let mut a = jtj.clone();
             for j in 0..n {
@@ -486,7 +489,11 @@ impl Fit<'_> {
             };
             let delta = -ch.solve(&g);
             let cap = delta.amax();
-            let delta = if cap > 3.0 { delta * (3.0 / cap) } else { delta };
+            let delta = if cap > 3.0 {
+                delta * (3.0 / cap)
+            } else {
+                delta
+            };
             let trial = DVector::from_fn(n, |j, _| base[j] * delta[j].exp());
             if let Some(pred) = self.predict(&trial, Some(&current.trajectories)) {
                 if pred.merit < current.merit {
@@ -592,7 +599,10 @@ impl MoIrl {
             let rows: Vec<Vec<f64>> = (0..w_windows)
                 .map(|s| w.rows(s * nf, nf).iter().copied().collect())
                 .collect();
-            w = DVector::from_iterator(n_w * nf, resample_windows(&rows, n_w).into_iter().flatten());
+            w = DVector::from_iterator(
+                n_w * nf,
+                resample_windows(&rows, n_w).into_iter().flatten(),
+            );
             let prev_windows = w_windows;
             w_windows = n_w;
             fit.n_windows = n_w;
@@ -805,6 +815,7 @@ impl IrlAlgorithm for MoIrl {
         let mut history = Vec::new();
         let mut solves = 0;
         let mut stages_to_run = stages.clone();
+        let mut refit_start = w0.clone();
         let validate = set.window_choice == WindowChoice::Validation
             && stages.len() > 1
             && demonstrations.len() >= 2;
@@ -876,6 +887,10 @@ impl IrlAlgorithm for MoIrl {
                 checked.push((m, *n_w));
             }
             solves += check.solves;
+            // the refit starts from the selection fit's fixed weights (its first stage)
+            if let Some((1, w1)) = outcome.ends.first() {
+                refit_start = w1.clone();
+            }
             // the coarsest N_w within VALIDATION_TIE of the lowest held-out merit; the fit on
             // every demonstration then runs coarse to fine up to it
             let lowest = checked.iter().map(|c| c.0).fold(f64::INFINITY, f64::min);
@@ -900,18 +915,14 @@ impl IrlAlgorithm for MoIrl {
         let outcome = self.run_stages(
             &mut fit,
             &stages_to_run,
-            &w0,
+            &refit_start,
             first,
             false,
             start,
             &mut history,
             observer,
         )?;
-        let (n_final, w_final) = outcome
-            .ends
-            .last()
-            .cloned()
-            .unwrap_or((first, w0.clone()));
+        let (n_final, w_final) = outcome.ends.last().cloned().unwrap_or((first, w0.clone()));
         fit.n_windows = first;
         let initial_schedule = fit.schedule(&w0);
         fit.n_windows = n_final;

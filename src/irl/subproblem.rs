@@ -461,11 +461,7 @@ mod tests {
     #[test]
     fn a_strong_smoothness_prior_flattens_the_update_across_windows() {
         let p = problem();
-        let roughness = |y: &DVector<f64>| {
-            (2..6)
-                .map(|j| (y[j] - y[j - 2]).powi(2))
-                .sum::<f64>()
-        };
+        let roughness = |y: &DVector<f64>| (2..6).map(|j| (y[j] - y[j - 2]).powi(2)).sum::<f64>();
         let free = p.solve_projected_newton(1e-10, 500);
         let smooth = p.solve_projected_newton_with(
             Some(&SmoothnessPrior {

@@ -345,7 +345,9 @@ pub fn profile_correlation(learned: &[Vec<f64>], truth: &[Vec<f64>], scale: &[f6
 /// held-out RMSE per subject (a `*` marks a time-varying protocol above the baseline for that
 /// subject). None without an oracle case.
 pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
-    let oracle = cases.iter().find(|c| c.outcome.case.protocol == Protocol::Oracle)?;
+    let oracle = cases
+        .iter()
+        .find(|c| c.outcome.case.protocol == Protocol::Oracle)?;
     let truth = oracle.outcome.schedule.as_ref()?;
     let scale: Vec<f64> = if oracle.feature_totals.len() == truth.n_features() {
         oracle.feature_totals.clone()
@@ -378,7 +380,9 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
         if baseline_held.is_empty() {
             String::new()
         } else {
-            let (o, _) = held_mean(&errors, Protocol::Oracle, &|e| baseline_held.contains(&key(e)));
+            let (o, _) = held_mean(&errors, Protocol::Oracle, &|e| {
+                baseline_held.contains(&key(e))
+            });
             let (b, _) = held_mean(&errors, Protocol::Baseline, &|_| true);
             format!("{:.2}", o / b)
         }
@@ -387,7 +391,8 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
         let held = held_by(p);
         let (rmse, _) = held_mean(&errors, p, &|_| true);
         let (o, _) = held_mean(&errors, Protocol::Oracle, &|e| held.contains(&key(e)));
-        let both: std::collections::BTreeSet<_> = held.intersection(&baseline_held).cloned().collect();
+        let both: std::collections::BTreeSet<_> =
+            held.intersection(&baseline_held).cloned().collect();
         let vs_baseline = if both.is_empty() {
             String::new()
         } else {
@@ -406,7 +411,10 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
         } else {
             in_sample.iter().sum::<f64>() / in_sample.len() as f64
         };
-        let fits: Vec<&CaseResult> = cases.iter().filter(|c| c.outcome.case.protocol == p).collect();
+        let fits: Vec<&CaseResult> = cases
+            .iter()
+            .filter(|c| c.outcome.case.protocol == p)
+            .collect();
         let corr: Vec<f64> = fits
             .iter()
             .filter_map(|c| c.outcome.schedule.as_ref())
@@ -432,7 +440,9 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
     let mut subjects: Vec<String> = errors.iter().map(|e| e.subject.clone()).collect();
     subjects.sort();
     subjects.dedup();
-    out.push_str("\n### Held-out RMSE per subject (deg; `*`: above the baseline)\n\n| subject | oracle |");
+    out.push_str(
+        "\n### Held-out RMSE per subject (deg; `*`: above the baseline)\n\n| subject | oracle |",
+    );
     for p in &protocols {
         out.push_str(&format!(" {} |", p.name()));
     }
@@ -443,7 +453,11 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
         let (b, _) = held_mean(&errors, Protocol::Baseline, &|e| &e.subject == s);
         for &p in &protocols {
             let (v, _) = held_mean(&errors, p, &|e| &e.subject == s);
-            let mark = if p != Protocol::Baseline && b.is_finite() && v > b { "*" } else { "" };
+            let mark = if p != Protocol::Baseline && b.is_finite() && v > b {
+                "*"
+            } else {
+                ""
+            };
             out.push_str(&format!(" {v:.2}{mark} |"));
         }
         out.push('\n');
@@ -531,17 +545,29 @@ mod tests {
             case(
                 Protocol::Oracle,
                 "oracle",
-                &[("S1", 1, true, 1.0), ("S1", 2, true, 2.0), ("S2", 1, true, 1.0)],
+                &[
+                    ("S1", 1, true, 1.0),
+                    ("S1", 2, true, 2.0),
+                    ("S2", 1, true, 1.0),
+                ],
             ),
             case(
                 Protocol::Sdpi,
                 "sdpi/S1",
-                &[("S1", 1, false, 0.5), ("S1", 2, true, 3.0), ("S2", 1, true, 1.0)],
+                &[
+                    ("S1", 1, false, 0.5),
+                    ("S1", 2, true, 3.0),
+                    ("S2", 1, true, 1.0),
+                ],
             ),
             case(
                 Protocol::Baseline,
                 "baseline/S1",
-                &[("S1", 1, false, 0.5), ("S1", 2, true, 2.5), ("S2", 1, true, 2.0)],
+                &[
+                    ("S1", 1, false, 0.5),
+                    ("S1", 2, true, 2.5),
+                    ("S2", 1, true, 2.0),
+                ],
             ),
         ];
         let md = truth_markdown(&cases).unwrap();

@@ -115,8 +115,16 @@ fn moirl_beats_the_initial_weights_and_nears_the_oracle_on_held_out_trials() {
         .map(|&i| demos[i].posture.as_str())
         .collect();
     assert_eq!(postures.len(), 2, "one demonstration per posture");
+    // the default (robust) MO-IRL first chooses N_w with one of the two demonstrations held
+    // out: its selection fit starts with one solve; the fit on both then starts at N_w = 1 with
+    // one solve per posture
+    assert!(fit.history[0].selection);
+    assert_eq!(fit.history[0].ocp_solves, 1, "one training demonstration");
+    let k = fit.history.iter().position(|h| !h.selection).unwrap();
+    assert_eq!(fit.history[k].n_windows, 1);
     assert_eq!(
-        fit.history[0].ocp_solves, 2,
+        fit.history[k].ocp_solves,
+        fit.history[k - 1].ocp_solves + 2,
         "the initial prediction: one solve per posture"
     );
     std::fs::remove_dir_all(&dir).ok();

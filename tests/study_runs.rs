@@ -137,8 +137,13 @@ fn demo_shards_merge_resume_and_plot() {
         .count();
     assert_eq!(trial_figures, 1);
     let rmse = read(&demo.join("rmse.csv"));
-    // 2 postures × 2 trials: sdpd 4 rows, sdpi 4, sipi 4, baseline 4
-    assert_eq!(rmse.lines().count(), 1 + 16, "{rmse}");
+    // 2 postures × 2 trials: sdpd 4 rows, sdpi 4, sipi 4, baseline 4, and the oracle's 4 (the
+    // simulated dataset has a ground truth)
+    assert_eq!(rmse.lines().count(), 1 + 20, "{rmse}");
+    assert_eq!(rmse.matches("oracle,").count(), 4, "{rmse}");
+    let summary = read(&demo.join("summary.md"));
+    assert!(summary.contains("## Against the truth"), "{summary}");
+    assert!(summary.contains("| oracle | "), "{summary}");
     assert!(!rmse.contains("NaN"), "{rmse}");
 
     // The same run in two shards, merged, gives the same tables.

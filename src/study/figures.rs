@@ -61,7 +61,18 @@ pub fn write_figures(dir: &Path, run: &LoadedRun) -> Result<Vec<PathBuf>, PlotEr
         .copied()
         .filter(|p| *p != Protocol::Fixed)
         .collect();
+    let dataset = Path::new(&run.manifest.dataset);
+    let truth = truth_panels(dataset).map_err(|reason| PlotError {
+        file: dataset.join("truth").display().to_string(),
+        reason,
+    })?;
+    let has_truth_figure = truth.as_ref().is_some_and(|p| !p.is_empty());
     for &p in &protocols {
+        // the oracle's weights are the truth's: drawn as `weights_truth` when the dataset's
+        // truth index gives its per-subject detail, else as `weights_oracle`
+        if p == Protocol::Oracle && has_truth_figure {
+            continue;
+        }
         let panels = profile_panels(run, p);
         if panels.is_empty() {
             continue;
@@ -77,11 +88,6 @@ pub fn write_figures(dir: &Path, run: &LoadedRun) -> Result<Vec<PathBuf>, PlotEr
             &panels,
         )?);
     }
-    let dataset = Path::new(&run.manifest.dataset);
-    let truth = truth_panels(dataset).map_err(|reason| PlotError {
-        file: dataset.join("truth").display().to_string(),
-        reason,
-    })?;
     if let Some(panels) = truth.filter(|p| !p.is_empty()) {
         written.extend(plot::profile_figure(
             &dir.join("weights_truth"),

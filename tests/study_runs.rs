@@ -239,7 +239,8 @@ fn demo_shards_merge_resume_and_plot() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("reusing the dataset"), "{stderr}");
     assert!(
-        stderr.contains("resuming, 4 of 5 cases already done"),
+        // sdpd 2, sdpi, sipi, baseline and the oracle (the dataset has a ground truth)
+        stderr.contains("resuming, 5 of 6 cases already done"),
         "{stderr}"
     );
     assert_eq!(read(&demo.join("rmse.csv")), rmse);

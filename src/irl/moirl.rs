@@ -348,7 +348,7 @@ impl Fit<'_> {
             }
             let traj = solution.trajectory;
             features.push(self.trajectory_features(d, &traj)?);
-            total += merit(&self.demos[d], &traj);
+            total += merit(self.demos[d], &traj);
             trajectories.push(traj);
         }
         Some(Predictions {
@@ -422,7 +422,7 @@ impl Fit<'_> {
             return None;
         }
         let top = w.amax();
-        if !(top > 0.0) {
+        if top.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
         // log-parametrisation around w; entries at (or near) 0 start from 1 % of the mean
@@ -473,7 +473,7 @@ impl Fit<'_> {
         let jtj = jac.transpose() * jac;
         let g = jac.transpose() * r0;
         let diag_max = (0..n).map(|j| jtj[(j, j)]).fold(0.0, f64::max);
-        if !(diag_max > 0.0) {
+        if diag_max.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
         self.damping = 1e-3;
@@ -614,7 +614,7 @@ impl MoIrl {
                 .iter()
                 .enumerate()
                 .map(|(d, demo)| {
-                    demo.features_in(&fit.problems[d], n_w)
+                    demo.features_in(fit.problems[d], n_w)
                         .map(|t| fit.flatten_scaled(&t.per_window))
                 })
                 .collect::<Result<_, _>>()?;

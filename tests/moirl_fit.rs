@@ -4,7 +4,7 @@
 
 mod common;
 use common::*;
-use moirl::irl::{Demonstration, IrlAlgorithm, MoIrl, StopReason};
+use moirl::irl::{Demonstration, IrlAlgorithm, MoIrl, MoIrlSettings, StopReason};
 use moirl::ocp::{solver_by_name, OcpProblem, SolveStatus};
 use serde_json::json;
 
@@ -44,11 +44,14 @@ fn moirl_fits_demonstrations_from_two_postures() {
         .map(|q0| problem(*q0, &[[1.0; 7]; 2]))
         .collect();
     let mut seen = Vec::new();
-    let result = MoIrl::default()
-        .fit(&demos, &mut problems, solver.as_ref(), &mut |it| {
-            seen.push(it.clone())
-        })
-        .unwrap();
+    // the study's literal algorithm (the robust default is tested in moirl_robust.rs)
+    let result = MoIrl {
+        settings: MoIrlSettings::literal(),
+    }
+    .fit(&demos, &mut problems, solver.as_ref(), &mut |it| {
+        seen.push(it.clone())
+    })
+    .unwrap();
     let merits: Vec<f64> = result.history.iter().map(|h| h.merit).collect();
     eprintln!(
         "merits {merits:?}\nstop {:?}, solves {}\nlearned {:?}",

@@ -27,7 +27,7 @@
 
 use super::demonstration::{fit_basis, merit, Demonstration, FitBasis};
 use super::moirl::InitialWeights;
-use super::{IrlAlgorithm, IrlIteration, IrlResult, StopReason};
+use super::{IrlAlgorithm, IrlIteration, IrlResult, IterationKind, StopReason};
 use crate::cost::WeightSchedule;
 use crate::error::IrlError;
 use crate::ocp::sensitivity::{Parameter, SensitivitySettings, SolutionSensitivity};
@@ -282,6 +282,9 @@ impl IrlAlgorithm for GradientIrl {
             accepted: true,
             ocp_solves: fit.solves,
             time_s: start.elapsed().as_secs_f64(),
+            n_windows,
+            kind: IterationKind::Initial,
+            selection: false,
         }];
         observer(&history[0]);
         let mut lambda = set.initial_damping;
@@ -343,6 +346,9 @@ impl IrlAlgorithm for GradientIrl {
                     accepted: false,
                     ocp_solves: fit.solves,
                     time_s: start.elapsed().as_secs_f64(),
+                    n_windows,
+                    kind: IterationKind::Step,
+                    selection: false,
                 };
                 observer(&entry);
                 history.push(entry);
@@ -359,6 +365,9 @@ impl IrlAlgorithm for GradientIrl {
                 accepted: true,
                 ocp_solves: fit.solves,
                 time_s: start.elapsed().as_secs_f64(),
+                n_windows,
+                kind: IterationKind::Step,
+                selection: false,
             };
             observer(&entry);
             history.push(entry);

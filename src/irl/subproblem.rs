@@ -28,6 +28,51 @@ pub struct WeightUpdateProblem {
     pub differences: Vec<Vec<DVector<f64>>>,
 }
 
+/// An optional smoothness prior of the subproblem across windows:
+/// `(λ/2) Σ_{s=1}^{N_w−1} ‖y_s − y_{s−1}‖²` over the scaled weights `y_s` of neighbouring windows
+/// (a Gaussian random-walk prior on the weight profile; `y` flattened window-major with
+/// `n_features` entries per window). Convex, so the subproblem stays convex.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SmoothnessPrior {
+    /// λ ≥ 0, in the subproblem's units (log-likelihood per squared scaled weight).
+    pub strength: f64,
+    /// Entries per window N_Φ (the length of `y` must be a multiple of it).
+    pub n_features: usize,
+}
+
+impl SmoothnessPrior {
+    /// Adds the prior's value to the return, its gradient to `gradient` and its Hessian
+    /// `λ (L ⊗ I)` (L the path-graph Laplacian over windows) to `hessian`.
+    fn add(
+        &self,
+        y: &DVector<f64>,
+        gradient: &mut DVector<f64>,
+        hessian: Option<&mut DMatrix<f64>>,
+    ) -> f64 {
+        let nf = self.n_features;
+        if self.strength <= 0.0 || nf == 0 || y.len() < 2 * nf {
+            return 0.0;
+        }
+        let lambda = self.strength;
+        let mut value = 0.0;
+        let mut hess = hessian;
+        for j in nf..y.len() {
+            let (a, b) = (j - nf, j);
+            let d = y[b] - y[a];
+            value += 0.5 * lambda * d * d;
+            gradient[b] += lambda * d;
+            gradient[a] -= lambda * d;
+            if let Some(h) = hess.as_deref_mut() {
+                h[(a, a)] += lambda;
+                h[(b, b)] += lambda;
+                h[(a, b)] -= lambda;
+                h[(b, a)] -= lambda;
+            }
+        }
+        value
+    }
+}
+
 /// How a subproblem solve ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SubproblemStatus {
@@ -67,6 +112,17 @@ impl WeightUpdateProblem {
         gradient: &mut DVector<f64>,
         hessian: Option<&mut DMatrix<f64>>,
     ) -> f64 {
+        self.evaluate_with(None, y, gradient, hessian)
+    }
+
+    /// [`Self::evaluate`] plus an optional [`SmoothnessPrior`] term.
+    pub fn evaluate_with(
+        &self,
+        prior: Option<&SmoothnessPrior>,
+        y: &DVector<f64>,
+        gradient: &mut DVector<f64>,
+        hessian: Option<&mut DMatrix<f64>>,
+    ) -> f64 {
         let n = self.dim();
         let dy = y - &self.w;
         let mut value = 0.5 * self.beta * dy.norm_squared();
@@ -98,6 +154,9 @@ impl WeightUpdateProblem {
                 h.ger(-1.0, &mean, &mean, 1.0);
             }
         }
+        if let Some(p) = prior {
+            value += p.add(y, gradient, hess);
+        }
         value
     }
 
@@ -106,12 +165,23 @@ impl WeightUpdateProblem {
     /// others, a projected Armijo line search, and the stopping test
     /// `‖y − max(0, y − ∇f)‖∞ ≤ tol`.
     pub fn solve_projected_newton(&self, tol: f64, max_iterations: usize) -> WeightUpdate {
+        self.solve_projected_newton_with(None, tol, max_iterations)
+    }
+
+    /// [`Self::solve_projected_newton`] on the objective with an optional [`SmoothnessPrior`]
+    /// (`objective` then includes the prior).
+    pub fn solve_projected_newton_with(
+        &self,
+        prior: Option<&SmoothnessPrior>,
+        tol: f64,
+        max_iterations: usize,
+    ) -> WeightUpdate {
         let n = self.dim();
         let mut y = self.w.map(|x| x.max(0.0));
         let mut g = DVector::zeros(n);
         let mut h = DMatrix::zeros(n, n);
         let mut trial_g = DVector::zeros(n);
-        let mut f = self.evaluate(&y, &mut g, Some(&mut h));
+        let mut f = self.evaluate_with(prior, &y, &mut g, Some(&mut h));
         let projected_gradient = |y: &DVector<f64>, g: &DVector<f64>| {
             y.iter()
                 .zip(g.iter())
@@ -177,7 +247,7 @@ impl WeightUpdateProblem {
                         }
                     })
                     .sum();
-                let ft = self.evaluate(&trial, &mut trial_g, None);
+                let ft = self.evaluate_with(prior, &trial, &mut trial_g, None);
                 if ft.is_finite() && f - ft >= 1e-4 * decrease.max(0.0) && ft <= f {
                     y = trial;
                     accepted = true;
@@ -199,7 +269,7 @@ impl WeightUpdateProblem {
                     iterations: iteration,
                 };
             }
-            f = self.evaluate(&y, &mut g, Some(&mut h));
+            f = self.evaluate_with(prior, &y, &mut g, Some(&mut h));
         }
         WeightUpdate {
             weights: y,
@@ -321,5 +391,94 @@ impl WeightUpdateProblem {
             status,
             iterations: sol.iterations as usize,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn problem() -> WeightUpdateProblem {
+        // 3 windows × 2 features, two demonstrations with two samples each
+        let d = |v: [f64; 6]| DVector::from_row_slice(&v);
+        WeightUpdateProblem {
+            w: d([0.5, 0.2, 0.1, 0.4, 0.3, 0.3]),
+            beta: 1e-3,
+            differences: vec![
+                vec![
+                    d([0.3, -0.2, 0.5, 0.1, -0.4, 0.2]),
+                    d([-0.1, 0.4, 0.2, -0.3, 0.6, 0.1]),
+                ],
+                vec![
+                    d([0.2, 0.1, -0.5, 0.4, 0.3, -0.2]),
+                    d([0.6, -0.3, 0.1, 0.2, -0.1, 0.5]),
+                ],
+            ],
+        }
+    }
+
+    #[test]
+    fn smoothness_prior_gradient_and_hessian_match_finite_differences() {
+        let p = problem();
+        let prior = SmoothnessPrior {
+            strength: 2.5,
+            n_features: 2,
+        };
+        let y = DVector::from_row_slice(&[0.4, 0.3, 0.2, 0.5, 0.1, 0.35]);
+        let mut g = DVector::zeros(6);
+        let mut h = DMatrix::zeros(6, 6);
+        let f = p.evaluate_with(Some(&prior), &y, &mut g, Some(&mut h));
+        let mut g0 = DVector::zeros(6);
+        let f0 = p.evaluate(&y, &mut g0, None);
+        // the prior's value: (λ/2) Σ over neighbouring windows of ‖y_s − y_{s−1}‖²
+        let rough = (0.2f64 - 0.4).powi(2)
+            + (0.5f64 - 0.3).powi(2)
+            + (0.1f64 - 0.2).powi(2)
+            + (0.35f64 - 0.5).powi(2);
+        assert!((f - f0 - 0.5 * 2.5 * rough).abs() < 1e-12);
+        let eps = 1e-6;
+        let mut scratch = DVector::zeros(6);
+        for j in 0..6 {
+            let mut yp = y.clone();
+            yp[j] += eps;
+            let mut ym = y.clone();
+            ym[j] -= eps;
+            let fd = (p.evaluate_with(Some(&prior), &yp, &mut scratch, None)
+                - p.evaluate_with(Some(&prior), &ym, &mut scratch, None))
+                / (2.0 * eps);
+            assert!((fd - g[j]).abs() < 1e-6, "gradient {j}: {fd} vs {}", g[j]);
+            let mut gp = DVector::zeros(6);
+            let mut gm = DVector::zeros(6);
+            p.evaluate_with(Some(&prior), &yp, &mut gp, None);
+            p.evaluate_with(Some(&prior), &ym, &mut gm, None);
+            for i in 0..6 {
+                let fd = (gp[i] - gm[i]) / (2.0 * eps);
+                assert!((fd - h[(i, j)]).abs() < 1e-5, "hessian ({i},{j})");
+            }
+        }
+    }
+
+    #[test]
+    fn a_strong_smoothness_prior_flattens_the_update_across_windows() {
+        let p = problem();
+        let roughness = |y: &DVector<f64>| (2..6).map(|j| (y[j] - y[j - 2]).powi(2)).sum::<f64>();
+        let free = p.solve_projected_newton(1e-10, 500);
+        let smooth = p.solve_projected_newton_with(
+            Some(&SmoothnessPrior {
+                strength: 1e3,
+                n_features: 2,
+            }),
+            1e-10,
+            500,
+        );
+        assert_eq!(free.status, SubproblemStatus::Solved);
+        assert_eq!(smooth.status, SubproblemStatus::Solved);
+        assert!(roughness(&free.weights) > 1e-2, "{}", free.weights);
+        assert!(
+            roughness(&smooth.weights) < 1e-3 * roughness(&free.weights),
+            "{} vs {}",
+            smooth.weights,
+            free.weights
+        );
     }
 }

@@ -119,6 +119,11 @@ pub enum Fallback {
     /// predictions in log-weights (one solve per parameter and demonstration), when that costs
     /// at most [`MoIrlSettings::fallback_budget`] solves.
     FiniteDifference,
+    /// The same step from the exact Jacobian of the predictions (the solution sensitivities of
+    /// [`crate::ocp::sensitivity`]: one KKT factorisation per demonstration and a banded solve
+    /// per parameter, no extra solve); forward differences, within the budget, where a
+    /// prediction's sensitivities cannot be computed.
+    Exact,
 }
 
 /// How the number of windows of the returned schedule is chosen.
@@ -382,10 +387,20 @@ impl Fit<'_> {
     /// column could be computed.
     fn trajectory_jacobian(
         &mut self,
+        w: &DVector<f64>,
         base: &DVector<f64>,
         current: &Predictions,
-        h: f64,
+        settings: &MoIrlSettings,
     ) -> Option<DMatrix<f64>> {
+        if settings.fallback == Fallback::Exact {
+            if let Some(jac) = self.exact_jacobian(w, base, current) {
+                return Some(jac);
+            }
+            if base.len() * self.demos.len() > settings.fallback_budget {
+                return None;
+            }
+        }
+        let h = settings.fallback_step;
         let r0 = self.residuals(&current.trajectories);
         let n = base.len();
         let mut jac = DMatrix::zeros(r0.len(), n);
@@ -400,6 +415,59 @@ impl Fit<'_> {
             }
         }
         any.then_some(jac)
+    }
+
+    /// `∂r/∂θ` as [`Fit::trajectory_jacobian`] from the solution sensitivities of the current
+    /// predictions (made under the weights `w`): `∂r/∂θ_j = −s_d ∂x*_d/∂W_j · base_j / c_i`
+    /// (`W_j = w̃_j / c_i`, `w̃ = base ∘ exp(θ)`). None if a prediction's sensitivities cannot be
+    /// computed.
+    fn exact_jacobian(
+        &mut self,
+        w: &DVector<f64>,
+        base: &DVector<f64>,
+        current: &Predictions,
+    ) -> Option<DMatrix<f64>> {
+        let schedule = self.schedule(w);
+        let nf = self.nf();
+        let n = base.len();
+        let rows: usize = self
+            .demos
+            .iter()
+            .map(|d| d.states.len() * d.states.first().map_or(0, |x| x.len()))
+            .sum();
+        let mut jac = DMatrix::zeros(rows, n);
+        let n_demos = self.demos.len() as f64;
+        let mut row0 = 0;
+        let settings = crate::ocp::sensitivity::SensitivitySettings::default();
+        for d in 0..self.demos.len() {
+            // the sensitivities are those of the problem the prediction solved
+            self.problems[d].weights = schedule.clone();
+            let sens = crate::ocp::sensitivity::SolutionSensitivity::at(
+                &*self.problems[d],
+                &current.trajectories[d],
+                &settings,
+            )
+            .ok()?;
+            let demo = self.demos[d];
+            let nqv = demo.states.first().map_or(0, |x| x.len());
+            let s = 1.0 / (demo.horizon().max(1) as f64 * n_demos).sqrt();
+            for j in 0..n {
+                let tangent = sens
+                    .tangent(crate::ocp::sensitivity::Parameter::Weight {
+                        window: j / nf,
+                        feature: j % nf,
+                    })
+                    .ok()?;
+                let f = -s * base[j] / self.scale[j % nf];
+                for (k, dx) in tangent.xs.iter().take(demo.states.len()).enumerate() {
+                    for i in 0..nqv {
+                        jac[(row0 + k * nqv + i, j)] = f * dx[i];
+                    }
+                }
+            }
+            row0 += demo.states.len() * nqv;
+        }
+        Some(jac)
     }
 
     /// The fallback step when MO-IRL's line search failed: Levenberg–Marquardt on `‖r(θ)‖²`
@@ -418,7 +486,9 @@ impl Fit<'_> {
             return None;
         }
         let n = w.len();
-        if n * self.demos.len() > settings.fallback_budget {
+        if settings.fallback == Fallback::FiniteDifference
+            && n * self.demos.len() > settings.fallback_budget
+        {
             return None;
         }
         let top = w.amax();
@@ -441,7 +511,7 @@ impl Fit<'_> {
             let jac = if reuse {
                 kept.take()?
             } else {
-                self.trajectory_jacobian(&base, current, settings.fallback_step)?
+                self.trajectory_jacobian(w, &base, current, settings)?
             };
             if let Some((trial, pred, delta)) = self.levenberg_marquardt(&jac, &base, &r0, current)
             {

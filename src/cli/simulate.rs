@@ -4,16 +4,37 @@
 //! counts of trials, solves, fallbacks, redraws and failures, the largest terminal errors, the
 //! mean cost shares of the features, wall time).
 //!
-//! Settings come from the defaults of [`SimulationConfig`], then `--config FILE` (TOML, every
-//! key optional), then the flags given on the command line.
+//! Settings come from the preset (`--preset default`, [`SimulationConfig::default`], or
+//! `--preset realistic`, [`SimulationConfig::realistic`]: model mismatch, ε = 1e-4, an
+//! 8-window profile with per-trial factors, spline drift, 0.3 s rests), then `--config FILE`
+//! (TOML, every key optional, merged over the preset), then the flags given on the command line.
 
 use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::{Args, ValueEnum};
 use moirl::data::simulate::{
-    default_postures, simulate, OutputFormat, SimulateOptions, SimulationConfig,
+    default_postures, simulate, DriftModel, OutputFormat, Preset, SimulateOptions,
+    SimulationConfig,
 };
 use std::path::PathBuf;
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+enum PresetArg {
+    /// Today's defaults: the learner's own model and DOC, sinusoidal drift (`moirl demo`).
+    Default,
+    /// As hard as real data: model mismatch (lengths 3 %, masses 6 %, radii of gyration 5 %),
+    /// energy ε = 1e-4, 8 windows, per-trial weight factors σ = 0.15 only, 0.3 s rests, white
+    /// noise 0.3° (0.05° at rest) and a spline drift through N(0, 1°) knots every 0.2 s.
+    Realistic,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+enum DriftArg {
+    /// A · sin(2π f t + φ), slow.
+    Sinusoid,
+    /// A natural cubic spline through N(0, A²) knots every ≈ 0.2 s.
+    Spline,
+}
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
 enum FormatArg {
@@ -31,7 +52,11 @@ pub struct SimulateArgs {
     /// Output folder; it must not exist or be empty (see --force). Written whole or not at all.
     #[arg(long, required_unless_present = "print_config")]
     out: Option<PathBuf>,
-    /// A TOML simulation config (keys of moirl::data::simulate::SimulationConfig, all optional).
+    /// The starting configuration [default: default]; `--config` and the flags override it.
+    #[arg(long, value_enum)]
+    preset: Option<PresetArg>,
+    /// A TOML simulation config (keys of moirl::data::simulate::SimulationConfig, all optional,
+    /// merged over the preset).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Number of subjects [default: 15].
@@ -55,6 +80,33 @@ pub struct SimulateArgs {
     /// Number of weight windows of the default profile [default: 10].
     #[arg(long)]
     windows: Option<usize>,
+    /// Smoothing ε (W²) of the energy feature of the generating DOC [default: 0.01; realistic
+    /// preset 1e-4].
+    #[arg(long)]
+    energy_epsilon: Option<f64>,
+    /// Relative σ of the true arm's segment lengths over the manifest's [default: 0; realistic
+    /// 0.03] (mismatch.length_sigma).
+    #[arg(long)]
+    length_sigma: Option<f64>,
+    /// Relative σ of the true arm's body masses [default: 0; realistic 0.06]
+    /// (mismatch.mass_sigma).
+    #[arg(long)]
+    mass_sigma: Option<f64>,
+    /// Relative σ of the true arm's radii of gyration [default: 0; realistic 0.05]
+    /// (mismatch.gyration_sigma).
+    #[arg(long)]
+    gyration_sigma: Option<f64>,
+    /// σ of the per-trial log-normal factor of every weight [default: 0.15]
+    /// (trial_weight_sigma).
+    #[arg(long)]
+    trial_sigma: Option<f64>,
+    /// σ of the per-subject log-normal factor of every feature [default: 0.15; realistic 0]
+    /// (subject_weight_sigma).
+    #[arg(long)]
+    subject_sigma: Option<f64>,
+    /// Joint-angle drift model [default: sinusoid; realistic spline] (noise.drift).
+    #[arg(long, value_enum)]
+    drift: Option<DriftArg>,
     /// Replace a non-empty output folder (only once the new dataset is complete).
     #[arg(long)]
     force: bool,
@@ -67,14 +119,19 @@ pub struct SimulateArgs {
 
 /// The configuration: defaults, then `--config`, then the flags.
 fn config_of(args: &SimulateArgs) -> Result<SimulationConfig, Box<dyn std::error::Error>> {
+    let base = match args.preset.unwrap_or(PresetArg::Default) {
+        PresetArg::Default => Preset::Default,
+        PresetArg::Realistic => Preset::Realistic,
+    }
+    .config();
     let mut config = match &args.config {
         Some(path) => {
             let file = path.display().to_string();
             let text =
                 std::fs::read_to_string(path).map_err(|e| format!("{file}: cannot read: {e}"))?;
-            SimulationConfig::from_toml_str(&text, &file)?
+            SimulationConfig::from_toml_str_over(&base, &text, &file)?
         }
-        None => SimulationConfig::default(),
+        None => base,
     };
     if let Some(n) = args.subjects {
         config.subjects = n;
@@ -104,6 +161,30 @@ fn config_of(args: &SimulateArgs) -> Result<SimulationConfig, Box<dyn std::error
     }
     if let Some(n) = args.windows {
         config.n_windows = n;
+    }
+    if let Some(e) = args.energy_epsilon {
+        config.energy_epsilon = e;
+    }
+    if let Some(v) = args.length_sigma {
+        config.mismatch.length_sigma = v;
+    }
+    if let Some(v) = args.mass_sigma {
+        config.mismatch.mass_sigma = v;
+    }
+    if let Some(v) = args.gyration_sigma {
+        config.mismatch.gyration_sigma = v;
+    }
+    if let Some(v) = args.trial_sigma {
+        config.trial_weight_sigma = v;
+    }
+    if let Some(v) = args.subject_sigma {
+        config.subject_weight_sigma = v;
+    }
+    if let Some(d) = args.drift {
+        config.noise.drift = match d {
+            DriftArg::Sinusoid => DriftModel::Sinusoid,
+            DriftArg::Spline => DriftModel::Spline,
+        };
     }
     config.validate()?;
     Ok(config)

@@ -121,6 +121,13 @@ use crate::ocp::{
     solver_by_name, Bounds, OcpProblem, OcpSolution, OcpSolver, SolveStatus, TerminalConstraint,
     SOLVER_NAMES,
 };
+mod realism;
+pub use realism::{
+    natural_cubic_spline, MismatchFactors, ModelMismatch, Preset, TrueArm, MAX_MISMATCH_SIGMA,
+};
+
+use crate::cost::features::Energy;
+use crate::dynamics::parse_urdf;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
@@ -254,6 +261,31 @@ pub struct NoiseConfig {
     pub drift_frequency_hz: [f64; 2],
     /// Standard deviation of the white noise on every marker coordinate (mm). Default 1.
     pub marker_mm: f64,
+    /// The drift model of the joint angles. Default [`DriftModel::Sinusoid`] (realistic preset
+    /// [`DriftModel::Spline`]).
+    pub drift: DriftModel,
+    /// Knot spacing of the [`DriftModel::Spline`] drift (s): knots evenly spaced over the
+    /// recording, `round(duration / spacing)` intervals (at least 1). Default 0.2.
+    pub drift_knot_spacing_s: f64,
+    /// Standard deviation of the white joint-angle noise during the rests before onset and
+    /// after the end (degrees); `None` (the default): `joint_white_deg` throughout (realistic
+    /// preset 0.05).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rest_white_deg: Option<f64>,
+}
+
+/// The smooth drift `δ(t)` added to each joint angle of a joint recording.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DriftModel {
+    /// `δ(t) = A sin(2π f t + φ)`, `f ~ U(drift_frequency_hz)`, `φ ~ U(0, 2π)`,
+    /// `A = joint_drift_deg`: slow, below the pipeline's onset threshold.
+    #[default]
+    Sinusoid,
+    /// A natural cubic spline ([`natural_cubic_spline`]) through knots `N(0, A²)`,
+    /// `A = joint_drift_deg`, every ≈ `drift_knot_spacing_s` over the whole recording (the
+    /// devset's model): faster, so it moves the detected onset and offset.
+    Spline,
 }
 
 impl Default for NoiseConfig {
@@ -263,6 +295,9 @@ impl Default for NoiseConfig {
             joint_drift_deg: 1.0,
             drift_frequency_hz: [0.03, 0.12],
             marker_mm: 1.0,
+            drift: DriftModel::Sinusoid,
+            drift_knot_spacing_s: 0.2,
+            rest_white_deg: None,
         }
     }
 }
@@ -329,6 +364,13 @@ pub struct SimulationConfig {
     pub format: OutputFormat,
     /// Most duration draws per trial (each tried with both solvers). Default 3.
     pub max_duration_draws: usize,
+    /// Smoothing ε (W²) of the `energy` feature of the generating DOC. Default 0.01, the
+    /// learner's default (realistic preset 1e-4: the data are made with another ε than the
+    /// learner assumes).
+    pub energy_epsilon: f64,
+    /// The true arms' departure from the manifest's. Default none (realistic preset: see
+    /// [`SimulationConfig::realistic`]).
+    pub mismatch: ModelMismatch,
 }
 
 impl Default for SimulationConfig {
@@ -354,6 +396,8 @@ impl Default for SimulationConfig {
             pipeline: PipelineConfig::default(),
             format: OutputFormat::Both,
             max_duration_draws: 3,
+            energy_epsilon: Energy::default().epsilon,
+            mismatch: ModelMismatch::default(),
         }
     }
 }
@@ -384,7 +428,7 @@ fn key_at_line(text: &str, line: usize) -> String {
 /// The file label of configuration errors.
 const CONFIG_FILE: &str = "<simulation config>";
 
-fn config_error(field: impl Into<String>, reason: impl Into<String>) -> DataError {
+pub(crate) fn config_error(field: impl Into<String>, reason: impl Into<String>) -> DataError {
     DataError::invalid(CONFIG_FILE, Location::File, field, reason)
 }
 
@@ -404,6 +448,34 @@ impl SimulationConfig {
                 e.message().trim(),
             )
         })
+    }
+
+    /// Parses a TOML configuration over `base` (e.g. a [`Preset`]'s): every key the text gives
+    /// replaces `base`'s, tables merged key by key (`[noise]` with only `marker_mm` keeps the
+    /// base's other noise settings). Errors as [`SimulationConfig::from_toml_str`].
+    pub fn from_toml_str_over(base: &Self, text: &str, file: &str) -> Result<Self, DataError> {
+        // Checked alone first, for errors with their line and key.
+        Self::from_toml_str(text, file)?;
+        fn merge(into: &mut toml::Table, from: toml::Table) {
+            for (k, v) in from {
+                match (into.get_mut(&k), v) {
+                    (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+                    (_, v) => {
+                        into.insert(k, v);
+                    }
+                }
+            }
+        }
+        let mut table = toml::Table::try_from(base)
+            .map_err(|e| DataError::invalid(file, Location::File, "config", e.to_string()))?;
+        let given: toml::Table = toml::from_str(text)
+            .map_err(|e| DataError::invalid(file, Location::File, "config", e.to_string()))?;
+        merge(&mut table, given);
+        toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| {
+                DataError::invalid(file, Location::File, "config", e.message().trim())
+            })
     }
 
     /// The configuration as TOML text.
@@ -542,6 +614,39 @@ impl SimulationConfig {
         finite_nonneg("noise.joint_white_deg", n.joint_white_deg)?;
         finite_nonneg("noise.joint_drift_deg", n.joint_drift_deg)?;
         finite_nonneg("noise.marker_mm", n.marker_mm)?;
+        if !(n.drift_knot_spacing_s.is_finite() && n.drift_knot_spacing_s >= self.dt) {
+            return Err(config_error(
+                "noise.drift_knot_spacing_s",
+                format!(
+                    "{} s must be finite and at least dt = {} s",
+                    n.drift_knot_spacing_s, self.dt
+                ),
+            ));
+        }
+        if let Some(w) = n.rest_white_deg {
+            finite_nonneg("noise.rest_white_deg", w)?;
+        }
+        if !(self.energy_epsilon.is_finite() && self.energy_epsilon > 0.0) {
+            return Err(config_error(
+                "energy_epsilon",
+                format!("{} W² must be finite and > 0", self.energy_epsilon),
+            ));
+        }
+        self.mismatch.validate()?;
+        let widest = self
+            .mismatch
+            .length_sigma
+            .max(self.mismatch.mass_sigma)
+            .max(self.mismatch.gyration_sigma);
+        if widest * self.anthropometrics.truncation >= 0.9 {
+            return Err(config_error(
+                "mismatch",
+                format!(
+                    "a σ of {widest} truncated at ±{} σ allows factors 1 + σ z ≤ 0.1",
+                    self.anthropometrics.truncation
+                ),
+            ));
+        }
         let [flo, fhi] = n.drift_frequency_hz;
         if !(flo.is_finite() && fhi.is_finite() && flo >= 0.0 && flo <= fhi) {
             return Err(config_error(
@@ -808,6 +913,10 @@ pub struct TruthSubject {
     pub weight_factors: Vec<f64>,
     /// The subject's schedule `W_0 · a` (relative to the dataset folder).
     pub weights: String,
+    /// The arm that made the subject's reaches, when it differs from the manifest's
+    /// ([`SimulationConfig::mismatch`]); absent: the manifest's arm (`arm`) made them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub true_arm: Option<TrueArm>,
 }
 
 /// A trial's entry in the truth index.
@@ -933,6 +1042,7 @@ enum Stream {
     Duration = 4,
     MarkerNoise = 5,
     JointNoise = 6,
+    Mismatch = 7,
 }
 
 fn splitmix64(mut z: u64) -> u64 {
@@ -982,7 +1092,12 @@ fn uniform(rng: &mut StdRng, lo: f64, hi: f64) -> f64 {
 
 struct SubjectDraw {
     truth: TruthSubject,
+    /// The arm that makes the reaches: the true arm under a mismatch, else the manifest's.
     model: Arc<Model>,
+    /// Segment lengths of `model` (markers and the fingertip are where the true arm puts them).
+    lengths: SegmentLengths,
+    /// The true arm's URDF text, written to `truth/robots/<id>.urdf` (under a mismatch).
+    urdf: Option<String>,
     schedule: WeightSchedule,
 }
 
@@ -1000,6 +1115,7 @@ fn draw_subject(
     let id = subject_id(s, config.subjects);
     let d = &config.anthropometrics;
     let mut rng = stream_rng(config.seed, Stream::Subject, &[s]);
+    let mut mrng = stream_rng(config.seed, Stream::Mismatch, &[s]);
     let mut last = String::new();
     for redraws in 0..MAX_SUBJECT_DRAWS {
         let male = rng.random::<f64>() < d.male_fraction;
@@ -1030,9 +1146,27 @@ fn draw_subject(
             forearm: len[1],
             hand: len[2],
         };
+        // The bar is placed from the manifest's (measured) arm; the true arm must reach it too.
         let target = config.target_fraction * lengths.total();
+        let mismatch = if config.mismatch.is_active() {
+            let factors = config
+                .mismatch
+                .draw(|| truncated_normal(&mut mrng, d.truncation));
+            Some(TrueArm::build(&id, &arm, factors)?)
+        } else {
+            None
+        };
+        let true_lengths = match &mismatch {
+            Some((t, _)) => SegmentLengths {
+                upper_arm: t.lengths[0],
+                forearm: t.lengths[1],
+                hand: t.lengths[2],
+            },
+            None => lengths,
+        };
         let check = config.postures.iter().find_map(|p| {
             check_posture(p.q0, &lengths, target, limits.0, limits.1)
+                .and_then(|()| check_posture(p.q0, &true_lengths, target, limits.0, limits.1))
                 .err()
                 .map(|e| format!("posture {}: {e}", p.label))
         });
@@ -1040,8 +1174,20 @@ fn draw_subject(
             last = reason;
             continue;
         }
-        let model =
-            human_arm_model(&arm).map_err(|e| config_error("anthropometrics", e.to_string()))?;
+        let (model, true_arm, urdf) = match mismatch {
+            Some((truth, params)) => {
+                let text = TrueArm::urdf_text(&id, &params);
+                let model = parse_urdf(&text, &truth.urdf)
+                    .map_err(|e| config_error("mismatch", e.to_string()))?;
+                (model, Some(truth), Some(text))
+            }
+            None => (
+                human_arm_model(&arm)
+                    .map_err(|e| config_error("anthropometrics", e.to_string()))?,
+                None,
+                None,
+            ),
+        };
         let mut wrng = stream_rng(config.seed, Stream::SubjectWeights, &[s]);
         let factors: Vec<f64> = (0..profile.n_features())
             .map(|_| (config.subject_weight_sigma * standard_normal(&mut wrng)).exp())
@@ -1064,8 +1210,11 @@ fn draw_subject(
                 redraws,
                 weight_factors: factors,
                 weights: format!("{TRUTH_DIR}/{id}/weights.json"),
+                true_arm,
             },
             model: Arc::new(model),
+            lengths: true_lengths,
+            urdf,
             schedule,
         });
     }
@@ -1110,12 +1259,18 @@ fn build_problem(
     target: f64,
     weights: &WeightSchedule,
     horizon: usize,
+    energy_epsilon: f64,
 ) -> Result<OcpProblem, String> {
     let dynamics: Arc<dyn Dynamics> = Arc::new(
         RigidBodyDynamics::new(model.clone(), dt, Integrator::SemiImplicitEuler)
             .map_err(|e| e.to_string())?,
     );
     let mut features = FeatureSet::reaching_study();
+    if let Some(i) = features.names().iter().position(|n| n == "energy") {
+        features.features[i] = Box::new(Energy {
+            epsilon: energy_epsilon,
+        });
+    }
     features.prepare(model).map_err(|e| e.to_string())?;
     let frame_id = model.frame_id("hand").map_err(|e| e.to_string())?;
     let target = TerminalConstraint {
@@ -1229,6 +1384,7 @@ fn run_trial(shared: &Shared, s: usize, p: usize, t: usize) -> Outcome {
             subject.truth.target,
             &weights,
             horizon,
+            config.energy_epsilon,
         ) {
             Ok(p) => p,
             Err(e) => {
@@ -1328,7 +1484,7 @@ fn run_trial(shared: &Shared, s: usize, p: usize, t: usize) -> Outcome {
             .collect(),
         shares: shares.clone(),
         terminal_hand_x: {
-            let l = subject_lengths(&subject.truth.arm);
+            let l = &subject.lengths;
             hand_position(q[horizon], l.upper_arm, l.l2())[0]
         },
         solver: shared.solvers[si].name().to_string(),
@@ -1341,7 +1497,8 @@ fn run_trial(shared: &Shared, s: usize, p: usize, t: usize) -> Outcome {
     q_true.extend_from_slice(&q);
     q_true.extend(std::iter::repeat_n(q[horizon], n_post));
     let time: Vec<f64> = (0..q_true.len()).map(clock).collect();
-    let lengths = subject_lengths(&subject.truth.arm);
+    let lengths = subject.lengths;
+    let rest = (n_pre, n_pre + horizon);
     let (write_markers, write_joints) = match config.format {
         OutputFormat::Markers => (true, false),
         OutputFormat::Joints => (false, true),
@@ -1393,7 +1550,13 @@ fn run_trial(shared: &Shared, s: usize, p: usize, t: usize) -> Outcome {
             break;
         }
         let mut rng = stream_rng(config.seed, Stream::JointNoise, &[s, p, t, attempt]);
-        let rec = Recording::Joints(noisy_joints(&time, &q_true, &config.noise, &mut rng));
+        let rec = Recording::Joints(noisy_joints(
+            &time,
+            &q_true,
+            rest,
+            &config.noise,
+            &mut rng,
+        ));
         match passes(&rec, TrialKind::Joints) {
             Ok(()) => joints = Some(rec),
             Err(e) => last_error = Some(e),
@@ -1488,27 +1651,66 @@ fn noisy_markers(
     m
 }
 
-/// Joint angles `q + A sin(2π f t + φ) + N(0, σ_w)` per joint (see [`NoiseConfig`]).
+/// Joint angles `q + δ(t) + e(t)` per joint (see [`NoiseConfig`]): the drift `δ` of
+/// [`NoiseConfig::drift`] and white noise `e ~ N(0, σ_w)`, with `σ_w` =
+/// [`NoiseConfig::rest_white_deg`] (when given) at the samples outside `rest = (first, last)`
+/// (the movement's first and last sample), `joint_white_deg` elsewhere. Degrees converted to
+/// radians. The sinusoid draws `(f, φ)` per joint, then the white noise sample by sample; the
+/// spline draws its knots per joint first.
 fn noisy_joints(
     time: &[f64],
     q: &[[f64; 2]],
+    rest: (usize, usize),
     noise: &NoiseConfig,
     rng: &mut StdRng,
 ) -> JointSamples {
     let amp = noise.joint_drift_deg.to_radians();
     let white = noise.joint_white_deg.to_radians();
-    let [flo, fhi] = noise.drift_frequency_hz;
-    let drift: Vec<(f64, f64)> = (0..2)
-        .map(|_| (uniform(rng, flo, fhi), uniform(rng, 0.0, TAU)))
-        .collect();
+    let rest_white = noise.rest_white_deg.map_or(white, f64::to_radians);
+    let drift: [Vec<f64>; 2] = match noise.drift {
+        DriftModel::Sinusoid => {
+            let [flo, fhi] = noise.drift_frequency_hz;
+            let params: Vec<(f64, f64)> = (0..2)
+                .map(|_| (uniform(rng, flo, fhi), uniform(rng, 0.0, TAU)))
+                .collect();
+            std::array::from_fn(|j| {
+                let (f, phase) = params[j];
+                time.iter()
+                    .map(|&t| amp * (TAU * f * t + phase).sin())
+                    .collect()
+            })
+        }
+        DriftModel::Spline => {
+            let (t0, t1) = (
+                time.first().copied().unwrap_or(0.0),
+                time.last().copied().unwrap_or(0.0),
+            );
+            let intervals = (((t1 - t0) / noise.drift_knot_spacing_s).round() as usize).max(1);
+            let knots: Vec<f64> = (0..=intervals)
+                .map(|i| t0 + (t1 - t0) * i as f64 / intervals as f64)
+                .collect();
+            if t1 > t0 {
+                std::array::from_fn(|_| {
+                    let y: Vec<f64> = knots.iter().map(|_| amp * standard_normal(rng)).collect();
+                    natural_cubic_spline(&knots, &y, time)
+                })
+            } else {
+                std::array::from_fn(|_| vec![amp * standard_normal(rng); time.len()])
+            }
+        }
+    };
     let q = q
         .iter()
-        .zip(time)
-        .map(|(qi, &ti)| {
+        .enumerate()
+        .map(|(i, qi)| {
+            let sd = if i < rest.0 || i > rest.1 {
+                rest_white
+            } else {
+                white
+            };
             let mut out = *qi;
-            for j in 0..2 {
-                let (f, phase) = drift[j];
-                out[j] += amp * (TAU * f * ti + phase).sin() + white * standard_normal(rng);
+            for (j, o) in out.iter_mut().enumerate() {
+                *o += drift[j][i] + sd * standard_normal(rng);
             }
             out
         })
@@ -1517,14 +1719,6 @@ fn noisy_joints(
         time: time.to_vec(),
         q,
         v: None,
-    }
-}
-
-fn subject_lengths(arm: &ArmAnthropometrics) -> SegmentLengths {
-    SegmentLengths {
-        upper_arm: arm.upper_arm,
-        forearm: arm.forearm,
-        hand: arm.hand,
     }
 }
 
@@ -1845,6 +2039,9 @@ fn generate(
     write_json(&truth_dir.join("profile.json"), &profile)?;
     for s in &shared.subjects {
         write_json(&dir.join(&s.truth.weights), &s.schedule)?;
+        if let (Some(t), Some(text)) = (&s.truth.true_arm, &s.urdf) {
+            write_text(&dir.join(&t.urdf), text)?;
+        }
     }
     let index = TruthIndex {
         generator: format!("moirl simulate {}", env!("CARGO_PKG_VERSION")),
@@ -1893,15 +2090,38 @@ fn truth_readme(config: &SimulationConfig, index: &TruthIndex) -> String {
         format!(
             "Each trial is the reaching DOC on the subject's arm (Dumas et al. 2007 inertias): \
              dt = {} s, T = duration / dt knots with the duration drawn uniformly in [{}, {}] s, \
-             the features {:?}, start at rest at the posture, fingertip frame `hand` at \
+             the features {:?} with the energy's smoothing epsilon = {} W^2 (moirl learn's \
+             default is 0.01), start at rest at the posture, fingertip frame `hand` at \
              x = target (m) at knot T and v_T = 0, URDF bounds; cost sum_s w_s . Phi_s over {} \
              windows by phase (window(k) = floor(k N_w / T)).",
             config.dt,
             config.duration_range[0],
             config.duration_range[1],
             index.features,
+            config.energy_epsilon,
             config.n_windows
         ),
+        String::new(),
+        if config.mismatch.is_active() {
+            format!(
+                "Model mismatch: the arm that made a subject's reaches is \
+                 `truth/robots/<subject>.urdf`, not the manifest's. Its segment lengths \
+                 (upper arm, forearm, hand) are the manifest's times 1 + {} z, its two bodies' \
+                 masses (upper arm, forearm + hand; Dumas on the true lengths and the manifest's \
+                 body mass) times 1 + {} z, their radii of gyration times 1 + {} z (inertia = \
+                 mass x radius^2), z ~ N(0, 1) truncated at +-{} per factor and subject; the \
+                 factors and the true parameters are `index.json`, `subjects[].true_arm`. The bar \
+                 is 0.85 x the manifest's arm length (the experimenter's measure).",
+                config.mismatch.length_sigma,
+                config.mismatch.mass_sigma,
+                config.mismatch.gyration_sigma,
+                config.anthropometrics.truncation
+            )
+        } else {
+            "No model mismatch: the manifest's arm (Dumas et al. 2007 from its anthropometrics) \
+             made the reaches."
+                .to_string()
+        },
         String::new(),
         "Files (paths relative to the dataset folder):".to_string(),
         "- `truth/index.json`: the configuration; the subjects (sex, body mass, segment lengths, \
@@ -1927,21 +2147,64 @@ fn truth_readme(config: &SimulationConfig, index: &TruthIndex) -> String {
         String::new(),
         format!(
             "Recordings: {} s at rest before onset and {} s after the end, sampled every {} s. \
-             Marker CSV: exact planar-arm markers (shoulder at {:?} m) plus N(0, {} mm) on every \
-             coordinate. Joint CSV: q plus N(0, {} deg) white noise plus a drift \
-             A sin(2 pi f t + phi) per joint, A = {} deg, f ~ U({}, {}) Hz, phi ~ U(0, 2 pi). \
-             A recording in which the manifest's pipeline finds no movement onset or offset is \
-             drawn again ({} trials had a redraw).",
+             Marker CSV: exact planar-arm markers of the true arm (shoulder at {:?} m) plus \
+             N(0, {} mm) on every coordinate. Joint CSV: q plus N(0, {} deg) white noise ({}) \
+             plus {} per joint. The recordings go through the same pipeline as real ones \
+             (filter, onset/offset detection on the recorded speed, the manifest's \
+             `[pipeline]`): the demonstrations start and end where the noisy speed crosses \
+             the threshold, not at the true onset (`onset` of each trajectory file). A \
+             recording in which the pipeline finds no movement onset or offset is drawn again \
+             ({} trials had a redraw).",
             config.rest_before,
             config.rest_after,
             config.dt,
             config.shoulder_position,
             n.marker_mm,
             n.joint_white_deg,
-            n.joint_drift_deg,
-            n.drift_frequency_hz[0],
-            n.drift_frequency_hz[1],
+            match n.rest_white_deg {
+                Some(w) => format!("N(0, {w} deg) during the rests"),
+                None => "the same during the rests".to_string(),
+            },
+            match n.drift {
+                DriftModel::Sinusoid => format!(
+                    "a drift A sin(2 pi f t + phi), A = {} deg, f ~ U({}, {}) Hz, \
+                     phi ~ U(0, 2 pi)",
+                    n.joint_drift_deg, n.drift_frequency_hz[0], n.drift_frequency_hz[1]
+                ),
+                DriftModel::Spline => format!(
+                    "a drift: the natural cubic spline through N(0, ({} deg)^2) knots evenly \
+                     spaced about every {} s over the recording",
+                    n.joint_drift_deg, n.drift_knot_spacing_s
+                ),
+            },
             redrawn
+        ),
+        String::new(),
+        format!(
+            "Options (`moirl simulate --print-config` prints them all; `--preset realistic` \
+             sets the hard ones): energy_epsilon = {}; mismatch.length_sigma = {}, \
+             mismatch.mass_sigma = {}, mismatch.gyration_sigma = {}; n_windows = {}; \
+             subject_weight_sigma = {}, trial_weight_sigma = {}; rest_before = {}, \
+             rest_after = {}; noise.drift = {:?}, noise.joint_drift_deg = {}, \
+             noise.drift_knot_spacing_s = {}, noise.joint_white_deg = {}, \
+             noise.rest_white_deg = {:?}. The realistic preset: mismatch 0.03 / 0.06 / 0.05, \
+             epsilon 1e-4, 8 windows, per-trial factors only (sigma 0.15, so \
+             `truth/profile.json` is every subject's oracle), 0.3 s rests, white 0.3 deg \
+             (0.05 deg at rest) and a spline drift of 1 deg every 0.2 s.",
+            config.energy_epsilon,
+            config.mismatch.length_sigma,
+            config.mismatch.mass_sigma,
+            config.mismatch.gyration_sigma,
+            config.n_windows,
+            config.subject_weight_sigma,
+            config.trial_weight_sigma,
+            config.rest_before,
+            config.rest_after,
+            n.drift,
+            n.joint_drift_deg,
+            n.drift_knot_spacing_s,
+            n.joint_white_deg,
+            n.rest_white_deg
         ),
     ];
     let mut text = lines.join("\n");

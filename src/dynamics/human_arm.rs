@@ -386,6 +386,21 @@ pub fn human_arm_parameters(a: &ArmAnthropometrics) -> Result<HumanArmParameters
 /// round-trip precision.
 pub fn human_arm_urdf(a: &ArmAnthropometrics) -> Result<String, HumanArmError> {
     let p = human_arm_parameters(a)?;
+    Ok(human_arm_urdf_of_parameters(
+        &p,
+        "Segment parameters (mass = % body mass, CoM = |y%| length, k = r_zz% length):",
+    ))
+}
+
+/// The planar 2-DOF arm of the per-body parameters `p` as URDF text, in the layout of
+/// [`human_arm_urdf`] (which calls it with `p = human_arm_parameters(a)`): use it for an arm
+/// whose masses or inertias differ from the Dumas et al. (2007) values, e.g. the "true" arm of
+/// a simulated subject. The lengths are `p.anthropometrics`' (the wrist frame at
+/// `z = −forearm`), the bodies' `length` fields give `L1` and `L2`; `note` replaces the line
+/// that introduces the segment parameters in the header comment (it must not contain `-->`).
+/// SI units throughout.
+pub fn human_arm_urdf_of_parameters(p: &HumanArmParameters, note: &str) -> String {
+    let a = &p.anthropometrics;
     let (u, fh) = (&p.upper_arm, &p.forearm_hand);
     let mut s = String::new();
     // `write!` into a String cannot fail.
@@ -404,7 +419,7 @@ pub fn human_arm_urdf(a: &ArmAnthropometrics) -> Result<String, HumanArmError> {
   Hand (fingertip) position:
     x = L1 sin(q1) + L2 sin(q1 + q2)
     z = -L1 cos(q1) - L2 cos(q1 + q2)
-  Segment parameters (mass = % body mass, CoM = |y%| length, k = r_zz% length):
+  {note}
     upper arm   : L1 = {l1:.4} m, m1 = {m1:.4} kg, CoM at {c1:.4} m,
                   I1 = m1 k1^2 = {i1:.6} kg m^2 (about CoM, flexion axis)
     forearm+hand: L2 = {l2:.4} m (elbow->fingertip), m2 = {m2:.4} kg, CoM at {c2:.4} m,
@@ -479,12 +494,12 @@ pub fn human_arm_urdf(a: &ArmAnthropometrics) -> Result<String, HumanArmError> {
         i2 = fh.inertia,
         j2 = fh.inertia_long_axis,
         nc1 = -u.com,
-        nl1 = -a.upper_arm,
+        nl1 = -u.length,
         nc2 = -fh.com,
         nlf = -a.forearm,
         nl2 = -fh.length,
     );
-    Ok(s)
+    s
 }
 
 /// The planar 2-DOF arm of `a` as a [`Model`]: [`human_arm_urdf`] parsed by

@@ -13,8 +13,7 @@ use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::{Args, ValueEnum};
 use moirl::data::simulate::{
-    default_postures, simulate, DriftModel, OutputFormat, Preset, SimulateOptions,
-    SimulationConfig,
+    default_postures, simulate, DriftModel, OutputFormat, Preset, SimulateOptions, SimulationConfig,
 };
 use std::path::PathBuf;
 

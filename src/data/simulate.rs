@@ -1550,13 +1550,7 @@ fn run_trial(shared: &Shared, s: usize, p: usize, t: usize) -> Outcome {
             break;
         }
         let mut rng = stream_rng(config.seed, Stream::JointNoise, &[s, p, t, attempt]);
-        let rec = Recording::Joints(noisy_joints(
-            &time,
-            &q_true,
-            rest,
-            &config.noise,
-            &mut rng,
-        ));
+        let rec = Recording::Joints(noisy_joints(&time, &q_true, rest, &config.noise, &mut rng));
         match passes(&rec, TrialKind::Joints) {
             Ok(()) => joints = Some(rec),
             Err(e) => last_error = Some(e),
@@ -2185,9 +2179,9 @@ fn truth_readme(config: &SimulationConfig, index: &TruthIndex) -> String {
              sets the hard ones): energy_epsilon = {}; mismatch.length_sigma = {}, \
              mismatch.mass_sigma = {}, mismatch.gyration_sigma = {}; n_windows = {}; \
              subject_weight_sigma = {}, trial_weight_sigma = {}; rest_before = {}, \
-             rest_after = {}; noise.drift = {:?}, noise.joint_drift_deg = {}, \
+             rest_after = {}; noise.drift = {}, noise.joint_drift_deg = {}, \
              noise.drift_knot_spacing_s = {}, noise.joint_white_deg = {}, \
-             noise.rest_white_deg = {:?}. The realistic preset: mismatch 0.03 / 0.06 / 0.05, \
+             noise.rest_white_deg = {}. The realistic preset: mismatch 0.03 / 0.06 / 0.05, \
              epsilon 1e-4, 8 windows, per-trial factors only (sigma 0.15, so \
              `truth/profile.json` is every subject's oracle), 0.3 s rests, white 0.3 deg \
              (0.05 deg at rest) and a spline drift of 1 deg every 0.2 s.",
@@ -2200,11 +2194,15 @@ fn truth_readme(config: &SimulationConfig, index: &TruthIndex) -> String {
             config.trial_weight_sigma,
             config.rest_before,
             config.rest_after,
-            n.drift,
+            match n.drift {
+                DriftModel::Sinusoid => "sinusoid",
+                DriftModel::Spline => "spline",
+            },
             n.joint_drift_deg,
             n.drift_knot_spacing_s,
             n.joint_white_deg,
             n.rest_white_deg
+                .map_or("none (= joint_white_deg)".to_string(), |w| w.to_string())
         ),
     ];
     let mut text = lines.join("\n");

@@ -273,6 +273,10 @@ fn the_recordings_have_quiet_rests_and_a_smooth_drift_and_load_through_the_pipel
         let diffs: Vec<f64> = q1[..n_pre].windows(2).map(|w| w[1] - w[0]).collect();
         let (_, sd) = sample_sd(&diffs);
         assert!(sd < 0.003, "rest: {sd} rad");
+        // The rest holds the drift of the movement's first sample (the devset's model): the
+        // samples scatter by the rest's white 0.05° only (a drift over the rests, ~0.4°, not).
+        let (_, rest_sd) = sample_sd(&q1[..n_pre]);
+        assert!(rest_sd < 0.15f64.to_radians(), "rest sd {rest_sd} rad");
         // The recording is not the noiseless one at rest: the drift moves it by ~1°.
         let offset = q1[..n_pre].iter().sum::<f64>() / n_pre as f64 - traj.q0[0];
         assert!(offset.abs() < 0.1, "{offset}");

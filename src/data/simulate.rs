@@ -265,7 +265,7 @@ pub struct NoiseConfig {
     /// [`DriftModel::Spline`]).
     pub drift: DriftModel,
     /// Knot spacing of the [`DriftModel::Spline`] drift (s): knots evenly spaced over the
-    /// recording, `round(duration / spacing)` intervals (at least 1). Default 0.2.
+    /// movement, `round(duration / spacing)` intervals (at least 1). Default 0.2.
     pub drift_knot_spacing_s: f64,
     /// Standard deviation of the white joint-angle noise during the rests before onset and
     /// after the end (degrees); `None` (the default): `joint_white_deg` throughout (realistic
@@ -283,8 +283,11 @@ pub enum DriftModel {
     #[default]
     Sinusoid,
     /// A natural cubic spline ([`natural_cubic_spline`]) through knots `N(0, A²)`,
-    /// `A = joint_drift_deg`, every ≈ `drift_knot_spacing_s` over the whole recording (the
-    /// devset's model): faster, so it moves the detected onset and offset.
+    /// `A = joint_drift_deg`, evenly spaced about every `drift_knot_spacing_s` from the
+    /// movement's first to its last sample, held constant before and after (the rests are the
+    /// movement's noisy end postures plus white noise, the devset's model): faster than the
+    /// sinusoid, and with a kink at the true onset and end, so the recording moves slightly at
+    /// the detected onset and offset.
     Spline,
 }
 
@@ -1675,10 +1678,9 @@ fn noisy_joints(
             })
         }
         DriftModel::Spline => {
-            let (t0, t1) = (
-                time.first().copied().unwrap_or(0.0),
-                time.last().copied().unwrap_or(0.0),
-            );
+            // Over the movement only: the rests hold the drift of its first and last sample.
+            let at = |i: usize| time.get(i.min(time.len().saturating_sub(1))).copied();
+            let (t0, t1) = (at(rest.0).unwrap_or(0.0), at(rest.1).unwrap_or(0.0));
             let intervals = (((t1 - t0) / noise.drift_knot_spacing_s).round() as usize).max(1);
             let knots: Vec<f64> = (0..=intervals)
                 .map(|i| t0 + (t1 - t0) * i as f64 / intervals as f64)
@@ -2167,7 +2169,8 @@ fn truth_readme(config: &SimulationConfig, index: &TruthIndex) -> String {
                 ),
                 DriftModel::Spline => format!(
                     "a drift: the natural cubic spline through N(0, ({} deg)^2) knots evenly \
-                     spaced about every {} s over the recording",
+                     spaced about every {} s from the movement's first to its last sample, \
+                     held constant during the rests",
                     n.joint_drift_deg, n.drift_knot_spacing_s
                 ),
             },

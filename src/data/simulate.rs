@@ -78,6 +78,24 @@
 //! demonstration; the redraws are counted per trial ([`TruthTrial::noise_redraws`]) and in
 //! [`SimulationSummary::noise_redrawn_trials`].
 //!
+//! # The realistic preset ([`Preset`], [`SimulationConfig::realistic`])
+//! The defaults above make data with the learner's own model. `--preset realistic` (as hard as
+//! data made by another optimal-control stack, the conditions of `shared/devset`) changes:
+//! - **model mismatch** ([`ModelMismatch`]): the arm that makes a subject's reaches is not the
+//!   manifest's; its segment lengths, body masses and radii of gyration are the manifest's
+//!   (Dumas) values times `1 + σ z` (σ = 0.03, 0.06, 0.05; `z` truncated like the subjects'
+//!   draws), seeded per subject; it is written to `truth/robots/<subject>.urdf` and recorded in
+//!   `index.json` ([`TrueArm`]); the bar stays at 0.85 × the manifest's arm length;
+//! - the generating DOC's energy smoothing **ε = 1e-4** ([`SimulationConfig::energy_epsilon`];
+//!   the learner's default is 1e-2);
+//! - **weights**: an 8-window [`default_profile`] times per-trial log-normal factors
+//!   (σ = 0.15 per entry) only, so `truth/profile.json` is every trial's median schedule;
+//! - **noise**: white 0.3° during the movement, 0.05° during the 0.3 s rests, and a natural
+//!   cubic spline drift ([`DriftModel::Spline`]) through `N(0, 1°)` knots every ≈ 0.2 s over the
+//!   movement, held during the rests: the recordings go through the same pipeline as real ones,
+//!   whose onset and offset fall where the noisy speed crosses the threshold, not at the true
+//!   ends, so a demonstration starts slightly moving, not at exact rest.
+//!
 //! # On disk
 //! ```text
 //! DIR/manifest.toml               the dataset (markers, or joints with --format joints)
@@ -90,6 +108,7 @@
 //! DIR/truth/S01/weights.json      the subject's schedule W_0 · a
 //! DIR/truth/S01/P1_01.weights.json     the trial's schedule (WeightSchedule JSON)
 //! DIR/truth/S01/P1_01.trajectory.json  TruthTrajectory: noiseless q, v, u per knot, …
+//! DIR/truth/robots/S01.urdf       the true arm, under a model mismatch
 //! ```
 //! Subject ids are `S01`, `S02`, …; trial numbers start at 1. The manifest gives every
 //! subject's sex, body mass, segment lengths and bar distance.

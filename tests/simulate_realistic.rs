@@ -109,9 +109,9 @@ fn the_true_arms_differ_from_the_manifests_by_the_configured_sigmas_and_made_the
             .as_ref()
             .expect("a true arm under the realistic preset");
         let manifest = [s.arm.upper_arm, s.arm.forearm, s.arm.hand];
-        for k in 0..3 {
-            assert!((t.lengths[k] - manifest[k] * t.factors.lengths[k]).abs() < 1e-12);
-            lengths.push(t.factors.lengths[k] - 1.0);
+        for ((l, m), f) in t.lengths.iter().zip(manifest).zip(t.factors.lengths) {
+            assert!((l - m * f).abs() < 1e-12);
+            lengths.push(f - 1.0);
         }
         masses.extend(t.factors.masses.iter().map(|f| f - 1.0));
         gyration.extend(t.factors.gyration.iter().map(|f| f - 1.0));

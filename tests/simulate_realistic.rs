@@ -396,3 +396,36 @@ fn the_natural_cubic_spline_interpolates_is_exact_on_lines_and_flat_in_curvature
     let d = |x: f64| (s(x + 1e-7) - s(x - 1e-7)) / 2e-7;
     assert!((d(0.45 - 1e-4) - d(0.45 + 1e-4)).abs() < 1e-2);
 }
+
+#[test]
+fn the_cli_preset_and_flags_map_to_the_config_and_a_bad_flag_names_its_field() {
+    let moirl = env!("CARGO_BIN_EXE_moirl");
+    let out = std::process::Command::new(moirl)
+        .args(["simulate", "--preset", "realistic", "--mass-sigma", "0.1"])
+        .args(["--energy-epsilon", "0.001", "--print-config"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    let c = SimulationConfig::from_toml_str(&text, "printed").unwrap();
+    let mut want = Preset::Realistic.config();
+    want.mismatch.mass_sigma = 0.1;
+    want.energy_epsilon = 1e-3;
+    assert_eq!(c, want);
+    let dir = scratch("cli-bad");
+    let out = std::process::Command::new(moirl)
+        .args([
+            "simulate",
+            "--preset",
+            "realistic",
+            "--gyration-sigma=-0.1",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("mismatch.gyration_sigma"), "{err}");
+    assert!(!dir.exists());
+}

@@ -14,6 +14,7 @@ pub mod cost;
 pub mod data;
 pub mod dynamics;
 pub mod error;
+pub mod intent;
 pub mod irl;
 pub mod ocp;
 pub mod output;

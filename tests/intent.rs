@@ -1,0 +1,165 @@
+//! Intent inference on noiseless synthetic reaches made by the DOC itself: the DOC-based
+//! estimate recovers the target (< 1 mm) and the duration from half of the movement; the
+//! posterior picks the right candidate; the streaming estimator follows sample by sample
+//! (latency printed: `cargo test --release --test intent -- --nocapture`); bad input is refused.
+
+mod common;
+use common::*;
+use moirl::intent::doc::{DocInference, IntentSettings, StreamingEstimator};
+use moirl::intent::{IntentError, Observation};
+use moirl::ocp::{solver_by_name, OcpProblem, SolveStatus};
+
+const FEATURES: [&str; 3] = ["joint_acceleration", "torque_change", "hand_velocity"];
+const WEIGHTS: [f64; 3] = [1.0, 2.0e-4, 1.5];
+const Q0: [f64; 2] = [0.0, 0.5];
+
+fn problem(horizon: usize, target: f64) -> OcpProblem {
+    let mut p = arm_problem(&Q0, &FEATURES, &[WEIGHTS.to_vec()], horizon, true);
+    p.target.value = target;
+    p
+}
+
+/// The DOC's own reach, as an observation of all its knots.
+fn reach(horizon: usize, target: f64) -> Observation {
+    let p = problem(horizon, target);
+    let sol = solver_by_name("ddp").unwrap().solve(&p, None, &mut |_| {});
+    assert_eq!(sol.status, SolveStatus::Converged);
+    Observation {
+        dt: 0.01,
+        q: sol.trajectory.xs.iter().map(|x| vec![x[0], x[1]]).collect(),
+        v: sol.trajectory.xs.iter().map(|x| vec![x[2], x[3]]).collect(),
+    }
+}
+
+fn settings() -> IntentSettings {
+    IntentSettings {
+        target_range: (0.3, 0.9),
+        horizon_range: (10, 48),
+        ..IntentSettings::default()
+    }
+}
+
+#[test]
+fn recovers_target_and_duration_from_half_a_noiseless_reach() {
+    let solver = solver_by_name("ddp").unwrap();
+    for (horizon, target) in [(36, 0.55), (30, 0.62)] {
+        let full = reach(horizon, target);
+        let obs = full.prefix(horizon / 2 + 1);
+        // the template's target value is not the truth: it is overwritten by the search
+        let mut inf =
+            DocInference::new(problem(horizon, 0.7), solver.as_ref(), settings()).unwrap();
+        let t0 = std::time::Instant::now();
+        let est = inf.estimate(&obs).unwrap();
+        println!(
+            "T {horizon} target {target}: est {:.6} ± {:.2e} m, T̂ {}, S {:.2e}, {} solves, {:.0} ms",
+            est.prediction.target,
+            est.prediction.target_sigma,
+            est.prediction.horizon,
+            est.misfit,
+            est.solves,
+            t0.elapsed().as_secs_f64() * 1e3
+        );
+        assert!(
+            (est.prediction.target - target).abs() < 1e-3,
+            "{}",
+            est.prediction.target
+        );
+        assert_eq!(est.prediction.horizon, horizon);
+        assert!((est.prediction.end_time_s - horizon as f64 * 0.01).abs() < 1e-12);
+        assert_eq!(est.prediction.q.len(), horizon + 1);
+        let rmse = moirl::intent::remainder_rmse_deg(&est.prediction.q, &full.q, obs.len());
+        assert!(rmse < 0.1, "remainder RMSE {rmse} deg");
+        // posterior over candidates: the true one dominates
+        let post = inf
+            .posterior(
+                &obs,
+                &[target - 0.1, target, target + 0.1],
+                est.residual_variance.max(1e-8),
+            )
+            .unwrap();
+        println!("posterior {post:?}");
+        assert!(post[1] > 0.99, "{post:?}");
+        assert!((post.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn streaming_updates_follow_the_reach() {
+    let solver = solver_by_name("ddp").unwrap();
+    let (horizon, target) = (30, 0.6);
+    let full = reach(horizon, target);
+    let inf = DocInference::new(problem(horizon, 0.45), solver.as_ref(), settings()).unwrap();
+    let mut stream = StreamingEstimator::new(inf);
+    let mut latencies = Vec::new();
+    for k in 1..=20 {
+        let t0 = std::time::Instant::now();
+        let est = stream.push(&full.q[k], &full.v[k]).unwrap().cloned();
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        if let Some(e) = est {
+            if k > 3 {
+                latencies.push(ms);
+            }
+            println!(
+                "K {:2}: target {:.5} T̂ {} {:?} {} solves {ms:.1} ms",
+                k + 1,
+                e.prediction.target,
+                e.prediction.horizon,
+                e.status,
+                e.solves
+            );
+        }
+    }
+    latencies.sort_by(f64::total_cmp);
+    println!(
+        "streaming update latency: median {:.1} ms, max {:.1} ms",
+        latencies[latencies.len() / 2],
+        latencies[latencies.len() - 1]
+    );
+    let last = stream.last().unwrap();
+    assert!((last.prediction.target - target).abs() < 1e-3);
+    assert_eq!(last.prediction.horizon, horizon);
+}
+
+#[test]
+fn bad_input_is_refused() {
+    let solver = solver_by_name("ddp").unwrap();
+    assert!(matches!(
+        Observation::samples_at_fraction(1.0, 30),
+        Err(IntentError::Fraction { .. })
+    ));
+    assert!(matches!(
+        Observation::samples_at_fraction(0.0, 30),
+        Err(IntentError::Fraction { .. })
+    ));
+    assert_eq!(Observation::samples_at_fraction(0.5, 31).unwrap(), 16);
+    let out_of_reach = IntentSettings {
+        target_range: (5.0, 6.0),
+        ..settings()
+    };
+    let e = DocInference::new(problem(30, 0.6), solver.as_ref(), out_of_reach)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("outside the reach"), "{e}");
+    let mut inf = DocInference::new(problem(30, 0.6), solver.as_ref(), settings()).unwrap();
+    let full = reach(30, 0.6);
+    let e = inf.estimate(&full.prefix(2)).err().unwrap();
+    assert!(
+        matches!(
+            e,
+            IntentError::TooShort {
+                samples: 2,
+                needed: 3
+            }
+        ),
+        "{e}"
+    );
+    let mut wrong_start = full.prefix(10);
+    wrong_start.q[0][0] += 0.1;
+    assert!(inf.estimate(&wrong_start).is_err());
+    let mut nan = full.prefix(10);
+    nan.v[4][1] = f64::NAN;
+    assert!(matches!(
+        inf.estimate(&nan),
+        Err(IntentError::Observation { .. })
+    ));
+}

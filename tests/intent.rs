@@ -163,3 +163,70 @@ fn bad_input_is_refused() {
         Err(IntentError::Observation { .. })
     ));
 }
+
+#[test]
+fn min_jerk_recovers_the_end_of_a_minimum_jerk_hand_path() {
+    use moirl::intent::{frame_point, min_jerk};
+    let p = problem(30, 0.6);
+    let model = p.dynamics.model();
+    let frame = p.target.frame_id;
+    let p0 = frame_point(model, frame, &Q0);
+    let pf = frame_point(model, frame, &[0.7, 0.9]);
+    let t = 34;
+    let mut q = vec![Q0.to_vec()];
+    for k in 1..=t {
+        let s = min_jerk::profile(k as f64 / t as f64);
+        let goal = [0, 1, 2].map(|c| p0[c] + (pf[c] - p0[c]) * s);
+        let next = min_jerk::inverse_kinematics(model, frame, &goal, q.last().unwrap());
+        q.push(next);
+    }
+    let v = min_jerk::central_velocities(&q, 0.01, &[]);
+    let obs = Observation {
+        dt: 0.01,
+        q: q[..18].to_vec(),
+        v: v[..18].to_vec(),
+    };
+    let est = min_jerk::estimate(model, frame, 0, &obs, (10, 60)).unwrap();
+    println!(
+        "min-jerk: target {:.6} (true {:.6}), T̂ {}",
+        est.target, pf[0], est.horizon
+    );
+    assert!((est.target - pf[0]).abs() < 1e-6);
+    assert_eq!(est.horizon, t);
+    assert!(moirl::intent::remainder_rmse_deg(&est.q, &q, 18) < 1e-3);
+}
+
+#[test]
+fn promp_conditioned_on_the_start_predicts_the_end() {
+    use moirl::intent::{frame_coordinate, min_jerk::profile, promp::ProMp};
+    let p = problem(30, 0.6);
+    let model = p.dynamics.model();
+    let family = |a: f64, t: usize| -> Vec<Vec<f64>> {
+        (0..=t)
+            .map(|k| {
+                let s = profile(k as f64 / t as f64);
+                vec![Q0[0] + a * s, Q0[1] + (0.8 - 0.5 * a) * s]
+            })
+            .collect()
+    };
+    let demos: Vec<Vec<Vec<f64>>> = (0..8)
+        .map(|i| family(0.3 + 0.08 * i as f64, 28 + i))
+        .collect();
+    let promp = ProMp::learn(&demos, 12, 1e-6, 1e-6).unwrap();
+    let truth = family(0.5, 31);
+    let v = moirl::intent::min_jerk::central_velocities(&truth, 0.01, &[]);
+    let obs = Observation {
+        dt: 0.01,
+        q: truth[..16].to_vec(),
+        v: v[..16].to_vec(),
+    };
+    let est = promp.estimate(model, p.target.frame_id, 0, &obs).unwrap();
+    let want = frame_coordinate(model, p.target.frame_id, 0, truth.last().unwrap());
+    println!(
+        "ProMP: target {:.5} (true {want:.5}), T̂ {}",
+        est.target, est.horizon
+    );
+    assert!((est.target - want).abs() < 0.01, "{} vs {want}", est.target);
+    assert!((est.horizon as i64 - 31).abs() <= 2, "{}", est.horizon);
+    assert!(ProMp::learn(&demos[..1], 12, 1e-6, 1e-6).is_err());
+}

@@ -20,8 +20,8 @@
 //! Arrows: `intent` → [`crate::ocp`] → [`crate::cost`] → [`crate::dynamics`].
 
 pub mod doc;
-//TMP pub mod min_jerk;
-//TMP pub mod promp;
+pub mod min_jerk;
+pub mod promp;
 
 use crate::dynamics::{Data, Model};
 use nalgebra::DVector;

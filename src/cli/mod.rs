@@ -3,6 +3,7 @@
 mod compare;
 mod demo;
 mod dynamics;
+mod infer;
 mod learn;
 mod merge;
 mod plot;
@@ -46,6 +47,9 @@ enum Command {
     Merge(merge::MergeArgs),
     /// Redraw the figures of a run folder from its saved results.
     Plot(plot::PlotArgs),
+    /// Intent inference: the target, duration and completion of each trial from its first
+    /// part (learned cost, minimum-jerk, ProMP); intent.csv and intent.md.
+    Infer(infer::InferArgs),
     /// Load and check a dataset (every trial through the pipeline) without fitting: one row
     /// per trial.
     Validate(validate::ValidateArgs),
@@ -68,5 +72,6 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Merge(args) => merge::run(args),
         Command::Plot(args) => plot::run(args),
         Command::Validate(args) => validate::run(args),
+        Command::Infer(args) => infer::run(args),
     }
 }

@@ -304,7 +304,11 @@ fn infer_trial(
                     let mut inf =
                         DocInference::new(problem, solver, settings).map_err(|e| e.to_string())?;
                     let est = inf.estimate(&obs).map_err(|e| e.to_string())?;
-                    Ok((est.prediction, format!("{:?}", est.status).to_lowercase()))
+                    let status = serde_json::to_value(est.status)
+                        .ok()
+                        .and_then(|v| v.as_str().map(str::to_string))
+                        .unwrap_or_default();
+                    Ok((est.prediction, status))
                 }),
                 "min_jerk" => min_jerk::estimate(&model, frame, 0, &obs, (3, t_max))
                     .map(|p| (p, "ok".into()))

@@ -1,0 +1,124 @@
+//! `moirl infer` through the binary on a tiny simulated dataset with its true profile: the
+//! columns of intent.csv, one row per trial × fraction × method, the DOC-based estimate near
+//! the truth; bad fractions, unknown methods and a foreign output folder refused.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn moirl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_moirl"))
+        .args(args)
+        .output()
+        .expect("the moirl binary runs")
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("moirl-infer-{}-{name}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    dir
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn infer_scores_three_methods_and_refuses_bad_input() {
+    let data = temp("data");
+    let out = moirl(&[
+        "simulate",
+        "--out",
+        s(&data),
+        "--subjects",
+        "1",
+        "--postures",
+        "1",
+        "--trials",
+        "3",
+        "--seed",
+        "5",
+        "--format",
+        "joints",
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let profile = data.join("truth/profile.json");
+    let dir = temp("out");
+    let args = |extra: &[&str]| -> Vec<String> {
+        let mut a: Vec<String> = [
+            "infer",
+            "--dataset",
+            s(&data),
+            "--weights",
+            s(&profile),
+            "--rest",
+            "--out",
+            s(&dir),
+        ]
+        .iter()
+        .map(|x| x.to_string())
+        .collect();
+        a.extend(extra.iter().map(|x| x.to_string()));
+        a
+    };
+    let run = |extra: &[&str]| {
+        let a = args(extra);
+        moirl(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let out = run(&["--fractions", "0.5"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.join("intent.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "subject,posture,trial,fraction,method,target_est,target_true,target_error,end_time_est_s,end_time_true_s,remainder_rmse_deg,latency_ms,status"
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 3 * 3);
+    for r in &rows {
+        let err: f64 = r[7]
+            .parse()
+            .unwrap_or_else(|_| panic!("no estimate: {r:?}"));
+        if r[4] == "moirl" {
+            assert!(err < 0.02, "{r:?}");
+        }
+    }
+    assert!(std::fs::read_to_string(dir.join("intent.md"))
+        .unwrap()
+        .contains("| moirl | 0.5 |"));
+    for (extra, want) in [
+        (&["--fractions", "1.2"][..], "not in (0, 1)"),
+        (&["--methods", "oracle"][..], "not one of"),
+    ] {
+        let out = run(extra);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(want), "{err}");
+    }
+    // a foreign, non-empty output folder is refused
+    let foreign = temp("foreign");
+    std::fs::create_dir_all(&foreign).unwrap();
+    std::fs::write(foreign.join("notes.txt"), "mine").unwrap();
+    let out = moirl(&[
+        "infer",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&profile),
+        "--out",
+        s(&foreign),
+    ]);
+    assert!(!out.status.success());
+    assert_eq!(
+        std::fs::read_to_string(foreign.join("notes.txt")).unwrap(),
+        "mine"
+    );
+}

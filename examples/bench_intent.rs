@@ -21,6 +21,9 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Instant;
 
+/// Target errors (cm) and remainder RMSEs (deg) per (method, fraction index).
+type Table = BTreeMap<(&'static str, usize), (Vec<f64>, Vec<f64>)>;
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.retain(|x| x.is_finite());
     if v.is_empty() {
@@ -50,7 +53,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let solver = solver_by_name("ddp")?;
     let fractions = [0.2, 0.4, 0.5, 0.6, 0.8];
-    let mut table: BTreeMap<(&str, usize), (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    let mut table: Table = BTreeMap::new();
     let mut latency = Vec::new();
     let step = (demos.len() / max_trials.min(demos.len()).max(1)).max(1);
     for (i, d) in demos.iter().enumerate().step_by(step) {
@@ -87,7 +90,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let k = Observation::samples_at_fraction(f, full.len())?;
             let obs = full.prefix(k);
             let mut inf = DocInference::new(template()?, solver.as_ref(), settings.clone())?;
-            let results: [(&str, Option<Prediction>); 3] = [
+            let results: [(&'static str, Option<Prediction>); 3] = [
                 ("moirl", inf.estimate(&obs).ok().map(|e| e.prediction)),
                 (
                     "min_jerk",

@@ -70,7 +70,7 @@ impl ProMp {
                 demos.len()
             )));
         }
-        if n_basis < 2 || !(ridge > 0.0) || !(noise > 0.0) {
+        if n_basis < 2 || ridge.is_nan() || ridge <= 0.0 || noise.is_nan() || noise <= 0.0 {
             return Err(bad("n_basis ≥ 2, ridge > 0 and noise > 0 are needed".into()));
         }
         let nv = demos[0].first().map_or(0, Vec::len);

@@ -93,15 +93,16 @@ pub fn estimate(
 }
 
 /// Damped Gauss–Newton inverse kinematics of `frame`'s position from `start`, within the joint
-/// limits (20 iterations, damping 1e-6): the closest reachable posture when `goal` is out of
-/// reach.
+/// limits (50 iterations, damping 1e-4, steps capped at 0.1 rad so that near the singular
+/// stretched arm the elbow does not jump to the other branch): the closest reachable posture
+/// when `goal` is out of reach.
 pub fn inverse_kinematics(model: &Model, frame: usize, goal: &[f64; 3], start: &[f64]) -> Vec<f64> {
     let nv = model.nv();
     let (lo, hi) = (model.lower_position_limit(), model.upper_position_limit());
     let mut q = start.to_vec();
     let mut data = Data::<f64>::new(model);
     let mut jac = DMatrix::zeros(6, nv);
-    for _ in 0..20 {
+    for _ in 0..50 {
         model.forward_kinematics(&mut data, &q);
         let p = model.frame_position(&data, frame);
         let e = DVector::from_iterator(3, (0..3).map(|c| goal[c] - p[c]));
@@ -110,12 +111,13 @@ pub fn inverse_kinematics(model: &Model, frame: usize, goal: &[f64; 3], start: &
         }
         model.frame_jacobian(&data, frame, &mut jac);
         let j = jac.rows(0, 3).into_owned();
-        let a = j.transpose() * &j + DMatrix::identity(nv, nv) * 1e-6;
+        let a = j.transpose() * &j + DMatrix::identity(nv, nv) * 1e-4;
         let Some(dq) = a.lu().solve(&(j.transpose() * e)) else {
             break;
         };
+        let scale = (0.1 / dq.amax()).min(1.0);
         for i in 0..nv {
-            q[i] = (q[i] + dq[i]).clamp(lo[i], hi[i]);
+            q[i] = (q[i] + scale * dq[i]).clamp(lo[i], hi[i]);
         }
     }
     q

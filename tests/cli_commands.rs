@@ -238,8 +238,8 @@ fn simulate_flags_are_the_library_configuration_and_a_full_folder_is_kept() {
         "--seed",
         "2",
         "--force",
-        "--quiet",
     ]);
+    // (without --quiet: a quiet simulate prints nothing on stdout)
     let summary: Value = serde_json::from_slice(&out.stdout).expect("a JSON summary");
     assert_eq!(summary["trials_written"], 1);
     assert_eq!(summary["trials_requested"], 1);

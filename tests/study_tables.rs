@@ -97,6 +97,9 @@ fn iteration(merit: f64, ocp_solves: usize, time_s: f64) -> IrlIteration {
         accepted: true,
         ocp_solves,
         time_s,
+        n_windows: 1,
+        kind: moirl::irl::IterationKind::Step,
+        selection: false,
     }
 }
 

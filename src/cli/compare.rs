@@ -2,7 +2,8 @@
 //! exact-gradient bilevel) and the derivative-free bilevel baseline on the same demonstrations
 //! (the same planned fits of a protocol): final merit and RMSE, merit against OCP solves and
 //! against wall time, total OCP solves and wall time. Writes `compare.md`, `curves.csv`
-//! (`algorithm,fit,iteration,ocp_solves,time_s,merit`), per algorithm `rmse_<algorithm>.csv`,
+//! (`algorithm,fit,iteration,ocp_solves,time_s,merit`), `merit.png`/`merit.svg` (merit against OCP
+//! solves per fit, by algorithm), per algorithm `rmse_<algorithm>.csv`,
 //! and `comparison.json` (what was compared), which marks the folder as a comparison's: a
 //! non-empty folder without it is refused unless `--force`.
 
@@ -137,6 +138,29 @@ pub fn run(args: CompareArgs) -> CliResult {
     );
     write_atomically(&args.out.join("compare.md"), text.as_bytes())?;
     write_atomically(&args.out.join("curves.csv"), curves.as_bytes())?;
+    // the figure: merit against OCP solves, one curve per fit, coloured by algorithm
+    let merit_curves: Vec<moirl::plot::MeritCurve> = runs
+        .iter()
+        .flat_map(|r| {
+            r.result.fits.iter().map(move |f| moirl::plot::MeritCurve {
+                algorithm: r.name.to_string(),
+                points: f
+                    .history
+                    .iter()
+                    .filter(|h| !h.selection)
+                    .map(|h| (h.ocp_solves as f64, h.merit))
+                    .collect(),
+            })
+        })
+        .collect();
+    moirl::plot::merit_figure(
+        &args.out.join("merit"),
+        &format!(
+            "IRL merit against OCP solves ({}, per fit)",
+            protocol.name()
+        ),
+        &merit_curves,
+    )?;
     if !args.control.quiet {
         println!("{text}");
     }

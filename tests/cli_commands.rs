@@ -91,6 +91,21 @@ fn simulated(name: &str, postures: &str, trials: &str) -> PathBuf {
     dir
 }
 
+/// A simulated dataset without its true profile: the learn and merge tests are about the
+/// commands, and a dataset with one adds an oracle case to every plan and table (tested in
+/// tests/study_runs.rs).
+fn simulated_without_truth(name: &str, postures: &str, trials: &str) -> PathBuf {
+    let dir = simulated(name, postures, trials);
+    std::fs::remove_file(dir.join("truth/profile.json")).unwrap();
+    dir
+}
+
+/// The dataset of [`dataset`], without its true profile, for the learn tests.
+fn learn_dataset() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| simulated_without_truth("learn-dataset", "2", "2"))
+}
+
 /// A tiny dataset (1 subject × 2 postures × 2 trials), shared by the tests of this file.
 fn dataset() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
@@ -268,7 +283,7 @@ fn simulate_flags_are_the_library_configuration_and_a_full_folder_is_kept() {
 
 /// `moirl learn --dataset <tiny> --out OUT ARGS…`
 fn learn(out: &Path, args: &[&str]) -> Output {
-    learn_on(dataset(), out, args)
+    learn_on(learn_dataset(), out, args)
 }
 
 /// `moirl learn --dataset DATA --out OUT ARGS…`
@@ -299,7 +314,7 @@ fn rmse_rows(dir: &Path) -> Vec<(String, bool, f64, f64)> {
 fn learn_with_bilevel_sqp_and_rest_records_and_uses_them() {
     // bilevel, one window, DDP, on a single trial (a bilevel fit takes ~400 solves per
     // demonstration): SDPD's one fit
-    let single = simulated("single", "1", "1");
+    let single = simulated_without_truth("single", "1", "1");
     let bilevel = temp("bilevel");
     let out = learn_on(
         &single,
@@ -375,7 +390,9 @@ fn learn_with_bilevel_sqp_and_rest_records_and_uses_them() {
     let weights = json(&sqp.join("weights.json"));
     let fit = &weights.as_array().unwrap()[0];
     assert!(fit["error"].is_null(), "{fit}");
-    assert_eq!(fit["schedule"]["windows"].as_array().unwrap().len(), 2);
+    // the robust MO-IRL default picks N_w ≤ --windows on held-out demonstrations
+    let n_w = fit["schedule"]["windows"].as_array().unwrap().len();
+    assert!((1..=2).contains(&n_w), "{n_w} windows");
     let rows = rmse_rows(&sqp);
     eprintln!("sqp, rest: {rows:?}");
     assert_eq!(rows.len(), 4);
@@ -414,12 +431,12 @@ fn learn_with_bilevel_sqp_and_rest_records_and_uses_them() {
     let e = String::from_utf8_lossy(
         &learn(
             &temp("bad-algorithm"),
-            &["--protocol", "sdpd", "--algorithm", "gradient"],
+            &["--protocol", "sdpd", "--algorithm", "maxent"],
         )
         .stderr,
     )
     .into_owned();
-    assert!(e.contains("--algorithm") && e.contains("gradient"), "{e}");
+    assert!(e.contains("--algorithm") && e.contains("maxent"), "{e}");
     let e = String::from_utf8_lossy(
         &learn(
             &temp("bad-solver"),

@@ -257,6 +257,8 @@ fn c3d_and_trc_in_other_axes_than_the_manifests_are_named() {
 fn evaluate_and_compare_write_only_into_their_own_folders() {
     let data = temp("own-data");
     simulate(&data, "1", "joints");
+    // without the true profile (which adds an oracle case to the run: tests/study_runs.rs)
+    std::fs::remove_file(data.join("truth/profile.json")).unwrap();
     let run = temp("own-run");
     let learned = ok(&[
         "learn",

@@ -11,6 +11,10 @@ use moirl::study::{
 use nalgebra::DVector;
 
 /// A recorded trial with the given joint angles (rad); the other fields are not read.
+
+/// Expected value of a cell that shows `—`: no trials to average (not a failure).
+const NO_TRIALS: f64 = f64::NEG_INFINITY;
+
 fn recording(q: Vec<[f64; 2]>) -> moirl::data::Demonstration {
     let n = q.len();
     moirl::data::Demonstration {
@@ -170,6 +174,14 @@ fn check_row(table: &str, first: &str, want: &[(&str, f64)]) {
         let cell = row
             .get(*column)
             .unwrap_or_else(|| panic!("no column '{column}' in\n{table}"));
+        if *cell == "—" {
+            // no trials in that cell (NaN is kept for failed predictions)
+            assert!(
+                *value == NO_TRIALS,
+                "row {first}, {column}: '—' (no trials), want {value}\n{table}"
+            );
+            continue;
+        }
         let got: f64 = cell
             .parse()
             .unwrap_or_else(|_| panic!("row {first}, {column}: '{cell}' is not a number"));
@@ -254,8 +266,8 @@ fn summary_tables_hold_the_hand_computed_means() {
         "P2",
         &[
             ("sdpi Avg", 3.0),
-            ("baseline q1", nan),
-            ("baseline Avg", nan),
+            ("baseline q1", NO_TRIALS),
+            ("baseline Avg", NO_TRIALS),
         ],
     );
     check_row(

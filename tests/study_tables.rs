@@ -10,11 +10,10 @@ use moirl::study::{
 };
 use nalgebra::DVector;
 
-/// A recorded trial with the given joint angles (rad); the other fields are not read.
-
 /// Expected value of a cell that shows `—`: no trials to average (not a failure).
 const NO_TRIALS: f64 = f64::NEG_INFINITY;
 
+/// A recorded trial with the given joint angles (rad); the other fields are not read.
 fn recording(q: Vec<[f64; 2]>) -> moirl::data::Demonstration {
     let n = q.len();
     moirl::data::Demonstration {

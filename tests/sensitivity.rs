@@ -14,26 +14,6 @@ use moirl::ocp::{OcpProblem, OcpSolution, OcpSolver, SolveStatus, Trajectory};
 use nalgebra::DVector;
 use serde_json::Value;
 
-fn reference_rows(file: &str) -> Vec<(String, Value)> {
-    let doc = load_json(file);
-    doc["results"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|r| r["solver"] == "reference")
-        .map(|r| {
-            let label = format!(
-                "{} {} q0 {} Nw {}",
-                r.get("case").and_then(|c| c.as_str()).unwrap_or("-"),
-                r["variant"].as_str().unwrap(),
-                r["q0"],
-                r["weights"].as_array().unwrap().len()
-            );
-            (label, r.clone())
-        })
-        .collect()
-}
-
 fn ddp(stationarity: f64, max_iterations: usize) -> Box<dyn OcpSolver> {
     Box::new(DdpSolver {
         settings: DdpSettings {

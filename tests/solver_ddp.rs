@@ -44,27 +44,6 @@ fn allocations() -> usize {
     ALLOCATIONS.with(|c| c.get())
 }
 
-/// The `reference` rows of a data file, with a label.
-fn reference_rows(file: &str) -> Vec<(String, Value)> {
-    let doc = load_json(file);
-    doc["results"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|r| r["solver"] == "reference")
-        .map(|r| {
-            let label = format!(
-                "{} {} q0 {} Nw {}",
-                r.get("case").and_then(|c| c.as_str()).unwrap_or("-"),
-                r["variant"].as_str().unwrap(),
-                r["q0"],
-                r["weights"].as_array().unwrap().len()
-            );
-            (label, r.clone())
-        })
-        .collect()
-}
-
 /// Largest deviations from the reference: (relative cost, max |q, v|, max |u|).
 fn deviations(
     sol: &OcpSolution,

@@ -128,3 +128,24 @@ pub fn arm_problem(
     moirl::ocp::OcpProblem::from_toml_str(&text, "test problem", std::path::Path::new("."))
         .unwrap_or_else(|e| panic!("{e}\n{text}"))
 }
+
+/// The `reference` rows of a data file, with a label.
+pub fn reference_rows(file: &str) -> Vec<(String, Value)> {
+    let doc = load_json(file);
+    doc["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["solver"] == "reference")
+        .map(|r| {
+            let label = format!(
+                "{} {} q0 {} Nw {}",
+                r.get("case").and_then(|c| c.as_str()).unwrap_or("-"),
+                r["variant"].as_str().unwrap(),
+                r["q0"],
+                r["weights"].as_array().unwrap().len()
+            );
+            (label, r.clone())
+        })
+        .collect()
+}

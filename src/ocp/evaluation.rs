@@ -257,18 +257,16 @@ impl OcpProblem {
         Ok(())
     }
 
-    /// Per-feature gradients of running knot k: column i of `out` ((nx + nu) × N_Φ, rows in the
+    /// Per-feature gradients of a running knot: column i of `out` ((nx + nu) × N_Φ, rows in the
     /// order (x, u)) is `dt · ∇φ_i(x, u)`, the derivative of the knot's gradient with respect to
     /// the raw weight `W[window(k), i]` (the cost is `dt Σ_i W φ_i`, linear in the weights).
     pub(crate) fn feature_gradients(
         &self,
         ws: &mut ProblemWorkspace,
-        k: usize,
         x: &[f64],
         u: &[f64],
         out: &mut DMatrix<f64>,
     ) -> Result<(), DynamicsError> {
-        let _ = k; // the features do not depend on the knot index, only the weights do
         let n = self.nv();
         let ProblemWorkspace {
             dynamics,

@@ -541,7 +541,6 @@ impl SolutionSensitivity {
             let mut g = DMatrix::zeros(nx + nu, nf);
             problem.feature_gradients(
                 &mut ws,
-                k,
                 traj.xs[k].as_slice(),
                 traj.us[k].as_slice(),
                 &mut g,

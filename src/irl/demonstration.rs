@@ -186,3 +186,26 @@ pub fn fit_basis(
         scale,
     })
 }
+
+/// The held-out demonstrations of a validation split: `round(fraction·D)` of them (at least
+/// one, at most D − 1; none when D < 2), drawn by a SplitMix64 stream of `seed` and the
+/// demonstrations' ids — so independent of their order and of the thread count. Sorted indices.
+pub fn validation_split(demos: &[Demonstration], fraction: f64, seed: u64) -> Vec<usize> {
+    let d = demos.len();
+    if d < 2 {
+        return Vec::new();
+    }
+    let k = ((fraction * d as f64).round() as usize).clamp(1, d - 1);
+    let mix = |mut z: u64| {
+        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    };
+    let key = |id: &str| id.bytes().fold(mix(seed), |h, b| mix(h ^ u64::from(b)));
+    let mut order: Vec<usize> = (0..d).collect();
+    order.sort_by_key(|&i| (key(&demos[i].id), i));
+    let mut chosen: Vec<usize> = order.into_iter().take(k).collect();
+    chosen.sort_unstable();
+    chosen
+}

@@ -12,7 +12,7 @@ pub mod moirl;
 pub mod subproblem;
 
 pub use bilevel::{Bilevel, BilevelObjective, BilevelSettings};
-pub use demonstration::{fit_basis, merit, Demonstration, FitBasis};
+pub use demonstration::{fit_basis, merit, validation_split, Demonstration, FitBasis};
 pub use gradient::{GradientIrl, GradientIrlSettings};
 pub use moirl::{
     Fallback, InitialWeights, MoIrl, MoIrlSettings, PartitionSamples, Refinement, WindowChoice,
@@ -28,7 +28,10 @@ pub struct IrlIteration {
     /// Merit after the iteration (NaN when no prediction could be made; `null` in JSON).
     #[serde(with = "crate::output::non_finite_as_null")]
     pub merit: f64,
-    /// Step length tried last.
+    /// Step length tried last (MO-IRL: α; gradient IRL: the Levenberg–Marquardt damping, and
+    /// for a validation entry the candidate prior strength λ, 0 for the fixed fit). NaN when
+    /// not finite (`null` in JSON).
+    #[serde(with = "crate::output::non_finite_as_null")]
     pub step: f64,
     /// Whether the step was accepted.
     pub accepted: bool,
@@ -113,4 +116,27 @@ pub trait IrlAlgorithm: Send + Sync {
         solver: &dyn OcpSolver,
         observer: &mut dyn FnMut(&IrlIteration),
     ) -> Result<IrlResult, IrlError>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_iteration_with_non_finite_numbers_reads_back() {
+        let entry = IrlIteration {
+            merit: f64::INFINITY,
+            step: f64::INFINITY,
+            accepted: false,
+            ocp_solves: 3,
+            time_s: 0.5,
+            n_windows: 1,
+            kind: IterationKind::Validation,
+            selection: true,
+        };
+        let text = serde_json::to_string(&entry).unwrap();
+        let back: IrlIteration = serde_json::from_str(&text).unwrap();
+        assert!(back.merit.is_nan() && back.step.is_nan());
+        assert_eq!(back.ocp_solves, 3);
+    }
 }

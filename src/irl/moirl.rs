@@ -64,7 +64,7 @@
 //! **Windows by phase.** Demonstrations of different durations share one schedule: knot k of
 //! demonstration d belongs to window ⌊k·N_w/T_d⌋.
 
-use super::demonstration::{fit_basis, merit, Demonstration, FitBasis};
+use super::demonstration::{fit_basis, merit, validation_split, Demonstration, FitBasis};
 use super::subproblem::{SmoothnessPrior, WeightUpdateProblem};
 use super::{IrlAlgorithm, IrlIteration, IrlResult, IterationKind, StopReason};
 use crate::cost::{resample_windows, WeightSchedule};
@@ -820,30 +820,6 @@ impl MoIrl {
         }
         Ok(StagesOutcome { ends, stop })
     }
-
-    /// The held-out demonstrations of a validation split: `⌈fraction·D⌉` of them (at least one,
-    /// at most D − 1), drawn by a SplitMix64 stream of `seed` and the demonstrations' ids
-    /// (independent of their order and of the thread count).
-    fn held_out(&self, demos: &[Demonstration]) -> Vec<usize> {
-        let d = demos.len();
-        let k = ((self.settings.validation_fraction * d as f64).round() as usize).clamp(1, d - 1);
-        let mix = |mut z: u64| {
-            z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        };
-        let key = |id: &str| {
-            id.bytes().fold(mix(self.settings.validation_seed), |h, b| {
-                mix(h ^ u64::from(b))
-            })
-        };
-        let mut order: Vec<usize> = (0..d).collect();
-        order.sort_by_key(|&i| (key(&demos[i].id), i));
-        let mut chosen: Vec<usize> = order.into_iter().take(k).collect();
-        chosen.sort_unstable();
-        chosen
-    }
 }
 
 impl IrlAlgorithm for MoIrl {
@@ -890,7 +866,8 @@ impl IrlAlgorithm for MoIrl {
             && stages.len() > 1
             && demonstrations.len() >= 2;
         if validate {
-            let held = self.held_out(demonstrations);
+            let held =
+                validation_split(demonstrations, set.validation_fraction, set.validation_seed);
             let train: Vec<usize> = (0..demonstrations.len())
                 .filter(|i| !held.contains(i))
                 .collect();

@@ -1,11 +1,18 @@
-//! Gradient IRL on noiseless demonstrations made by the DOC from a known schedule: it reaches a
-//! lower merit than MO-IRL on the same demonstrations, its predictions approach the truth's,
-//! and the fixed-weight (N_w = 1) version recovers a fixed truth's weight ratios.
+//! Gradient IRL on demonstrations made by the DOC from a known schedule. Unregularised
+//! (the optimiser itself): on noiseless data it reaches a lower merit than MO-IRL on the same
+//! demonstrations, its predictions approach the truth's, and the fixed-weight (N_w = 1) version
+//! recovers a fixed truth's weight ratios. The default (shrinkage toward the fixed fit, its
+//! strength chosen on held-out demonstrations): on noisy data from a fixed truth it keeps the
+//! profile (nearly) constant where the unregularised fit follows the noise, and on noiseless
+//! data from a time-varying truth it still learns the time variation.
 
 mod common;
 use common::*;
-use moirl::irl::{Demonstration, GradientIrl, IrlAlgorithm, MoIrl};
+use moirl::irl::{
+    Demonstration, GradientIrl, GradientIrlSettings, IrlAlgorithm, IterationKind, MoIrl,
+};
 use moirl::ocp::{solver_by_name, OcpProblem, OcpSolver, SolveStatus};
+use rand::{rngs::StdRng, RngExt, SeedableRng};
 use serde_json::json;
 
 const TRUE_WEIGHTS: [[f64; 7]; 2] = [
@@ -67,9 +74,11 @@ fn gradient_irl_beats_moirl_on_the_same_demonstrations() {
     let start = [[1.0; 7]; 2];
     let mut problems: Vec<OcpProblem> = POSTURES.iter().map(|q0| problem(*q0, &start)).collect();
     let mut seen = 0;
-    let gradient = GradientIrl::default()
-        .fit(&demos, &mut problems, solver.as_ref(), &mut |_| seen += 1)
-        .unwrap();
+    let gradient = GradientIrl {
+        settings: GradientIrlSettings::unregularised(),
+    }
+    .fit(&demos, &mut problems, solver.as_ref(), &mut |_| seen += 1)
+    .unwrap();
     let mut problems: Vec<OcpProblem> = POSTURES.iter().map(|q0| problem(*q0, &start)).collect();
     let moirl = MoIrl::default()
         .fit(&demos, &mut problems, solver.as_ref(), &mut |_| {})
@@ -146,4 +155,133 @@ fn fixed_weight_gradient_irl_recovers_a_fixed_truth() {
         "max joint-angle error {:.4}°",
         err.to_degrees()
     );
+}
+
+/// Four start postures for the default's tests (its validation holds one demonstration out).
+const FOUR_POSTURES: [[f64; 2]; 4] = [[0.0, 0.5], [0.4, 1.6], [0.2, 1.0], [0.6, 0.8]];
+
+/// The demonstrations of `weights` from [`FOUR_POSTURES`], with white noise of `sigma_q` rad on
+/// q and 10·`sigma_q` rad/s on v (seeded).
+fn noisy_demonstrations(
+    solver: &dyn OcpSolver,
+    weights: &[[f64; 7]],
+    sigma_q: f64,
+) -> Vec<Demonstration> {
+    let mut rng = StdRng::seed_from_u64(11);
+    let mut normal = move || {
+        // Box–Muller
+        let (u, v): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random::<f64>());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    FOUR_POSTURES
+        .iter()
+        .enumerate()
+        .map(|(i, q0)| {
+            let sol = solver.solve(&problem(*q0, weights), None, &mut |_| {});
+            assert_eq!(sol.status, SolveStatus::Converged);
+            Demonstration {
+                id: format!("P{i}"),
+                states: sol
+                    .trajectory
+                    .xs
+                    .iter()
+                    .map(|x| {
+                        let mut s = x.rows(0, 4).into_owned();
+                        for j in 0..4 {
+                            s[j] += sigma_q * if j < 2 { 1.0 } else { 10.0 } * normal();
+                        }
+                        s
+                    })
+                    .collect(),
+            }
+        })
+        .collect()
+}
+
+/// Mean over features of the coefficient of variation of its weight across windows (0 for a
+/// constant profile or one window).
+fn variation_across_windows(windows: &[Vec<f64>]) -> f64 {
+    let n = windows.len() as f64;
+    let nf = windows[0].len();
+    (0..nf)
+        .map(|i| {
+            let m = windows.iter().map(|w| w[i]).sum::<f64>() / n;
+            let var = windows.iter().map(|w| (w[i] - m).powi(2)).sum::<f64>() / n;
+            if m > 0.0 {
+                var.sqrt() / m
+            } else {
+                0.0
+            }
+        })
+        .sum::<f64>()
+        / nf as f64
+}
+
+#[test]
+fn the_default_keeps_a_fixed_truth_fixed_on_noisy_data() {
+    let solver = solver_by_name("ddp").unwrap();
+    let truth = [[0.353, 0.0332, 0.422, 0.0751, 0.00307, 0.221, 0.00449]];
+    let demos = noisy_demonstrations(solver.as_ref(), &truth, 0.3f64.to_radians());
+    let fit = |settings: GradientIrlSettings| {
+        let mut problems: Vec<OcpProblem> = FOUR_POSTURES
+            .iter()
+            .map(|q0| problem(*q0, &[[1.0; 7]; 6]))
+            .collect();
+        GradientIrl { settings }
+            .fit(&demos, &mut problems, solver.as_ref(), &mut |_| {})
+            .unwrap()
+    };
+    let shrunk = fit(GradientIrlSettings::default());
+    let free = fit(GradientIrlSettings::unregularised());
+    let (vs, vf) = (
+        variation_across_windows(&shrunk.schedule.windows),
+        variation_across_windows(&free.schedule.windows),
+    );
+    let validation: Vec<(usize, f64, f64)> = shrunk
+        .history
+        .iter()
+        .filter(|h| h.kind == IterationKind::Validation)
+        .map(|h| (h.n_windows, h.step, h.merit))
+        .collect();
+    eprintln!(
+        "variation across windows: default {vs:.3} ({} windows, {} solves), unregularised {vf:.3} ({} solves); validation (N_w, λ, held-out merit): {validation:?}",
+        shrunk.schedule.windows.len(),
+        shrunk.ocp_solves,
+        free.ocp_solves
+    );
+    // the fixed fit and three candidate λ were checked on the held-out demonstration
+    assert_eq!(validation.len(), 4, "{validation:?}");
+    assert!(shrunk.history.iter().any(|h| h.selection));
+    // the noise has no time structure: the default stays (nearly) constant, the unregularised
+    // fit does not
+    assert!(vf > 0.1, "unregularised variation {vf}");
+    assert!(vs < 0.25 * vf, "default {vs} vs unregularised {vf}");
+}
+
+#[test]
+fn the_default_learns_a_time_varying_truth() {
+    let solver = solver_by_name("ddp").unwrap();
+    let demos = noisy_demonstrations(solver.as_ref(), &TRUE_WEIGHTS, 0.0);
+    let mut problems: Vec<OcpProblem> = FOUR_POSTURES
+        .iter()
+        .map(|q0| problem(*q0, &[[1.0; 7]; 2]))
+        .collect();
+    let fit = GradientIrl::default()
+        .fit(&demos, &mut problems, solver.as_ref(), &mut |_| {})
+        .unwrap();
+    // the fixed fit of every demonstration (the last one-window entry of the final fit)
+    let fixed = fit
+        .history
+        .iter()
+        .rfind(|h| !h.selection && h.n_windows == 1)
+        .unwrap()
+        .merit;
+    let last = fit.history.last().unwrap().merit;
+    eprintln!(
+        "fixed fit {fixed:.3e} → time-varying {last:.3e} in {} solves ({} windows)",
+        fit.ocp_solves,
+        fit.schedule.windows.len()
+    );
+    assert_eq!(fit.schedule.windows.len(), 2);
+    assert!(last < 0.2 * fixed, "merit {fixed:e} → {last:e}");
 }

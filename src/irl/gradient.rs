@@ -12,21 +12,51 @@
 //! `J_d = ∂r_d/∂w̃` (one forward sensitivity per weight; each costs a banded solve once the KKT
 //! matrix of the prediction is factorised), the merit's gradient is `g = 2 Σ_d J_dᵀ r_d` and its
 //! Gauss–Newton matrix `G = 2 Σ_d J_dᵀ J_d`. A projected Levenberg–Marquardt step on the free
-//! weights (those not at 0 with `g > 0`) solves `(G + λ (diag G + ε I)) δ = −g`, projects
-//! `w̃ + δ` on `w̃ ≥ 0`, and is accepted when the merit (re-predicted, warm-started) decreases;
-//! λ shrinks by [`GradientIrlSettings::damping_decrease`] after an accepted step and grows by
-//! [`GradientIrlSettings::damping_increase`] after a rejected one. An optional smoothness prior
-//! `ρ Σ_s ‖w̃_{s+1} − w̃_s‖²` (neighbouring windows) joins the merit with its exact quadratic
-//! terms.
+//! weights (those not at 0 with `g > 0`) solves `(G + μ (diag G + ε I)) δ = −g`, projects
+//! `w̃ + δ` on `w̃ ≥ 0`, and is accepted when the objective (merit + prior, re-predicted,
+//! warm-started) decreases; μ shrinks by [`GradientIrlSettings::damping_decrease`] after an
+//! accepted step and grows by [`GradientIrlSettings::damping_increase`] after a rejected one.
+//! Priors are quadratic: their exact gradient and Hessian join `g` and `G`.
 //!
-//! **Stopping.** The projected gradient relative to the merit below
-//! [`GradientIrlSettings::gradient_tolerance`], a relative merit decrease below
+//! **Stopping** (each stage). The projected gradient relative to the objective below
+//! [`GradientIrlSettings::gradient_tolerance`], a relative decrease below
 //! [`GradientIrlSettings::merit_tolerance`], no acceptable step after
 //! [`GradientIrlSettings::max_step_trials`] damping increases, or the iteration limit.
-//! With one window (N_w = 1) this is an exact-gradient bilevel baseline.
+//!
+//! # Shrinkage toward the fixed-weight fit (the default, [`Shrinkage::Validated`])
+//! On recorded data — noise, drift, another arm than the model — an unregularised
+//! time-varying fit of N_w·N_Φ weights to a few demonstrations fits the noise (in-sample RMSE
+//! near the noise floor, held-out RMSE well above it), and most directions of the weights are
+//! not identifiable from joint angles. The default therefore fits in two stages:
+//! 1. **Fixed weights** (N_w = 1) from equal contributions (`w̃ = 1/N_Φ`): the exact-gradient
+//!    bilevel fit, reference `r` (scaled, `Σ_i r_i = 1`).
+//! 2. **Time-varying weights** at the problems' N_w, from `r` in every window, with the prior
+//!    `P(w̃) = κ [ (1/N_w) Σ_s ‖w̃_s − r‖² + ℓ² N_w Σ_s ‖w̃_{s+1} − w̃_s‖² ]`,
+//!    the discretisation of `κ ∫₀¹ (‖w̃(t) − r‖² + ℓ² ‖w̃'(t)‖²) dt` over normalised time
+//!    (so it means the same for any N_w): shrinkage toward the fixed fit plus a smoothness
+//!    term with correlation length ℓ = [`GradientIrlSettings::length_scale`]. Its strength is
+//!    `κ = λ · M(r) / Σ_i r_i²`: with λ = 1, doubling every weight of every window costs as
+//!    much as the whole merit of the fixed fit.
+//!
+//! λ is chosen by held-out validation on the training demonstrations
+//! ([`Shrinkage::Validated`]): a seeded share of them ([`super::validation_split`]) is held out,
+//! stages 1–2 run on the others for every candidate λ (largest first, each from the previous
+//! one's weights: a regularisation path), every candidate's weights — and the fixed fit's own
+//! (λ = ∞) — predict the held-out demonstrations (cold-started, as the protocols predict a
+//! trial), and the largest λ whose held-out merit is within [`super::moirl::VALIDATION_TIE`] of
+//! the lowest wins (stronger priors win ties). Then both stages run again on every
+//! demonstration with that λ (λ = ∞: the fixed fit is the result, one window), the fixed stage
+//! from the validation's fixed weights and the time-varying one from the validation's weights
+//! of that λ when they are lower in objective than the fixed weights. With one demonstration no
+//! split exists and the largest candidate is used.
+//! [`Shrinkage::Fixed`] sets λ; [`Shrinkage::Off`] is the single unregularised stage at the
+//! problems' N_w (the algorithm before this prior existed).
+//!
+//! The optional [`GradientIrlSettings::smoothness`] ρ adds `ρ Σ_s ‖w̃_{s+1} − w̃_s‖²` in every
+//! variant. With one window (N_w = 1) this is an exact-gradient bilevel baseline.
 
-use super::demonstration::{fit_basis, merit, Demonstration, FitBasis};
-use super::moirl::InitialWeights;
+use super::demonstration::{fit_basis, merit, validation_split, Demonstration, FitBasis};
+use super::moirl::{InitialWeights, VALIDATION_TIE};
 use super::{IrlAlgorithm, IrlIteration, IrlResult, IterationKind, StopReason};
 use crate::cost::WeightSchedule;
 use crate::error::IrlError;
@@ -36,35 +66,69 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
-/// Settings of [`GradientIrl`]; every field has a default.
+/// How a time-varying gradient-IRL fit is regularised toward the fixed-weight fit (module
+/// documentation).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(rename_all = "snake_case")]
+pub enum Shrinkage {
+    /// No prior: one stage at the problems' N_w from the initial weights.
+    Off,
+    /// The prior with this strength λ ≥ 0.
+    Fixed(f64),
+    /// λ chosen among these candidates (each ≥ 0; the fixed fit, λ = ∞, is always one) on
+    /// held-out training demonstrations.
+    Validated(Vec<f64>),
+}
+
+/// Settings of [`GradientIrl`]. `Default` is the validated shrinkage; a settings or run file
+/// that leaves a field out gets the value of [`GradientIrlSettings::unregularised`] (the
+/// algorithm as it was before the prior), so older run files still mean what they ran.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default = "GradientIrlSettings::unregularised", deny_unknown_fields)]
 pub struct GradientIrlSettings {
-    /// Outer (Gauss–Newton) iterations at most. Default 30.
+    /// Outer (Gauss–Newton) iterations at most, per stage. Default 30.
     pub max_iterations: usize,
-    /// First damping λ (relative to the diagonal of G). Default 1e-3.
+    /// First damping μ (relative to the diagonal of G). Default 1e-3.
     pub initial_damping: f64,
-    /// Factor on λ after a rejected trial. Default 10.
+    /// Factor on μ after a rejected trial. Default 10.
     pub damping_increase: f64,
-    /// Factor on λ after an accepted step. Default 0.3.
+    /// Factor on μ after an accepted step. Default 0.3.
     pub damping_decrease: f64,
     /// Trials (damping increases) per iteration. Default 8.
     pub max_step_trials: usize,
-    /// Stop when `‖P g‖∞ · max(w̃) ≤ tolerance · M` (P: projection on the free weights).
-    /// Default 1e-4.
+    /// Stop when `‖P g‖∞ · max(w̃) ≤ tolerance · objective` (P: projection on the free
+    /// weights). Default 1e-4.
     pub gradient_tolerance: f64,
-    /// Stop when an accepted step decreases the merit by less than this fraction. Default 1e-5.
+    /// Stop when an accepted step decreases the objective by less than this fraction.
+    /// Default 1e-5 (unregularised), 1e-4 (default).
     pub merit_tolerance: f64,
-    /// Strength ρ of the smoothness prior across windows (scaled units). Default 0.
+    /// Strength ρ of the plain smoothness prior across windows (scaled units). Default 0.
     pub smoothness: f64,
     /// Where the first weights come from (default: equal contributions, as MO-IRL).
     pub initial_weights: InitialWeights,
     /// Settings of the sensitivities of every prediction.
     pub sensitivity: SensitivitySettings,
+    /// The prior toward the fixed fit (default: validated among λ ∈ {1, 0.1, 0.01}).
+    pub shrinkage: Shrinkage,
+    /// Correlation length ℓ of the prior's smoothness term, in normalised time (default 0.1).
+    pub length_scale: f64,
+    /// Iterations at most of each candidate λ of the validation path (default 8).
+    pub path_iterations: usize,
+    /// Share of the demonstrations held out to choose λ (default 0.25; at least one).
+    pub validation_fraction: f64,
+    /// Seed of the held-out choice (default 1).
+    pub validation_seed: u64,
 }
 
 impl Default for GradientIrlSettings {
     fn default() -> Self {
+        Self::shrunk()
+    }
+}
+
+impl GradientIrlSettings {
+    /// One unregularised stage at the problems' N_w (the algorithm before the prior).
+    pub fn unregularised() -> Self {
         Self {
             max_iterations: 30,
             initial_damping: 1e-3,
@@ -76,6 +140,21 @@ impl Default for GradientIrlSettings {
             smoothness: 0.0,
             initial_weights: InitialWeights::EqualContribution,
             sensitivity: SensitivitySettings::default(),
+            shrinkage: Shrinkage::Off,
+            length_scale: 0.1,
+            path_iterations: 8,
+            validation_fraction: 0.25,
+            validation_seed: 1,
+        }
+    }
+
+    /// The default: the fixed fit, then the time-varying fit shrunk toward it with λ chosen on
+    /// held-out demonstrations among {1, 0.1, 0.01} (module documentation).
+    pub fn shrunk() -> Self {
+        Self {
+            merit_tolerance: 1e-4,
+            shrinkage: Shrinkage::Validated(vec![1.0, 0.1, 0.01]),
+            ..Self::unregularised()
         }
     }
 }
@@ -94,9 +173,64 @@ struct Predictions {
     merit: f64,
 }
 
+/// A quadratic prior on the flattened scaled weights: `ridge (1/N_w) Σ_s ‖w̃_s − r_s‖²
+/// + roughness N_w Σ_s ‖w̃_{s+1} − w̃_s‖² + ρ Σ_s ‖w̃_{s+1} − w̃_s‖²`.
+struct Prior {
+    reference: Option<DVector<f64>>,
+    ridge: f64,
+    roughness: f64,
+    smoothness: f64,
+}
+
+impl Prior {
+    fn plain(smoothness: f64) -> Self {
+        Self {
+            reference: None,
+            ridge: 0.0,
+            roughness: 0.0,
+            smoothness,
+        }
+    }
+
+    /// Value, gradient and Hessian at `w` (N_w windows of `nf` features).
+    fn terms(&self, w: &DVector<f64>, nf: usize) -> (f64, DVector<f64>, DMatrix<f64>) {
+        let n = w.len();
+        let n_w = (n / nf.max(1)).max(1);
+        let mut g = DVector::zeros(n);
+        let mut h = DMatrix::zeros(n, n);
+        let mut value = 0.0;
+        if let Some(r) = self.reference.as_ref().filter(|_| self.ridge > 0.0) {
+            let c = self.ridge / n_w as f64;
+            for j in 0..n {
+                let d = w[j] - r[j];
+                value += c * d * d;
+                g[j] += 2.0 * c * d;
+                h[(j, j)] += 2.0 * c;
+            }
+        }
+        let c = self.roughness * n_w as f64 + self.smoothness;
+        if c > 0.0 {
+            for s in 0..n_w - 1 {
+                for i in 0..nf {
+                    let (a, b) = (s * nf + i, (s + 1) * nf + i);
+                    let d = w[b] - w[a];
+                    value += c * d * d;
+                    g[b] += 2.0 * c * d;
+                    g[a] -= 2.0 * c * d;
+                    h[(a, a)] += 2.0 * c;
+                    h[(b, b)] += 2.0 * c;
+                    h[(a, b)] -= 2.0 * c;
+                    h[(b, a)] -= 2.0 * c;
+                }
+            }
+        }
+        (value, g, h)
+    }
+}
+
 struct Fit<'a> {
-    demos: &'a [Demonstration],
-    problems: &'a mut [OcpProblem],
+    demos: Vec<&'a Demonstration>,
+    problems: Vec<&'a mut OcpProblem>,
     solver: &'a dyn OcpSolver,
     scale: Vec<f64>,
     n_windows: usize,
@@ -115,13 +249,14 @@ impl Fit<'_> {
         }
     }
 
-    /// Every demonstration's prediction under `w`; None if a solve does not converge.
+    /// Every demonstration's prediction under `w` (warm-started from `warm`, else cold); None
+    /// if a solve does not converge.
     fn predict(&mut self, w: &DVector<f64>, warm: Option<&[OcpSolution]>) -> Option<Predictions> {
         let schedule = self.schedule(w);
         let mut solutions = Vec::with_capacity(self.demos.len());
         let mut total = 0.0;
         for d in 0..self.demos.len() {
-            let problem = &mut self.problems[d];
+            let problem = &mut *self.problems[d];
             problem.weights = schedule.clone();
             let start: Option<&Trajectory> = warm.map(|w| &w[d].trajectory);
             let solution = self.solver.solve(problem, start, &mut |_| {});
@@ -129,7 +264,7 @@ impl Fit<'_> {
             if solution.status != SolveStatus::Converged {
                 return None;
             }
-            total += merit(&self.demos[d], &solution.trajectory);
+            total += merit(self.demos[d], &solution.trajectory);
             solutions.push(solution);
         }
         Some(Predictions {
@@ -153,12 +288,12 @@ impl Fit<'_> {
         let mut skipped = 0;
         let dcount = self.demos.len() as f64;
         for (d, sol) in pred.solutions.iter().enumerate() {
-            let problem = &self.problems[d];
+            let problem = &*self.problems[d];
             let Ok(sens) = SolutionSensitivity::new(problem, sol, settings) else {
                 skipped += 1;
                 continue;
             };
-            let demo = &self.demos[d];
+            let demo = self.demos[d];
             let nqv = demo.states[0].len();
             let weight = 1.0 / (dcount * demo.horizon().max(1) as f64).sqrt();
             // r (flattened over knots and (q, v)) and its Jacobian in w̃
@@ -196,107 +331,85 @@ impl Fit<'_> {
     }
 }
 
-/// `ρ Σ_s ‖w_{s+1} − w_s‖²`, its gradient and Hessian (flattened window-major, nf per window).
-fn smoothness_terms(w: &DVector<f64>, nf: usize, rho: f64) -> (f64, DVector<f64>, DMatrix<f64>) {
-    let n = w.len();
-    let mut g = DVector::zeros(n);
-    let mut h = DMatrix::zeros(n, n);
-    let mut value = 0.0;
-    if rho == 0.0 {
-        return (value, g, h);
+/// Rescales `w` to `Σ w = n_windows` (the DOC is invariant to a common factor).
+fn normalise(w: &mut DVector<f64>, n_windows: usize) {
+    let total = w.sum();
+    if total > 0.0 {
+        *w *= n_windows as f64 / total;
     }
-    for s in 0..n / nf - 1 {
-        for i in 0..nf {
-            let (a, b) = (s * nf + i, (s + 1) * nf + i);
-            let d = w[b] - w[a];
-            value += rho * d * d;
-            g[b] += 2.0 * rho * d;
-            g[a] -= 2.0 * rho * d;
-            h[(a, a)] += 2.0 * rho;
-            h[(b, b)] += 2.0 * rho;
-            h[(a, b)] -= 2.0 * rho;
-            h[(b, a)] -= 2.0 * rho;
-        }
-    }
-    (value, g, h)
 }
 
-impl IrlAlgorithm for GradientIrl {
-    fn name(&self) -> &str {
-        "gradient"
-    }
+/// The fixed (one-window) weights `w1` repeated in `n_windows` windows: the same schedule.
+fn spread(w1: &DVector<f64>, n_windows: usize) -> DVector<f64> {
+    let nf = w1.len();
+    DVector::from_fn(n_windows * nf, |j, _| w1[j % nf])
+}
 
-    fn fit(
+/// What [`GradientIrl::validate`] found.
+struct Validation {
+    /// The chosen λ (None: the fixed fit).
+    lambda: Option<f64>,
+    /// The fixed fit of the training part.
+    fixed: DVector<f64>,
+    /// The chosen λ's weights (None for the fixed fit).
+    chosen: Option<DVector<f64>>,
+}
+
+/// Where the history entries of a stage go and how they are marked.
+struct Record<'h, 'o> {
+    start: Instant,
+    history: &'h mut Vec<IrlIteration>,
+    observer: &'o mut dyn FnMut(&IrlIteration),
+    /// Solves of earlier fits of the same call (a validation fit's), added to the entries'.
+    offset: usize,
+    selection: bool,
+}
+
+impl Record<'_, '_> {
+    fn push(&mut self, fit: &Fit, merit: f64, step: f64, accepted: bool, kind: IterationKind) {
+        let entry = IrlIteration {
+            merit,
+            step,
+            accepted,
+            ocp_solves: self.offset + fit.solves,
+            time_s: self.start.elapsed().as_secs_f64(),
+            n_windows: fit.n_windows,
+            kind,
+            selection: self.selection,
+        };
+        (self.observer)(&entry);
+        self.history.push(entry);
+    }
+}
+
+impl GradientIrl {
+    /// Projected Levenberg–Marquardt on `merit + prior` from `w` (whose predictions are
+    /// `current`), at most `max_iterations` iterations: the final weights, their predictions
+    /// and why it stopped.
+    fn minimise(
         &self,
-        demonstrations: &[Demonstration],
-        problems: &mut [OcpProblem],
-        solver: &dyn OcpSolver,
-        observer: &mut dyn FnMut(&IrlIteration),
-    ) -> Result<IrlResult, IrlError> {
-        let start = Instant::now();
+        fit: &mut Fit,
+        mut w: DVector<f64>,
+        mut current: Predictions,
+        prior: &Prior,
+        max_iterations: usize,
+        record: &mut Record,
+    ) -> (DVector<f64>, Predictions, StopReason) {
         let set = &self.settings;
-        let FitBasis {
-            names,
-            n_windows,
-            scale,
-            ..
-        } = fit_basis(demonstrations, problems)?;
-        let nf = names.len();
-        let n = n_windows * nf;
-        let initial_raw = problems[0].weights.clone();
-        let mut fit = Fit {
-            demos: demonstrations,
-            problems,
-            solver,
-            scale,
-            n_windows,
-            names,
-            solves: 0,
-        };
-        let normalise = |w: &mut DVector<f64>| {
-            let total = w.sum();
-            if total > 0.0 {
-                *w *= n_windows as f64 / total;
-            }
-        };
-        let mut w = match set.initial_weights {
-            InitialWeights::EqualContribution => DVector::from_element(n, 1.0 / nf as f64),
-            InitialWeights::FromProblems => DVector::from_fn(n, |j, _| {
-                initial_raw.windows[j / nf][j % nf] * fit.scale[j % nf]
-            }),
-        };
-        normalise(&mut w);
-        let initial_schedule = fit.schedule(&w);
-        let Some(mut current) = fit.predict(&w, None) else {
-            return Err(IrlError::InitialPrediction {
-                demo: demonstrations[0].id.clone(),
-                status: "a prediction of the initial weights did not converge".into(),
-            });
-        };
-        let objective = |pred: &Predictions, w: &DVector<f64>| {
-            pred.merit + smoothness_terms(w, nf, set.smoothness).0
-        };
-        let mut history = vec![IrlIteration {
-            merit: current.merit,
-            step: 0.0,
-            accepted: true,
-            ocp_solves: fit.solves,
-            time_s: start.elapsed().as_secs_f64(),
-            n_windows,
-            kind: IterationKind::Initial,
-            selection: false,
-        }];
-        observer(&history[0]);
+        let nf = fit.scale.len();
+        let n = w.len();
+        let n_windows = fit.n_windows;
+        let objective = |pred: &Predictions, w: &DVector<f64>| pred.merit + prior.terms(w, nf).0;
         let mut lambda = set.initial_damping;
         let mut stop = StopReason::MaxIterations;
-        'outer: for _ in 0..set.max_iterations {
+        for _ in 0..max_iterations {
             // the problems hold the weights of `current` (the last accepted prediction)
             let schedule = fit.schedule(&w);
             for p in fit.problems.iter_mut() {
                 p.weights = schedule.clone();
             }
             let (mut g, mut gn, _skipped) = fit.derivatives(&current, &set.sensitivity);
-            let (_, gs, hs) = smoothness_terms(&w, nf, set.smoothness);
+            let (_, gs, hs) = prior.terms(&w, nf);
             g += gs;
             gn += hs;
             let f0 = objective(&current, &w);
@@ -329,7 +442,7 @@ impl IrlAlgorithm for GradientIrl {
                 for (p, &i) in free.iter().enumerate() {
                     trial[i] = (trial[i] + delta[p]).max(0.0);
                 }
-                normalise(&mut trial);
+                normalise(&mut trial, n_windows);
                 tried = lambda;
                 if let Some(pred) = fit.predict(&trial, Some(&current.solutions)) {
                     if objective(&pred, &trial) < f0 {
@@ -340,49 +453,415 @@ impl IrlAlgorithm for GradientIrl {
                 lambda *= set.damping_increase;
             }
             let Some((trial, pred)) = accepted else {
-                let entry = IrlIteration {
-                    merit: current.merit,
-                    step: tried,
-                    accepted: false,
-                    ocp_solves: fit.solves,
-                    time_s: start.elapsed().as_secs_f64(),
-                    n_windows,
-                    kind: IterationKind::Step,
-                    selection: false,
-                };
-                observer(&entry);
-                history.push(entry);
+                record.push(fit, current.merit, tried, false, IterationKind::Step);
                 stop = StopReason::NoAcceptedStep;
-                break 'outer;
+                break;
             };
             let f1 = objective(&pred, &trial);
             let decrease = (f0 - f1) / f0.max(f64::MIN_POSITIVE);
             w = trial;
             current = pred;
-            let entry = IrlIteration {
-                merit: current.merit,
-                step: lambda,
-                accepted: true,
-                ocp_solves: fit.solves,
-                time_s: start.elapsed().as_secs_f64(),
-                n_windows,
-                kind: IterationKind::Step,
-                selection: false,
-            };
-            observer(&entry);
-            history.push(entry);
+            record.push(fit, current.merit, lambda, true, IterationKind::Step);
             lambda *= set.damping_decrease;
             if decrease < set.merit_tolerance {
                 stop = StopReason::MeritTolerance;
                 break;
             }
         }
+        (w, current, stop)
+    }
+
+    /// The prior of strength λ toward the fixed weights `w1` (merit `m1`) in `n_windows`
+    /// windows (module documentation).
+    fn shrinkage_prior(&self, w1: &DVector<f64>, m1: f64, n_windows: usize, lambda: f64) -> Prior {
+        let norm = w1.norm_squared().max(f64::MIN_POSITIVE);
+        let ridge = lambda * m1 / norm;
+        Prior {
+            reference: Some(spread(w1, n_windows)),
+            ridge,
+            roughness: ridge * self.settings.length_scale.powi(2),
+            smoothness: self.settings.smoothness,
+        }
+    }
+
+    /// Stage 1 (fixed weights from `w1`) then, for each λ of `path` in turn (each from the
+    /// previous one's weights), stage 2 at `target` windows, its first λ starting from `hint`
+    /// instead of the fixed weights when that is lower in objective (one prediction). Returns
+    /// the fixed weights with their merit and stop reason, and per λ the time-varying weights
+    /// and stop reason.
+    #[allow(clippy::type_complexity, clippy::too_many_arguments)]
+    fn stages(
+        &self,
+        fit: &mut Fit,
+        w1: DVector<f64>,
+        target: usize,
+        path: &[f64],
+        path_iterations: usize,
+        hint: Option<&DVector<f64>>,
+        record: &mut Record,
+    ) -> Result<
+        (
+            DVector<f64>,
+            f64,
+            StopReason,
+            Vec<(f64, DVector<f64>, StopReason)>,
+        ),
+        IrlError,
+    > {
+        let set = &self.settings;
+        fit.n_windows = 1;
+        let Some(first) = fit.predict(&w1, None) else {
+            return Err(IrlError::InitialPrediction {
+                demo: fit.demos[0].id.clone(),
+                status: "a prediction of the initial weights did not converge".into(),
+            });
+        };
+        record.push(fit, first.merit, 0.0, true, IterationKind::Initial);
+        let (w1, fixed, stop1) = self.minimise(
+            fit,
+            w1,
+            first,
+            &Prior::plain(0.0),
+            set.max_iterations,
+            record,
+        );
+        let m1 = fixed.merit;
+        let mut out = Vec::new();
+        if target > 1 && !path.is_empty() {
+            fit.n_windows = target;
+            let mut w = spread(&w1, target);
+            let mut current = fixed;
+            if let (Some(h), Some(&first_lambda)) = (hint, path.first()) {
+                let prior = self.shrinkage_prior(&w1, m1, target, first_lambda);
+                let nf = fit.scale.len();
+                if let Some(pred) = fit.predict(h, Some(&current.solutions)) {
+                    // the fixed weights sit at the prior's reference: objective m1
+                    if pred.merit + prior.terms(h, nf).0 < m1 {
+                        w = h.clone();
+                        current = pred;
+                    }
+                }
+            }
+            for &lambda in path {
+                let prior = self.shrinkage_prior(&w1, m1, target, lambda);
+                let (wl, pred, stop) =
+                    self.minimise(fit, w, current, &prior, path_iterations, record);
+                out.push((lambda, wl.clone(), stop));
+                w = wl;
+                current = pred;
+            }
+        }
+        Ok((w1, m1, stop1, out))
+    }
+}
+
+impl IrlAlgorithm for GradientIrl {
+    fn name(&self) -> &str {
+        "gradient"
+    }
+
+    fn fit(
+        &self,
+        demonstrations: &[Demonstration],
+        problems: &mut [OcpProblem],
+        solver: &dyn OcpSolver,
+        observer: &mut dyn FnMut(&IrlIteration),
+    ) -> Result<IrlResult, IrlError> {
+        let start = Instant::now();
+        let set = &self.settings;
+        let FitBasis {
+            names,
+            n_windows: target,
+            scale,
+            ..
+        } = fit_basis(demonstrations, problems)?;
+        let nf = names.len();
+        let mut history = Vec::new();
+        let initial_raw = problems[0].weights.clone();
+        let initial = |n_w: usize| {
+            let mut w = match set.initial_weights {
+                InitialWeights::EqualContribution => DVector::from_element(n_w * nf, 1.0),
+                InitialWeights::FromProblems => {
+                    let rows = crate::cost::resample_windows(&initial_raw.windows, n_w);
+                    DVector::from_fn(n_w * nf, |j, _| rows[j / nf][j % nf] * scale[j % nf])
+                }
+            };
+            normalise(&mut w, n_w);
+            w
+        };
+        let schedule_of = |w: &DVector<f64>, n_w: usize| WeightSchedule {
+            features: names.clone(),
+            windows: (0..n_w)
+                .map(|s| (0..nf).map(|i| w[s * nf + i] / scale[i]).collect())
+                .collect(),
+        };
+
+        // the validation's fixed fit and chosen time-varying weights start the final fit
+        let mut fixed_start = None;
+        let mut hint = None;
+        let lambda = match &set.shrinkage {
+            Shrinkage::Off => {
+                // one unregularised stage at the target N_w
+                let w0 = initial(target);
+                let mut fit = Fit {
+                    demos: demonstrations.iter().collect(),
+                    problems: problems.iter_mut().collect(),
+                    solver,
+                    scale: scale.clone(),
+                    n_windows: target,
+                    names: names.clone(),
+                    solves: 0,
+                };
+                let mut record = Record {
+                    start,
+                    history: &mut history,
+                    observer: &mut *observer,
+                    offset: 0,
+                    selection: false,
+                };
+                let Some(first) = fit.predict(&w0, None) else {
+                    return Err(IrlError::InitialPrediction {
+                        demo: demonstrations[0].id.clone(),
+                        status: "a prediction of the initial weights did not converge".into(),
+                    });
+                };
+                record.push(&fit, first.merit, 0.0, true, IterationKind::Initial);
+                let prior = Prior::plain(set.smoothness);
+                let (w, _, stop) = self.minimise(
+                    &mut fit,
+                    w0.clone(),
+                    first,
+                    &prior,
+                    set.max_iterations,
+                    &mut record,
+                );
+                return Ok(IrlResult {
+                    schedule: schedule_of(&w, target),
+                    initial_schedule: schedule_of(&w0, target),
+                    history,
+                    ocp_solves: fit.solves,
+                    stop,
+                });
+            }
+            Shrinkage::Fixed(l) => Some(*l),
+            Shrinkage::Validated(candidates) => {
+                let mut path: Vec<f64> = candidates.clone();
+                path.sort_by(|a, b| b.total_cmp(a));
+                path.dedup();
+                let held =
+                    validation_split(demonstrations, set.validation_fraction, set.validation_seed);
+                if target == 1 || path.is_empty() {
+                    None
+                } else if held.is_empty() {
+                    Some(path[0])
+                } else {
+                    let Validation {
+                        lambda,
+                        fixed: w1,
+                        chosen,
+                    } = self.validate(
+                        demonstrations,
+                        problems,
+                        solver,
+                        &held,
+                        &path,
+                        target,
+                        &scale,
+                        &names,
+                        initial(1),
+                        &mut Record {
+                            start,
+                            history: &mut history,
+                            observer: &mut *observer,
+                            offset: 0,
+                            selection: true,
+                        },
+                    )?;
+                    fixed_start = Some(w1);
+                    hint = chosen;
+                    lambda
+                }
+            }
+        };
+        let offset = history.last().map_or(0, |h| h.ocp_solves);
+        let mut fit = Fit {
+            demos: demonstrations.iter().collect(),
+            problems: problems.iter_mut().collect(),
+            solver,
+            scale: scale.clone(),
+            n_windows: 1,
+            names: names.clone(),
+            solves: 0,
+        };
+        let mut record = Record {
+            start,
+            history: &mut history,
+            observer,
+            offset,
+            selection: false,
+        };
+        let path: Vec<f64> = lambda.filter(|_| target > 1).into_iter().collect();
+        let w_start = initial(1);
+        let (w1, _, stop1, ends) = self.stages(
+            &mut fit,
+            fixed_start.unwrap_or_else(|| w_start.clone()),
+            target,
+            &path,
+            set.max_iterations,
+            hint.as_ref(),
+            &mut record,
+        )?;
+        let (schedule, stop) = match ends.last() {
+            Some((_, w, stop)) => (schedule_of(w, target), *stop),
+            None => (schedule_of(&w1, 1), stop1),
+        };
         Ok(IrlResult {
-            schedule: fit.schedule(&w),
-            initial_schedule,
+            schedule,
+            initial_schedule: schedule_of(&w_start, 1),
             history,
-            ocp_solves: fit.solves,
+            ocp_solves: offset + fit.solves,
             stop,
         })
+    }
+}
+
+impl GradientIrl {
+    /// The validation of [`Shrinkage::Validated`]: the stages on the demonstrations not in
+    /// `held` along `path` (descending λ), each candidate's weights (and the fixed fit's,
+    /// λ = ∞) predicting the `held` ones cold. Returns the chosen λ (None: the fixed fit), the
+    /// fixed fit of the training part and the chosen λ's weights (None for the fixed fit).
+    #[allow(clippy::too_many_arguments)]
+    fn validate(
+        &self,
+        demonstrations: &[Demonstration],
+        problems: &mut [OcpProblem],
+        solver: &dyn OcpSolver,
+        held: &[usize],
+        path: &[f64],
+        target: usize,
+        scale: &[f64],
+        names: &[String],
+        w_start: DVector<f64>,
+        record: &mut Record,
+    ) -> Result<Validation, IrlError> {
+        let mut train_demos = Vec::new();
+        let mut held_demos = Vec::new();
+        let mut train_problems = Vec::new();
+        let mut held_problems = Vec::new();
+        for (i, (d, p)) in demonstrations.iter().zip(problems.iter_mut()).enumerate() {
+            if held.contains(&i) {
+                held_demos.push(d);
+                held_problems.push(p);
+            } else {
+                train_demos.push(d);
+                train_problems.push(p);
+            }
+        }
+        let mut fit = Fit {
+            demos: train_demos,
+            problems: train_problems,
+            solver,
+            scale: scale.to_vec(),
+            n_windows: 1,
+            names: names.to_vec(),
+            solves: 0,
+        };
+        let (w1, _, _, ends) = self.stages(
+            &mut fit,
+            w_start,
+            target,
+            path,
+            self.settings.path_iterations,
+            None,
+            record,
+        )?;
+        let mut check = Fit {
+            demos: held_demos,
+            problems: held_problems,
+            solver,
+            scale: scale.to_vec(),
+            n_windows: 1,
+            names: names.to_vec(),
+            solves: 0,
+        };
+        record.offset = fit.solves;
+        let mut scores: Vec<(Option<f64>, f64)> = Vec::new();
+        let candidates = std::iter::once((None, 1, &w1))
+            .chain(ends.iter().map(|(l, w, _)| (Some(*l), target, w)));
+        for (lambda, n_w, w) in candidates {
+            check.n_windows = n_w;
+            let m = check.predict(w, None).map_or(f64::INFINITY, |p| p.merit);
+            let best = scores.iter().all(|(_, b)| m < *b);
+            record.push(
+                &check,
+                m,
+                lambda.unwrap_or(0.0),
+                best,
+                IterationKind::Validation,
+            );
+            scores.push((lambda, m));
+        }
+        record.offset += check.solves;
+        let lowest = scores.iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
+        let chosen = scores
+            .iter()
+            .find(|(_, m)| *m <= lowest * (1.0 + VALIDATION_TIE))
+            .and_then(|(l, _)| *l);
+        let weights = chosen.and_then(|l| {
+            ends.iter()
+                .find(|(c, _, _)| *c == l)
+                .map(|(_, w, _)| w.clone())
+        });
+        Ok(Validation {
+            lambda: chosen,
+            fixed: w1,
+            chosen: weights,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_prior_is_its_documented_quadratic_with_exact_derivatives() {
+        let nf = 2;
+        let w = DVector::from_vec(vec![0.5, 0.5, 0.8, 0.2, 0.3, 0.7]);
+        let prior = Prior {
+            reference: Some(spread(&DVector::from_vec(vec![0.6, 0.4]), 3)),
+            ridge: 2.0,
+            roughness: 0.5,
+            smoothness: 0.25,
+        };
+        let (v, g, h) = prior.terms(&w, nf);
+        // by hand: ridge (1/3) Σ (w − r)² + (0.5·3 + 0.25) Σ (Δw)²
+        let r = [0.6, 0.4];
+        let ridge: f64 = (0..6).map(|j| (w[j] - r[j % 2]).powi(2)).sum::<f64>() * 2.0 / 3.0;
+        let rough: f64 = (0..4).map(|j| (w[j + 2] - w[j]).powi(2)).sum::<f64>() * 1.75;
+        assert!(
+            (v - (ridge + rough)).abs() < 1e-14,
+            "{v} vs {}",
+            ridge + rough
+        );
+        let eps = 1e-6;
+        for j in 0..6 {
+            let mut wp = w.clone();
+            wp[j] += eps;
+            let mut wm = w.clone();
+            wm[j] -= eps;
+            let (gp, gm) = (prior.terms(&wp, nf), prior.terms(&wm, nf));
+            assert!(((gp.0 - gm.0) / (2.0 * eps) - g[j]).abs() < 1e-8);
+            for k in 0..6 {
+                assert!(((gp.1[k] - gm.1[k]) / (2.0 * eps) - h[(j, k)]).abs() < 1e-6);
+            }
+        }
+    }
+
+    #[test]
+    fn missing_fields_read_as_the_unregularised_algorithm() {
+        let s: GradientIrlSettings = serde_json::from_str("{}").unwrap();
+        assert_eq!(s, GradientIrlSettings::unregularised());
+        assert_ne!(GradientIrlSettings::default(), s);
     }
 }

@@ -33,7 +33,7 @@ pub mod results;
 pub use figures::write_figures;
 pub use report::{
     compare_report, history_json, profile_correlation, rmse_csv, run_summary, summary_markdown,
-    truth_markdown, weights_json, write_tables,
+    truth_markdown, truth_rows, weights_json, write_tables, TruthRow,
 };
 pub use results::{load_run, merge, LoadedRun, Recordings, RunDir, RunManifest, Shard};
 
@@ -136,6 +136,10 @@ impl Algorithm {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StudySettings {
     /// The algorithm of the protocol's fits (the baseline is always bilevel with N_w = 1).
+    /// Default: gradient IRL with validated shrinkage toward the fixed-weight fit
+    /// ([`GradientIrlSettings::default`]), chosen by `examples/bench_learning.rs` on the
+    /// realistic simulated dataset and the development set (README, "Choosing the learning
+    /// algorithm").
     pub algorithm: Algorithm,
     /// Number of weight windows N_w; default ⌊min_d T_d / 2⌋ over each fit's demonstrations.
     pub n_windows: Option<usize>,
@@ -155,7 +159,7 @@ pub struct StudySettings {
 impl Default for StudySettings {
     fn default() -> Self {
         Self {
-            algorithm: Algorithm::Moirl(MoIrlSettings::default()),
+            algorithm: Algorithm::Gradient(GradientIrlSettings::default()),
             n_windows: None,
             rest: false,
             seed: 1,
@@ -507,6 +511,19 @@ pub fn run_cases(
     solver: &dyn OcpSolver,
     observer: &dyn RunObserver,
 ) -> StudyResult {
+    StudyResult::from_cases(&fit_cases(cases, demos, models, settings, solver, observer))
+}
+
+/// [`run_cases`] with every case's whole [`CaseResult`] (predictions, shares, feature totals),
+/// in the order of `cases`.
+pub fn fit_cases(
+    cases: &[FitCase],
+    demos: &[Recorded],
+    models: &BTreeMap<String, Arc<Model>>,
+    settings: &StudySettings,
+    solver: &dyn OcpSolver,
+    observer: &dyn RunObserver,
+) -> Vec<CaseResult> {
     use std::sync::atomic::{AtomicUsize, Ordering};
     let mut order: Vec<usize> = (0..cases.len()).collect();
     order.sort_by_key(|&k| std::cmp::Reverse((cases[k].training.len(), cases[k].covered.len())));
@@ -529,11 +546,10 @@ pub fn run_cases(
             });
         }
     });
-    let results: Vec<CaseResult> = slots
+    slots
         .into_iter()
         .filter_map(|m| m.into_inner().ok().flatten())
-        .collect();
-    StudyResult::from_cases(&results)
+        .collect()
 }
 
 /// One algorithm's fits in [`compare_algorithms`].

@@ -372,13 +372,36 @@ pub fn profile_correlation(learned: &[Vec<f64>], truth: &[Vec<f64>], scale: &[f6
     sab / (saa * sbb).sqrt()
 }
 
-/// "Against the truth": for a run with an oracle case, per protocol the held-out RMSE, its
-/// ratio to the oracle's RMSE on the same trials and to the baseline's (trials held out by
-/// both), the in-sample RMSE (trials fitted on), the mean (and lowest) correlation of its
-/// fits' profiles with the truth ([`profile_correlation`]), OCP solves and time per fit; then the
-/// held-out RMSE per subject (a `*` marks a time-varying protocol above the baseline for that
-/// subject). None without an oracle case.
-pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
+/// One protocol's figures against the truth ([`truth_rows`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TruthRow {
+    /// The protocol (the first row is the oracle's own).
+    pub protocol: Protocol,
+    /// Mean held-out RMSE (deg, mean of q1 and q2).
+    pub held_out_rmse: f64,
+    /// Its ratio to the oracle's RMSE on the same trials.
+    pub vs_oracle: f64,
+    /// Its ratio to the baseline's on the trials both hold out (NaN without a baseline).
+    pub vs_baseline: f64,
+    /// Mean in-sample RMSE (trials fitted on; NaN for the oracle).
+    pub in_sample_rmse: f64,
+    /// Mean and lowest [`profile_correlation`] of the protocol's fits (NaN when none).
+    pub correlation: (f64, f64),
+    /// Mean OCP solves per fit.
+    pub solves_per_fit: f64,
+    /// Mean wall time per fit (s).
+    pub time_per_fit_s: f64,
+    /// Held-out RMSE per subject, in subject order (NaN where it has none).
+    pub per_subject: Vec<(String, f64)>,
+}
+
+/// "Against the truth" as numbers: for a run with an oracle case, the oracle's row then, per
+/// protocol, the held-out RMSE, its ratio to the oracle's RMSE on the same trials and to the
+/// baseline's (trials held out by both), the in-sample RMSE (trials fitted on), the mean (and
+/// lowest) correlation of its fits' profiles with the truth ([`profile_correlation`], the
+/// scale `c_i` from the oracle's predictions), OCP solves and time per fit, and the held-out
+/// RMSE per subject. None without an oracle case.
+pub fn truth_rows(cases: &[CaseResult]) -> Option<Vec<TruthRow>> {
     let oracle = cases
         .iter()
         .find(|c| c.outcome.case.protocol == Protocol::Oracle)?;
@@ -397,97 +420,141 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
             .map(|e| key(e))
             .collect()
     };
-    let mut protocols: Vec<Protocol> = cases
-        .iter()
-        .map(|c| c.outcome.case.protocol)
-        .filter(|p| *p != Protocol::Oracle)
-        .collect();
-    protocols.sort();
+    let mut protocols: Vec<Protocol> = cases.iter().map(|c| c.outcome.case.protocol).collect();
+    protocols.sort_by_key(|p| (*p != Protocol::Oracle, *p));
     protocols.dedup();
-    let baseline_held = held_by(Protocol::Baseline);
-    let mut out = String::from(
-        "## Against the truth\n\nThe oracle predicts every trial with the dataset's true profile (truth/profile.json) under the run's DOC. RMSE: mean of q1 and q2 (deg) over held-out trials; \"/ oracle\": ratio to the oracle's RMSE on the same trials; \"/ baseline\": ratio to the baseline's on the trials both hold out. Profile correlation: Pearson over (window, feature) entries of the scaled weights w_si·c_i (c_i: feature i's mean total over the oracle's predictions), the learned profile resampled by phase onto the truth's windows; mean (lowest) over the protocol's fits.\n\n| protocol | held-out RMSE | / oracle | / baseline | in-sample RMSE | profile correlation | OCP solves per fit | time per fit (s) |\n|---|---|---|---|---|---|---|---|\n",
-    );
-    let (oracle_all, _) = held_mean(&errors, Protocol::Oracle, &|_| true);
-    out.push_str(&format!(
-        "| oracle | {oracle_all:.2} | 1.00 | {} | | 1.00 | 0 | |\n",
-        if baseline_held.is_empty() {
-            String::new()
-        } else {
-            let (o, _) = held_mean(&errors, Protocol::Oracle, &|e| {
-                baseline_held.contains(&key(e))
-            });
-            let (b, _) = held_mean(&errors, Protocol::Baseline, &|_| true);
-            format!("{:.2}", o / b)
-        }
-    ));
-    for &p in &protocols {
-        let held = held_by(p);
-        let (rmse, _) = held_mean(&errors, p, &|_| true);
-        let (o, _) = held_mean(&errors, Protocol::Oracle, &|e| held.contains(&key(e)));
-        let both: std::collections::BTreeSet<_> =
-            held.intersection(&baseline_held).cloned().collect();
-        let vs_baseline = if both.is_empty() {
-            String::new()
-        } else {
-            let (a, _) = held_mean(&errors, p, &|e| both.contains(&key(e)));
-            let (b, _) = held_mean(&errors, Protocol::Baseline, &|e| both.contains(&key(e)));
-            format!("{:.2}", a / b)
-        };
-        let in_sample: Vec<f64> = errors
-            .iter()
-            .filter(|e| e.protocol == p && !e.held_out)
-            .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
-            .filter(|v| v.is_finite())
-            .collect();
-        let in_sample = if in_sample.is_empty() {
-            f64::NAN
-        } else {
-            in_sample.iter().sum::<f64>() / in_sample.len() as f64
-        };
-        let fits: Vec<&CaseResult> = cases
-            .iter()
-            .filter(|c| c.outcome.case.protocol == p)
-            .collect();
-        let corr: Vec<f64> = fits
-            .iter()
-            .filter_map(|c| c.outcome.schedule.as_ref())
-            .map(|s| profile_correlation(&s.windows, &truth.windows, &scale))
-            .filter(|v| v.is_finite())
-            .collect();
-        let corr = if corr.is_empty() {
-            String::from("–")
-        } else {
-            let mean = corr.iter().sum::<f64>() / corr.len() as f64;
-            let low = corr.iter().copied().fold(f64::INFINITY, f64::min);
-            format!("{mean:.2} ({low:.2})")
-        };
-        let (solves, _) = mean(fits.iter().map(|c| c.outcome.ocp_solves as f64));
-        let (time, _) = mean(fits.iter().map(|c| c.outcome.time_s));
-        out.push_str(&format!(
-            "| {} | {rmse:.2} | {:.2} | {vs_baseline} | {in_sample:.2} | {corr} | {solves:.0} | {time:.1} |\n",
-            p.name(),
-            rmse / o
-        ));
-    }
-    // per subject
     let mut subjects: Vec<String> = errors.iter().map(|e| e.subject.clone()).collect();
     subjects.sort();
     subjects.dedup();
+    let baseline_held = held_by(Protocol::Baseline);
+    let rows = protocols
+        .iter()
+        .map(|&p| {
+            let held = held_by(p);
+            let (rmse, _) = held_mean(&errors, p, &|_| true);
+            let (o, _) = held_mean(&errors, Protocol::Oracle, &|e| held.contains(&key(e)));
+            let both: std::collections::BTreeSet<_> =
+                held.intersection(&baseline_held).cloned().collect();
+            let vs_baseline = if both.is_empty() {
+                f64::NAN
+            } else {
+                let (a, _) = held_mean(&errors, p, &|e| both.contains(&key(e)));
+                let (b, _) = held_mean(&errors, Protocol::Baseline, &|e| both.contains(&key(e)));
+                a / b
+            };
+            let (in_sample, _) = mean(
+                errors
+                    .iter()
+                    .filter(|e| e.protocol == p && !e.held_out)
+                    .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
+                    .filter(|v| v.is_finite()),
+            );
+            let fits: Vec<&CaseResult> = cases
+                .iter()
+                .filter(|c| c.outcome.case.protocol == p)
+                .collect();
+            let corr: Vec<f64> = fits
+                .iter()
+                .filter_map(|c| c.outcome.schedule.as_ref())
+                .map(|s| profile_correlation(&s.windows, &truth.windows, &scale))
+                .filter(|v| v.is_finite())
+                .collect();
+            let correlation = if corr.is_empty() {
+                (f64::NAN, f64::NAN)
+            } else {
+                (
+                    corr.iter().sum::<f64>() / corr.len() as f64,
+                    corr.iter().copied().fold(f64::INFINITY, f64::min),
+                )
+            };
+            let (solves, _) = mean(fits.iter().map(|c| c.outcome.ocp_solves as f64));
+            let (time, _) = mean(fits.iter().map(|c| c.outcome.time_s));
+            TruthRow {
+                protocol: p,
+                held_out_rmse: rmse,
+                vs_oracle: rmse / o,
+                vs_baseline,
+                in_sample_rmse: if p == Protocol::Oracle {
+                    f64::NAN
+                } else {
+                    in_sample
+                },
+                correlation,
+                solves_per_fit: solves,
+                time_per_fit_s: time,
+                per_subject: subjects
+                    .iter()
+                    .map(|s| (s.clone(), held_mean(&errors, p, &|e| &e.subject == s).0))
+                    .collect(),
+            }
+        })
+        .collect();
+    Some(rows)
+}
+
+/// "Against the truth" ([`truth_rows`]) as Markdown: the table of protocols against the oracle
+/// and the baseline, then the held-out RMSE per subject (a `*` marks a time-varying protocol
+/// above the baseline for that subject). None without an oracle case.
+pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
+    let rows = truth_rows(cases)?;
+    let cell = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.2}")
+        } else {
+            String::new()
+        }
+    };
+    let mut out = String::from(
+        "## Against the truth\n\nThe oracle predicts every trial with the dataset's true profile (truth/profile.json) under the run's DOC. RMSE: mean of q1 and q2 (deg) over held-out trials; \"/ oracle\": ratio to the oracle's RMSE on the same trials; \"/ baseline\": ratio to the baseline's on the trials both hold out. Profile correlation: Pearson over (window, feature) entries of the scaled weights w_si·c_i (c_i: feature i's mean total over the oracle's predictions), the learned profile resampled by phase onto the truth's windows; mean (lowest) over the protocol's fits.\n\n| protocol | held-out RMSE | / oracle | / baseline | in-sample RMSE | profile correlation | OCP solves per fit | time per fit (s) |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &rows {
+        if r.protocol == Protocol::Oracle {
+            out.push_str(&format!(
+                "| oracle | {:.2} | 1.00 | {} | | 1.00 | 0 | |\n",
+                r.held_out_rmse,
+                cell(
+                    1.0 / rows
+                        .iter()
+                        .find(|b| b.protocol == Protocol::Baseline)
+                        .map_or(f64::NAN, |b| b.vs_oracle)
+                )
+            ));
+            continue;
+        }
+        let corr = if r.correlation.0.is_finite() {
+            format!("{:.2} ({:.2})", r.correlation.0, r.correlation.1)
+        } else {
+            String::from("–")
+        };
+        out.push_str(&format!(
+            "| {} | {:.2} | {:.2} | {} | {:.2} | {corr} | {:.0} | {:.1} |\n",
+            r.protocol.name(),
+            r.held_out_rmse,
+            r.vs_oracle,
+            cell(r.vs_baseline),
+            r.in_sample_rmse,
+            r.solves_per_fit,
+            r.time_per_fit_s
+        ));
+    }
+    let protocols: Vec<&TruthRow> = rows
+        .iter()
+        .filter(|r| r.protocol != Protocol::Oracle)
+        .collect();
     out.push_str(
         "\n### Held-out RMSE per subject (deg; `*`: above the baseline)\n\n| subject | oracle |",
     );
     for p in &protocols {
-        out.push_str(&format!(" {} |", p.name()));
+        out.push_str(&format!(" {} |", p.protocol.name()));
     }
     out.push_str(&format!("\n|---|---|{}\n", "---|".repeat(protocols.len())));
-    for s in &subjects {
-        let (o, _) = held_mean(&errors, Protocol::Oracle, &|e| &e.subject == s);
+    let baseline = rows.iter().find(|r| r.protocol == Protocol::Baseline);
+    for (i, (s, o)) in rows[0].per_subject.iter().enumerate() {
         out.push_str(&format!("| {s} | {o:.2} |"));
-        let (b, _) = held_mean(&errors, Protocol::Baseline, &|e| &e.subject == s);
-        for &p in &protocols {
-            let (v, _) = held_mean(&errors, p, &|e| &e.subject == s);
-            let mark = if p != Protocol::Baseline && b.is_finite() && v > b {
+        let b = baseline.map_or(f64::NAN, |b| b.per_subject[i].1);
+        for p in &protocols {
+            let v = p.per_subject[i].1;
+            let mark = if p.protocol != Protocol::Baseline && b.is_finite() && v > b {
                 "*"
             } else {
                 ""

@@ -1,0 +1,246 @@
+//! The learning benchmark (issue 13): every protocol × algorithm against the truth, on data as
+//! hard as real data.
+//!
+//! Datasets: a realistic simulated one (`moirl simulate --preset realistic`: model mismatch,
+//! energy ε = 1e-4, per-trial weight factors, white noise + spline drift, rests; 4 subjects × 5
+//! postures × 6 trials, seed 7, written to `moirl-out/bench_learning/realistic`) and, when it is
+//! there, the development set `../shared/devset` (made outside moirl). For each dataset and DOC
+//! variant (`--rest`: v_T = 0, the DOC the data were made with; `free`: the study's), the oracle
+//! (the true profile) and the fixed-weight bilevel baseline are run once, then every algorithm
+//! runs SDPD, SDPI and SIPI. Printed per row: held-out RMSE (deg, mean of q1 and q2), its ratio
+//! to the oracle and to the baseline, in-sample RMSE, profile correlation with the truth (mean
+//! and lowest over fits), OCP solves per fit and the baseline's over them, time per fit, and
+//! the subjects for whom the protocol's held-out RMSE is above the baseline's. The same table
+//! goes to `moirl-out/bench_learning/report.md`, and one boxplot figure per dataset × variant
+//! (held-out RMSE per trial, by protocol, one box per algorithm, baseline and oracle).
+//!
+//! Run: `cargo run --release --example bench_learning [-- OPTIONS]`
+//! - `--datasets realistic,devset` (default both; `PATH` for any dataset folder with `truth/`)
+//! - `--algorithms gradient,moirl,literal` (default `gradient,moirl`; `literal` is the study's
+//!   MO-IRL, `moirl` the robust default variant, `gradient` the gradient IRL default)
+//! - `--variants rest,free` (default both)
+//! - `--protocols sdpd,sdpi,sipi` (default all three)
+//!
+//! A full run (both datasets, both variants, gradient and MO-IRL) takes about an hour on two
+//! cores; `--algorithms gradient --variants rest` about ten minutes.
+
+use moirl::data::simulate::{simulate, SimulateOptions, SimulationConfig};
+use moirl::data::Dataset;
+use moirl::irl::{GradientIrlSettings, MoIrlSettings};
+use moirl::ocp::solver_by_name;
+use moirl::plot::{box_figure, BoxSeries};
+use moirl::study::{self, Algorithm, CaseResult, Protocol, StudySettings, TruthRow};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+fn list(args: &[String], flag: &str, default: &str) -> Vec<String> {
+    let v = args
+        .iter()
+        .position(|a| a == flag)
+        .and_then(|i| args.get(i + 1))
+        .map_or(default, |s| s.as_str());
+    v.split(',').map(str::to_string).collect()
+}
+
+fn algorithm(name: &str) -> Result<Algorithm, String> {
+    Ok(match name {
+        "gradient" => Algorithm::Gradient(GradientIrlSettings::default()),
+        "gradient_unregularised" => Algorithm::Gradient(GradientIrlSettings::unregularised()),
+        "moirl" => Algorithm::Moirl(MoIrlSettings::robust()),
+        "literal" => Algorithm::Moirl(MoIrlSettings::literal()),
+        other => return Err(format!("--algorithms: unknown '{other}'")),
+    })
+}
+
+fn cell(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.2}")
+    } else {
+        "–".into()
+    }
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let out = Path::new("moirl-out/bench_learning");
+    std::fs::create_dir_all(out)?;
+    let mut datasets: Vec<(String, PathBuf)> = Vec::new();
+    for d in list(&args, "--datasets", "realistic,devset") {
+        match d.as_str() {
+            "realistic" => {
+                let dir = out.join("realistic");
+                if !dir.join("manifest.toml").exists() {
+                    let config = SimulationConfig {
+                        subjects: 4,
+                        trials: 6,
+                        seed: 7,
+                        ..SimulationConfig::realistic()
+                    };
+                    let options = SimulateOptions {
+                        overwrite: true,
+                        ..SimulateOptions::default()
+                    };
+                    simulate(&config, &dir, &options, &mut |_, _| {})?;
+                }
+                datasets.push(("realistic".into(), dir));
+            }
+            "devset" => {
+                let dir = PathBuf::from("../shared/devset");
+                if dir.join("manifest.toml").exists() {
+                    datasets.push(("devset".into(), dir));
+                } else {
+                    eprintln!("../shared/devset is not there: skipped");
+                }
+            }
+            path => datasets.push((path.into(), PathBuf::from(path))),
+        }
+    }
+    let algorithms = list(&args, "--algorithms", "gradient,moirl");
+    let variants = list(&args, "--variants", "rest,free");
+    let protocols: Vec<Protocol> = list(&args, "--protocols", "sdpd,sdpi,sipi")
+        .iter()
+        .map(|p| p.parse())
+        .collect::<Result<_, _>>()?;
+    let solver = solver_by_name("ddp")?;
+    let mut report = String::from(
+        "| dataset | DOC | algorithm | protocol | held-out RMSE | / oracle | / baseline | in-sample RMSE | profile r (lowest) | solves per fit | baseline / it | time per fit (s) | subjects above baseline |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (name, dir) in &datasets {
+        let dataset = Dataset::load(dir)?;
+        let demos = dataset.demonstrations()?;
+        let models: BTreeMap<_, _> = dataset
+            .subjects
+            .iter()
+            .map(|s| Ok((s.id.clone(), Arc::new(s.model()?))))
+            .collect::<Result<_, Box<dyn std::error::Error>>>()?;
+        let truth = study::truth_profile(dir)?
+            .ok_or_else(|| format!("{}: no truth/profile.json", dir.display()))?;
+        for variant in &variants {
+            let rest = match variant.as_str() {
+                "rest" => true,
+                "free" => false,
+                other => return Err(format!("--variants: unknown '{other}'").into()),
+            };
+            let base = StudySettings {
+                rest,
+                truth: Some(truth.clone()),
+                ..StudySettings::default()
+            };
+            let fixed_cases: Vec<_> = [Protocol::Oracle, Protocol::Baseline]
+                .iter()
+                .flat_map(|&p| study::plan(p, &demos, &base))
+                .collect();
+            let t = Instant::now();
+            let fixed =
+                study::fit_cases(&fixed_cases, &demos, &models, &base, solver.as_ref(), &());
+            eprintln!(
+                "{name} {variant}: oracle + baseline in {:.0} s",
+                t.elapsed().as_secs_f64()
+            );
+            let mut boxes: Vec<BoxSeries> = Vec::new();
+            let groups: Vec<String> = protocols.iter().map(|p| p.name().to_string()).collect();
+            let held = |cases: &[CaseResult], p: Protocol| -> Vec<f64> {
+                cases
+                    .iter()
+                    .flat_map(|c| &c.errors)
+                    .filter(|e| e.protocol == p && e.held_out)
+                    .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
+                    .collect()
+            };
+            for fixed_protocol in [Protocol::Oracle, Protocol::Baseline] {
+                let v = held(&fixed, fixed_protocol);
+                boxes.push(BoxSeries {
+                    name: fixed_protocol.name().into(),
+                    values: protocols.iter().map(|_| v.clone()).collect(),
+                });
+            }
+            for alg in &algorithms {
+                let settings = StudySettings {
+                    algorithm: algorithm(alg)?,
+                    ..base.clone()
+                };
+                let cases: Vec<_> = protocols
+                    .iter()
+                    .flat_map(|&p| study::plan(p, &demos, &settings))
+                    .collect();
+                let t = Instant::now();
+                let mut all = fixed.clone();
+                all.extend(study::fit_cases(
+                    &cases,
+                    &demos,
+                    &models,
+                    &settings,
+                    solver.as_ref(),
+                    &(),
+                ));
+                eprintln!("{name} {variant} {alg}: {:.0} s", t.elapsed().as_secs_f64());
+                let rows = study::truth_rows(&all).ok_or("no oracle case")?;
+                let baseline = rows.iter().find(|r| r.protocol == Protocol::Baseline);
+                let oracle = rows.iter().find(|r| r.protocol == Protocol::Oracle);
+                let print_row = |r: &TruthRow, label: &str| {
+                    let above: Vec<&str> = match baseline {
+                        Some(b)
+                            if r.protocol != Protocol::Baseline
+                                && r.protocol != Protocol::Oracle =>
+                        {
+                            r.per_subject
+                                .iter()
+                                .zip(&b.per_subject)
+                                .filter(|((_, v), (_, bv))| v > bv)
+                                .map(|((s, _), _)| s.as_str())
+                                .collect()
+                        }
+                        _ => Vec::new(),
+                    };
+                    let ratio = baseline.map_or(f64::NAN, |b| b.solves_per_fit / r.solves_per_fit);
+                    format!(
+                        "| {name} | {variant} | {label} | {} | {} | {} | {} | {} | {} ({}) | {:.0} | {} | {:.1} | {} |\n",
+                        r.protocol.name(),
+                        cell(r.held_out_rmse),
+                        cell(r.vs_oracle),
+                        cell(r.vs_baseline),
+                        cell(r.in_sample_rmse),
+                        cell(r.correlation.0),
+                        cell(r.correlation.1),
+                        r.solves_per_fit,
+                        if r.protocol == Protocol::Baseline || r.protocol == Protocol::Oracle {
+                            String::new()
+                        } else {
+                            format!("{ratio:.1}×")
+                        },
+                        r.time_per_fit_s,
+                        if above.is_empty() { "none".to_string() } else { above.join(" ") },
+                    )
+                };
+                if alg == &algorithms[0] {
+                    for r in [oracle, baseline].into_iter().flatten() {
+                        let line = print_row(r, "");
+                        print!("{line}");
+                        report.push_str(&line);
+                    }
+                }
+                for r in rows.iter().filter(|r| protocols.contains(&r.protocol)) {
+                    let line = print_row(r, alg);
+                    print!("{line}");
+                    report.push_str(&line);
+                }
+                boxes.push(BoxSeries {
+                    name: alg.clone(),
+                    values: protocols.iter().map(|&p| held(&all, p)).collect(),
+                });
+            }
+            box_figure(
+                &out.join(format!("heldout_{name}_{variant}")),
+                &format!("{name}, DOC {variant}: held-out RMSE per trial"),
+                "RMSE (deg)",
+                &groups,
+                &boxes,
+            )?;
+        }
+    }
+    std::fs::write(out.join("report.md"), &report)?;
+    println!("\nwritten: {}", out.join("report.md").display());
+    Ok(())
+}

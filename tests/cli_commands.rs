@@ -386,11 +386,12 @@ fn learn_with_bilevel_sqp_and_rest_records_and_uses_them() {
     let run = json(&sqp.join("run.json"));
     assert_eq!(run["solver"], "sqp");
     assert_eq!(run["settings"]["rest"], true);
-    assert!(run["settings"]["algorithm"]["moirl"].is_object());
+    // the default algorithm: gradient IRL with the validated shrinkage
+    assert!(run["settings"]["algorithm"]["gradient"]["shrinkage"]["validated"].is_array());
     let weights = json(&sqp.join("weights.json"));
     let fit = &weights.as_array().unwrap()[0];
     assert!(fit["error"].is_null(), "{fit}");
-    // the robust MO-IRL default picks N_w ≤ --windows on held-out demonstrations
+    // the default returns the fixed fit (1 window) or --windows, as validation decides
     let n_w = fit["schedule"]["windows"].as_array().unwrap().len();
     assert!((1..=2).contains(&n_w), "{n_w} windows");
     let rows = rmse_rows(&sqp);

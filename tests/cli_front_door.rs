@@ -291,7 +291,7 @@ fn evaluate_and_compare_write_only_into_their_own_folders() {
     );
     // ... and the held-out boxplots have no (empty) sdpd entry
     let boxes = read(&run.join("figures/rmse_by_posture.svg"));
-    assert!(boxes.contains("sdpi (moirl)") && !boxes.contains("sdpd (moirl)"));
+    assert!(boxes.contains("sdpi (gradient)") && !boxes.contains("sdpd (gradient)"));
     let weights = run.join("weights.json");
     let rmse = read(&run.join("rmse.csv"));
     // long-format CSV exports beside the JSON: one row per window and feature, per knot

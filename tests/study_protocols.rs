@@ -1,6 +1,6 @@
-//! The protocols on a small simulated dataset with a known schedule: MO-IRL's held-out RMSE is
-//! at most 1.3× the RMSE of the true weights' own predictions (the oracle) and strictly below
-//! that of the initial weights; an SDPI fit adds one sample per posture; results do not depend
+//! The protocols on a small simulated dataset with a known schedule: the held-out RMSE of MO-IRL
+//! and of the default algorithm (gradient IRL) is at most 1.3× the RMSE of the true weights' own
+//! predictions (the oracle) and strictly below that of the initial weights; an SDPI fit adds one sample per posture; results do not depend
 //! on the thread count. And the splits of every protocol (SDPD, SDPI, SIPI, the baseline)
 //! against their definitions on a dataset of known ids.
 
@@ -9,14 +9,29 @@ use moirl::data::simulate::{
     default_postures, read_truth_index, simulate, SimulateOptions, SimulationConfig,
 };
 use moirl::data::Dataset;
+use moirl::irl::MoIrlSettings;
 use moirl::ocp::solver_by_name;
-use moirl::study::{self, Protocol, StudySettings};
+use moirl::study::{self, Algorithm, Protocol, StudySettings};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
 #[test]
 fn moirl_beats_the_initial_weights_and_nears_the_oracle_on_held_out_trials() {
-    let dir = std::env::temp_dir().join(format!("moirl-study-{}", std::process::id()));
+    beats_the_initial_weights_and_nears_the_oracle(
+        "moirl",
+        Algorithm::Moirl(MoIrlSettings::default()),
+    );
+}
+
+#[test]
+fn the_default_algorithm_beats_the_initial_weights_and_nears_the_oracle_on_held_out_trials() {
+    let default = StudySettings::default().algorithm;
+    assert!(matches!(default, Algorithm::Gradient(_)), "{default:?}");
+    beats_the_initial_weights_and_nears_the_oracle("default", default);
+}
+
+fn beats_the_initial_weights_and_nears_the_oracle(name: &str, algorithm: Algorithm) {
+    let dir = std::env::temp_dir().join(format!("moirl-study-{name}-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
     let config = SimulationConfig {
         subjects: 1,
@@ -36,6 +51,7 @@ fn moirl_beats_the_initial_weights_and_nears_the_oracle_on_held_out_trials() {
     let solver = solver_by_name("ddp").unwrap();
     // the simulated reaches end at rest: learn and predict with the same DOC variant
     let settings = StudySettings {
+        algorithm,
         rest: true,
         n_windows: Some(10),
         seed: 3,
@@ -90,7 +106,7 @@ fn moirl_beats_the_initial_weights_and_nears_the_oracle_on_held_out_trials() {
         }
     }
     eprintln!(
-        "held-out RMSE (deg): learned {learned:.3}, oracle {oracle:.3}, initial {initial:.3}"
+        "{name}: held-out RMSE (deg): learned {learned:.3}, oracle {oracle:.3}, initial {initial:.3}"
     );
     assert!(
         learned <= 1.3 * oracle,
@@ -117,9 +133,9 @@ fn moirl_beats_the_initial_weights_and_nears_the_oracle_on_held_out_trials() {
         .map(|&i| demos[i].posture.as_str())
         .collect();
     assert_eq!(postures.len(), 2, "one demonstration per posture");
-    // the default (robust) MO-IRL first chooses N_w with one of the two demonstrations held
-    // out: its selection fit starts with one solve; the fit on both then starts at N_w = 1 with
-    // one solve per posture
+    // both (robust MO-IRL choosing N_w, gradient IRL choosing its prior's strength) first
+    // validate with one of the two demonstrations held out: the selection fit starts with one
+    // solve; the fit on both then starts at N_w = 1 with one solve per posture
     assert!(fit.history[0].selection);
     assert_eq!(fit.history[0].ocp_solves, 1, "one training demonstration");
     let k = fit.history.iter().position(|h| !h.selection).unwrap();

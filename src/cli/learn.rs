@@ -35,8 +35,10 @@ pub struct LearnArgs {
     /// Protocols, comma-separated: sdpd, sdpi, sipi, baseline.
     #[arg(long, value_delimiter = ',', required = true)]
     protocol: Vec<String>,
-    /// moirl, bilevel or gradient (the baseline is always bilevel with N_w = 1).
-    #[arg(long, default_value = "moirl")]
+    /// gradient (the default: exact-gradient IRL shrunk toward the fixed-weight fit, its
+    /// strength chosen on held-out demonstrations), moirl (MO-IRL; `--variant literal` for the
+    /// study's algorithm) or bilevel (the baseline is always bilevel with N_w = 1).
+    #[arg(long, default_value = "gradient")]
     algorithm: String,
     /// ddp or sqp.
     #[arg(long, default_value = "ddp")]
@@ -63,7 +65,8 @@ pub struct LearnArgs {
     /// line search ends the fit).
     #[arg(long, default_value = "robust")]
     variant: String,
-    /// MO-IRL smoothness prior λ across neighbouring windows' scaled weights (default 0).
+    /// Smoothness prior λ across neighbouring windows' scaled weights, of MO-IRL or gradient
+    /// IRL (default 0; gradient IRL's validated prior has its own smoothness term).
     #[arg(long)]
     smoothness: Option<f64>,
     /// Seed of the random choice of training demonstrations.
@@ -517,7 +520,10 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
             ..variant
         }),
         "bilevel" => Algorithm::Bilevel(BilevelSettings::default()),
-        "gradient" => Algorithm::Gradient(GradientIrlSettings::default()),
+        "gradient" => Algorithm::Gradient(GradientIrlSettings {
+            smoothness,
+            ..GradientIrlSettings::default()
+        }),
         other => {
             return Err(format!(
                 "--algorithm: unknown algorithm '{other}' (known: moirl, bilevel, gradient)"

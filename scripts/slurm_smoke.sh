@@ -29,9 +29,11 @@
 # started, or a check fails. It never skips. On failure the daemons' logs and the jobs' outputs
 # are printed and the temporary folder is kept.
 set -euo pipefail
+moirl=""
+[ -n "${1:-}" ] && moirl=$(realpath -m -- "$1")
 cd "$(dirname "$0")/.."
 repo=$PWD
-moirl=${1:-$repo/target/release/moirl}
+moirl=${moirl:-$repo/target/release/moirl}
 job_script=$repo/scripts/slurm/learn.sbatch
 start_time=$SECONDS
 
@@ -205,7 +207,7 @@ munge_ready() {
 wait_for 20 "munged to answer on $munge_socket" munge_ready
 
 # slurm.conf: one node with this machine's CPUs (as slurmd detects them), loopback only
-node=$(hostname -s)
+node=$(uname -n | cut -d. -f1)
 topology=$(slurmd -C 2>/dev/null | head -n 1 | grep -o 'CPUs=[0-9]* .*ThreadsPerCore=[0-9]*' || true)
 [ -n "$topology" ] || topology="CPUs=$(nproc)"
 cpus=$(grep -o 'CPUs=[0-9]*' <<<"$topology" | cut -d= -f2)

@@ -384,11 +384,14 @@ wait_for 240 "the other tasks of job array $array_b" array_done "$array_b"
 for t in $(seq 2 $shards); do
     expect_completed "${array_b}_$t" "task $t"
 done
-reason=$(job_field "$merge_b" Reason)
-state=$(job_field "$merge_b" JobState)
-if [ "$state" != PENDING ] || [ "$reason" != DependencyNeverSatisfied ]; then
-    fail "the merge job after the cancelled array is $state ($reason), not PENDING (DependencyNeverSatisfied)"
-fi
+# the scheduler marks the merge job's dependency as failed at its next pass
+never_satisfied() {
+    local state
+    state=$(job_field "$merge_b" JobState)
+    [ "$state" = PENDING ] || fail "the merge job after the cancelled task is $state, not PENDING"
+    [ "$(job_field "$merge_b" Reason)" = DependencyNeverSatisfied ]
+}
+wait_for 30 "the merge job $merge_b to be pending with reason DependencyNeverSatisfied" never_satisfied
 scancel "$merge_b"
 # merge now: refused, naming exactly the missing cases
 if moirl merge runb --out runb --quiet >merge_early.out 2>&1; then

@@ -72,7 +72,8 @@ if ! have_slurm; then
     [ "$(id -u)" = 0 ] || fail "Slurm is not installed and installing it (apt-get install slurm-wlm munge) needs root"
     command -v apt-get >/dev/null || fail "Slurm is not installed and there is no apt-get to install it with"
     export DEBIAN_FRONTEND=noninteractive
-    if ! apt-cache policy slurm-wlm munge 2>/dev/null | grep -q 'Candidate: [0-9]'; then
+    candidates=$(apt-cache policy slurm-wlm munge 2>/dev/null | grep -c 'Candidate: [0-9]' || true)
+    if [ "$candidates" != 2 ]; then
         say "apt-get update (the package lists do not know slurm-wlm or munge)"
         apt-get update -q >&2 || fail "apt-get update failed: cannot install Slurm"
     fi

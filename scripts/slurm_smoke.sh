@@ -286,7 +286,7 @@ opts=(--dataset data --protocol "sdpd,sdpi,sipi" --variant literal --windows 2)
 moirl learn "${opts[@]}" --out reference --jobs 2 --quiet >reference.log 2>&1 ||
     fail "the unsharded reference run failed (reference.log)"
 [ -f reference/rmse.csv ] || fail "the unsharded run wrote no rmse.csv"
-mapfile -t cases < <(grep -o '"id":"[^"]*"' reference/run.json | cut -d'"' -f4)
+mapfile -t cases < <(grep -o '"id": *"[^"]*"' reference/run.json | cut -d'"' -f4)
 n_cases=$(find reference/cases -name '*.json' | wc -l)
 if [ "${#cases[@]}" != "$n_cases" ] || [ "$n_cases" -lt 8 ]; then
     fail "reference/run.json: read ${#cases[@]} case ids, but the run has $n_cases case files"

@@ -8,6 +8,7 @@
 # (sbatch --array=3,7 learn.sbatch N ...): task i runs shard i/N, and --jobs follows the
 # task's CPUs (--cpus-per-task).
 set -euo pipefail
-shards=$1
+shards=${1:?usage: sbatch --array=1-N learn.sbatch N LEARN_OPTIONS...}
 shift
+: "${SLURM_ARRAY_TASK_ID:?not an array task: submit with sbatch --array=1-$shards}"
 exec moirl learn "$@" --shard "${SLURM_ARRAY_TASK_ID}/${shards}" --jobs "${SLURM_CPUS_PER_TASK:-1}"

@@ -78,6 +78,7 @@ if ! have_slurm; then
         apt-get update -q >&2 || fail "apt-get update failed: cannot install Slurm"
     fi
     # The packages' maintainer scripts must not start system daemons: deny it for the install.
+    trap cleanup_policy EXIT
     if [ ! -e /usr/sbin/policy-rc.d ]; then
         printf '#!/bin/sh\nexit 101\n' >/usr/sbin/policy-rc.d
         chmod 755 /usr/sbin/policy-rc.d

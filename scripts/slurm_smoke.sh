@@ -11,7 +11,7 @@
 #    folder, starts munged, slurmctld and slurmd there by hand (no systemd) and waits for the
 #    node to be idle.
 # 4. Simulates a 2 × 2 × 4 dataset and runs it unsharded (the reference), then, through the
-#    scheduler (fast settings: --protocol sdpd,sdpi,sipi --variant literal --windows 2; 8 cases):
+#    scheduler (fast settings: --protocol sdpd,sdpi,sipi --algorithm moirl --variant literal --windows 2; 8 cases):
 #    a. the recipe: a 4-task array of learn.sbatch into one run folder (two tasks at once),
 #       the merge job with --dependency=afterok (waited for by polling squeue); every task and the merge
 #       complete, every case is there, no temporary file is left, rmse.csv is byte-identical
@@ -283,7 +283,7 @@ export PATH=$moirl_dir:$PATH
 cd "$work/jobs"
 moirl simulate --out data --subjects 2 --postures 2 --trials 4 --seed 1 --quiet >/dev/null ||
     fail "moirl simulate failed"
-opts=(--dataset data --protocol "sdpd,sdpi,sipi" --variant literal --windows 2)
+opts=(--dataset data --protocol "sdpd,sdpi,sipi" --algorithm moirl --variant literal --windows 2)
 moirl learn "${opts[@]}" --out reference --jobs 2 --quiet >reference.log 2>&1 ||
     fail "the unsharded reference run failed (reference.log)"
 [ -f reference/rmse.csv ] || fail "the unsharded run wrote no rmse.csv"

@@ -438,6 +438,19 @@ fn learn_with_bilevel_sqp_and_rest_records_and_uses_them() {
     )
     .into_owned();
     assert!(e.contains("--algorithm") && e.contains("maxent"), "{e}");
+    // an MO-IRL variant with the default (gradient) algorithm is refused, not ignored
+    let e = String::from_utf8_lossy(
+        &learn(
+            &temp("variant-without-moirl"),
+            &["--protocol", "sdpd", "--variant", "literal"],
+        )
+        .stderr,
+    )
+    .into_owned();
+    assert!(
+        e.contains("--variant literal") && e.contains("--algorithm moirl"),
+        "{e}"
+    );
     let e = String::from_utf8_lossy(
         &learn(
             &temp("bad-solver"),

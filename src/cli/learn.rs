@@ -495,6 +495,13 @@ pub fn parse_protocols(names: &[String], baseline: bool) -> Result<Vec<Protocol>
 pub fn run_learn(args: LearnArgs) -> CliResult {
     args.control.init_threads()?;
     let protocols = parse_protocols(&args.protocol, args.baseline)?;
+    if args.variant != "robust" && args.algorithm != "moirl" {
+        return Err(format!(
+            "--variant {}: a variant of MO-IRL; add --algorithm moirl (the default algorithm is gradient)",
+            args.variant
+        )
+        .into());
+    }
     let variant = match args.variant.as_str() {
         "robust" => MoIrlSettings::robust(),
         "literal" => MoIrlSettings::literal(),

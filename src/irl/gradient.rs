@@ -249,22 +249,34 @@ impl Fit<'_> {
         }
     }
 
-    /// Every demonstration's prediction under `w` (warm-started from `warm`, else cold); None
-    /// if a solve does not converge.
+    /// Every demonstration's prediction under `w` (warm-started from `warm`, else cold), the
+    /// demonstrations solved in parallel (rayon; the result does not depend on the thread
+    /// count); None if a solve does not converge.
     fn predict(&mut self, w: &DVector<f64>, warm: Option<&[OcpSolution]>) -> Option<Predictions> {
+        use rayon::prelude::*;
         let schedule = self.schedule(w);
-        let mut solutions = Vec::with_capacity(self.demos.len());
+        let solver = self.solver;
+        let solved: Vec<Option<(OcpSolution, f64)>> = self
+            .problems
+            .par_iter_mut()
+            .zip(self.demos.par_iter())
+            .enumerate()
+            .map(|(d, (problem, demo))| {
+                problem.weights = schedule.clone();
+                let start: Option<&Trajectory> = warm.map(|w| &w[d].trajectory);
+                let solution = solver.solve(problem, start, &mut |_| {});
+                (solution.status == SolveStatus::Converged).then(|| {
+                    let m = merit(demo, &solution.trajectory);
+                    (solution, m)
+                })
+            })
+            .collect();
+        self.solves += solved.len();
+        let mut solutions = Vec::with_capacity(solved.len());
         let mut total = 0.0;
-        for d in 0..self.demos.len() {
-            let problem = &mut *self.problems[d];
-            problem.weights = schedule.clone();
-            let start: Option<&Trajectory> = warm.map(|w| &w[d].trajectory);
-            let solution = self.solver.solve(problem, start, &mut |_| {});
-            self.solves += 1;
-            if solution.status != SolveStatus::Converged {
-                return None;
-            }
-            total += merit(self.demos[d], &solution.trajectory);
+        for s in solved {
+            let (solution, m) = s?;
+            total += m;
             solutions.push(solution);
         }
         Some(Predictions {
@@ -274,58 +286,70 @@ impl Fit<'_> {
     }
 
     /// Gradient and Gauss–Newton matrix of the data merit in w̃ at the predictions (the
-    /// problems' weights are those of the predictions). Demonstrations whose sensitivities
-    /// cannot be computed are left out (counted in the second value).
+    /// problems' weights are those of the predictions), the demonstrations' terms computed in
+    /// parallel and summed in order. Demonstrations whose sensitivities cannot be computed are
+    /// left out (counted in the second value).
     fn derivatives(
         &self,
         pred: &Predictions,
         settings: &SensitivitySettings,
     ) -> (DVector<f64>, DMatrix<f64>, usize) {
+        use rayon::prelude::*;
         let nf = self.scale.len();
         let n = self.n_windows * nf;
-        let mut g = DVector::zeros(n);
-        let mut gn = DMatrix::zeros(n, n);
-        let mut skipped = 0;
         let dcount = self.demos.len() as f64;
-        for (d, sol) in pred.solutions.iter().enumerate() {
-            let problem = &*self.problems[d];
-            let Ok(sens) = SolutionSensitivity::new(problem, sol, settings) else {
-                skipped += 1;
-                continue;
-            };
-            let demo = self.demos[d];
-            let nqv = demo.states[0].len();
-            let weight = 1.0 / (dcount * demo.horizon().max(1) as f64).sqrt();
-            // r (flattened over knots and (q, v)) and its Jacobian in w̃
-            let r: Vec<f64> = sol
-                .trajectory
-                .xs
-                .iter()
-                .zip(&demo.states)
-                .flat_map(|(x, xd)| (0..nqv).map(move |i| weight * (x[i] - xd[i])))
-                .collect();
-            let mut jac = DMatrix::zeros(r.len(), n);
-            for s in 0..self.n_windows {
-                for i in 0..nf {
-                    let Ok(t) = sens.tangent(Parameter::Weight {
-                        window: s,
-                        feature: i,
-                    }) else {
-                        continue;
-                    };
-                    let col = s * nf + i;
-                    // ∂x/∂w̃ = ∂x/∂W / c
-                    let f = weight / self.scale[i];
-                    for (k, dx) in t.xs.iter().enumerate() {
-                        for j in 0..nqv {
-                            jac[(k * nqv + j, col)] = f * dx[j];
+        let terms: Vec<Option<(DVector<f64>, DMatrix<f64>)>> = pred
+            .solutions
+            .par_iter()
+            .enumerate()
+            .map(|(d, sol)| {
+                let problem = &*self.problems[d];
+                let sens = SolutionSensitivity::new(problem, sol, settings).ok()?;
+                let demo = self.demos[d];
+                let nqv = demo.states[0].len();
+                let weight = 1.0 / (dcount * demo.horizon().max(1) as f64).sqrt();
+                // r (flattened over knots and (q, v)) and its Jacobian in w̃
+                let r: Vec<f64> = sol
+                    .trajectory
+                    .xs
+                    .iter()
+                    .zip(&demo.states)
+                    .flat_map(|(x, xd)| (0..nqv).map(move |i| weight * (x[i] - xd[i])))
+                    .collect();
+                let mut jac = DMatrix::zeros(r.len(), n);
+                for s in 0..self.n_windows {
+                    for i in 0..nf {
+                        let Ok(t) = sens.tangent(Parameter::Weight {
+                            window: s,
+                            feature: i,
+                        }) else {
+                            continue;
+                        };
+                        let col = s * nf + i;
+                        // ∂x/∂w̃ = ∂x/∂W / c
+                        let f = weight / self.scale[i];
+                        for (k, dx) in t.xs.iter().enumerate() {
+                            for j in 0..nqv {
+                                jac[(k * nqv + j, col)] = f * dx[j];
+                            }
                         }
                     }
                 }
+                let rv = DVector::from_vec(r);
+                Some((2.0 * jac.transpose() * &rv, 2.0 * jac.transpose() * &jac))
+            })
+            .collect();
+        let mut g = DVector::zeros(n);
+        let mut gn = DMatrix::zeros(n, n);
+        let mut skipped = 0;
+        for t in terms {
+            match t {
+                Some((gd, gnd)) => {
+                    g += gd;
+                    gn += gnd;
+                }
+                None => skipped += 1,
             }
-            let rv = DVector::from_vec(r);
-            g += 2.0 * jac.transpose() * &rv;
-            gn += 2.0 * jac.transpose() * &jac;
         }
         (g, gn, skipped)
     }

@@ -1,0 +1,203 @@
+//! The C3D and TRC loaders on files written by other tools (`tests/data/foreign/`), not by
+//! moirl's own writers: the C3D from the `c3d` package of PyPI (`make_reach_c3d.py`, which also
+//! wrote the values it stored to `c3d/reach_yforward.json`), the TRC from a Python script in
+//! the OpenSim layout. Read through the dataset loader, the markers and joint angles are the
+//! ones written; a manifest label the file does not hold is an error naming the file, the
+//! label and the labels the file has.
+
+use moirl::data::{inverse_kinematics, read_c3d, Axis, Dataset, MarkerConfig, Recording};
+use std::path::{Path, PathBuf};
+
+fn foreign() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/foreign")
+}
+
+/// What `make_reach_c3d.py` wrote.
+struct Expected {
+    time: Vec<f64>,
+    q: Vec<[f64; 2]>,
+    /// Laboratory coordinates (mm) per label (with its prefix), per frame.
+    lab_mm: serde_json::Map<String, serde_json::Value>,
+    lengths: [f64; 3],
+    onset: f64,
+    offset: f64,
+    final_finger: f64,
+}
+
+fn expected() -> Expected {
+    let text = std::fs::read_to_string(foreign().join("c3d/reach_yforward.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let f = |k: &str| v[k].as_f64().unwrap();
+    Expected {
+        time: v["time_s"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t.as_f64().unwrap())
+            .collect(),
+        q: v["q_rad"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|q| [q[0].as_f64().unwrap(), q[1].as_f64().unwrap()])
+            .collect(),
+        lab_mm: v["markers_lab_mm"].as_object().unwrap().clone(),
+        lengths: [f("upper_arm_m"), f("forearm_m"), f("hand_m")],
+        onset: f("onset_s"),
+        offset: f("offset_s"),
+        final_finger: f("final_finger_forward_m"),
+    }
+}
+
+fn lab_point(e: &Expected, label: &str, i: usize) -> [f64; 3] {
+    let p = &e.lab_mm[label][i];
+    [0, 1, 2].map(|a| p[a].as_f64().unwrap())
+}
+
+#[test]
+fn a_c3d_file_written_by_the_c3d_package_reads_as_written() {
+    let dir = foreign().join("c3d");
+    let e = expected();
+    let dataset = Dataset::load(&dir).unwrap();
+    let config = &dataset.manifest.markers;
+    assert_eq!((config.forward, config.up), (Axis::Y, Axis::Z));
+    let Recording::Markers(m) = &dataset.trials[0].recording else {
+        panic!("a marker recording")
+    };
+    assert_eq!(m.time.len(), e.time.len());
+    for (i, t) in m.time.iter().enumerate() {
+        assert!((t - e.time[i]).abs() < 1e-12, "frame {i}: t = {t}");
+    }
+    // every marker: laboratory mm (Y forward, Z up) → world m (x forward, y = z × x, z up)
+    let finger = m.finger.as_ref().expect("the finger marker is labelled");
+    for (label, got) in [
+        ("Pat02:RSHO", &m.shoulder),
+        ("Pat02:RELB", &m.elbow),
+        ("Pat02:RWRI", &m.wrist),
+        ("Pat02:RFIN", finger),
+    ] {
+        for (i, p) in got.iter().enumerate() {
+            let lab = lab_point(&e, label, i);
+            // world x = lab Y, world y = −lab X, world z = lab Z
+            let want = [lab[1], -lab[0], lab[2]].map(|x| x * 1e-3);
+            for a in 0..3 {
+                // the file stores f32: 1e-4 mm at 1.4 m
+                assert!(
+                    (p[a] - want[a]).abs() < 1e-7,
+                    "{label} frame {i} axis {a}: {} against {}",
+                    p[a],
+                    want[a]
+                );
+            }
+        }
+    }
+    // the joint angles the script moved the arm through
+    for (i, q) in inverse_kinematics(m).iter().enumerate() {
+        let want = e.q[i];
+        assert!(
+            (q[0] - want[0]).abs() < 1e-5 && (q[1] - want[1]).abs() < 1e-5,
+            "frame {i}: {q:?} against {want:?}"
+        );
+    }
+    // the dataset around it: lengths from the markers, the movement found
+    let arm = dataset.subjects[0].arm;
+    let [l1, l2, l3] = e.lengths;
+    assert!((arm.upper_arm - l1).abs() < 1e-5, "{}", arm.upper_arm);
+    assert!((arm.forearm - l2).abs() < 1e-5, "{}", arm.forearm);
+    assert!((arm.hand - l3).abs() < 1e-5, "{}", arm.hand);
+    let d = &dataset.demonstrations().unwrap()[0];
+    // onset/offset at 5 % of the peak speed of a minimum-jerk reach lie inside the motion
+    assert!(
+        d.movement.onset > e.onset && d.movement.onset < e.onset + 0.1,
+        "onset {}",
+        d.movement.onset
+    );
+    assert!(
+        d.movement.offset < e.offset && d.movement.offset > e.offset - 0.1,
+        "offset {}",
+        d.movement.offset
+    );
+    assert!((d.final_hand_x() - e.final_finger).abs() < 0.01);
+    assert!((d.final_hand_x() - dataset.subjects[0].target).abs() < 0.01);
+}
+
+/// A copy of the dataset in `from` into a scratch folder, with `edit` applied to its manifest.
+fn edited_copy(from: &Path, name: &str, edit: impl Fn(&str) -> String) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("moirl_foreign_{name}_{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let p = entry.unwrap().path();
+        if p.is_file() {
+            std::fs::copy(&p, dir.join(p.file_name().unwrap())).unwrap();
+        }
+    }
+    let manifest = std::fs::read_to_string(from.join("manifest.toml")).unwrap();
+    std::fs::write(dir.join("manifest.toml"), edit(&manifest)).unwrap();
+    dir
+}
+
+#[test]
+fn a_label_the_foreign_files_do_not_hold_is_named_with_the_labels_they_do() {
+    for (name, from, file, labels) in [
+        (
+            "c3d",
+            foreign().join("c3d"),
+            "reach_yforward.c3d",
+            "Pat02:C7, Pat02:RSHO, Pat02:RELB",
+        ),
+        (
+            "trc",
+            foreign(),
+            "reach_yup.trc",
+            "Subj01:C7, Subj01:RSHO, Subj01:RELB",
+        ),
+    ] {
+        let dir = edited_copy(&from, name, |m| {
+            m.replace("elbow = \"RELB\"", "elbow = \"LELB\"")
+        });
+        let e = Dataset::load(&dir).unwrap_err().to_string();
+        assert!(
+            e.contains(file)
+                && e.contains("missing marker")
+                && e.contains("'LELB'")
+                && e.contains("elbow")
+                && e.contains(labels),
+            "{name}: {e}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
+
+#[test]
+fn the_foreign_c3d_read_with_the_default_axes_names_the_axes() {
+    let e = expected();
+    let config = MarkerConfig {
+        shoulder: "RSHO".into(),
+        elbow: "RELB".into(),
+        wrist: "RWRI".into(),
+        finger: "RFIN".into(),
+        ..MarkerConfig::default()
+    };
+    // x forward, z up: the arm, which moves in the laboratory's Y–Z plane, lies along world y
+    let err = read_c3d(&foreign().join("c3d/reach_yforward.c3d"), &config)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("reach_yforward.c3d")
+            && err.contains("sagittal")
+            && err.contains("forward = \"x\""),
+        "{err}"
+    );
+    // with the manifest's axes, the first shoulder sample is where the script put it
+    let ok = read_c3d(
+        &foreign().join("c3d/reach_yforward.c3d"),
+        &MarkerConfig {
+            forward: Axis::Y,
+            ..config
+        },
+    )
+    .unwrap();
+    let lab = lab_point(&e, "Pat02:RSHO", 0);
+    assert!((ok.shoulder[0][0] - lab[1] * 1e-3).abs() < 1e-9);
+}

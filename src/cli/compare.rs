@@ -3,7 +3,9 @@
 //! (the same planned fits of a protocol): final merit and RMSE, merit against OCP solves and
 //! against wall time, total OCP solves and wall time. Writes `compare.md`, `curves.csv`
 //! (`algorithm,fit,iteration,ocp_solves,time_s,merit`), `merit.png`/`merit.svg` (merit against OCP
-//! solves per fit, by algorithm), per algorithm `rmse_<algorithm>.csv`,
+//! solves per fit, by algorithm), per algorithm `rmse_<algorithm>.csv`, `predictions.csv`
+//! (`algorithm,` then the columns of `learn`'s `predictions.csv`, see [`moirl::study::export`]:
+//! one row per knot of every converged prediction of every algorithm's fits),
 //! and `comparison.json` (what was compared), which marks the folder as a comparison's: a
 //! non-empty folder without it is refused unless `--force`.
 
@@ -15,9 +17,12 @@ use moirl::irl::IrlIteration;
 use moirl::ocp::solver_by_name;
 use moirl::output::write_atomically;
 use moirl::study::{
-    self, compare_report, CaseResult, FitCase, Protocol, RunObserver, StudyResult, StudySettings,
+    self, compare_report, AlgorithmRun, CaseResult, FitCase, Protocol, RunObserver, StudyResult,
+    StudySettings,
 };
+use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::Mutex;
 
 /// Arguments of `moirl compare`.
 #[derive(Args, Debug)]
@@ -31,7 +36,8 @@ pub struct CompareArgs {
     /// ddp or sqp.
     #[arg(long, default_value = "ddp")]
     solver: String,
-    /// Output folder: comparison.json, compare.md, curves.csv, rmse_<algorithm>.csv. It must
+    /// Output folder: comparison.json, compare.md, curves.csv, rmse_<algorithm>.csv,
+    /// predictions.csv, merit.png/merit.svg. It must
     /// not exist, be empty or hold an earlier comparison (see --force).
     #[arg(long)]
     out: PathBuf,
@@ -52,19 +58,114 @@ pub struct CompareArgs {
 /// The file that marks an output folder of `moirl compare` and describes the comparison.
 pub const COMPARISON_FILE: &str = "comparison.json";
 
-/// Progress of one algorithm's fits.
-struct Watch<'a>(&'a Progress);
+/// Progress of the algorithms' fits, and every finished case, in the order they finish.
+struct Watch<'a> {
+    progress: &'a Progress,
+    finished: Mutex<Vec<CaseResult>>,
+}
 
 impl RunObserver for Watch<'_> {
     fn iteration(&self, case: &FitCase, it: &IrlIteration) {
-        self.0.detail(&format!(
+        self.progress.detail(&format!(
             "{}: merit {:.4e} after {} solves",
             case.id, it.merit, it.ocp_solves
         ));
     }
     fn finished(&self, result: &CaseResult, _: usize, _: usize) {
-        self.0.inc(&result.outcome.case.id);
+        self.progress.inc(&result.outcome.case.id);
+        if let Ok(mut done) = self.finished.lock() {
+            done.push(result.clone());
+        }
     }
+}
+
+/// `predictions.csv` of a comparison: `algorithm,` + [`study::export::PREDICTIONS_HEADER`], the
+/// rows of each run's converged predictions (written by [`study::export::push_prediction_rows`]),
+/// with `demos`' recorded angles and each fit's held-out flags.
+///
+/// `finished` holds the cases in the order the observer saw them finish:
+/// [`study::compare_algorithms`] fits the algorithms one after the other, all of `n_cases`
+/// cases each, so block `k` belongs to `runs[k]`. The block is checked against the run (the
+/// same fit ids with the same error rows) so that a prediction is never filed under another
+/// algorithm.
+fn predictions_csv(
+    runs: &[AlgorithmRun],
+    finished: &[CaseResult],
+    n_cases: usize,
+    demos: &[moirl::data::Demonstration],
+) -> Result<String, String> {
+    let recorded: BTreeMap<String, (f64, &[[f64; 2]])> = demos
+        .iter()
+        .map(|d| (d.id(), (d.dt, d.q.as_slice())))
+        .collect();
+    // the error rows of a fit, comparable bit for bit (NaN marks a failed prediction)
+    let rows = |errors: &[study::TrialError], fit: &str| -> Vec<(String, bool, u64, u64)> {
+        errors
+            .iter()
+            .filter(|e| e.fit == fit)
+            .map(|e| {
+                (
+                    format!("{}/{}/{}", e.subject, e.posture, e.trial),
+                    e.held_out,
+                    e.rmse_q1_deg.to_bits(),
+                    e.rmse_q2_deg.to_bits(),
+                )
+            })
+            .collect()
+    };
+    if finished.len() != runs.len() * n_cases {
+        return Err(format!(
+            "internal: {} finished fits reported for {} algorithms × {n_cases} fits",
+            finished.len(),
+            runs.len()
+        ));
+    }
+    let mut out = format!("algorithm,{}", study::export::PREDICTIONS_HEADER);
+    for (run, block) in runs.iter().zip(finished.chunks(n_cases.max(1))) {
+        let mut block: Vec<&CaseResult> = block.iter().collect();
+        block.sort_by_key(|c| {
+            run.result
+                .fits
+                .iter()
+                .position(|f| f.case.id == c.outcome.case.id)
+        });
+        let mut text = String::new();
+        for (case, fit) in block.iter().zip(&run.result.fits) {
+            let id = &fit.case.id;
+            if case.outcome.case.id != *id || rows(&case.errors, id) != rows(&run.result.errors, id)
+            {
+                return Err(format!(
+                    "internal: the predictions of fit {} do not match {}'s results",
+                    case.outcome.case.id, run.name
+                ));
+            }
+            let held: BTreeMap<String, bool> = case
+                .errors
+                .iter()
+                .map(|e| {
+                    (
+                        format!("{}/{}/{}", e.subject, e.posture, e.trial),
+                        e.held_out,
+                    )
+                })
+                .collect();
+            study::export::push_prediction_rows(
+                &mut text,
+                case.outcome.case.protocol,
+                id,
+                &case.predictions,
+                &recorded,
+                &held,
+            );
+        }
+        for line in text.lines() {
+            out.push_str(run.name);
+            out.push(',');
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    Ok(out)
 }
 
 /// Runs `moirl compare`: MO-IRL and bilevel on the same planned fits.
@@ -94,15 +195,14 @@ pub fn run(args: CompareArgs) -> CliResult {
         check_windows(n_w, &cases, &demos)?;
     }
     let progress = Progress::new("fits", 4 * cases.len(), &args.control);
-    let runs = study::compare_algorithms(
-        &cases,
-        &demos,
-        &models,
-        &base,
-        solver.as_ref(),
-        &Watch(&progress),
-    );
+    let watch = Watch {
+        progress: &progress,
+        finished: Mutex::new(Vec::new()),
+    };
+    let runs = study::compare_algorithms(&cases, &demos, &models, &base, solver.as_ref(), &watch);
     progress.finish();
+    let finished = watch.finished.into_inner().unwrap_or_default();
+    let predictions = predictions_csv(&runs, &finished, cases.len(), &demos)?;
     if args.force && args.out.join(study::results::RUN_FILE).is_file() {
         study::results::discard_run(&args.out)?;
     }
@@ -138,6 +238,7 @@ pub fn run(args: CompareArgs) -> CliResult {
     );
     write_atomically(&args.out.join("compare.md"), text.as_bytes())?;
     write_atomically(&args.out.join("curves.csv"), curves.as_bytes())?;
+    write_atomically(&args.out.join("predictions.csv"), predictions.as_bytes())?;
     // the figure: merit against OCP solves, one curve per fit, coloured by algorithm
     let merit_curves: Vec<moirl::plot::MeritCurve> = runs
         .iter()

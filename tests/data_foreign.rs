@@ -1,7 +1,7 @@
 //! The C3D and TRC loaders on files written by other tools (`tests/data/foreign/`), not by
-//! moirl's own writers: the C3D from the `c3d` package of PyPI (`make_reach_c3d.py`, which also
-//! wrote the values it stored to `c3d/reach_yforward.json`), the TRC from a Python script in
-//! the OpenSim layout. Read through the dataset loader, the markers and joint angles are the
+//! moirl's own writers: two C3D files (float and integer points) from the `c3d` package of PyPI
+//! (`make_reach_c3d.py`, which also wrote what they hold to `c3d/reach_yforward*.json`), the
+//! TRC from a Python script in the OpenSim layout. Read through the dataset loader, the markers and joint angles are the
 //! ones written; a manifest label the file does not hold is an error naming the file, the
 //! label and the labels the file has.
 
@@ -24,8 +24,8 @@ struct Expected {
     final_finger: f64,
 }
 
-fn expected() -> Expected {
-    let text = std::fs::read_to_string(foreign().join("c3d/reach_yforward.json")).unwrap();
+fn expected(stem: &str) -> Expected {
+    let text = std::fs::read_to_string(foreign().join(format!("c3d/{stem}.json"))).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     let f = |k: &str| v[k].as_f64().unwrap();
     Expected {
@@ -55,15 +55,49 @@ fn lab_point(e: &Expected, label: &str, i: usize) -> [f64; 3] {
 }
 
 #[test]
-fn a_c3d_file_written_by_the_c3d_package_reads_as_written() {
+fn c3d_files_written_by_the_c3d_package_read_as_written() {
     let dir = foreign().join("c3d");
-    let e = expected();
     let dataset = Dataset::load(&dir).unwrap();
     let config = &dataset.manifest.markers;
     assert_eq!((config.forward, config.up), (Axis::Y, Axis::Z));
-    let Recording::Markers(m) = &dataset.trials[0].recording else {
-        panic!("a marker recording")
-    };
+    assert_eq!(dataset.trials.len(), 2);
+    let demos = dataset.demonstrations().unwrap();
+    // float points (f32: 1e-4 mm at 1.4 m; observed 5e-7 rad); integer points truncated to
+    // 0.1 mm steps: each segment's angle within 0.1 mm · √2 / L (4.6e-4 rad for the upper arm,
+    // 5.2e-4 for the forearm), so q2 = φ_forearm − φ_upper within 1e-3 rad (observed 6.4e-4)
+    for (trial, stem, q_tol) in [(0, "reach_yforward", 1e-5), (1, "reach_yforward_int", 1e-3)] {
+        let e = expected(stem);
+        let Recording::Markers(m) = &dataset.trials[trial].recording else {
+            panic!("a marker recording")
+        };
+        check_c3d_trial(m, &e, q_tol, stem);
+        let d = &demos[trial];
+        // onset/offset at 5 % of the peak speed of a minimum-jerk reach lie inside the motion
+        assert!(
+            d.movement.onset > e.onset && d.movement.onset < e.onset + 0.1,
+            "{stem}: onset {}",
+            d.movement.onset
+        );
+        assert!(
+            d.movement.offset < e.offset && d.movement.offset > e.offset - 0.1,
+            "{stem}: offset {}",
+            d.movement.offset
+        );
+        assert!((d.final_hand_x() - e.final_finger).abs() < 0.01, "{stem}");
+        assert!((d.final_hand_x() - dataset.subjects[0].target).abs() < 0.01);
+    }
+    // the subject's lengths, estimated from both trials' markers
+    let e = expected("reach_yforward");
+    let arm = dataset.subjects[0].arm;
+    let [l1, l2, l3] = e.lengths;
+    assert!((arm.upper_arm - l1).abs() < 2e-4, "{}", arm.upper_arm);
+    assert!((arm.forearm - l2).abs() < 2e-4, "{}", arm.forearm);
+    assert!((arm.hand - l3).abs() < 2e-4, "{}", arm.hand);
+}
+
+/// The markers of `m` against those the file holds (`e`, laboratory mm → world m) to 1e-7 m,
+/// its joint angles against the reach's to `q_tol` rad.
+fn check_c3d_trial(m: &moirl::data::MarkerSamples, e: &Expected, q_tol: f64, stem: &str) {
     assert_eq!(m.time.len(), e.time.len());
     for (i, t) in m.time.iter().enumerate() {
         assert!((t - e.time[i]).abs() < 1e-12, "frame {i}: t = {t}");
@@ -84,7 +118,7 @@ fn a_c3d_file_written_by_the_c3d_package_reads_as_written() {
                 // the file stores f32: 1e-4 mm at 1.4 m
                 assert!(
                     (p[a] - want[a]).abs() < 1e-7,
-                    "{label} frame {i} axis {a}: {} against {}",
+                    "{stem}: {label} frame {i} axis {a}: {} against {}",
                     p[a],
                     want[a]
                 );
@@ -92,33 +126,16 @@ fn a_c3d_file_written_by_the_c3d_package_reads_as_written() {
         }
     }
     // the joint angles the script moved the arm through
+    let mut worst: f64 = 0.0;
     for (i, q) in inverse_kinematics(m).iter().enumerate() {
         let want = e.q[i];
+        worst = worst.max((q[0] - want[0]).abs().max((q[1] - want[1]).abs()));
         assert!(
-            (q[0] - want[0]).abs() < 1e-5 && (q[1] - want[1]).abs() < 1e-5,
-            "frame {i}: {q:?} against {want:?}"
+            (q[0] - want[0]).abs() < q_tol && (q[1] - want[1]).abs() < q_tol,
+            "{stem}: frame {i}: {q:?} against {want:?}"
         );
     }
-    // the dataset around it: lengths from the markers, the movement found
-    let arm = dataset.subjects[0].arm;
-    let [l1, l2, l3] = e.lengths;
-    assert!((arm.upper_arm - l1).abs() < 1e-5, "{}", arm.upper_arm);
-    assert!((arm.forearm - l2).abs() < 1e-5, "{}", arm.forearm);
-    assert!((arm.hand - l3).abs() < 1e-5, "{}", arm.hand);
-    let d = &dataset.demonstrations().unwrap()[0];
-    // onset/offset at 5 % of the peak speed of a minimum-jerk reach lie inside the motion
-    assert!(
-        d.movement.onset > e.onset && d.movement.onset < e.onset + 0.1,
-        "onset {}",
-        d.movement.onset
-    );
-    assert!(
-        d.movement.offset < e.offset && d.movement.offset > e.offset - 0.1,
-        "offset {}",
-        d.movement.offset
-    );
-    assert!((d.final_hand_x() - e.final_finger).abs() < 0.01);
-    assert!((d.final_hand_x() - dataset.subjects[0].target).abs() < 0.01);
+    eprintln!("{stem}: largest joint-angle error {worst:.2e} rad");
 }
 
 /// A copy of the dataset in `from` into a scratch folder, with `edit` applied to its manifest.
@@ -171,7 +188,7 @@ fn a_label_the_foreign_files_do_not_hold_is_named_with_the_labels_they_do() {
 
 #[test]
 fn the_foreign_c3d_read_with_the_default_axes_names_the_axes() {
-    let e = expected();
+    let e = expected("reach_yforward");
     let config = MarkerConfig {
         shoulder: "RSHO".into(),
         elbow: "RELB".into(),

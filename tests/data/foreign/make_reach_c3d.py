@@ -1,6 +1,9 @@
 #!/usr/bin/env python3
-"""Writes tests/data/foreign/c3d/reach_yforward.c3d and its expected values
-reach_yforward.json with the `c3d` package from PyPI (pure Python, not moirl's writer).
+"""Writes tests/data/foreign/c3d/reach_yforward.c3d (float-format points) and
+reach_yforward_int.c3d (integer-format points, POINT:SCALE 0.1 mm) with the `c3d` package from
+PyPI (pure Python, not moirl's writer), and beside each a JSON file with what it holds: the
+times, the joint angles the arm was moved through, and every marker's laboratory coordinates
+as the same package reads them back from the file (so the integer file's 0.1 mm steps are in).
 
 The recording: a planar reach of a 2-link arm with a hand, minimum jerk in the joint angles
 from q = (0.15, 0.50) rad to (1.00, 1.30) rad between 0.25 s and 1.05 s, 130 frames at 100 Hz.
@@ -9,7 +12,7 @@ q1 is the shoulder's flexion (0 with the upper arm hanging down, positive forwar
 elbow's flexion relative to the upper arm.
 
 The laboratory: Y forward, Z up, X to the subject's left (world y = z x y = -X), millimetres,
-float-format points, the shoulder at X = 180 mm, Y = 50 mm, Z = 1350 mm. Labels carry a
+the shoulder at X = 180 mm, Y = 50 mm, Z = 1350 mm. Labels carry a
 subject prefix (`Pat02:RSHO`), and an extra marker (`Pat02:C7`) comes first.
 
 Run: python3 -m venv /tmp/venv && /tmp/venv/bin/pip install c3d==0.6.0 numpy
@@ -18,6 +21,7 @@ Run: python3 -m venv /tmp/venv && /tmp/venv/bin/pip install c3d==0.6.0 numpy
 import json
 import math
 import os
+import warnings
 
 import c3d
 import numpy as np
@@ -60,10 +64,15 @@ def to_lab_mm(p):
 
 def main():
     here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "c3d")
+    write(os.path.join(here, "reach_yforward"), point_scale=-1.0)
+    write(os.path.join(here, "reach_yforward_int"), point_scale=0.1)
+
+
+def write(stem, point_scale):
     labels = [PREFIX + n for n in ("C7", "RSHO", "RELB", "RWRI", "RFIN")]
-    writer = c3d.Writer(point_rate=RATE, point_units="mm  ")
+    writer = c3d.Writer(point_rate=RATE, point_units="mm  ", point_scale=point_scale)
     expected = {"generator": "c3d %s (PyPI), make_reach_c3d.py" % c3d_version(),
-                "rate_hz": RATE, "frames": FRAMES, "time_s": [], "q_rad": [],
+                "point_scale": point_scale, "rate_hz": RATE, "frames": FRAMES, "time_s": [], "q_rad": [],
                 "markers_lab_mm": {l: [] for l in labels},
                 "upper_arm_m": UPPER_ARM, "forearm_m": FOREARM, "hand_m": HAND,
                 "onset_s": T_ON, "offset_s": T_OFF}
@@ -76,7 +85,6 @@ def main():
         pts = np.zeros((len(labels), 5), dtype=np.float32)
         for k, p in enumerate([c7] + lab):
             pts[k, :3] = p
-            expected["markers_lab_mm"][labels[k]].append([float(x) for x in pts[k, :3]])
         frames.append((pts, np.zeros((0, 0), dtype=np.float32)))
         expected["time_s"].append(t)
         expected["q_rad"].append(q)
@@ -84,9 +92,17 @@ def main():
     expected["final_finger_forward_m"] = final[0]
     writer.add_frames(frames)
     writer.set_point_labels(labels)
-    with open(os.path.join(here, "reach_yforward.c3d"), "wb") as h:
+    with open(stem + ".c3d", "wb") as h:
         writer.write(h)
-    with open(os.path.join(here, "reach_yforward.json"), "w") as h:
+    # what the file holds, as the package reads it (lengths in mm, scale applied)
+    with open(stem + ".c3d", "rb") as h:
+        reader = c3d.Reader(h)
+        assert [l.strip() for l in reader.point_labels] == labels
+        for _, points, _ in reader.read_frames():
+            assert (points[:, 3] >= 0).all()
+            for k, label in enumerate(labels):
+                expected["markers_lab_mm"][label].append([float(x) for x in points[k, :3]])
+    with open(stem + ".json", "w") as h:
         json.dump(expected, h, indent=None, separators=(",", ":"))
         h.write("\n")
 
@@ -100,4 +116,5 @@ def c3d_version():
 
 
 if __name__ == "__main__":
+    warnings.filterwarnings("ignore", message="No analog data found in file.")
     main()

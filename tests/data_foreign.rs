@@ -111,7 +111,7 @@ fn check_c3d_trial(m: &moirl::data::MarkerSamples, e: &Expected, q_tol: f64, ste
         ("Pat02:RFIN", finger),
     ] {
         for (i, p) in got.iter().enumerate() {
-            let lab = lab_point(&e, label, i);
+            let lab = lab_point(e, label, i);
             // world x = lab Y, world y = −lab X, world z = lab Z
             let want = [lab[1], -lab[0], lab[2]].map(|x| x * 1e-3);
             for a in 0..3 {

@@ -1,9 +1,10 @@
 //! The C3D and TRC loaders on files written by other tools (`tests/data/foreign/`), not by
-//! moirl's own writers: two C3D files (float and integer points) from the `c3d` package of PyPI
-//! (`make_reach_c3d.py`, which also wrote what they hold to `c3d/reach_yforward*.json`), the
-//! TRC from a Python script in the OpenSim layout. Read through the dataset loader, the markers and joint angles are the
-//! ones written; a manifest label the file does not hold is an error naming the file, the
-//! label and the labels the file has.
+//! moirl's own writers: C3D files (float and integer points, and one with a gap) from the `c3d`
+//! package of PyPI (`make_reach_c3d.py`, which also wrote what they hold to
+//! `c3d/reach_yforward*.json`), the TRC from a Python script in the OpenSim layout. Read through
+//! the dataset loader, the markers and joint angles are the ones written; a manifest label the
+//! file does not hold is an error naming the file, the label and the labels the file has; a
+//! marker written as not reconstructed is a gap named by its frame.
 
 use moirl::data::{inverse_kinematics, read_c3d, Axis, Dataset, MarkerConfig, Recording};
 use std::path::{Path, PathBuf};
@@ -217,4 +218,24 @@ fn the_foreign_c3d_read_with_the_default_axes_names_the_axes() {
     .unwrap();
     let lab = lab_point(&e, "Pat02:RSHO", 0);
     assert!((ok.shoulder[0][0] - lab[1] * 1e-3).abs() < 1e-9);
+}
+
+#[test]
+fn a_marker_the_c3d_package_wrote_as_not_reconstructed_is_a_gap_named_by_frame() {
+    // gap_yforward.c3d: the elbow's residual is −1 in frames 61–63 (1-based)
+    let dataset_config = Dataset::load(foreign().join("c3d"))
+        .unwrap()
+        .manifest
+        .markers;
+    let e = read_c3d(&foreign().join("c3d/gap_yforward.c3d"), &dataset_config)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("gap_yforward.c3d")
+            && e.contains("frame 61")
+            && e.contains("RELB")
+            && e.contains("elbow marker is missing")
+            && e.contains("gap"),
+        "{e}"
+    );
 }

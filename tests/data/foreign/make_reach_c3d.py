@@ -4,6 +4,8 @@ reach_yforward_int.c3d (integer-format points, POINT:SCALE 0.1 mm) with the `c3d
 PyPI (pure Python, not moirl's writer), and beside each a JSON file with what it holds: the
 times, the joint angles the arm was moved through, and every marker's laboratory coordinates
 as the same package reads them back from the file (so the integer file's 0.1 mm steps are in).
+It also writes gap_yforward.c3d: the float file with the elbow marker not reconstructed
+(residual -1, the C3D convention) in frames 61-63 (1-based), which a loader must report.
 
 The recording: a planar reach of a 2-link arm with a hand, minimum jerk in the joint angles
 from q = (0.15, 0.50) rad to (1.00, 1.30) rad between 0.25 s and 1.05 s, 130 frames at 100 Hz.
@@ -66,9 +68,10 @@ def main():
     here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "c3d")
     write(os.path.join(here, "reach_yforward"), point_scale=-1.0)
     write(os.path.join(here, "reach_yforward_int"), point_scale=0.1)
+    write(os.path.join(here, "gap_yforward"), point_scale=-1.0, gap=("RELB", range(60, 63)))
 
 
-def write(stem, point_scale):
+def write(stem, point_scale, gap=None):
     labels = [PREFIX + n for n in ("C7", "RSHO", "RELB", "RWRI", "RFIN")]
     writer = c3d.Writer(point_rate=RATE, point_units="mm  ", point_scale=point_scale)
     expected = {"generator": "c3d %s (PyPI), make_reach_c3d.py" % c3d_version(),
@@ -85,6 +88,8 @@ def write(stem, point_scale):
         pts = np.zeros((len(labels), 5), dtype=np.float32)
         for k, p in enumerate([c7] + lab):
             pts[k, :3] = p
+        if gap is not None and i in gap[1]:
+            pts[labels.index(PREFIX + gap[0]), 3] = -1.0
         frames.append((pts, np.zeros((0, 0), dtype=np.float32)))
         expected["time_s"].append(t)
         expected["q_rad"].append(q)
@@ -94,6 +99,8 @@ def write(stem, point_scale):
     writer.set_point_labels(labels)
     with open(stem + ".c3d", "wb") as h:
         writer.write(h)
+    if gap is not None:
+        return
     # what the file holds, as the package reads it (lengths in mm, scale applied)
     with open(stem + ".c3d", "rb") as h:
         reader = c3d.Reader(h)

@@ -22,7 +22,6 @@ use moirl::study::{
 };
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::Mutex;
 
 /// Arguments of `moirl compare`.
 #[derive(Args, Debug)]
@@ -58,10 +57,9 @@ pub struct CompareArgs {
 /// The file that marks an output folder of `moirl compare` and describes the comparison.
 pub const COMPARISON_FILE: &str = "comparison.json";
 
-/// Progress of the algorithms' fits, and every finished case, in the order they finish.
+/// Progress of the algorithms' fits.
 struct Watch<'a> {
     progress: &'a Progress,
-    finished: Mutex<Vec<CaseResult>>,
 }
 
 impl RunObserver for Watch<'_> {
@@ -73,72 +71,21 @@ impl RunObserver for Watch<'_> {
     }
     fn finished(&self, result: &CaseResult, _: usize, _: usize) {
         self.progress.inc(&result.outcome.case.id);
-        if let Ok(mut done) = self.finished.lock() {
-            done.push(result.clone());
-        }
     }
 }
 
 /// `predictions.csv` of a comparison: `algorithm,` + [`study::export::PREDICTIONS_HEADER`], the
 /// rows of each run's converged predictions (written by [`study::export::push_prediction_rows`]),
 /// with `demos`' recorded angles and each fit's held-out flags.
-///
-/// `finished` holds the cases in the order the observer saw them finish:
-/// [`study::compare_algorithms`] fits the algorithms one after the other, all of `n_cases`
-/// cases each, so block `k` belongs to `runs[k]`. The block is checked against the run (the
-/// same fit ids with the same error rows) so that a prediction is never filed under another
-/// algorithm.
-fn predictions_csv(
-    runs: &[AlgorithmRun],
-    finished: &[CaseResult],
-    n_cases: usize,
-    demos: &[moirl::data::Demonstration],
-) -> Result<String, String> {
+fn predictions_csv(runs: &[AlgorithmRun], demos: &[moirl::data::Demonstration]) -> String {
     let recorded: BTreeMap<String, (f64, &[[f64; 2]])> = demos
         .iter()
         .map(|d| (d.id(), (d.dt, d.q.as_slice())))
         .collect();
-    // the error rows of a fit, comparable bit for bit (NaN marks a failed prediction)
-    let rows = |errors: &[study::TrialError], fit: &str| -> Vec<(String, bool, u64, u64)> {
-        errors
-            .iter()
-            .filter(|e| e.fit == fit)
-            .map(|e| {
-                (
-                    format!("{}/{}/{}", e.subject, e.posture, e.trial),
-                    e.held_out,
-                    e.rmse_q1_deg.to_bits(),
-                    e.rmse_q2_deg.to_bits(),
-                )
-            })
-            .collect()
-    };
-    if finished.len() != runs.len() * n_cases {
-        return Err(format!(
-            "internal: {} finished fits reported for {} algorithms × {n_cases} fits",
-            finished.len(),
-            runs.len()
-        ));
-    }
     let mut out = format!("algorithm,{}", study::export::PREDICTIONS_HEADER);
-    for (run, block) in runs.iter().zip(finished.chunks(n_cases.max(1))) {
-        let mut block: Vec<&CaseResult> = block.iter().collect();
-        block.sort_by_key(|c| {
-            run.result
-                .fits
-                .iter()
-                .position(|f| f.case.id == c.outcome.case.id)
-        });
+    for run in runs {
         let mut text = String::new();
-        for (case, fit) in block.iter().zip(&run.result.fits) {
-            let id = &fit.case.id;
-            if case.outcome.case.id != *id || rows(&case.errors, id) != rows(&run.result.errors, id)
-            {
-                return Err(format!(
-                    "internal: the predictions of fit {} do not match {}'s results",
-                    case.outcome.case.id, run.name
-                ));
-            }
+        for case in &run.cases {
             let held: BTreeMap<String, bool> = case
                 .errors
                 .iter()
@@ -152,7 +99,7 @@ fn predictions_csv(
             study::export::push_prediction_rows(
                 &mut text,
                 case.outcome.case.protocol,
-                id,
+                &case.outcome.case.id,
                 &case.predictions,
                 &recorded,
                 &held,
@@ -165,10 +112,10 @@ fn predictions_csv(
             out.push('\n');
         }
     }
-    Ok(out)
+    out
 }
 
-/// Runs `moirl compare`: MO-IRL and bilevel on the same planned fits.
+/// Runs `moirl compare`: MO-IRL, gradient IRL, bilevel and the exact-gradient bilevel on the same planned fits.
 pub fn run(args: CompareArgs) -> CliResult {
     args.control.init_threads()?;
     let protocol: Protocol = args
@@ -197,12 +144,10 @@ pub fn run(args: CompareArgs) -> CliResult {
     let progress = Progress::new("fits", 4 * cases.len(), &args.control);
     let watch = Watch {
         progress: &progress,
-        finished: Mutex::new(Vec::new()),
     };
     let runs = study::compare_algorithms(&cases, &demos, &models, &base, solver.as_ref(), &watch);
     progress.finish();
-    let finished = watch.finished.into_inner().unwrap_or_default();
-    let predictions = predictions_csv(&runs, &finished, cases.len(), &demos)?;
+    let predictions = predictions_csv(&runs, &demos);
     if args.force && args.out.join(study::results::RUN_FILE).is_file() {
         study::results::discard_run(&args.out)?;
     }

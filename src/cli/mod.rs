@@ -39,7 +39,7 @@ enum Command {
     Learn(learn::LearnArgs),
     /// Predict every trial of a dataset with one weight schedule and report RMSE tables.
     Evaluate(learn::EvaluateArgs),
-    /// MO-IRL against the bilevel baseline on the same demonstrations.
+    /// MO-IRL, gradient IRL, the bilevel baseline and the exact-gradient bilevel on the same demonstrations.
     Compare(compare::CompareArgs),
     /// Write a Berret-protocol synthetic dataset with a known ground truth.
     Simulate(simulate::SimulateArgs),

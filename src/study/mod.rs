@@ -557,8 +557,10 @@ pub fn fit_cases(
 pub struct AlgorithmRun {
     /// `moirl`, `gradient`, `bilevel` or `gradient_fixed`.
     pub name: &'static str,
-    /// Its fits and predictions.
+    /// Its fits and error rows.
     pub result: StudyResult,
+    /// Every case's whole result (predictions included), in the order of the cases.
+    pub cases: Vec<CaseResult>,
     /// Wall time of all its fits (s).
     pub wall_s: f64,
 }
@@ -605,10 +607,11 @@ pub fn compare_algorithms(
             ..base.clone()
         };
         let start = std::time::Instant::now();
-        let result = run_cases(cases, demos, models, &settings, solver, observer);
+        let results = fit_cases(cases, demos, models, &settings, solver, observer);
         AlgorithmRun {
             name,
-            result,
+            result: StudyResult::from_cases(&results),
+            cases: results,
             wall_s: start.elapsed().as_secs_f64(),
         }
     })

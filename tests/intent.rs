@@ -71,11 +71,7 @@ fn recovers_target_and_duration_from_half_a_noiseless_reach() {
         assert!(rmse < 0.1, "remainder RMSE {rmse} deg");
         // posterior over candidates: the true one dominates
         let post = inf
-            .posterior(
-                &obs,
-                &[target - 0.1, target, target + 0.1],
-                est.residual_variance.max(1e-8),
-            )
+            .posterior(&obs, &[target - 0.1, target, target + 0.1])
             .unwrap();
         println!("posterior {post:?}");
         assert!(post[1] > 0.99, "{post:?}");
@@ -98,6 +94,9 @@ fn streaming_updates_follow_the_reach() {
         if let Some(e) = est {
             if k > 3 {
                 latencies.push(ms);
+                // an update re-solves the best horizon and refreshes one other: two solves
+                // (four if a tangent falls back to differences), never a new search
+                assert!(e.solves <= 4, "update at K {} took {} solves", k + 1, e.solves);
             }
             println!(
                 "K {:2}: target {:.5} T̂ {} {:?} {} solves {ms:.1} ms",
@@ -118,6 +117,54 @@ fn streaming_updates_follow_the_reach() {
     let last = stream.last().unwrap();
     assert!((last.prediction.target - target).abs() < 1e-3);
     assert_eq!(last.prediction.horizon, horizon);
+}
+
+#[test]
+fn a_prior_from_earlier_reaches_corrects_a_drifting_observation() {
+    use moirl::intent::doc::IntentPrior;
+    let solver = solver_by_name("ddp").unwrap();
+    let (horizon, target) = (36, 0.55);
+    let full = reach(horizon, target);
+    // a fifth of the reach, with a slow drift of the shoulder angle (1° over the part)
+    let mut obs = full.prefix(horizon / 5 + 1);
+    let n = obs.len() as f64;
+    for (k, q) in obs.q.iter_mut().enumerate() {
+        q[0] += (1.0f64).to_radians() * k as f64 / n;
+    }
+    for v in obs.v.iter_mut().skip(1) {
+        v[0] += (1.0f64).to_radians() / (n * 0.01);
+    }
+    let mut free = DocInference::new(problem(horizon, 0.7), solver.as_ref(), settings()).unwrap();
+    let e_free = free.estimate(&obs).unwrap();
+    // earlier reaches of the subject ended near the same bar, in 32–40 knots
+    let prior = IntentPrior::from_reaches(&[0.545, 0.552, 0.556], &[32, 36, 40], 0.005, 3.0)
+        .unwrap();
+    assert!((prior.target_mean - 0.551).abs() < 1e-12);
+    assert!((prior.horizon_sd - 4.0).abs() < 1e-12);
+    let prior_sd = prior.target_sd;
+    let with = IntentSettings {
+        prior: Some(prior),
+        ..settings()
+    };
+    let mut map = DocInference::new(problem(horizon, 0.7), solver.as_ref(), with).unwrap();
+    let e_map = map.estimate(&obs).unwrap();
+    let (err_free, err_map) = (
+        (e_free.prediction.target - target).abs(),
+        (e_map.prediction.target - target).abs(),
+    );
+    println!(
+        "drifting fifth of a reach: least squares {:.4} m (T̂ {}), with the prior {:.4} m (T̂ {}, σ {:.4})",
+        e_free.prediction.target,
+        e_free.prediction.horizon,
+        e_map.prediction.target,
+        e_map.prediction.horizon,
+        e_map.prediction.target_sigma
+    );
+    assert!(err_map < 0.01, "{err_map}");
+    assert!(err_map < err_free, "{err_map} vs {err_free}");
+    // the posterior is narrower than the prior
+    assert!(e_map.prediction.target_sigma < prior_sd);
+    assert!(IntentPrior::from_reaches(&[0.5], &[30], 0.005, 3.0).is_err());
 }
 
 #[test]

@@ -9,28 +9,111 @@
 //! S(a, T) = Σ_{k=1}^{K−1} ‖q_k(a,T) − q_k^obs‖² + τ²‖v_k(a,T) − v_k^obs‖²      (rad²)
 //! ```
 //!
-//! with τ = [`IntentSettings::velocity_scale`] (s). For each T, `a` minimises S by Gauss–Newton,
-//! `a ← a − (JᵀJ)⁻¹Jᵀr` with the residual `r` and its exact derivative `J = ∂r/∂a` from the
-//! target tangent of [`SolutionSensitivity`] (halving a step that does not decrease S; `a`
-//! kept in the search range). T is searched over knots in `[max(T_min, K, N_w), T_max]`
-//! ([`IntentSettings::horizon_range`]): a coarse grid of stride
-//! [`IntentSettings::coarse_stride`], then every knot around the best coarse one. The estimate is
-//! the (a, T) of least S; its uncertainty `σ_a = √(σ²/JᵀJ)` with the residual variance
-//! `σ² = S/(m − 2)` over the `m` residual entries (two parameters fitted).
+//! with τ = [`IntentSettings::velocity_scale`] (s). The residuals of neighbouring samples are
+//! not independent (drift, the pipeline's low-pass filter, the model's mismatch): they count as
+//! `m_e = min(m, nv·max(1, (K−1)·dt/τ_c))` independent entries, τ_c =
+//! [`IntentSettings::correlation_time`], `m = 2·nv·(K−1)`. With the noise variance unknown
+//! (Jeffreys prior, integrated out) the negative log-likelihood is `(m_e/2)·ln S`, and the
+//! estimate minimises
 //!
-//! [`posterior`] weighs a discrete set of candidate targets by the Gaussian likelihood of their
-//! profile misfit `S_c = min_T S(c, T)`: `P(c) ∝ exp(−S_c / 2σ²)`, normalised.
+//! ```text
+//! J(a, T) = (m_e/2)·ln S(a, T) + (a − μ_a)²/(2σ_a²) + (T − μ_T)²/(2σ_T²)
+//! ```
 //!
-//! [`StreamingEstimator`] adds one sample at a time and re-fits warm-started from the previous
-//! estimate: T searched only in a window of ± [`IntentSettings::stream_window`] knots around the
-//! previous T (moved while the best T is at its edge), GN from the previous target and the
-//! previous solution as the solver's warm start.
+//! where the last two terms are the optional Gaussian [`IntentPrior`] (e.g. from the training
+//! demonstrations of the same subject: the end points and durations of their reaches); without
+//! a prior this is the least-squares fit `min S`. For each T, `a` minimises J by Gauss–Newton,
+//! `a ← a − g/H` with `g = m_e·Jᵀr/S + (a − μ_a)/σ_a²`, `H = m_e·JᵀJ/S + 1/σ_a²`, the residual
+//! `r` and its exact derivative `J = ∂r/∂a` from the target tangent of [`SolutionSensitivity`]
+//! (halving a step that does not decrease J; `a` kept in the search range). T is searched over
+//! knots in `[max(T_min, K, N_w), T_max]` ([`IntentSettings::horizon_range`]): a coarse grid of
+//! stride [`IntentSettings::coarse_stride`] (at most [`IntentSettings::coarse_iterations`] GN
+//! steps each), then every knot around the best coarse one (GN to convergence). The estimate
+//! is the (a, T) of least J; its uncertainty `σ̂_a = 1/√H` (the Laplace approximation of the
+//! posterior over `a` at the chosen T).
+//!
+//! [`DocInference::posterior`] weighs a discrete set of candidate targets by
+//! `P(c) ∝ exp(−min_T J(c, T))`, normalised (the same likelihood and prior).
+//!
+//! [`StreamingEstimator`] adds one sample at a time. It keeps the fits of the horizons in a
+//! window of ± [`IntentSettings::stream_window`] knots around the best one, each with its
+//! solution and its target tangent over all knots; a new sample extends every fit's residual
+//! and Jacobian by the new knot (the tangent already covers it), one linearised Gauss–Newton
+//! step per horizon ranks them, and only the best one is re-solved (warm-started) and its
+//! tangent recomputed — plus [`IntentSettings::stream_refresh`] further solves: a new horizon
+//! when the best sits on the window's edge, else the stalest other fit of the window.
 
 use super::{reach_along, resample, IntentError, Observation, Prediction};
 use crate::ocp::sensitivity::{Parameter, SensitivitySettings, SolutionSensitivity};
 use crate::ocp::{OcpProblem, OcpSolver, SolveStatus, Trajectory};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
+
+/// A Gaussian prior over the target `a ~ N(μ_a, σ_a²)` (m) and the horizon `T ~ N(μ_T, σ_T²)`
+/// (knots), independent.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IntentPrior {
+    /// μ_a (m).
+    pub target_mean: f64,
+    /// σ_a (m), > 0.
+    pub target_sd: f64,
+    /// μ_T (knots).
+    pub horizon_mean: f64,
+    /// σ_T (knots), > 0.
+    pub horizon_sd: f64,
+}
+
+impl IntentPrior {
+    /// The prior of a set of reaches, e.g. the training demonstrations of the subject: their
+    /// end points `ends` (the target coordinate of the constrained frame at their last sample,
+    /// m) and durations `horizons` (knots): sample means and standard deviations (n − 1), the
+    /// deviations floored at `target_floor` (m) and `horizon_floor` (knots) — a few trials
+    /// would otherwise claim a certainty they do not have. At least 2 reaches.
+    pub fn from_reaches(
+        ends: &[f64],
+        horizons: &[usize],
+        target_floor: f64,
+        horizon_floor: f64,
+    ) -> Result<Self, IntentError> {
+        if ends.len() < 2 || ends.len() != horizons.len() || ends.iter().any(|e| !e.is_finite())
+        {
+            return Err(IntentError::Training {
+                reason: format!(
+                    "a prior needs at least 2 reaches with finite end points ({} end points, {} durations)",
+                    ends.len(),
+                    horizons.len()
+                ),
+            });
+        }
+        let (ma, sa) = mean_sd(ends);
+        let t: Vec<f64> = horizons.iter().map(|&t| t as f64).collect();
+        let (mt, st) = mean_sd(&t);
+        Ok(Self {
+            target_mean: ma,
+            target_sd: sa.max(target_floor),
+            horizon_mean: mt,
+            horizon_sd: st.max(horizon_floor),
+        })
+    }
+
+    /// `(a − μ_a)²/(2σ_a²) + (T − μ_T)²/(2σ_T²)`.
+    pub fn energy(&self, target: f64, horizon: usize) -> f64 {
+        0.5 * ((target - self.target_mean) / self.target_sd).powi(2)
+            + 0.5 * ((horizon as f64 - self.horizon_mean) / self.horizon_sd).powi(2)
+    }
+}
+
+/// Sample mean and standard deviation (n − 1; 0 for one value).
+fn mean_sd(x: &[f64]) -> (f64, f64) {
+    let n = x.len() as f64;
+    let m = x.iter().sum::<f64>() / n;
+    let v = if x.len() > 1 {
+        x.iter().map(|a| (a - m).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    (m, v.sqrt())
+}
 
 /// Settings of the DOC-based inference.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -43,18 +126,27 @@ pub struct IntentSettings {
     pub horizon_range: (usize, usize),
     /// Stride of the coarse grid over T (knots). Default 4.
     pub coarse_stride: usize,
+    /// Gauss–Newton iterations per horizon of the coarse grid. Default 3.
+    pub coarse_iterations: usize,
     /// τ (s): velocities enter the misfit as `τ·v` (rad). Default 0.1 s.
     pub velocity_scale: f64,
-    /// Gauss–Newton iterations per horizon. Default 10.
+    /// τ_c (s): the residual's correlation time, which sets the effective number of
+    /// independent residual entries `m_e` (module doc); 0 counts every entry. Default 0.1 s.
+    pub correlation_time: f64,
+    /// Optional prior over target and horizon (module doc); None: the least-squares fit.
+    pub prior: Option<IntentPrior>,
+    /// Gauss–Newton iterations per horizon of the fine search. Default 10.
     pub max_iterations: usize,
-    /// GN stops when the target step is below this (m). Default 1e-7.
+    /// GN stops when the target step is below this (m). Default 1e-6.
     pub step_tolerance: f64,
     /// Fewest observed samples (onset included). Default 3.
     pub min_samples: usize,
-    /// Half-width of the streaming search window over T (knots). Default 2.
+    /// Half-width of the streaming window over T (knots). Default 2.
     pub stream_window: usize,
-    /// Floor of the residual variance σ² (rad²) in the posterior and σ_a, so that a noiseless
-    /// fit gives finite numbers. Default 1e-10.
+    /// Solves per streaming update beyond the best horizon's (module doc). Default 1.
+    pub stream_refresh: usize,
+    /// Floor of the misfit per residual entry (rad²), so that a noiseless fit gives finite
+    /// numbers: `ln S` is taken of `max(S, m·floor)`. Default 1e-10.
     pub variance_floor: f64,
 }
 
@@ -64,11 +156,15 @@ impl Default for IntentSettings {
             target_range: (0.0, 1.0),
             horizon_range: (2, 200),
             coarse_stride: 4,
+            coarse_iterations: 3,
             velocity_scale: 0.1,
+            correlation_time: 0.1,
+            prior: None,
             max_iterations: 10,
-            step_tolerance: 1e-7,
+            step_tolerance: 1e-6,
             min_samples: 3,
             stream_window: 2,
+            stream_refresh: 1,
             variance_floor: 1e-10,
         }
     }
@@ -78,7 +174,8 @@ impl Default for IntentSettings {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum IntentStatus {
-    /// GN converged at the chosen horizon, inside both search ranges.
+    /// GN converged at the chosen horizon, inside both search ranges (streaming: the update's
+    /// step was below 100 × the step tolerance).
     Converged,
     /// GN hit its iteration limit at the chosen horizon.
     MaxIterations,
@@ -93,7 +190,9 @@ pub struct IntentEstimate {
     pub prediction: Prediction,
     /// Misfit S at the estimate (rad²).
     pub misfit: f64,
-    /// Residual variance σ² = S/(m − 2) (rad²).
+    /// Objective J at the estimate (module doc; nats).
+    pub objective: f64,
+    /// Residual variance per entry S/m (rad²), floored.
     pub residual_variance: f64,
     /// How it ended.
     pub status: IntentStatus,
@@ -119,9 +218,14 @@ struct Fit {
     horizon: usize,
     target: f64,
     misfit: f64,
-    jtj: f64,
+    /// J at (target, horizon).
+    objective: f64,
+    /// GN curvature H of J in the target.
+    hessian: f64,
     converged: bool,
     trajectory: Trajectory,
+    /// ∂r/∂a over knots 1…T (2·nv entries per knot, the residual's layout), at `trajectory`.
+    jacobian: Vec<f64>,
 }
 
 impl<'a> DocInference<'a> {
@@ -158,6 +262,26 @@ impl<'a> DocInference<'a> {
         }
         if settings.min_samples < 2 {
             settings.min_samples = 2;
+        }
+        if !(settings.correlation_time >= 0.0 && settings.correlation_time.is_finite()) {
+            return Err(IntentError::Observation {
+                reason: format!(
+                    "correlation_time = {} s is not a non-negative time",
+                    settings.correlation_time
+                ),
+            });
+        }
+        if let Some(p) = &settings.prior {
+            let ok = [p.target_mean, p.horizon_mean].iter().all(|x| x.is_finite())
+                && p.target_sd > 0.0
+                && p.horizon_sd > 0.0
+                && p.target_sd.is_finite()
+                && p.horizon_sd.is_finite();
+            if !ok {
+                return Err(IntentError::Training {
+                    reason: format!("prior {p:?}: finite means and positive deviations needed"),
+                });
+            }
         }
         Ok(Self {
             problem,
@@ -211,7 +335,7 @@ impl<'a> DocInference<'a> {
         Ok((lo, tmax))
     }
 
-    /// Residual r (m entries) of the first K knots of `xs` against `obs`.
+    /// Residual r of the first K knots of `xs` against `obs` (2·nv entries per knot 1…K−1).
     fn residual(&self, xs: &[DVector<f64>], obs: &Observation) -> Vec<f64> {
         let nv = self.problem.q0.len();
         let tau = self.settings.velocity_scale;
@@ -225,6 +349,46 @@ impl<'a> DocInference<'a> {
             }
         }
         r
+    }
+
+    /// Effective number of independent residual entries m_e of K samples (module doc).
+    fn effective_count(&self, k_obs: usize) -> f64 {
+        let nv = self.problem.q0.len() as f64;
+        let m = 2.0 * nv * k_obs.saturating_sub(1) as f64;
+        let tc = self.settings.correlation_time;
+        if tc <= 0.0 {
+            return m.max(1.0);
+        }
+        let span = k_obs.saturating_sub(1) as f64 * self.problem.dynamics.dt();
+        (nv * (span / tc).max(1.0)).min(m).max(1.0)
+    }
+
+    /// J(a, T) of a misfit S over K samples (module doc).
+    fn objective(&self, misfit: f64, target: f64, horizon: usize, k_obs: usize) -> f64 {
+        let nv = self.problem.q0.len() as f64;
+        let m = 2.0 * nv * k_obs.saturating_sub(1) as f64;
+        let floor = m.max(1.0) * self.settings.variance_floor;
+        let data = 0.5 * self.effective_count(k_obs) * misfit.max(floor).ln();
+        data + self
+            .settings
+            .prior
+            .as_ref()
+            .map_or(0.0, |p| p.energy(target, horizon))
+    }
+
+    /// Gradient g and GN curvature H of J in the target from r, J (first m entries) and S.
+    fn gn_terms(&self, jac: &[f64], r: &[f64], misfit: f64, target: f64) -> (f64, f64) {
+        let k_obs = r.len() / (2 * self.problem.q0.len()) + 1;
+        let floor = (r.len().max(1) as f64) * self.settings.variance_floor;
+        let w = self.effective_count(k_obs) / misfit.max(floor);
+        let jtj: f64 = jac.iter().take(r.len()).map(|x| x * x).sum();
+        let jtr: f64 = jac.iter().zip(r).map(|(a, b)| a * b).sum();
+        let (mut g, mut h) = (w * jtr, w * jtj);
+        if let Some(p) = &self.settings.prior {
+            g += (target - p.target_mean) / p.target_sd.powi(2);
+            h += 1.0 / p.target_sd.powi(2);
+        }
+        (g, h)
     }
 
     /// Solves the DOC at (target, T); None unless converged.
@@ -265,20 +429,32 @@ impl<'a> DocInference<'a> {
         None
     }
 
-    /// dr/da at the solution: exact target tangent, or a central difference of two re-solves
-    /// when the sensitivity is unavailable (e.g. a weakly active bound made the KKT singular).
+    /// ∂r/∂a over knots 1…T at the solution (the residual's layout, 2·nv entries per knot):
+    /// the exact target tangent, or a central difference of two re-solves when the sensitivity
+    /// is unavailable (e.g. a weakly active bound made the KKT singular).
     fn jacobian(
         &mut self,
         horizon: usize,
         target: f64,
         traj: &Trajectory,
-        obs: &Observation,
         solves: &mut usize,
     ) -> Option<Vec<f64>> {
         self.problem.horizon = horizon;
         self.problem.target.value = target;
         let nv = self.problem.q0.len();
         let tau = self.settings.velocity_scale;
+        let layout = |xs: &dyn Fn(usize, usize) -> f64| -> Vec<f64> {
+            let mut j = Vec::with_capacity(2 * nv * horizon);
+            for k in 1..=horizon {
+                for i in 0..nv {
+                    j.push(xs(k, i));
+                }
+                for i in 0..nv {
+                    j.push(tau * xs(k, nv + i));
+                }
+            }
+            j
+        };
         let solution = crate::ocp::OcpSolution {
             status: SolveStatus::Converged,
             iterations: 0,
@@ -290,53 +466,46 @@ impl<'a> DocInference<'a> {
         let exact = SolutionSensitivity::new(&self.problem, &solution, &self.sensitivity)
             .and_then(|s| s.tangent(Parameter::Target { coordinate: 0 }));
         if let Ok(t) = exact {
-            let mut j = Vec::new();
-            for k in 1..obs.len() {
-                for i in 0..nv {
-                    j.push(t.xs[k][i]);
-                }
-                for i in 0..nv {
-                    j.push(tau * t.xs[k][nv + i]);
-                }
-            }
-            return Some(j);
+            return Some(layout(&|k, i| t.xs[k][i]));
         }
         let h = 1e-4;
         let plus = self.solve(horizon, target + h, Some(traj), solves)?;
         let minus = self.solve(horizon, target - h, Some(traj), solves)?;
-        let (rp, rm) = (self.residual(&plus.xs, obs), self.residual(&minus.xs, obs));
-        Some(
-            rp.iter()
-                .zip(&rm)
-                .map(|(a, b)| (a - b) / (2.0 * h))
-                .collect(),
-        )
+        Some(layout(&|k, i| (plus.xs[k][i] - minus.xs[k][i]) / (2.0 * h)))
     }
 
-    /// Gauss–Newton over the target at a fixed horizon, from `target0`.
+    /// Gauss–Newton on J over the target at a fixed horizon, from `target0`, at most
+    /// `iterations` steps.
     fn fit_at(
         &mut self,
         horizon: usize,
         target0: f64,
         warm: Option<&Trajectory>,
         obs: &Observation,
+        iterations: usize,
         solves: &mut usize,
     ) -> Option<Fit> {
         let (lo, hi) = self.settings.target_range;
+        let k_obs = obs.len();
         let mut a = target0.clamp(lo, hi);
         let mut traj = self.solve(horizon, a, warm, solves)?;
         let mut r = self.residual(&traj.xs, obs);
         let mut s: f64 = r.iter().map(|x| x * x).sum();
-        let mut jtj = 0.0;
+        let mut j_obj = self.objective(s, a, horizon, k_obs);
+        let mut jac = self.jacobian(horizon, a, &traj, solves)?;
+        let mut hess = 0.0;
         let mut converged = false;
-        for _ in 0..self.settings.max_iterations {
-            let j = self.jacobian(horizon, a, &traj, obs, solves)?;
-            jtj = j.iter().map(|x| x * x).sum::<f64>();
-            let jtr: f64 = j.iter().zip(&r).map(|(a, b)| a * b).sum();
-            if jtj <= 0.0 || !jtj.is_finite() {
+        for _ in 0..iterations.max(1) {
+            let (g, h) = self.gn_terms(&jac, &r, s, a);
+            hess = h;
+            if h <= 0.0 || !h.is_finite() {
                 break;
             }
-            let full = -jtr / jtj;
+            let full = -g / h;
+            if full.abs() < self.settings.step_tolerance {
+                converged = true;
+                break;
+            }
             let mut step = full;
             let mut accepted = false;
             for _ in 0..6 {
@@ -347,39 +516,50 @@ impl<'a> DocInference<'a> {
                 if let Some(t) = self.solve(horizon, trial, Some(&traj), solves) {
                     let rt = self.residual(&t.xs, obs);
                     let st: f64 = rt.iter().map(|x| x * x).sum();
-                    if st <= s {
+                    let jt = self.objective(st, trial, horizon, k_obs);
+                    if jt <= j_obj {
                         a = trial;
                         traj = t;
                         r = rt;
                         s = st;
+                        j_obj = jt;
                         accepted = true;
                         break;
                     }
                 }
                 step *= 0.5;
             }
-            if !accepted || full.abs() < self.settings.step_tolerance {
+            if !accepted {
                 converged = true;
                 break;
             }
+            jac = self.jacobian(horizon, a, &traj, solves)?;
+        }
+        if !converged {
+            // the curvature at the final point
+            hess = self.gn_terms(&jac, &r, s, a).1;
         }
         Some(Fit {
             horizon,
             target: a,
             misfit: s,
-            jtj,
+            objective: j_obj,
+            hessian: hess,
             converged,
             trajectory: traj,
+            jacobian: jac,
         })
     }
 
-    /// Fits every horizon in `list` (GN from the best target so far), keeping the best.
+    /// Fits every horizon in `list` (GN from the best target so far), keeping the best by J.
+    #[allow(clippy::too_many_arguments)]
     fn scan(
         &mut self,
         list: impl IntoIterator<Item = usize>,
         target0: f64,
         mut warm: Option<Trajectory>,
         obs: &Observation,
+        iterations: usize,
         best: &mut Option<Fit>,
         solves: &mut usize,
     ) {
@@ -388,10 +568,10 @@ impl<'a> DocInference<'a> {
             if best.as_ref().is_some_and(|b| b.horizon == t) {
                 continue;
             }
-            if let Some(fit) = self.fit_at(t, a0, warm.as_ref(), obs, solves) {
+            if let Some(fit) = self.fit_at(t, a0, warm.as_ref(), obs, iterations, solves) {
                 a0 = fit.target;
                 warm = Some(fit.trajectory.clone());
-                if best.as_ref().is_none_or(|b| fit.misfit < b.misfit) {
+                if best.as_ref().is_none_or(|b| fit.objective < b.objective) {
                     *best = Some(fit);
                 }
             }
@@ -407,10 +587,9 @@ impl<'a> DocInference<'a> {
     ) -> IntentEstimate {
         let nv = self.problem.q0.len();
         let m = 2 * nv * (obs.len() - 1);
-        let variance =
-            (fit.misfit / (m.saturating_sub(2).max(1)) as f64).max(self.settings.variance_floor);
-        let sigma = if fit.jtj > 0.0 {
-            (variance / fit.jtj).sqrt()
+        let variance = (fit.misfit / m.max(1) as f64).max(self.settings.variance_floor);
+        let sigma = if fit.hessian > 0.0 && fit.hessian.is_finite() {
+            1.0 / fit.hessian.sqrt()
         } else {
             f64::INFINITY
         };
@@ -440,6 +619,7 @@ impl<'a> DocInference<'a> {
                     .collect(),
             },
             misfit: fit.misfit,
+            objective: fit.objective,
             residual_variance: variance,
             status,
             solves,
@@ -447,69 +627,104 @@ impl<'a> DocInference<'a> {
         }
     }
 
-    /// Coarse grid then every knot around the best coarse horizon.
+    /// The starting target of a search: the prior's mean, else the middle of the range.
+    fn initial_target(&self) -> f64 {
+        let (lo, hi) = self.settings.target_range;
+        self.settings
+            .prior
+            .as_ref()
+            .map_or(0.5 * (lo + hi), |p| p.target_mean.clamp(lo, hi))
+    }
+
+    /// Coarse grid then every knot around the best coarse horizon; returns the best fit and
+    /// every fine-search fit (for the streaming window).
     fn search(
         &mut self,
         obs: &Observation,
         range: (usize, usize),
-        target0: f64,
         solves: &mut usize,
-    ) -> Option<Fit> {
+    ) -> Option<(Fit, Vec<Fit>)> {
         let stride = self.settings.coarse_stride.max(1);
         let mut best = None;
         let coarse: Vec<usize> = (range.0..=range.1)
             .step_by(stride)
             .chain([range.1])
             .collect();
-        self.scan(coarse, target0, None, obs, &mut best, solves);
+        let a0 = self.initial_target();
+        let it = self.settings.coarse_iterations;
+        self.scan(coarse, a0, None, obs, it, &mut best, solves);
         let centre = best.as_ref()?.clone();
-        let lo = centre.horizon.saturating_sub(stride - 1).max(range.0);
-        let hi = (centre.horizon + stride - 1).min(range.1);
-        // outward from the centre, each side warm-started from it
-        let warm = Some(centre.trajectory.clone());
-        self.scan(
-            (lo..centre.horizon).rev(),
+        // the fine search re-fits the centre to convergence, then outward from it
+        let it = self.settings.max_iterations;
+        let c = self.fit_at(
+            centre.horizon,
             centre.target,
-            warm.clone(),
+            Some(&centre.trajectory),
             obs,
-            &mut best,
+            it,
             solves,
-        );
-        self.scan(
-            centre.horizon + 1..=hi,
-            centre.target,
-            warm,
-            obs,
-            &mut best,
-            solves,
-        );
-        best
+        )?;
+        let mut fits = vec![c.clone()];
+        let half = (stride - 1).max(self.settings.stream_window);
+        let lo = c.horizon.saturating_sub(half).max(range.0);
+        let hi = (c.horizon + half).min(range.1);
+        for side in [
+            (lo..c.horizon).rev().collect::<Vec<_>>(),
+            (c.horizon + 1..=hi).collect(),
+        ] {
+            let mut prev = c.clone();
+            for t in side {
+                if let Some(f) = self.fit_at(t, prev.target, Some(&prev.trajectory), obs, it, solves)
+                {
+                    fits.push(f.clone());
+                    prev = f;
+                }
+            }
+        }
+        let best = fits
+            .iter()
+            .min_by(|a, b| a.objective.total_cmp(&b.objective))?
+            .clone();
+        Some((best, fits))
     }
 
     /// Estimates target, duration and completion from the observed samples (module doc).
     pub fn estimate(&mut self, obs: &Observation) -> Result<IntentEstimate, IntentError> {
+        self.estimate_with_fits(obs).map(|(e, _)| e)
+    }
+
+    fn estimate_with_fits(
+        &mut self,
+        obs: &Observation,
+    ) -> Result<(IntentEstimate, Vec<Fit>), IntentError> {
         let range = self.horizons(obs)?;
         let (lo, hi) = self.settings.target_range;
         let mut solves = 0;
-        let best = self
-            .search(obs, range, 0.5 * (lo + hi), &mut solves)
-            .ok_or_else(|| IntentError::NoFit {
-                reason: format!(
+        let (best, fits) =
+            self.search(obs, range, &mut solves)
+                .ok_or_else(|| IntentError::NoFit {
+                    reason: format!(
                     "no DOC solve converged for T in [{}, {}] knots and targets in [{lo:.3}, {hi:.3}] m ({solves} solves)",
                     range.0, range.1
                 ),
-            })?;
-        Ok(self.finish(best, obs, range, solves))
+                })?;
+        Ok((self.finish(best, obs, range, solves), fits))
     }
 
-    /// Profile misfit `min_T S(c, T)` of a fixed target `c` (coarse-then-fine search over T).
-    fn profile_misfit(&mut self, obs: &Observation, range: (usize, usize), c: f64) -> Option<f64> {
+    /// Profile objective `min_T J(c, T)` of a fixed target `c` (coarse-then-fine search over T).
+    fn profile_objective(
+        &mut self,
+        obs: &Observation,
+        range: (usize, usize),
+        c: f64,
+    ) -> Option<f64> {
         let stride = self.settings.coarse_stride.max(1);
         let mut solves = 0;
+        let k_obs = obs.len();
         let mut eval = |this: &mut Self, t: usize, warm: Option<&Trajectory>| {
             this.solve(t, c, warm, &mut solves).map(|tr| {
                 let s: f64 = this.residual(&tr.xs, obs).iter().map(|x| x * x).sum();
-                (s, tr)
+                (this.objective(s, c, t, k_obs), tr)
             })
         };
         let mut best: Option<(usize, f64, Trajectory)> = None;
@@ -538,14 +753,13 @@ impl<'a> DocInference<'a> {
         best.map(|b| b.1)
     }
 
-    /// Posterior over candidate targets (module doc), with σ² the residual variance of
-    /// `estimate` (floored by [`IntentSettings::variance_floor`]). A candidate whose DOC solves
-    /// never converge gets probability 0; if none converges, an error.
+    /// Posterior over candidate targets, `P(c) ∝ exp(−min_T J(c, T))` (module doc; with the
+    /// settings' prior, if any, and the effective count m_e). A candidate whose DOC solves never
+    /// converge gets probability 0; if none converges, an error.
     pub fn posterior(
         &mut self,
         obs: &Observation,
         candidates: &[f64],
-        residual_variance: f64,
     ) -> Result<Vec<f64>, IntentError> {
         let range = self.horizons(obs)?;
         if candidates.is_empty() || candidates.iter().any(|c| !c.is_finite()) {
@@ -553,10 +767,9 @@ impl<'a> DocInference<'a> {
                 reason: "the candidate targets must be a non-empty list of finite values".into(),
             });
         }
-        let var = residual_variance.max(self.settings.variance_floor);
         let logs: Vec<Option<f64>> = candidates
             .iter()
-            .map(|&c| self.profile_misfit(obs, range, c).map(|s| -s / (2.0 * var)))
+            .map(|&c| self.profile_objective(obs, range, c).map(|j| -j))
             .collect();
         let max = logs
             .iter()
@@ -577,10 +790,13 @@ impl<'a> DocInference<'a> {
     }
 }
 
-/// One-sample-at-a-time DOC inference, warm-started from the previous estimate (module doc).
+/// One-sample-at-a-time DOC inference (module doc): a window of fits around the best horizon,
+/// updated by linearised Gauss–Newton steps and a few warm-started solves per sample.
 pub struct StreamingEstimator<'a> {
     inference: DocInference<'a>,
     observed: Observation,
+    /// The window's fits and the samples since each was last solved.
+    window: Vec<(Fit, usize)>,
     last: Option<IntentEstimate>,
 }
 
@@ -597,6 +813,7 @@ impl<'a> StreamingEstimator<'a> {
                 q: vec![q0],
                 v: vec![vec![0.0; nv]],
             },
+            window: Vec::new(),
             last: None,
         }
     }
@@ -611,89 +828,159 @@ impl<'a> StreamingEstimator<'a> {
         self.last.as_ref()
     }
 
-    /// Adds sample `(q, v)` and updates the estimate: None while fewer than
-    /// [`IntentSettings::min_samples`] are in; the first estimate is a full search, later ones a
-    /// local window around the previous T (moved while the optimum is at its edge) with GN
-    /// from the previous target and solution.
+    /// The horizons of the current window (knots), ascending.
+    pub fn window_horizons(&self) -> Vec<usize> {
+        let mut t: Vec<usize> = self.window.iter().map(|(f, _)| f.horizon).collect();
+        t.sort_unstable();
+        t
+    }
+
+    /// A full search (the first estimate, or when the window has no horizon left).
+    fn restart(&mut self) -> Result<Option<&IntentEstimate>, IntentError> {
+        let (est, fits) = self.inference.estimate_with_fits(&self.observed)?;
+        let w = self.inference.settings.stream_window.max(1);
+        let t = est.prediction.horizon;
+        self.window = fits
+            .into_iter()
+            .filter(|f| f.horizon.abs_diff(t) <= w)
+            .map(|f| (f, 0))
+            .collect();
+        self.last = Some(est);
+        Ok(self.last.as_ref())
+    }
+
+    /// The linearised GN step of a fit on the current observation: the new target and the
+    /// predicted objective there (the tangent covers the new knots).
+    fn linearised(&self, fit: &Fit) -> (f64, f64) {
+        let inf = &self.inference;
+        let obs = &self.observed;
+        let k_obs = obs.len();
+        let r = inf.residual(&fit.trajectory.xs, obs);
+        let s: f64 = r.iter().map(|x| x * x).sum();
+        let here = inf.objective(s, fit.target, fit.horizon, k_obs);
+        let (g, h) = inf.gn_terms(&fit.jacobian, &r, s, fit.target);
+        if !(h > 0.0 && h.is_finite()) {
+            return (fit.target, here);
+        }
+        let (lo, hi) = inf.settings.target_range;
+        let a = (fit.target - g / h).clamp(lo, hi);
+        let d = a - fit.target;
+        let s_new: f64 = r
+            .iter()
+            .zip(&fit.jacobian)
+            .map(|(ri, ji)| (ri + ji * d).powi(2))
+            .sum();
+        let there = inf.objective(s_new, a, fit.horizon, k_obs);
+        if there < here {
+            (a, there)
+        } else {
+            (fit.target, here)
+        }
+    }
+
+    /// Solves at (target, horizon) warm-started from `warm` and computes the fit's tangent.
+    fn solve_fit(
+        &mut self,
+        horizon: usize,
+        target: f64,
+        warm: &Trajectory,
+        previous: f64,
+        solves: &mut usize,
+    ) -> Option<Fit> {
+        let inf = &mut self.inference;
+        let traj = inf.solve(horizon, target, Some(warm), solves)?;
+        let jacobian = inf.jacobian(horizon, target, &traj, solves)?;
+        let r = inf.residual(&traj.xs, &self.observed);
+        let s: f64 = r.iter().map(|x| x * x).sum();
+        let objective = inf.objective(s, target, horizon, self.observed.len());
+        let hessian = inf.gn_terms(&jacobian, &r, s, target).1;
+        Some(Fit {
+            horizon,
+            target,
+            misfit: s,
+            objective,
+            hessian,
+            converged: (target - previous).abs() <= 100.0 * inf.settings.step_tolerance,
+            trajectory: traj,
+            jacobian,
+        })
+    }
+
+    /// Adds sample `(q, v)` and updates the estimate (module doc): None while fewer than
+    /// [`IntentSettings::min_samples`] are in; the first estimate is a full search.
     pub fn push(&mut self, q: &[f64], v: &[f64]) -> Result<Option<&IntentEstimate>, IntentError> {
         self.observed.q.push(q.to_vec());
         self.observed.v.push(v.to_vec());
-        let inf = &mut self.inference;
-        if self.observed.len() < inf.settings.min_samples {
-            let nv = inf.problem.q0.len();
+        let nv = self.inference.problem.q0.len();
+        if self.observed.len() < self.inference.settings.min_samples {
             self.observed.check(nv, 1)?;
             return Ok(None);
         }
-        let obs = &self.observed;
-        let range = inf.horizons(obs)?;
-        let Some(prev) = self.last.as_ref() else {
-            self.last = Some(inf.estimate(obs)?);
-            return Ok(self.last.as_ref());
-        };
-        let w = inf.settings.stream_window.max(1);
+        let range = self.inference.horizons(&self.observed)?;
+        self.window
+            .retain(|(f, _)| f.horizon >= range.0 && f.horizon <= range.1);
+        if self.window.is_empty() {
+            return self.restart();
+        }
+        let steps: Vec<(f64, f64)> = self.window.iter().map(|(f, _)| self.linearised(f)).collect();
+        let best = (0..steps.len())
+            .min_by(|&i, &j| steps[i].1.total_cmp(&steps[j].1))
+            .expect("non-empty window");
         let mut solves = 0;
-        let mut best: Option<Fit> = None;
-        let t_prev = prev.prediction.horizon.clamp(range.0, range.1);
-        let (mut lo, mut hi) = (
-            t_prev.saturating_sub(w).max(range.0),
-            (t_prev + w).min(range.1),
-        );
-        let a0 = prev.prediction.target;
-        let warm = Some(prev.trajectory.clone());
-        inf.scan([t_prev], a0, warm, obs, &mut best, &mut solves);
-        let Some(centre) = best.clone() else {
-            self.last = Some(inf.estimate(obs)?);
-            return Ok(self.last.as_ref());
+        for (_, age) in &mut self.window {
+            *age += 1;
+        }
+        let (old, _) = self.window[best].clone();
+        match self.solve_fit(old.horizon, steps[best].0, &old.trajectory, old.target, &mut solves) {
+            Some(f) => self.window[best] = (f, 0),
+            None => return self.restart(),
+        }
+        let (lo_t, hi_t) = {
+            let t = self.window_horizons();
+            (t[0], t[t.len() - 1])
         };
-        let cw = Some(centre.trajectory.clone());
-        inf.scan(
-            (lo..t_prev).rev(),
-            centre.target,
-            cw.clone(),
-            obs,
-            &mut best,
-            &mut solves,
-        );
-        inf.scan(
-            t_prev + 1..=hi,
-            centre.target,
-            cw,
-            obs,
-            &mut best,
-            &mut solves,
-        );
-        // move the window while the best horizon sits on its edge
-        loop {
-            let b = best.clone().expect("centre fit exists");
-            if b.horizon == hi && hi < range.1 {
-                hi += 1;
-                inf.scan(
-                    [hi],
-                    b.target,
-                    Some(b.trajectory),
-                    obs,
-                    &mut best,
-                    &mut solves,
-                );
-            } else if b.horizon == lo && lo > range.0 {
-                lo -= 1;
-                inf.scan(
-                    [lo],
-                    b.target,
-                    Some(b.trajectory),
-                    obs,
-                    &mut best,
-                    &mut solves,
-                );
+        for _ in 0..self.inference.settings.stream_refresh {
+            let centre = self.window[best].0.clone();
+            let grow = if centre.horizon == hi_t && hi_t < range.1 {
+                Some(hi_t + 1)
+            } else if centre.horizon == lo_t && lo_t > range.0 {
+                Some(lo_t - 1)
             } else {
-                break;
+                None
+            };
+            if let Some(t) = grow.filter(|t| !self.window.iter().any(|(f, _)| f.horizon == *t)) {
+                if let Some(f) =
+                    self.solve_fit(t, centre.target, &centre.trajectory, f64::NAN, &mut solves)
+                {
+                    self.window.push((f, 0));
+                }
+                continue;
             }
-            if best.as_ref().map(|x| x.horizon) == Some(b.horizon) {
-                break;
+            // refresh the stalest other fit at its linearised target
+            let stale = (0..self.window.len())
+                .filter(|&i| i != best)
+                .max_by_key(|&i| self.window[i].1);
+            if let Some(i) = stale {
+                let (f, _) = self.window[i].clone();
+                let (a, _) = self.linearised(&f);
+                if let Some(g) = self.solve_fit(f.horizon, a, &f.trajectory, f.target, &mut solves)
+                {
+                    self.window[i] = (g, 0);
+                }
             }
         }
-        let fit = best.expect("centre fit exists");
-        self.last = Some(inf.finish(fit, obs, range, solves));
+        // the best freshly solved fit is the estimate; the window follows it
+        let chosen = self
+            .window
+            .iter()
+            .filter(|(_, age)| *age == 0)
+            .min_by(|a, b| a.0.objective.total_cmp(&b.0.objective))
+            .map(|(f, _)| f.clone())
+            .expect("the best fit was solved");
+        let w = self.inference.settings.stream_window.max(1);
+        self.window
+            .retain(|(f, _)| f.horizon.abs_diff(chosen.horizon) <= w);
+        self.last = Some(self.inference.finish(chosen, &self.observed, range, solves));
         Ok(self.last.as_ref())
     }
 }

@@ -1,16 +1,32 @@
 //! `moirl infer`: intent inference on every trial (of a run: its held-out ones) cut at given
 //! fractions of its duration, by the DOC-based inference with the learned cost
-//! ([`moirl::intent::doc`]) and the minimum-jerk and ProMP baselines; `intent.csv` and
-//! `intent.md` in `--out`. The true target and duration come from the manifest and serve only
-//! to score the estimates.
+//! ([`moirl::intent::doc`]) and the minimum-jerk and ProMP baselines; `intent.csv`,
+//! `intent.md` and `figures/` in `--out`. The true target and duration come from the manifest
+//! and serve only to score the estimates.
+//!
+//! Methods (the `method` column):
+//! - `moirl`: the DOC-based least-squares fit, no prior;
+//! - `moirl_prior`: the DOC-based MAP estimate with the Gaussian prior over target and duration
+//!   of the subject's training trials (their end points — the hand's x at their last sample,
+//!   forward kinematics of the subject's model — and their durations);
+//! - `prior_mean`: that prior's mean alone (no completion): what the training trials say
+//!   before the movement is seen, to read the DOC's contribution against;
+//! - `min_jerk`: the minimum-jerk hand path fitted to the observed part;
+//! - `promp`: a ProMP learned from the subject's training trials;
+//! - `promp_all`: a ProMP learned from every training trial of the run (all subjects).
+//!
+//! The training trials: with `--run`, those of the protocol's fits (of the trial's subject for
+//! `moirl_prior`, `prior_mean` and `promp`); with `--weights`, every other trial of the dataset
+//! (leave-one-out; of the same subject likewise).
 
 use super::CliResult;
 use clap::Args;
 use moirl::cost::WeightSchedule;
 use moirl::data::Demonstration;
-use moirl::intent::doc::{DocInference, IntentSettings};
+use moirl::intent::doc::{DocInference, IntentPrior, IntentSettings};
 use moirl::intent::promp::ProMp;
-use moirl::intent::{min_jerk, remainder_rmse_deg, Observation, Prediction};
+use moirl::intent::{frame_coordinate, min_jerk, remainder_rmse_deg, Observation, Prediction};
+use moirl::plot::{self, CurveSeries, JointTrace};
 use moirl::ocp::{solver_by_name, OcpSolver};
 use moirl::output::{check_output_dir, write_atomically};
 use moirl::study;
@@ -23,50 +39,77 @@ use std::time::Instant;
 pub struct InferArgs {
     /// The dataset folder (with manifest.toml).
     #[arg(long)]
-    dataset: PathBuf,
+    pub(crate) dataset: PathBuf,
     /// A run folder of `moirl learn` on this dataset: each held-out trial of a fit of
     /// --protocol is inferred with that fit's schedule (ProMP learns from its training trials).
     #[arg(long, required_unless_present = "weights", conflicts_with = "weights")]
-    run: Option<PathBuf>,
+    pub(crate) run: Option<PathBuf>,
     /// One weight schedule file (JSON or TOML `{features, windows}`) for every trial (ProMP
     /// learns from the subject's other trials).
     #[arg(long)]
-    weights: Option<PathBuf>,
+    pub(crate) weights: Option<PathBuf>,
     /// The run's protocol whose fits are used (sdpd, sdpi, sipi, baseline).
     #[arg(long, default_value = "sipi")]
-    protocol: String,
+    pub(crate) protocol: String,
     /// Observed fractions of each trial's duration, each in (0, 1).
     #[arg(long, value_delimiter = ',', default_value = "0.2,0.4,0.6,0.8")]
-    fractions: Vec<f64>,
-    /// Methods: moirl (the DOC-based inference), min_jerk, promp.
-    #[arg(long, value_delimiter = ',', default_value = "moirl,min_jerk,promp")]
-    methods: Vec<String>,
+    pub(crate) fractions: Vec<f64>,
+    /// Methods: moirl, moirl_prior, prior_mean, min_jerk, promp, promp_all (module doc).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "moirl,moirl_prior,prior_mean,min_jerk,promp,promp_all"
+    )]
+    pub(crate) methods: Vec<String>,
     /// Require v_T = 0 in every DOC.
     #[arg(long)]
-    rest: bool,
+    pub(crate) rest: bool,
     /// ddp or sqp.
     #[arg(long, default_value = "ddp")]
-    solver: String,
-    /// Output folder: intent.csv, intent.md. It must not exist, be empty or hold an earlier
-    /// inference (see --force).
+    pub(crate) solver: String,
+    /// Output folder: intent.csv, intent.md, figures/. It must not exist, be empty or hold an
+    /// earlier inference (see --force).
     #[arg(long)]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
+    /// At most this many trials, evenly spaced over the (held-out) trials in dataset order.
+    #[arg(long)]
+    pub(crate) max_trials: Option<usize>,
+    /// Trials drawn with their completions in figures/ (the first of as many subject ×
+    /// posture groups).
+    #[arg(long, default_value_t = 3)]
+    pub(crate) figure_trials: usize,
     /// Write into a non-empty --out.
     #[arg(long)]
-    force: bool,
+    pub(crate) force: bool,
 }
 
 /// The file that marks an output folder of `moirl infer`.
 pub const INTENT_FILE: &str = "intent.csv";
 
-const METHODS: [&str; 3] = ["moirl", "min_jerk", "promp"];
+const METHODS: [&str; 6] = [
+    "moirl",
+    "moirl_prior",
+    "prior_mean",
+    "min_jerk",
+    "promp",
+    "promp_all",
+];
 
-/// One trial to infer: its schedule (None: why not) and the trials ProMP learns from.
+/// Floors of the prior's deviations: target (m) and duration (knots).
+const PRIOR_FLOORS: (f64, f64) = (0.005, 3.0);
+
+/// One trial to infer: its schedule (None: why not), the subject's training trials (prior,
+/// `promp`) and every training trial (`promp_all`).
 struct Job {
     demo: usize,
     schedule: Result<WeightSchedule, String>,
     training: Vec<usize>,
+    all_training: Vec<usize>,
 }
+
+/// Predicted joint angles of one trial for its figure: (method, fraction, observed samples K,
+/// q per knot).
+type Completions = Vec<(&'static str, f64, usize, Vec<Vec<f64>>)>;
 
 /// One row of intent.csv.
 struct Row {
@@ -84,8 +127,16 @@ struct Row {
     status: String,
 }
 
-/// Runs `moirl infer`.
+/// Runs `moirl infer` and prints intent.md.
 pub fn run(args: InferArgs) -> CliResult {
+    let md = execute(&args)?;
+    print!("{md}");
+    Ok(())
+}
+
+/// Runs the inference of `args` and writes intent.csv, intent.md and figures/; returns the
+/// markdown of intent.md.
+pub(crate) fn execute(args: &InferArgs) -> Result<String, Box<dyn std::error::Error>> {
     for &f in &args.fractions {
         Observation::samples_at_fraction(f, 3).map_err(|e| format!("--fractions: {e}"))?;
     }
@@ -99,20 +150,60 @@ pub fn run(args: InferArgs) -> CliResult {
             methods.push(known);
         }
     }
+    if args.max_trials == Some(0) {
+        return Err("--max-trials: must be at least 1".into());
+    }
     check_output_dir(&args.out, INTENT_FILE, "infer", args.force)?;
     let solver = solver_by_name(&args.solver).map_err(|e| format!("--solver: {e}"))?;
     let (demos, models) = super::learn::load(&args.dataset)?;
-    let jobs = plan(&args, &demos)?;
+    let mut jobs = plan(args, &demos)?;
+    if let Some(n) = args.max_trials.filter(|&n| n < jobs.len()) {
+        let total = jobs.len();
+        let keep: Vec<usize> = (0..n).map(|i| i * total / n).collect();
+        jobs = keep.into_iter().map(|i| jobs[i].clone()).collect();
+    }
+    // the trials drawn: the first of each of the first `figure_trials` subject × posture groups
+    let mut drawn: Vec<usize> = Vec::new();
+    for (i, job) in jobs.iter().enumerate() {
+        let d = &demos[job.demo];
+        if drawn.len() < args.figure_trials
+            && !drawn.iter().any(|&j| {
+                let o = &demos[jobs[j].demo];
+                o.subject == d.subject && o.posture == d.posture
+            })
+        {
+            drawn.push(i);
+        }
+    }
     eprintln!(
         "infer: {} trials × {} fractions × {} methods",
         jobs.len(),
         args.fractions.len(),
         methods.len()
     );
-    let mut rows: Vec<Row> = jobs
+    let results: Vec<(Vec<Row>, Completions)> = jobs
         .par_iter()
-        .flat_map_iter(|job| infer_trial(job, &demos, &models, &args, &methods, solver.as_ref()))
+        .enumerate()
+        .map(|(i, job)| {
+            infer_trial(
+                job,
+                &demos,
+                &models,
+                args,
+                &methods,
+                solver.as_ref(),
+                drawn.contains(&i),
+            )
+        })
         .collect();
+    let mut rows: Vec<Row> = Vec::new();
+    let mut figures: Vec<(usize, Completions)> = Vec::new();
+    for (i, (r, c)) in results.into_iter().enumerate() {
+        rows.extend(r);
+        if drawn.contains(&i) {
+            figures.push((jobs[i].demo, c));
+        }
+    }
     rows.sort_by(|a, b| {
         (&a.subject, &a.posture, a.trial)
             .cmp(&(&b.subject, &b.posture, b.trial))
@@ -121,18 +212,18 @@ pub fn run(args: InferArgs) -> CliResult {
     });
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     let csv = to_csv(&rows);
-    let md = summary(&rows, &methods, &args);
+    let md = summary(&rows, &methods, args);
+    draw_figures(&args.out.join("figures"), &rows, &methods, args, &demos, &figures)?;
     write_atomically(&args.out.join("intent.md"), md.as_bytes())?;
     write_atomically(&args.out.join(INTENT_FILE), csv.as_bytes())?;
-    print!("{md}");
-    Ok(())
+    Ok(md)
 }
 
 fn method_rank(m: &str) -> usize {
     METHODS.iter().position(|k| *k == m).unwrap_or(usize::MAX)
 }
 
-/// The trials to infer and their schedules.
+/// The trials to infer, their schedules and training trials.
 fn plan(args: &InferArgs, demos: &[Demonstration]) -> Result<Vec<Job>, Box<dyn std::error::Error>> {
     if let Some(path) = &args.weights {
         let schedule =
@@ -144,6 +235,7 @@ fn plan(args: &InferArgs, demos: &[Demonstration]) -> Result<Vec<Job>, Box<dyn s
                 training: (0..demos.len())
                     .filter(|&j| j != i && demos[j].subject == demos[i].subject)
                     .collect(),
+                all_training: (0..demos.len()).filter(|&j| j != i).collect(),
             })
             .collect());
     }
@@ -177,6 +269,13 @@ fn plan(args: &InferArgs, demos: &[Demonstration]) -> Result<Vec<Job>, Box<dyn s
         )
         .into());
     }
+    // every training trial of the protocol's fits
+    let mut all_training: Vec<usize> = cases
+        .iter()
+        .flat_map(|c| c.outcome.case.training.iter().copied())
+        .collect();
+    all_training.sort_unstable();
+    all_training.dedup();
     let mut jobs = Vec::new();
     for c in cases {
         let case = &c.outcome.case;
@@ -191,14 +290,39 @@ fn plan(args: &InferArgs, demos: &[Demonstration]) -> Result<Vec<Job>, Box<dyn s
             jobs.push(Job {
                 demo: i,
                 schedule: schedule.clone(),
-                training: case.training.clone(),
+                training: all_training
+                    .iter()
+                    .copied()
+                    .filter(|&j| demos[j].subject == demos[i].subject)
+                    .collect(),
+                all_training: all_training.clone(),
             });
         }
     }
+    jobs.sort_by_key(|j| j.demo);
     Ok(jobs)
 }
 
-/// Every fraction × method of one trial.
+impl Clone for Job {
+    fn clone(&self) -> Self {
+        Job {
+            demo: self.demo,
+            schedule: self.schedule.clone(),
+            training: self.training.clone(),
+            all_training: self.all_training.clone(),
+        }
+    }
+}
+
+/// Joint angles of demonstrations, per knot.
+fn angles(demos: &[Demonstration], which: &[usize]) -> Vec<Vec<Vec<f64>>> {
+    which
+        .iter()
+        .map(|&j| demos[j].q.iter().map(|q| q.to_vec()).collect())
+        .collect()
+}
+
+/// Every fraction × method of one trial; with `keep`, the predicted angles for its figure.
 fn infer_trial(
     job: &Job,
     demos: &[Demonstration],
@@ -206,7 +330,8 @@ fn infer_trial(
     args: &InferArgs,
     methods: &[&'static str],
     solver: &dyn OcpSolver,
-) -> Vec<Row> {
+    keep: bool,
+) -> (Vec<Row>, Completions) {
     let d = &demos[job.demo];
     let full = Observation {
         dt: d.dt,
@@ -234,52 +359,56 @@ fn infer_trial(
         target_true: d.target,
         end_time_est_s: p.map_or(f64::NAN, |p| p.end_time_s),
         end_time_true_s: d.t_d() as f64 * d.dt,
-        remainder_rmse_deg: p.map_or(f64::NAN, |p| remainder_rmse_deg(&p.q, &full.q, k)),
+        remainder_rmse_deg: p.map_or(f64::NAN, |p| {
+            if p.q.is_empty() {
+                f64::NAN
+            } else {
+                remainder_rmse_deg(&p.q, &full.q, k)
+            }
+        }),
         latency_ms: ms,
         status,
     };
     let mut rows = Vec::new();
-    let model = match models.get(&d.subject) {
-        Some(m) => m.clone(),
-        None => {
-            for &f in &args.fractions {
-                for &m in methods {
-                    rows.push(row(
-                        f,
-                        m,
-                        None,
-                        0,
-                        f64::NAN,
-                        "no model for the subject".into(),
-                    ));
-                }
+    let mut completions = Vec::new();
+    let fail_all = |rows: &mut Vec<Row>, why: String| {
+        for &f in &args.fractions {
+            for &m in methods {
+                rows.push(row(f, m, None, 0, f64::NAN, why.clone()));
             }
-            return rows;
+        }
+    };
+    let Some(model) = models.get(&d.subject).cloned() else {
+        fail_all(&mut rows, "no model for the subject".into());
+        return (rows, completions);
+    };
+    let frame = match model.frame_id("hand") {
+        Ok(f) => f,
+        Err(e) => {
+            fail_all(&mut rows, e.to_string());
+            return (rows, completions);
         }
     };
     // the template: its target value and horizon are overwritten by every candidate solve
     let template =
         |s: &WeightSchedule| study::trial_problem(d, model.clone(), s.clone(), args.rest);
-    let promp = ProMp::learn(
+    let promp = ProMp::learn(&angles(demos, &job.training), 12, 1e-6, 3e-4);
+    let promp_all = ProMp::learn(&angles(demos, &job.all_training), 12, 1e-6, 3e-4);
+    // the prior of the subject's training reaches: end points (forward kinematics of their
+    // last sample) and durations; never the manifest's target
+    let prior = IntentPrior::from_reaches(
         &job.training
             .iter()
-            .map(|&j| demos[j].q.iter().map(|q| q.to_vec()).collect())
+            .map(|&j| frame_coordinate(&model, frame, 0, &demos[j].q[demos[j].t_d()]))
             .collect::<Vec<_>>(),
-        12,
-        1e-6,
-        3e-4,
-    );
-    let frame = match model.frame_id("hand") {
-        Ok(f) => f,
-        Err(e) => {
-            for &f in &args.fractions {
-                for &m in methods {
-                    rows.push(row(f, m, None, 0, f64::NAN, e.to_string()));
-                }
-            }
-            return rows;
-        }
-    };
+        &job.training
+            .iter()
+            .map(|&j| demos[j].t_d())
+            .collect::<Vec<_>>(),
+        PRIOR_FLOORS.0,
+        PRIOR_FLOORS.1,
+    )
+    .map_err(|e| e.to_string());
     for &fraction in &args.fractions {
         let k = match Observation::samples_at_fraction(fraction, full.len()) {
             Ok(k) => k,
@@ -293,12 +422,13 @@ fn infer_trial(
         let obs = full.prefix(k);
         for &m in methods {
             let t0 = Instant::now();
-            let result: Result<(Prediction, String), String> = match m {
-                "moirl" => job.schedule.clone().and_then(|s| {
+            let doc = |prior: Option<IntentPrior>| {
+                job.schedule.clone().and_then(|s| {
                     let problem = template(&s).map_err(|e| e.to_string())?;
                     let settings = IntentSettings {
                         target_range: (-10.0, 10.0),
                         horizon_range: (3, t_max),
+                        prior,
                         ..IntentSettings::default()
                     };
                     let mut inf =
@@ -309,27 +439,135 @@ fn infer_trial(
                         .and_then(|v| v.as_str().map(str::to_string))
                         .unwrap_or_default();
                     Ok((est.prediction, status))
+                })
+            };
+            let ok = |p: Prediction| (p, "ok".to_string());
+            let result: Result<(Prediction, String), String> = match m {
+                "moirl" => doc(None),
+                "moirl_prior" => prior.clone().and_then(|p| doc(Some(p))),
+                "prior_mean" => prior.clone().map(|p| {
+                    let horizon = p.horizon_mean.round().max(0.0) as usize;
+                    (
+                        Prediction {
+                            target: p.target_mean,
+                            target_sigma: p.target_sd,
+                            horizon,
+                            end_time_s: p.horizon_mean * d.dt,
+                            q: Vec::new(),
+                            v: Vec::new(),
+                        },
+                        "ok (no completion)".into(),
+                    )
                 }),
                 "min_jerk" => min_jerk::estimate(&model, frame, 0, &obs, (3, t_max))
-                    .map(|p| (p, "ok".into()))
+                    .map(ok)
                     .map_err(|e| e.to_string()),
-                _ => promp
-                    .as_ref()
-                    .map_err(|e| e.to_string())
-                    .and_then(|p| {
-                        p.estimate(&model, frame, 0, &obs)
-                            .map_err(|e| e.to_string())
-                    })
-                    .map(|p| (p, "ok".into())),
+                "promp" | "promp_all" => {
+                    let p = if m == "promp" { &promp } else { &promp_all };
+                    p.as_ref()
+                        .map_err(|e| e.to_string())
+                        .and_then(|p| {
+                            p.estimate(&model, frame, 0, &obs)
+                                .map_err(|e| e.to_string())
+                        })
+                        .map(ok)
+                }
+                _ => Err(format!("unknown method {m}")),
             };
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             rows.push(match result {
-                Ok((p, status)) => row(fraction, m, Some(&p), k, ms, status),
+                Ok((p, status)) => {
+                    if keep && !p.q.is_empty() {
+                        completions.push((m, fraction, k, p.q.clone()));
+                    }
+                    row(fraction, m, Some(&p), k, ms, status)
+                }
                 Err(e) => row(fraction, m, None, k, ms, e),
             });
         }
     }
-    rows
+    (rows, completions)
+}
+
+/// figures/intent_error (median target error per method against the fraction) and
+/// figures/intent_<subject>_<posture>_<trial> (recording and completions).
+fn draw_figures(
+    dir: &std::path::Path,
+    rows: &[Row],
+    methods: &[&'static str],
+    args: &InferArgs,
+    demos: &[Demonstration],
+    trials: &[(usize, Completions)],
+) -> Result<(), Box<dyn std::error::Error>> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let mut fractions = args.fractions.clone();
+    fractions.sort_by(f64::total_cmp);
+    fractions.dedup();
+    let series: Vec<CurveSeries> = methods
+        .iter()
+        .map(|&m| CurveSeries {
+            name: m.to_string(),
+            points: fractions
+                .iter()
+                .map(|&f| {
+                    let e = median(
+                        rows.iter()
+                            .filter(|r| r.method == m && r.fraction == f)
+                            .map(|r| 100.0 * (r.target_est - r.target_true).abs())
+                            .collect(),
+                    );
+                    (f, e)
+                })
+                .collect(),
+        })
+        .collect();
+    plot::curve_figure(
+        &dir.join("intent_error"),
+        "Intent inference: median target error",
+        "observed fraction of the movement",
+        "median target error (cm)",
+        &series,
+    )?;
+    // the DOC-based method drawn at every fraction, the baselines at the middle one
+    let doc = ["moirl_prior", "moirl"]
+        .into_iter()
+        .find(|m| methods.contains(m));
+    let middle = fractions.get(fractions.len() / 2).copied();
+    let deg = |q: &[f64]| [q[0].to_degrees(), q[1].to_degrees()];
+    for (demo, completions) in trials {
+        let d = &demos[*demo];
+        let mut traces = vec![JointTrace {
+            name: "recorded".into(),
+            dt: d.dt,
+            q_deg: d.q.iter().map(|q| deg(q)).collect(),
+        }];
+        for (m, f, k, q) in completions {
+            let show = Some(*m) == doc || (Some(*f) == middle && !m.starts_with("moirl"));
+            if !show {
+                continue;
+            }
+            // the completion from the cut (the recording is the observed part)
+            let cut = k.saturating_sub(1);
+            traces.push(JointTrace {
+                name: format!("{m} @ {f}"),
+                dt: d.dt,
+                q_deg: q
+                    .iter()
+                    .enumerate()
+                    .map(|(i, q)| if i < cut { [f64::NAN; 2] } else { deg(q) })
+                    .collect(),
+            });
+        }
+        plot::joint_figure(
+            &dir.join(format!("intent_{}_{}_{}", d.subject, d.posture, d.trial)),
+            &format!(
+                "Intent inference {}: recording and completions from each cut",
+                d.id()
+            ),
+            &traces,
+        )?;
+    }
+    Ok(())
 }
 
 fn num(x: f64) -> String {
@@ -383,12 +621,34 @@ fn summary(rows: &[Row], methods: &[&'static str], args: &InferArgs) -> String {
         (_, Some(w)) => format!("weights {}", w.display()),
         _ => String::new(),
     };
+    let trials: std::collections::BTreeSet<(&str, &str, u32)> = rows
+        .iter()
+        .map(|r| (r.subject.as_str(), r.posture.as_str(), r.trial))
+        .collect();
     let mut s = format!(
-        "# Intent inference\n\nDataset {}, {source}{}. Medians over the trials; a failed estimate is counted in `failed` and left out of the medians.\n\n",
+        "# Intent inference\n\nDataset {}, {source}{}, {} trials. Medians over the trials; a failed estimate is counted in `failed` and left out of the medians. \
+         `moirl`: the DOC-based least-squares fit (no prior); `moirl_prior`: its MAP estimate with the prior over target and duration from the subject's training trials; \
+         `prior_mean`: that prior's mean alone (no completion); `min_jerk`: minimum-jerk hand path; `promp`: ProMP of the subject's training trials; \
+         `promp_all`: ProMP of every training trial (all subjects). The true target is read only to score.\n\n",
         args.dataset.display(),
-        if args.rest { ", rest at T" } else { "" }
+        if args.rest { ", rest at T" } else { "" },
+        trials.len()
     );
     s.push_str("| method | fraction | target error (cm) | end-time error (s) | remainder RMSE (deg) | latency (ms) | failed |\n|---|---|---|---|---|---|---|\n");
+    let cell = |m: &str, f: f64| -> (f64, f64) {
+        let sel: Vec<&Row> = rows
+            .iter()
+            .filter(|r| r.method == m && r.fraction == f)
+            .collect();
+        (
+            median(
+                sel.iter()
+                    .map(|r| 100.0 * (r.target_est - r.target_true).abs())
+                    .collect(),
+            ),
+            median(sel.iter().map(|r| r.remainder_rmse_deg).collect()),
+        )
+    };
     for &m in methods {
         for &f in &args.fractions {
             let sel: Vec<&Row> = rows
@@ -396,22 +656,64 @@ fn summary(rows: &[Row], methods: &[&'static str], args: &InferArgs) -> String {
                 .filter(|r| r.method == m && r.fraction == f)
                 .collect();
             let failed = sel.iter().filter(|r| !r.target_est.is_finite()).count();
-            let te = median(
-                sel.iter()
-                    .map(|r| 100.0 * (r.target_est - r.target_true).abs())
-                    .collect(),
-            );
+            let (te, rr) = cell(m, f);
             let de = median(
                 sel.iter()
                     .map(|r| (r.end_time_est_s - r.end_time_true_s).abs())
                     .collect(),
             );
-            let rr = median(sel.iter().map(|r| r.remainder_rmse_deg).collect());
             let lt = median(sel.iter().map(|r| r.latency_ms).collect());
+            let show = |x: f64, p: usize| {
+                if x.is_finite() {
+                    format!("{x:.p$}")
+                } else {
+                    "—".into()
+                }
+            };
             s.push_str(&format!(
-                "| {m} | {f} | {te:.2} | {de:.3} | {rr:.2} | {lt:.1} | {failed}/{} |\n",
+                "| {m} | {f} | {} | {} | {} | {} | {failed}/{} |\n",
+                show(te, 2),
+                show(de, 3),
+                show(rr, 2),
+                show(lt, 1),
                 sel.len()
             ));
+        }
+    }
+    // the issue's targets, stated per DOC-based method and fraction
+    let baselines: Vec<&str> = ["min_jerk", "promp", "promp_all"]
+        .into_iter()
+        .filter(|b| methods.contains(b))
+        .collect();
+    for doc in ["moirl", "moirl_prior"].into_iter().filter(|m| methods.contains(m)) {
+        if baselines.is_empty() {
+            break;
+        }
+        s.push_str(&format!("\n**{doc} against the baselines** (median target error ≤ 2 cm, ≤ half of min_jerk's, below the ProMPs'; remainder RMSE below every baseline):\n\n"));
+        for &f in &args.fractions {
+            let (te, rr) = cell(doc, f);
+            let mut fails = Vec::new();
+            if !(te <= 2.0) {
+                fails.push(format!("target error {te:.2} cm > 2 cm"));
+            }
+            for &b in &baselines {
+                let (bt, br) = cell(b, f);
+                let limit = if b == "min_jerk" { 0.5 * bt } else { bt };
+                if !(te <= limit) {
+                    fails.push(format!(
+                        "target error {te:.2} cm not {} {b}'s {bt:.2}",
+                        if b == "min_jerk" { "≤ half of" } else { "below" }
+                    ));
+                }
+                if !(rr < br) {
+                    fails.push(format!("remainder RMSE {rr:.2}° not below {b}'s {br:.2}°"));
+                }
+            }
+            if fails.is_empty() {
+                s.push_str(&format!("- fraction {f}: met\n"));
+            } else {
+                s.push_str(&format!("- fraction {f}: NOT met — {}\n", fails.join("; ")));
+            }
         }
     }
     s

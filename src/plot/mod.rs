@@ -15,12 +15,15 @@
 //!   against time in seconds).
 //! - [`merit_figure`]: the IRL merit against the number of OCP solves (log scale), one line per
 //!   fit, coloured by algorithm.
+//! - [`curve_figure`]: lines with markers on linear axes, one per series (e.g. the median target
+//!   error of each intent-inference method against the observed fraction).
 
 use std::path::{Path, PathBuf};
 
 mod axis;
 mod boxplot;
 mod canvas;
+mod curves;
 mod joint;
 mod legend;
 mod merit;
@@ -77,6 +80,15 @@ pub struct MeritCurve {
     /// Algorithm name (curves of one algorithm share a colour).
     pub algorithm: String,
     /// `(OCP solves so far, merit)` per outer iteration.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// One series of a [`curve_figure`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct CurveSeries {
+    /// Legend name (e.g. a method).
+    pub name: String,
+    /// `(x, y)` points in drawing order; non-finite points are left out.
     pub points: Vec<(f64, f64)>,
 }
 
@@ -154,4 +166,28 @@ pub fn merit_figure(
     curves: &[MeritCurve],
 ) -> Result<Vec<PathBuf>, PlotError> {
     canvas::render(stem, &merit::Merits { title, curves })
+}
+
+/// Writes the curve figure `<stem>.png|svg`: one line with markers per series, coloured in
+/// series order, legend at the right.
+///
+/// Linear axes labelled `x_label` and `y_label` (with their units); the y axis starts at 0 (or
+/// below, for negative values). Non-finite points are skipped; no finite point gives a figure
+/// saying so. Returns `[png, svg]`.
+pub fn curve_figure(
+    stem: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[CurveSeries],
+) -> Result<Vec<PathBuf>, PlotError> {
+    canvas::render(
+        stem,
+        &curves::Curves {
+            title,
+            x_label,
+            y_label,
+            series,
+        },
+    )
 }

@@ -82,13 +82,28 @@ fn infer_scores_three_methods_and_refuses_bad_input() {
         "subject,posture,trial,fraction,method,target_est,target_true,target_error,end_time_est_s,end_time_true_s,remainder_rmse_deg,latency_ms,status"
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    assert_eq!(rows.len(), 3 * 3);
+    // 3 trials × 6 methods (the DOC fit with and without the prior, the prior's mean, the
+    // three baselines)
+    assert_eq!(rows.len(), 3 * 6);
+    let methods: std::collections::BTreeSet<&str> = rows.iter().map(|r| r[4]).collect();
+    assert_eq!(
+        methods.into_iter().collect::<Vec<_>>(),
+        ["min_jerk", "moirl", "moirl_prior", "prior_mean", "promp", "promp_all"]
+    );
     for r in &rows {
         let err: f64 = r[7]
             .parse()
             .unwrap_or_else(|_| panic!("no estimate: {r:?}"));
-        if r[4] == "moirl" {
+        if r[4].starts_with("moirl") {
             assert!(err < 0.02, "{r:?}");
+        }
+        // the prior's mean has no completion to score
+        assert_eq!(r[10].is_empty(), r[4] == "prior_mean", "{r:?}");
+    }
+    for f in ["intent_error", "intent_S01_P1_1"] {
+        for ext in ["png", "svg"] {
+            let path = dir.join("figures").join(format!("{f}.{ext}"));
+            assert!(path.is_file(), "{} missing", path.display());
         }
     }
     assert!(std::fs::read_to_string(dir.join("intent.md"))

@@ -94,9 +94,15 @@ fn streaming_updates_follow_the_reach() {
         if let Some(e) = est {
             if k > 3 {
                 latencies.push(ms);
-                // an update re-solves the best horizon and refreshes one other: two solves
-                // (four if a tangent falls back to differences), never a new search
-                assert!(e.solves <= 4, "update at K {} took {} solves", k + 1, e.solves);
+                // an update re-solves the best horizon, and a new one when the window grows:
+                // at most two solves (four if a tangent falls back to differences), never a
+                // new search
+                assert!(
+                    e.solves <= 4,
+                    "update at K {} took {} solves",
+                    k + 1,
+                    e.solves
+                );
             }
             println!(
                 "K {:2}: target {:.5} T̂ {} {:?} {} solves {ms:.1} ms",
@@ -137,8 +143,8 @@ fn a_prior_from_earlier_reaches_corrects_a_drifting_observation() {
     let mut free = DocInference::new(problem(horizon, 0.7), solver.as_ref(), settings()).unwrap();
     let e_free = free.estimate(&obs).unwrap();
     // earlier reaches of the subject ended near the same bar, in 32–40 knots
-    let prior = IntentPrior::from_reaches(&[0.545, 0.552, 0.556], &[32, 36, 40], 0.005, 3.0)
-        .unwrap();
+    let prior =
+        IntentPrior::from_reaches(&[0.545, 0.552, 0.556], &[32, 36, 40], 0.005, 3.0).unwrap();
     assert!((prior.target_mean - 0.551).abs() < 1e-12);
     assert!((prior.horizon_sd - 4.0).abs() < 1e-12);
     let prior_sd = prior.target_sd;

@@ -26,7 +26,8 @@
 //! `a ← a − g/H` with `g = m_e·Jᵀr/S + (a − μ_a)/σ_a²`, `H = m_e·JᵀJ/S + 1/σ_a²`, the residual
 //! `r` and its exact derivative `J = ∂r/∂a` from the target tangent of [`SolutionSensitivity`]
 //! (halving a step that does not decrease J; `a` kept in the search range). T is searched over
-//! knots in `[max(T_min, K, N_w), T_max]` ([`IntentSettings::horizon_range`]): a coarse grid of
+//! knots in `[max(T_min, K, N_w), T_max]` ([`IntentSettings::horizon_range`]; with a prior,
+//! intersected with `μ_T ± 4σ_T` where the two overlap): a coarse grid of
 //! stride [`IntentSettings::coarse_stride`] (at most [`IntentSettings::coarse_iterations`] GN
 //! steps each), then every knot around the best coarse one (GN to convergence). The estimate
 //! is the (a, T) of least J; its uncertainty `σ̂_a = 1/√H` (the Laplace approximation of the
@@ -40,8 +41,8 @@
 //! solution and its target tangent over all knots; a new sample extends every fit's residual
 //! and Jacobian by the new knot (the tangent already covers it), one linearised Gauss–Newton
 //! step per horizon ranks them, and only the best one is re-solved (warm-started) and its
-//! tangent recomputed — plus [`IntentSettings::stream_refresh`] further solves: a new horizon
-//! when the best sits on the window's edge, else the stalest other fit of the window.
+//! tangent recomputed; a new horizon is solved when the best sits on the window's edge, and
+//! [`IntentSettings::stream_refresh`] further solves re-solve the stalest other fits.
 
 use super::{reach_along, resample, IntentError, Observation, Prediction};
 use crate::ocp::sensitivity::{Parameter, SensitivitySettings, SolutionSensitivity};
@@ -75,8 +76,7 @@ impl IntentPrior {
         target_floor: f64,
         horizon_floor: f64,
     ) -> Result<Self, IntentError> {
-        if ends.len() < 2 || ends.len() != horizons.len() || ends.iter().any(|e| !e.is_finite())
-        {
+        if ends.len() < 2 || ends.len() != horizons.len() || ends.iter().any(|e| !e.is_finite()) {
             return Err(IntentError::Training {
                 reason: format!(
                     "a prior needs at least 2 reaches with finite end points ({} end points, {} durations)",
@@ -143,7 +143,9 @@ pub struct IntentSettings {
     pub min_samples: usize,
     /// Half-width of the streaming window over T (knots). Default 2.
     pub stream_window: usize,
-    /// Solves per streaming update beyond the best horizon's (module doc). Default 1.
+    /// Solves per streaming update beyond the best horizon's (module doc): a new horizon when
+    /// the best sits on the window's edge (always made), else re-solves of the stalest other
+    /// fits. Default 0: one solve per update, two when the window grows.
     pub stream_refresh: usize,
     /// Floor of the misfit per residual entry (rad²), so that a noiseless fit gives finite
     /// numbers: `ln S` is taken of `max(S, m·floor)`. Default 1e-10.
@@ -164,7 +166,7 @@ impl Default for IntentSettings {
             step_tolerance: 1e-6,
             min_samples: 3,
             stream_window: 2,
-            stream_refresh: 1,
+            stream_refresh: 0,
             variance_floor: 1e-10,
         }
     }
@@ -272,7 +274,9 @@ impl<'a> DocInference<'a> {
             });
         }
         if let Some(p) = &settings.prior {
-            let ok = [p.target_mean, p.horizon_mean].iter().all(|x| x.is_finite())
+            let ok = [p.target_mean, p.horizon_mean]
+                .iter()
+                .all(|x| x.is_finite())
                 && p.target_sd > 0.0
                 && p.horizon_sd > 0.0
                 && p.target_sd.is_finite()
@@ -322,7 +326,30 @@ impl<'a> DocInference<'a> {
                 ),
             });
         }
-        let (tmin, tmax) = self.settings.horizon_range;
+        let (tmin, mut tmax) = self.settings.horizon_range;
+        if let Some(p) = &self.settings.prior {
+            // beyond 4 σ_T the prior costs more than 8 nats: not searched
+            let (a, b) = (
+                p.horizon_mean - 4.0 * p.horizon_sd,
+                p.horizon_mean + 4.0 * p.horizon_sd,
+            );
+            let (a, b) = (a.max(0.0).floor() as usize, b.max(0.0).ceil() as usize);
+            if a <= tmax && b >= tmin {
+                tmax = tmax.min(b.max(obs.len()));
+                let lo = tmin.max(a);
+                return self.horizon_bounds(obs, lo, tmax);
+            }
+        }
+        self.horizon_bounds(obs, tmin, tmax)
+    }
+
+    /// `[max(T_min, K, N_w), T_max]`, or an error when empty.
+    fn horizon_bounds(
+        &self,
+        obs: &Observation,
+        tmin: usize,
+        tmax: usize,
+    ) -> Result<(usize, usize), IntentError> {
         let lo = tmin.max(obs.len()).max(self.problem.weights.n_windows());
         if lo > tmax {
             return Err(IntentError::HorizonRange {
@@ -674,7 +701,8 @@ impl<'a> DocInference<'a> {
         ] {
             let mut prev = c.clone();
             for t in side {
-                if let Some(f) = self.fit_at(t, prev.target, Some(&prev.trajectory), obs, it, solves)
+                if let Some(f) =
+                    self.fit_at(t, prev.target, Some(&prev.trajectory), obs, it, solves)
                 {
                     fits.push(f.clone());
                     prev = f;
@@ -922,7 +950,11 @@ impl<'a> StreamingEstimator<'a> {
         if self.window.is_empty() {
             return self.restart();
         }
-        let steps: Vec<(f64, f64)> = self.window.iter().map(|(f, _)| self.linearised(f)).collect();
+        let steps: Vec<(f64, f64)> = self
+            .window
+            .iter()
+            .map(|(f, _)| self.linearised(f))
+            .collect();
         let best = (0..steps.len())
             .min_by(|&i, &j| steps[i].1.total_cmp(&steps[j].1))
             .expect("non-empty window");
@@ -931,7 +963,13 @@ impl<'a> StreamingEstimator<'a> {
             *age += 1;
         }
         let (old, _) = self.window[best].clone();
-        match self.solve_fit(old.horizon, steps[best].0, &old.trajectory, old.target, &mut solves) {
+        match self.solve_fit(
+            old.horizon,
+            steps[best].0,
+            &old.trajectory,
+            old.target,
+            &mut solves,
+        ) {
             Some(f) => self.window[best] = (f, 0),
             None => return self.restart(),
         }
@@ -939,34 +977,35 @@ impl<'a> StreamingEstimator<'a> {
             let t = self.window_horizons();
             (t[0], t[t.len() - 1])
         };
-        for _ in 0..self.inference.settings.stream_refresh {
-            let centre = self.window[best].0.clone();
-            let grow = if centre.horizon == hi_t && hi_t < range.1 {
-                Some(hi_t + 1)
-            } else if centre.horizon == lo_t && lo_t > range.0 {
-                Some(lo_t - 1)
-            } else {
-                None
-            };
-            if let Some(t) = grow.filter(|t| !self.window.iter().any(|(f, _)| f.horizon == *t)) {
-                if let Some(f) =
-                    self.solve_fit(t, centre.target, &centre.trajectory, f64::NAN, &mut solves)
-                {
-                    self.window.push((f, 0));
-                }
-                continue;
+        // the window grows when its best horizon sits on its edge
+        let centre = self.window[best].0.clone();
+        let grow = if centre.horizon == hi_t && hi_t < range.1 {
+            Some(hi_t + 1)
+        } else if centre.horizon == lo_t && lo_t > range.0 {
+            Some(lo_t - 1)
+        } else {
+            None
+        };
+        let mut budget = self.inference.settings.stream_refresh;
+        if let Some(t) = grow.filter(|t| !self.window.iter().any(|(f, _)| f.horizon == *t)) {
+            if let Some(f) =
+                self.solve_fit(t, centre.target, &centre.trajectory, f64::NAN, &mut solves)
+            {
+                self.window.push((f, 0));
             }
-            // refresh the stalest other fit at its linearised target
+            budget = budget.saturating_sub(1);
+        }
+        // then the stalest other fits, at their linearised targets
+        for _ in 0..budget {
             let stale = (0..self.window.len())
-                .filter(|&i| i != best)
+                .filter(|&i| self.window[i].1 > 0)
                 .max_by_key(|&i| self.window[i].1);
-            if let Some(i) = stale {
-                let (f, _) = self.window[i].clone();
-                let (a, _) = self.linearised(&f);
-                if let Some(g) = self.solve_fit(f.horizon, a, &f.trajectory, f.target, &mut solves)
-                {
-                    self.window[i] = (g, 0);
-                }
+            let Some(i) = stale else { break };
+            let (f, _) = self.window[i].clone();
+            let (a, _) = self.linearised(&f);
+            match self.solve_fit(f.horizon, a, &f.trajectory, f.target, &mut solves) {
+                Some(g) => self.window[i] = (g, 0),
+                None => self.window[i].1 = 0,
             }
         }
         // the best freshly solved fit is the estimate; the window follows it

@@ -43,8 +43,16 @@ impl Figure for Curves<'_> {
             .enumerate()
             .map(|(i, s)| Entry::new(&s.name, Swatch::LineMarker(style::colour(i))))
             .collect::<Vec<_>>();
-        let xs = axis::span(self.series.iter().flat_map(|s| points(s).into_iter().map(|p| p.0)));
-        let ys = axis::span(self.series.iter().flat_map(|s| points(s).into_iter().map(|p| p.1)));
+        let xs = axis::span(
+            self.series
+                .iter()
+                .flat_map(|s| points(s).into_iter().map(|p| p.0)),
+        );
+        let ys = axis::span(
+            self.series
+                .iter()
+                .flat_map(|s| points(s).into_iter().map(|p| p.1)),
+        );
         let (Some(xs), Some(ys)) = (xs, ys) else {
             return canvas::note(&body, "no finite values to draw");
         };

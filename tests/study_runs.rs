@@ -110,6 +110,18 @@ fn demo_shards_merge_resume_and_plot() {
     ] {
         assert!(demo.join(table).is_file(), "{table}");
     }
+    // the intent inference with the SIPI schedule: its rows, figures and summary section
+    let summary = read(&demo.join("summary.md"));
+    assert!(summary.contains("## Intent inference"), "{summary}");
+    assert!(summary.contains("| moirl_prior | 0.5 |"), "{summary}");
+    let intent = read(&demo.join("intent/intent.csv"));
+    // SIPI learns from one trial per posture: 2 held-out trials × 3 fractions × 6 methods
+    assert_eq!(intent.lines().count(), 1 + 2 * 3 * 6, "{intent}");
+    for ext in ["png", "svg"] {
+        assert!(demo
+            .join(format!("intent/figures/intent_error.{ext}"))
+            .is_file());
+    }
     let figures = demo.join("figures");
     let stems = [
         "weights_sdpd",

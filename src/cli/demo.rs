@@ -7,7 +7,14 @@
 //!    folder `OUT` (resumable: an interrupted demo picks up the finished fits).
 //! 3. Writes the tables (`summary.md`, `compare.md`, `rmse.csv`, …) and `OUT/figures/`, and
 //!    prints the summary.
+//! 4. Intent inference with the SIPI schedule ([`super::infer`]) on
+//!    [`INTENT_TRIALS`] held-out trials (evenly spaced) cut at [`INTENT_FRACTIONS`] of their
+//!    duration, every method: `OUT/intent/` (intent.csv, intent.md, figures/) and a section
+//!    "Intent inference" at the end of `summary.md`. A few trials and fractions only, to keep
+//!    the demo short (each DOC-based estimate searches the duration: ~1–2 s); `moirl infer
+//!    --run OUT --dataset OUT/data` does all of them.
 
+use super::infer::{execute as infer, InferArgs};
 use super::learn::{failed_fits, run_study, StudyRequest};
 use super::progress::{Progress, RunControl};
 use super::CliResult;
@@ -50,6 +57,31 @@ pub struct DemoArgs {
     force: bool,
     #[command(flatten)]
     control: RunControl,
+}
+
+/// Held-out trials the demo's intent inference covers.
+pub const INTENT_TRIALS: usize = 6;
+/// Observed fractions of the demo's intent inference.
+pub const INTENT_FRACTIONS: [f64; 3] = [0.3, 0.5, 0.7];
+/// The heading of the intent section of `summary.md`.
+const INTENT_HEADING: &str = "## Intent inference";
+
+/// `summary` without an earlier intent section, then `section` (a `# Intent inference`
+/// markdown whose title becomes [`INTENT_HEADING`]).
+fn with_intent_section(summary: &str, section: &str) -> String {
+    let base = match summary.find(&format!("\n{INTENT_HEADING}")) {
+        Some(i) => &summary[..i],
+        None => summary,
+    };
+    let body = section
+        .strip_prefix("# Intent inference")
+        .unwrap_or(section)
+        .trim_start_matches('\n');
+    format!(
+        "{}\n\n{INTENT_HEADING}\n\nWith the SIPI schedule on {INTENT_TRIALS} held-out trials (evenly spaced) cut at {:?} of their duration; `intent/` has the rows and figures, `moirl infer --run . --dataset data` does every trial.\n\n{body}",
+        base.trim_end(),
+        INTENT_FRACTIONS
+    )
 }
 
 /// The simulation settings that differ between the demo in the folder (`was`) and the requested
@@ -169,12 +201,42 @@ pub fn run(args: DemoArgs) -> CliResult {
         control: args.control,
     };
     let run = run_study(&request)?.ok_or("demo: some fits have no result")?;
+    let intent = InferArgs {
+        dataset: data.clone(),
+        run: Some(args.out.clone()),
+        weights: None,
+        protocol: "sipi".into(),
+        fractions: INTENT_FRACTIONS.to_vec(),
+        methods: vec![
+            "moirl".into(),
+            "moirl_prior".into(),
+            "prior_mean".into(),
+            "min_jerk".into(),
+            "promp".into(),
+            "promp_all".into(),
+        ],
+        rest: args.rest,
+        solver: args.solver.clone(),
+        out: args.out.join("intent"),
+        max_trials: Some(INTENT_TRIALS),
+        figure_trials: 3,
+        force: false,
+    };
+    let section = infer(&intent)?;
+    let summary_path = args.out.join("summary.md");
+    let summary = std::fs::read_to_string(&summary_path)
+        .map_err(|e| format!("{}: {e}", summary_path.display()))?;
+    moirl::output::write_atomically(
+        &summary_path,
+        with_intent_section(&summary, &section).as_bytes(),
+    )?;
     if !args.control.quiet {
         let result = run.study_result();
         println!("{}", study::summary_markdown(&result.fits, &result.errors));
         if let Ok(compare) = std::fs::read_to_string(args.out.join("compare.md")) {
             println!("{compare}");
         }
+        println!("{section}");
         println!(
             "Tables in {0}/ (summary.md, compare.md, rmse.csv, weights.json, history.json), figures in {0}/figures/; {1:.0} s in all.",
             args.out.display(),

@@ -26,9 +26,9 @@ use moirl::data::Demonstration;
 use moirl::intent::doc::{DocInference, IntentPrior, IntentSettings};
 use moirl::intent::promp::ProMp;
 use moirl::intent::{frame_coordinate, min_jerk, remainder_rmse_deg, Observation, Prediction};
-use moirl::plot::{self, CurveSeries, JointTrace};
 use moirl::ocp::{solver_by_name, OcpSolver};
 use moirl::output::{check_output_dir, write_atomically};
+use moirl::plot::{self, CurveSeries, JointTrace};
 use moirl::study;
 use rayon::prelude::*;
 use std::path::PathBuf;
@@ -213,7 +213,14 @@ pub(crate) fn execute(args: &InferArgs) -> Result<String, Box<dyn std::error::Er
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     let csv = to_csv(&rows);
     let md = summary(&rows, &methods, args);
-    draw_figures(&args.out.join("figures"), &rows, &methods, args, &demos, &figures)?;
+    draw_figures(
+        &args.out.join("figures"),
+        &rows,
+        &methods,
+        args,
+        &demos,
+        &figures,
+    )?;
     write_atomically(&args.out.join("intent.md"), md.as_bytes())?;
     write_atomically(&args.out.join(INTENT_FILE), csv.as_bytes())?;
     Ok(md)
@@ -615,6 +622,14 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
+/// `x ≤ limit`, false when either is NaN.
+fn at_most(x: f64, limit: f64) -> bool {
+    matches!(
+        x.partial_cmp(&limit),
+        Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+    )
+}
+
 fn summary(rows: &[Row], methods: &[&'static str], args: &InferArgs) -> String {
     let source = match (&args.run, &args.weights) {
         (Some(r), _) => format!("run {} (protocol {})", r.display(), args.protocol),
@@ -685,7 +700,10 @@ fn summary(rows: &[Row], methods: &[&'static str], args: &InferArgs) -> String {
         .into_iter()
         .filter(|b| methods.contains(b))
         .collect();
-    for doc in ["moirl", "moirl_prior"].into_iter().filter(|m| methods.contains(m)) {
+    for doc in ["moirl", "moirl_prior"]
+        .into_iter()
+        .filter(|m| methods.contains(m))
+    {
         if baselines.is_empty() {
             break;
         }
@@ -693,19 +711,23 @@ fn summary(rows: &[Row], methods: &[&'static str], args: &InferArgs) -> String {
         for &f in &args.fractions {
             let (te, rr) = cell(doc, f);
             let mut fails = Vec::new();
-            if !(te <= 2.0) {
+            if !at_most(te, 2.0) {
                 fails.push(format!("target error {te:.2} cm > 2 cm"));
             }
             for &b in &baselines {
                 let (bt, br) = cell(b, f);
                 let limit = if b == "min_jerk" { 0.5 * bt } else { bt };
-                if !(te <= limit) {
+                if !at_most(te, limit) {
                     fails.push(format!(
                         "target error {te:.2} cm not {} {b}'s {bt:.2}",
-                        if b == "min_jerk" { "≤ half of" } else { "below" }
+                        if b == "min_jerk" {
+                            "≤ half of"
+                        } else {
+                            "below"
+                        }
                     ));
                 }
-                if !(rr < br) {
+                if !matches!(rr.partial_cmp(&br), Some(std::cmp::Ordering::Less)) {
                     fails.push(format!("remainder RMSE {rr:.2}° not below {b}'s {br:.2}°"));
                 }
             }

@@ -7,8 +7,10 @@
 //! movement (q, v at knots K…T):
 //! - [`doc`]: the optimal reach of a (learned) cost that best explains the observed part:
 //!   Gauss–Newton over the target with the exact target sensitivities of
-//!   [`crate::ocp::sensitivity`], a 1-D search over T; a posterior over candidate targets; the
-//!   streaming estimator [`doc::StreamingEstimator`].
+//!   [`crate::ocp::sensitivity`], a 1-D search over T, optionally the MAP estimate under a
+//!   Gaussian prior over target and duration ([`doc::IntentPrior`], e.g. from the subject's
+//!   training reaches); a posterior over candidate targets; the streaming estimator
+//!   [`doc::StreamingEstimator`].
 //! - [`min_jerk`]: the minimum-jerk hand path of Flash & Hogan (1985) fitted to the observed
 //!   hand positions (baseline).
 //! - [`promp`]: a joint-space Probabilistic Movement Primitive (Paraschos et al. 2013) with

@@ -88,7 +88,14 @@ fn infer_scores_three_methods_and_refuses_bad_input() {
     let methods: std::collections::BTreeSet<&str> = rows.iter().map(|r| r[4]).collect();
     assert_eq!(
         methods.into_iter().collect::<Vec<_>>(),
-        ["min_jerk", "moirl", "moirl_prior", "prior_mean", "promp", "promp_all"]
+        [
+            "min_jerk",
+            "moirl",
+            "moirl_prior",
+            "prior_mean",
+            "promp",
+            "promp_all"
+        ]
     );
     for r in &rows {
         let err: f64 = r[7]

@@ -15,7 +15,7 @@ const Q0: [f64; 2] = [0.0, 0.5];
 
 fn problem(horizon: usize, target: f64) -> OcpProblem {
     let mut p = arm_problem(&Q0, &FEATURES, &[WEIGHTS.to_vec()], horizon, true);
-    p.target.value = target;
+    p.target.values[0] = target;
     p
 }
 

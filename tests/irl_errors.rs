@@ -162,7 +162,7 @@ fn a_fit_whose_initial_prediction_fails_says_so() {
     let demo = demonstration("S3/P2/2", [0.0, 0.5]);
     for algorithm in algorithms() {
         let mut unreachable = problem([0.0, 0.5]);
-        unreachable.target.value = 2.0;
+        unreachable.target.values[0] = 2.0;
         let e = fit_error(
             algorithm.as_ref(),
             std::slice::from_ref(&demo),

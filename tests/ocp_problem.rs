@@ -54,7 +54,7 @@ fn the_reference_problem_loads() {
     let p = load(VALID).unwrap();
     assert_eq!(p.horizon, 100);
     assert_eq!(p.features.names().len(), 7);
-    assert_eq!(p.target.axis, 0);
+    assert_eq!(p.target.axes, vec![0]);
     // x0 = (q0, 0, g(q0)); at q = (0, 0.5) only the forearm (1.6 kg, CoM 0.2025 m) is off the
     // vertical: both holding torques are m2·g·c2·sin(0.5)
     let x0 = p.initial_state();
@@ -94,6 +94,28 @@ fn bad_values_name_the_file_and_key() {
         ("dt = 0.01", "dt = -0.01", &["dt"]),
         ("axis = \"x\"", "axis = \"w\"", &["target.axis"]),
         ("value = 0.6375", "value = nan", &["target.value"]),
+        (
+            "axis = \"x\"",
+            "axes = [\"x\", \"z\"]",
+            &["target.value", "1 entries for 2 axes (x, z)"],
+        ),
+        (
+            "axis = \"x\"",
+            "axes = [\"x\", \"x\"]",
+            &["target.axes", "named twice"],
+        ),
+        ("axis = \"x\"", "axes = []", &["target.axes", "no axis"]),
+        ("axis = \"x\"", "axes = [\"w\"]", &["target.axes", "'w'"]),
+        (
+            "axis = \"x\"",
+            "axis = \"x\"\naxes = [\"z\"]",
+            &["target.axes", "not both"],
+        ),
+        (
+            "value = 0.6375",
+            "value = [0.6375, 0.1]",
+            &["target.value", "2 entries for 1 axes"],
+        ),
         ("v_max = [10.0, 10.0]", "v_max = [10.0]", &["bounds.v_max"]),
         (
             "tau_max = [80.0, 80.0]",
@@ -136,4 +158,23 @@ fn bad_values_name_the_file_and_key() {
     // a malformed robot
     let err = load(&VALID.replace("ROBOT", "/nonexistent/arm.urdf")).unwrap_err();
     assert!(err.contains("/nonexistent/arm.urdf"), "{err}");
+}
+
+/// `axes` and a vector `value`: several world coordinates of the frame fixed, in the order given.
+#[test]
+fn several_target_axes_load_in_order() {
+    let p = load(&VALID.replace(
+        "axis = \"x\"\nvalue = 0.6375",
+        "axes = [\"z\", \"x\"]\nvalue = [-0.1, 0.6]",
+    ))
+    .unwrap();
+    assert_eq!(p.target.axes, vec![2, 0]);
+    assert_eq!(p.target.values, vec![-0.1, 0.6]);
+    assert_eq!(p.n_terminal(), 2);
+    let rest = load(&VALID.replace(
+        "axis = \"x\"\nvalue = 0.6375\nrest = false",
+        "axes = [\"x\", \"y\", \"z\"]\nvalue = [0.5, 0.0, -0.1]\nrest = true",
+    ))
+    .unwrap();
+    assert_eq!(rest.n_terminal(), 3 + 2);
 }

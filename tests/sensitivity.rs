@@ -64,7 +64,7 @@ fn perturbed(row: &Value, p: Parameter, delta: f64) -> OcpProblem {
     let mut q = reference_problem(row);
     match p {
         Parameter::Weight { window, feature } => q.weights.windows[window][feature] += delta,
-        Parameter::Target { .. } => q.target.value += delta,
+        Parameter::Target { coordinate } => q.target.values[coordinate] += delta,
         Parameter::StartPosture { joint } => {
             q.q0[joint] += delta;
             let model = q.dynamics.model();
@@ -404,4 +404,135 @@ fn unknown_parameters_and_wrong_gradient_sizes_are_errors() {
         .is_err());
     assert!(sens.tangent(Parameter::StartPosture { joint: 2 }).is_err());
     assert!(sens.gradient(&[DVector::zeros(4)], &[]).is_err());
+}
+
+/// A problem file with `frame`'s world position fixed on `axes` at `values` (m).
+fn target_problem(
+    robot: &str,
+    frame: &str,
+    q0: &[f64],
+    horizon: usize,
+    axes: &[&str],
+    values: &[f64],
+    rest: bool,
+) -> OcpProblem {
+    let text = format!(
+        "robot = \"{}\"\nframe = \"{frame}\"\ndt = 0.02\nhorizon = {horizon}\nq0 = {q0:?}\n\
+         [target]\naxes = {axes:?}\nvalue = {values:?}\nrest = {rest}\n\
+         [[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"torque\"\n\
+         [[features]]\ntype = \"hand_velocity\"\nframe = \"{frame}\"\n\
+         [weights]\nwindows = [[1.0, 1e-3, 0.5], [0.2, 2e-3, 1.0]]\n",
+        data_path(robot).display()
+    );
+    OcpProblem::from_toml_str(&text, "target problem", std::path::Path::new("."))
+        .unwrap_or_else(|e| panic!("{e}\n{text}"))
+}
+
+/// Several constrained coordinates (the planar arm's hand on x and z, the UR5's tool on x, y, z
+/// with rest): one `Parameter::Target` per coordinate, each equal to central differences of
+/// re-solved problems, the adjoint equal to the forward form, and a coordinate past the last
+/// refused.
+#[test]
+fn multi_coordinate_targets_match_finite_differences() {
+    let settings = SensitivitySettings::default();
+    let arm = ("robots/arm2dof.urdf", "hand", vec![0.2, 1.2], 40);
+    let ur5 = (
+        "robots/ur5_robot.urdf",
+        "tool0",
+        vec![0.0, -1.2, 1.4, -1.8, -1.57, 0.0],
+        30,
+    );
+    let cases = [
+        ("arm x,z", &arm, vec!["x", "z"], vec![0.55, -0.05], false),
+        (
+            "arm z,x rest",
+            &arm,
+            vec!["z", "x"],
+            vec![-0.05, 0.55],
+            true,
+        ),
+        (
+            "ur5 x,y,z rest",
+            &ur5,
+            vec!["x", "y", "z"],
+            vec![0.35, 0.25, 0.35],
+            true,
+        ),
+    ];
+    let base = &solvers_under_test()[1];
+    let oracle = oracle_solvers();
+    for (label, (robot, frame, q0, horizon), axes, values, rest) in cases {
+        let build =
+            |values: &[f64]| target_problem(robot, frame, q0, *horizon, &axes, values, rest);
+        let problem = build(&values);
+        let nv = problem.nv();
+        let m = problem.target.axes.len();
+        let sol = solve(label, base, &problem, None);
+        let sens = SolutionSensitivity::new(&problem, &sol, &settings).unwrap();
+        assert_eq!(sens.n_target(), m, "{label}");
+        assert!(
+            sens.weakly_active().is_empty(),
+            "{label}: a weakly active bound"
+        );
+        assert!(sens.tangent(Parameter::Target { coordinate: m }).is_err());
+        let demo: Vec<DVector<f64>> = sol
+            .trajectory
+            .xs
+            .iter()
+            .enumerate()
+            .map(|(k, x)| {
+                DVector::from_iterator(
+                    2 * nv,
+                    (0..2 * nv).map(|i| x[i] + 0.01 * ((k + i) as f64 * 0.3).sin()),
+                )
+            })
+            .collect();
+        let (_, dm_dx) = merit_and_gradient(&sol.trajectory, &demo, nv);
+        let adjoint = sens.gradient(&dm_dx, &[]).unwrap();
+        assert_eq!(adjoint.target.len(), m);
+        let h = 1e-5;
+        for coordinate in 0..m {
+            let tangent = sens.tangent(Parameter::Target { coordinate }).unwrap();
+            let mut ends = Vec::new();
+            for delta in [h, -h] {
+                let mut moved = values.clone();
+                moved[coordinate] += delta;
+                let s = solve(label, &oracle, &build(&moved), Some(&sol.trajectory));
+                ends.push(s.trajectory);
+            }
+            let fd = difference(&ends[0], &ends[1], 0.5 / h);
+            let rel = qv_norm(&difference(&tangent, &fd, 1.0), nv) / qv_norm(&fd, nv).max(1e-8);
+            println!("{label}: target {coordinate}: rel. error vs FD {rel:.2e}");
+            assert!(
+                rel <= 1e-5,
+                "{label}: coordinate {coordinate}: relative {rel:.3e}"
+            );
+            let forward: f64 = tangent
+                .xs
+                .iter()
+                .zip(&dm_dx)
+                .map(|(dx, g)| (0..2 * nv).map(|i| dx[i] * g[i]).sum::<f64>())
+                .sum();
+            let a = adjoint.target[coordinate];
+            assert!(
+                (a - forward).abs() <= 1e-8 * forward.abs().max(1.0),
+                "{label}: adjoint {a} vs forward {forward}"
+            );
+        }
+        // the terminal residuals hold on every constrained axis
+        let model = problem.dynamics.model();
+        let mut data = moirl::dynamics::Data::<f64>::new(model);
+        model.forward_kinematics(
+            &mut data,
+            &sol.trajectory.xs[problem.horizon].as_slice()[..nv],
+        );
+        let p = model.frame_position(&data, problem.target.frame_id);
+        for (&a, &v) in problem.target.axes.iter().zip(&problem.target.values) {
+            assert!(
+                (p[a] - v).abs() < 1e-8,
+                "{label}: axis {a}: {} vs {v}",
+                p[a]
+            );
+        }
+    }
 }

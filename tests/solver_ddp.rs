@@ -217,7 +217,7 @@ fn target_out_of_reach_is_infeasible() {
         let mut row = row.clone();
         row["variant"] = Value::from(if rest { "rest" } else { "free" });
         let mut problem = reference_problem(&row);
-        problem.target.value = 2.0; // the arm is 0.75 m long
+        problem.target.values[0] = 2.0; // the arm is 0.75 m long
         let mut calls = 0;
         let sol = DdpSolver::default().solve(&problem, None, &mut |_| calls += 1);
         println!(

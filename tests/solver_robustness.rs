@@ -93,7 +93,7 @@ fn random_problem(rng: &mut StdRng) -> OcpProblem {
     let horizon = rng.random_range(20..=100);
     let rest = rng.random_range(0.0..1.0) < 0.5;
     let mut problem = arm_problem(&q0, &FEATURES, &weights, horizon, rest);
-    problem.target.value = rng.random_range(-0.8..0.8);
+    problem.target.values[0] = rng.random_range(-0.8..0.8);
     problem
 }
 
@@ -159,7 +159,7 @@ fn ddp_cases(n: usize, seed: u64) -> Vec<Case> {
             model.forward_kinematics(&mut data, &[0.0, 0.0]);
             model.frame_position(&data, hand).norm()
         };
-        let target = problem.target.value;
+        let target = problem.target.values[0];
         // within 5 mm of full stretch the elbow sits at its limit: not counted as reachable
         let reachable =
             target.abs() <= reach - 5e-3 && reachable_by_descent(model, &problem.q0, target);

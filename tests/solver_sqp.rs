@@ -152,7 +152,7 @@ fn unreachable_target_is_not_converged() {
     let solver = SqpSolver::default();
     for rest in [false, true] {
         let mut problem = reference_problem(row);
-        problem.target.value = 2.0; // the arm is 0.75 m long
+        problem.target.values[0] = 2.0; // the arm is 0.75 m long
         problem.target.rest = rest;
         let mut calls = 0;
         let start = Instant::now();

@@ -1295,13 +1295,7 @@ fn build_problem(
     }
     features.prepare(model).map_err(|e| e.to_string())?;
     let frame_id = model.frame_id("hand").map_err(|e| e.to_string())?;
-    let target = TerminalConstraint {
-        frame: "hand".into(),
-        frame_id,
-        axis: 0,
-        value: target,
-        rest: true,
-    };
+    let target = TerminalConstraint::coordinate("hand", frame_id, 0, target, true);
     let bounds = Bounds {
         q_lower: model.lower_position_limit(),
         q_upper: model.upper_position_limit(),
@@ -1345,7 +1339,7 @@ fn check_solution(
     let mut data = Data::<f64>::new(model);
     model.forward_kinematics(&mut data, &x_t[..2]);
     let hand_x = model.frame_position(&data, problem.target.frame_id)[0];
-    let err = (hand_x - problem.target.value).abs();
+    let err = (hand_x - problem.target.values[0]).abs();
     let speed = x_t[2].abs().max(x_t[3].abs());
     if !(err <= ACCEPT_TOLERANCE && speed <= ACCEPT_TOLERANCE) {
         return Err(format!(

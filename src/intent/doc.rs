@@ -139,13 +139,21 @@ impl<'a> DocInference<'a> {
                 reason: format!("[{lo}, {hi}] m is not a finite, non-empty interval"),
             });
         }
+        if problem.target.axes.len() != 1 || problem.target.values.len() != 1 {
+            return Err(IntentError::TargetRange {
+                reason: format!(
+                    "the DOC fixes {} target coordinates: intent inference searches one",
+                    problem.target.axes.len()
+                ),
+            });
+        }
         let model = problem.dynamics.model();
-        let (rmin, rmax) = reach_along(model, problem.target.frame_id, problem.target.axis);
+        let (rmin, rmax) = reach_along(model, problem.target.frame_id, problem.target.axes[0]);
         if hi <= rmin || lo >= rmax {
             return Err(IntentError::TargetRange {
                 reason: format!(
                     "[{lo}, {hi}] m lies outside the reach of frame '{}' along axis {} ([{rmin:.3}, {rmax:.3}] m)",
-                    problem.target.frame, problem.target.axis
+                    problem.target.frame, problem.target.axes[0]
                 ),
             });
         }
@@ -236,7 +244,7 @@ impl<'a> DocInference<'a> {
         solves: &mut usize,
     ) -> Option<Trajectory> {
         self.problem.horizon = horizon;
-        self.problem.target.value = target;
+        self.problem.target.values[0] = target;
         let warm = warm.map(|w| {
             if w.us.len() == horizon {
                 w.clone()
@@ -276,7 +284,7 @@ impl<'a> DocInference<'a> {
         solves: &mut usize,
     ) -> Option<Vec<f64>> {
         self.problem.horizon = horizon;
-        self.problem.target.value = target;
+        self.problem.target.values[0] = target;
         let nv = self.problem.q0.len();
         let tau = self.settings.velocity_scale;
         let solution = crate::ocp::OcpSolution {

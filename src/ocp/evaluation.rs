@@ -113,9 +113,9 @@ impl OcpProblem {
         self.nv()
     }
 
-    /// Number of terminal equalities: 1, plus nv with `rest`.
+    /// Number of terminal equalities: one per constrained coordinate, plus nv with `rest`.
     pub fn n_terminal(&self) -> usize {
-        1 + if self.target.rest { self.nv() } else { 0 }
+        self.target.axes.len() + if self.target.rest { self.nv() } else { 0 }
     }
 
     /// Allocates the buffers one thread needs.
@@ -317,19 +317,24 @@ impl OcpProblem {
         let data = &mut ws.dynamics.knot;
         model.forward_kinematics(data, &x[..n]);
         let p = model.frame_position(data, self.target.frame_id);
-        c[0] = p[self.target.axis] - self.target.value;
+        let m = self.target.axes.len();
+        for (r, (&axis, &value)) in self.target.axes.iter().zip(&self.target.values).enumerate() {
+            c[r] = p[axis] - value;
+        }
         if self.target.rest {
-            c[1..1 + n].copy_from_slice(&x[n..2 * n]);
+            c[m..m + n].copy_from_slice(&x[n..2 * n]);
         }
         if let Some(jac) = jacobian {
             jac.fill(0.0);
             model.frame_jacobian(data, self.target.frame_id, &mut ws.jacobian6);
-            for j in 0..n {
-                jac[(0, j)] = ws.jacobian6[(self.target.axis, j)];
+            for (r, &axis) in self.target.axes.iter().enumerate() {
+                for j in 0..n {
+                    jac[(r, j)] = ws.jacobian6[(axis, j)];
+                }
             }
             if self.target.rest {
                 for i in 0..n {
-                    jac[(1 + i, n + i)] = 1.0;
+                    jac[(m + i, n + i)] = 1.0;
                 }
             }
         }

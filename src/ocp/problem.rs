@@ -8,20 +8,102 @@ use serde::Deserialize;
 use std::path::Path;
 use std::sync::Arc;
 
-/// Terminal equality: world coordinate `axis` (0 = x, 1 = y, 2 = z) of `frame`'s origin at knot T
-/// equals `value` (m); with `rest`, also `v_T = 0`.
+/// Terminal equality: for every `a`, world coordinate `axes[a]` (0 = x, 1 = y, 2 = z) of
+/// `frame`'s origin at knot T equals `values[a]` (m); with `rest`, also `v_T = 0`.
+///
+/// The terminal residual is `c = (p(q_T)[axes[0]] − values[0], …, p(q_T)[axes[m−1]] −
+/// values[m−1][, v_T])`: the position rows first, in the order of `axes`, then the velocity rows.
+/// `axes` is a non-empty list of distinct axes (at most three) of the same length as `values`
+/// ([`OcpProblem::new`] checks it).
 #[derive(Clone, Debug, PartialEq)]
 pub struct TerminalConstraint {
     /// The constrained frame (e.g. `hand`).
     pub frame: String,
     /// Its index in the model.
     pub frame_id: usize,
-    /// World axis index: 0 = x, 1 = y, 2 = z.
-    pub axis: usize,
-    /// Required coordinate (m).
-    pub value: f64,
+    /// World axis indices (0 = x, 1 = y, 2 = z), distinct, non-empty.
+    pub axes: Vec<usize>,
+    /// Required coordinates (m), one per entry of `axes`.
+    pub values: Vec<f64>,
     /// Also require the arm to be at rest at knot T.
     pub rest: bool,
+}
+
+impl TerminalConstraint {
+    /// One world coordinate `axis` of `frame` fixed at `value` (m): the reaching study's task
+    /// (the hand's x at the bar).
+    pub fn coordinate(
+        frame: impl Into<String>,
+        frame_id: usize,
+        axis: usize,
+        value: f64,
+        rest: bool,
+    ) -> Self {
+        Self {
+            frame: frame.into(),
+            frame_id,
+            axes: vec![axis],
+            values: vec![value],
+            rest,
+        }
+    }
+
+    /// Number of constrained position coordinates (`axes.len()`).
+    pub fn n_coordinates(&self) -> usize {
+        self.axes.len()
+    }
+}
+
+/// The world axis index of `name` (`x` → 0, `y` → 1, `z` → 2), or None.
+pub fn axis_index(name: &str) -> Option<usize> {
+    match name {
+        "x" => Some(0),
+        "y" => Some(1),
+        "z" => Some(2),
+        _ => None,
+    }
+}
+
+/// The name of world axis `i` (0 → `x`, 1 → `y`, 2 → `z`; `?` otherwise).
+pub fn axis_name(i: usize) -> &'static str {
+    ["x", "y", "z"].get(i).copied().unwrap_or("?")
+}
+
+/// Axis names (`["x", "z"]`) as indices, checked: non-empty, known, distinct. The error is the
+/// reason, for the caller to put behind its file and key.
+pub fn parse_axes(names: &[String]) -> Result<Vec<usize>, String> {
+    if names.is_empty() {
+        return Err("no axis: name at least one of x, y, z".into());
+    }
+    let mut axes = Vec::with_capacity(names.len());
+    for (i, n) in names.iter().enumerate() {
+        let a = axis_index(n).ok_or_else(|| format!("[{i}] '{n}' is not one of x, y, z"))?;
+        if axes.contains(&a) {
+            return Err(format!("[{i}] '{n}' is named twice"));
+        }
+        axes.push(a);
+    }
+    Ok(axes)
+}
+
+/// A target value in a file: one number, or one per constrained axis.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(untagged)]
+pub enum TargetValue {
+    /// One coordinate (m).
+    Scalar(f64),
+    /// One coordinate per axis (m).
+    Vector(Vec<f64>),
+}
+
+impl TargetValue {
+    /// The coordinates as a list.
+    pub fn to_vec(&self) -> Vec<f64> {
+        match self {
+            TargetValue::Scalar(v) => vec![*v],
+            TargetValue::Vector(v) => v.clone(),
+        }
+    }
 }
 
 /// Box bounds: `q_lower ≤ q ≤ q_upper` and `|v| ≤ v_max` at every knot, `|u| ≤ tau_max` at
@@ -86,15 +168,11 @@ fn default_frame() -> String {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct TargetFile {
-    #[serde(default = "default_axis")]
-    axis: String,
-    value: f64,
+    axis: Option<String>,
+    axes: Option<Vec<String>>,
+    value: TargetValue,
     #[serde(default)]
     rest: bool,
-}
-
-fn default_axis() -> String {
-    "x".into()
 }
 
 #[derive(Deserialize, Default)]
@@ -183,25 +261,43 @@ impl OcpProblem {
             v_max: pick("v_max", bounds.v_max, model.velocity_limit())?,
             tau_max: pick("tau_max", bounds.tau_max, model.effort_limit())?,
         };
-        let axis = match raw.target.axis.as_str() {
-            "x" => 0,
-            "y" => 1,
-            "z" => 2,
-            other => {
+        let axes = match (&raw.target.axis, &raw.target.axes) {
+            (Some(_), Some(_)) => {
                 return Err(field(
-                    "target.axis",
-                    format!("'{other}' is not one of x, y, z"),
+                    "target.axes",
+                    "give either axis or axes, not both".into(),
                 ))
             }
+            (Some(a), None) => vec![axis_index(a)
+                .ok_or_else(|| field("target.axis", format!("'{a}' is not one of x, y, z")))?],
+            (None, Some(names)) => {
+                parse_axes(names).map_err(|reason| field("target.axes", reason))?
+            }
+            (None, None) => vec![0],
         };
+        let values = raw.target.value.to_vec();
+        if values.len() != axes.len() {
+            return Err(field(
+                "target.value",
+                format!(
+                    "has {} entries for {} axes ({})",
+                    values.len(),
+                    axes.len(),
+                    axes.iter()
+                        .map(|&a| axis_name(a))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            ));
+        }
         let frame_id = model
             .frame_id(&raw.frame)
             .map_err(|e| field("frame", e.to_string()))?;
         let target = TerminalConstraint {
             frame: raw.frame,
             frame_id,
-            axis,
-            value: raw.target.value,
+            axes,
+            values,
             rest: raw.target.rest,
         };
         features
@@ -282,16 +378,34 @@ impl OcpProblem {
                 }
             }
         }
-        if !target.value.is_finite() {
+        if target.axes.is_empty() || target.axes.len() != target.values.len() {
             return Err(field(
                 "target.value",
-                format!("{} is not finite", target.value),
+                format!(
+                    "{} values for {} axes: one value per constrained axis (at least one)",
+                    target.values.len(),
+                    target.axes.len()
+                ),
             ));
         }
-        if target.axis > 2 || target.frame_id >= model.frames.len() {
+        for (i, &a) in target.axes.iter().enumerate() {
+            if a > 2 || target.axes[..i].contains(&a) {
+                return Err(field(
+                    "target.axes",
+                    format!("[{i}] = {a}: axes must be distinct, each 0 (x), 1 (y) or 2 (z)"),
+                ));
+            }
+        }
+        if let Some(i) = target.values.iter().position(|v| !v.is_finite()) {
+            return Err(field(
+                &format!("target.value[{i}]"),
+                format!("{} is not finite", target.values[i]),
+            ));
+        }
+        if target.frame_id >= model.frames.len() {
             return Err(field(
                 "target",
-                "axis must be 0, 1 or 2 and the frame must exist".into(),
+                format!("frame index {} does not exist", target.frame_id),
             ));
         }
         let names = features.names();

@@ -322,13 +322,7 @@ pub fn trial_problem(
     let mut features = FeatureSet::reaching_study();
     features.prepare(&model).map_err(|e| err(e.to_string()))?;
     let frame_id = model.frame_id("hand").map_err(|e| err(e.to_string()))?;
-    let target = TerminalConstraint {
-        frame: "hand".into(),
-        frame_id,
-        axis: 0,
-        value: demo.target,
-        rest,
-    };
+    let target = TerminalConstraint::coordinate("hand", frame_id, 0, demo.target, rest);
     let bounds = Bounds {
         q_lower: model.lower_position_limit(),
         q_upper: model.upper_position_limit(),

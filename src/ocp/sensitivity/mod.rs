@@ -663,7 +663,7 @@ impl SolutionSensitivity {
             horizon: t,
             n_windows: problem.weights.n_windows(),
             n_features: nf,
-            n_target: 1,
+            n_target: problem.target.axes.len(),
             knots,
             mu_offset,
             kkt,

@@ -7,7 +7,7 @@
 //! and `comparison.json` (what was compared), which marks the folder as a comparison's: a
 //! non-empty folder without it is refused unless `--force`.
 
-use super::learn::{check_windows, load};
+use super::learn::{check_windows, load_for};
 use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::Args;
@@ -15,7 +15,8 @@ use moirl::irl::IrlIteration;
 use moirl::ocp::solver_by_name;
 use moirl::output::write_atomically;
 use moirl::study::{
-    self, compare_report, CaseResult, FitCase, Protocol, RunObserver, StudyResult, StudySettings,
+    self, compare_report, CaseResult, FitCase, Protocol, RunObserver, StudyConfig, StudyResult,
+    StudySettings,
 };
 use std::path::PathBuf;
 
@@ -28,9 +29,12 @@ pub struct CompareArgs {
     /// sdpd, sdpi or sipi.
     #[arg(long)]
     protocol: String,
-    /// ddp or sqp.
-    #[arg(long, default_value = "ddp")]
-    solver: String,
+    /// A study file (model, task, features, windows, solver); default: the reaching study.
+    #[arg(long)]
+    study: Option<PathBuf>,
+    /// ddp or sqp; default: the study file's, else ddp.
+    #[arg(long)]
+    solver: Option<String>,
     /// Output folder: comparison.json, compare.md, curves.csv, rmse_<algorithm>.csv. It must
     /// not exist, be empty or hold an earlier comparison (see --force).
     #[arg(long)]
@@ -82,11 +86,19 @@ pub fn run(args: CompareArgs) -> CliResult {
         .into());
     }
     moirl::output::check_output_dir(&args.out, COMPARISON_FILE, "compare", args.force)?;
-    let solver = solver_by_name(&args.solver).map_err(|e| format!("--solver: {e}"))?;
-    let (demos, models) = load(&args.dataset)?;
+    let study = StudyConfig::load(args.study.as_deref())?;
+    let solver_name = args
+        .solver
+        .clone()
+        .or_else(|| study.solver.clone())
+        .unwrap_or_else(|| "ddp".into());
+    let solver = solver_by_name(&solver_name).map_err(|e| format!("--solver: {e}"))?;
+    let (demos, models) = load_for(&args.dataset, &study)?;
     let base = StudySettings {
-        n_windows: args.windows,
+        n_windows: args.windows.or(study.n_windows),
+        rest: study.rest,
         seed: args.seed,
+        task: study.task.clone(),
         ..Default::default()
     };
     let cases = study::plan(protocol, &demos, &base);
@@ -111,8 +123,10 @@ pub fn run(args: CompareArgs) -> CliResult {
         "dataset": args.dataset.display().to_string(),
         "dataset_digest": study::results::dataset_digest(&demos),
         "protocol": protocol.name(),
-        "solver": args.solver,
-        "windows": args.windows,
+        "solver": solver_name,
+        "windows": base.n_windows,
+        "rest": base.rest,
+        "task": (!study.task.is_default()).then_some(&study.task),
         "seed": args.seed,
         "algorithms": runs.iter().map(|r| r.name).collect::<Vec<_>>(),
     });
@@ -134,7 +148,7 @@ pub fn run(args: CompareArgs) -> CliResult {
         "# MO-IRL, gradient IRL and bilevel ({}, {} fits, solver {})\n\n{table}",
         protocol.name(),
         cases.len(),
-        args.solver
+        solver_name
     );
     write_atomically(&args.out.join("compare.md"), text.as_bytes())?;
     write_atomically(&args.out.join("curves.csv"), curves.as_bytes())?;

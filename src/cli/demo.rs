@@ -44,6 +44,10 @@ pub struct DemoArgs {
     /// constrains only the hand's x).
     #[arg(long)]
     rest: bool,
+    /// A study file (features, task, windows, rest) to learn the simulated arm data with;
+    /// default: the reaching study.
+    #[arg(long)]
+    study: Option<PathBuf>,
     /// Start afresh: re-simulate the dataset and discard finished fits (without it, a folder
     /// holding a demo of another configuration, or other files, is refused).
     #[arg(long)]
@@ -81,6 +85,7 @@ fn config_differences(was: &SimulationConfig, now: &SimulationConfig) -> String 
 /// Runs `moirl demo`.
 pub fn run(args: DemoArgs) -> CliResult {
     args.control.init_threads()?;
+    let study = moirl::study::StudyConfig::load(args.study.as_deref())?;
     let start = Instant::now();
     let all = default_postures();
     if !(1..=all.len()).contains(&args.postures) {
@@ -156,9 +161,11 @@ pub fn run(args: DemoArgs) -> CliResult {
         ],
         settings: StudySettings {
             seed: args.seed,
-            rest: args.rest,
+            rest: args.rest || study.rest,
+            n_windows: study.n_windows,
             ..StudySettings::default()
         },
+        study,
         solver: &args.solver,
         out: &args.out,
         shard: Shard::ALL,

@@ -20,7 +20,7 @@ use moirl::ocp::solver_by_name;
 use moirl::output::write_atomically;
 use moirl::study::{
     self, Algorithm, CaseResult, FitCase, LoadedRun, Protocol, Recordings, RunDir, RunManifest,
-    RunObserver, Shard, StudySettings, TrialError,
+    RunObserver, Shard, StudyConfig, StudySettings, TrialError,
 };
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -35,12 +35,17 @@ pub struct LearnArgs {
     /// Protocols, comma-separated: sdpd, sdpi, sipi, baseline.
     #[arg(long, value_delimiter = ',', required = true)]
     protocol: Vec<String>,
-    /// moirl, bilevel or gradient (the baseline is always bilevel with N_w = 1).
-    #[arg(long, default_value = "moirl")]
-    algorithm: String,
-    /// ddp or sqp.
-    #[arg(long, default_value = "ddp")]
-    solver: String,
+    /// A study file (study.toml: model, task, features, windows, solver, algorithm); default:
+    /// the reaching study. The flags below override its values.
+    #[arg(long)]
+    study: Option<PathBuf>,
+    /// moirl, bilevel or gradient (the baseline is always bilevel with N_w = 1); default: the
+    /// study file's, else moirl.
+    #[arg(long)]
+    algorithm: Option<String>,
+    /// ddp or sqp; default: the study file's, else ddp.
+    #[arg(long)]
+    solver: Option<String>,
     /// Output folder: run.json, recordings.json, cases/, the tables and figures/.
     #[arg(long)]
     out: PathBuf,
@@ -61,8 +66,8 @@ pub struct LearnArgs {
     /// fit, a fallback step when the MO-IRL step is rejected, N_w chosen on held-out training
     /// demonstrations) or `literal` (the study's algorithm: one stage at N_w, the first failed
     /// line search ends the fit).
-    #[arg(long, default_value = "robust")]
-    variant: String,
+    #[arg(long)]
+    variant: Option<String>,
     /// MO-IRL smoothness prior λ across neighbouring windows' scaled weights (default 0).
     #[arg(long)]
     smoothness: Option<f64>,
@@ -94,9 +99,12 @@ pub struct EvaluateArgs {
     /// The fit of a weights.json to apply, by id (e.g. sdpi/S01); needed when it holds several.
     #[arg(long)]
     fit: Option<String>,
-    /// ddp or sqp.
-    #[arg(long, default_value = "ddp")]
-    solver: String,
+    /// A study file (model, task, features, solver); default: the reaching study.
+    #[arg(long)]
+    study: Option<PathBuf>,
+    /// ddp or sqp; default: the study file's, else ddp.
+    #[arg(long)]
+    solver: Option<String>,
     /// Output folder: evaluation.json, rmse.csv, predictions.json, predictions.csv, summary.md.
     /// It must not exist, be empty or hold an earlier evaluation (see --force).
     #[arg(long)]
@@ -127,6 +135,19 @@ pub type SubjectModels = BTreeMap<String, Arc<Model>>;
 /// end away from its target (the median final fingertip x of its demonstrations more than
 /// [`END_POINT_TOLERANCE`] from `target`), get a warning on stderr.
 pub fn load(dir: &Path) -> Result<(Vec<Demonstration>, SubjectModels), Box<dyn std::error::Error>> {
+    load_for(dir, &StudyConfig::default())
+}
+
+/// [`load`] for a study: every subject's model is the study's URDF when it names one (else
+/// the subject's arm), checked against the study's frame and features and against the
+/// demonstrations' joints; every trial's target is checked against the task's axes
+/// ([`study::check_targets`]). Errors name the study file and key, or the dataset's manifest.
+pub fn load_for(
+    dir: &Path,
+    config: &StudyConfig,
+) -> Result<(Vec<Demonstration>, SubjectModels), Box<dyn std::error::Error>> {
+    let task = &config.task;
+    let label = config.label();
     let dataset = Dataset::load(dir)?;
     let manifest = dir.join(moirl::data::dataset::MANIFEST_FILE);
     if dataset.trials.is_empty() {
@@ -147,7 +168,10 @@ pub fn load(dir: &Path) -> Result<(Vec<Demonstration>, SubjectModels), Box<dyn s
         }
     }
     let demos = dataset.demonstrations()?;
-    for s in &dataset.subjects {
+    study::check_targets(&demos, task)
+        .map_err(|e| format!("{}: {e}", manifest.display()))?;
+    let one_axis_x = task.axes == [0];
+    for s in dataset.subjects.iter().filter(|_| one_axis_x) {
         let mut ends: Vec<f64> = demos
             .iter()
             .filter(|d| d.subject == s.id)
@@ -169,9 +193,27 @@ pub fn load(dir: &Path) -> Result<(Vec<Demonstration>, SubjectModels), Box<dyn s
             );
         }
     }
+    let urdf = task.urdf_model().map_err(|e| format!("{label}model.urdf: {e}"))?;
+    if let Some(m) = &urdf {
+        // the demonstrations hold the planar arm's two joint angles
+        if m.nv() != 2 {
+            return Err(format!(
+                "{label}model.urdf: the model has {} joints; the dataset's demonstrations hold 2 joint angles (q1, q2)",
+                m.nv()
+            )
+            .into());
+        }
+    }
+    let urdf = urdf.map(Arc::new);
     let mut models = BTreeMap::new();
     for s in &dataset.subjects {
-        models.insert(s.id.clone(), Arc::new(s.model()?));
+        let model = match &urdf {
+            Some(m) => m.clone(),
+            None => Arc::new(s.model()?),
+        };
+        task.check_model(&model)
+            .map_err(|e| format!("{label}{e} (subject {})", s.id))?;
+        models.insert(s.id.clone(), model);
     }
     Ok((demos, models))
 }
@@ -197,6 +239,8 @@ pub struct StudyRequest<'a> {
     pub other_files: bool,
     /// Progress flags.
     pub control: RunControl,
+    /// The study (its task goes into `settings.task`).
+    pub study: StudyConfig,
 }
 
 /// Writes every finished case and reports progress.
@@ -266,11 +310,12 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
             request.discard || request.other_files,
         )?;
     }
-    let (demos, models) = load(request.dataset)?;
+    let (demos, models) = load_for(request.dataset, &request.study)?;
     // A dataset with a ground truth gets the oracle case (the true profile's predictions).
     let mut settings = request.settings.clone();
+    settings.task = request.study.task.clone();
     let mut protocols = request.protocols.clone();
-    settings.truth = study::truth_profile(request.dataset)?;
+    settings.truth = study::truth_profile_for(request.dataset, &settings.task.feature_names())?;
     if settings.truth.is_some() && !protocols.contains(&Protocol::Oracle) {
         protocols.push(Protocol::Oracle);
     }
@@ -492,23 +537,52 @@ pub fn parse_protocols(names: &[String], baseline: bool) -> Result<Vec<Protocol>
 pub fn run_learn(args: LearnArgs) -> CliResult {
     args.control.init_threads()?;
     let protocols = parse_protocols(&args.protocol, args.baseline)?;
-    let variant = match args.variant.as_str() {
+    let study = StudyConfig::load(args.study.as_deref())?;
+    let choice = &study.algorithm;
+    // a flag wins over the study file; the study file's keys are named in its errors
+    let source = |flag: bool, key: &str| {
+        if flag {
+            format!("--{key}")
+        } else {
+            format!("{}algorithm.{key}", study.label())
+        }
+    };
+    let variant_name = args
+        .variant
+        .clone()
+        .or_else(|| choice.variant.clone())
+        .unwrap_or_else(|| "robust".into());
+    let variant = match variant_name.as_str() {
         "robust" => MoIrlSettings::robust(),
         "literal" => MoIrlSettings::literal(),
         other => {
             return Err(format!(
-                "--variant: unknown MO-IRL variant '{other}' (known: robust, literal)"
+                "{}: unknown MO-IRL variant '{other}' (known: robust, literal)",
+                source(args.variant.is_some(), "variant")
             )
             .into())
         }
     };
-    let smoothness = args.smoothness.unwrap_or(variant.smoothness);
+    let smoothness = args
+        .smoothness
+        .or(choice.smoothness)
+        .unwrap_or(variant.smoothness);
     if !(smoothness.is_finite() && smoothness >= 0.0) {
-        return Err(format!("--smoothness: {smoothness} is not a finite λ ≥ 0").into());
+        return Err(format!(
+            "{}: {smoothness} is not a finite λ ≥ 0",
+            source(args.smoothness.is_some(), "smoothness")
+        )
+        .into());
     }
-    let algorithm = match args.algorithm.as_str() {
+    let all_samples = args.all_samples || choice.all_samples.unwrap_or(false);
+    let algorithm_name = args
+        .algorithm
+        .clone()
+        .or_else(|| choice.name.clone())
+        .unwrap_or_else(|| "moirl".into());
+    let algorithm = match algorithm_name.as_str() {
         "moirl" => Algorithm::Moirl(MoIrlSettings {
-            partition: if args.all_samples {
+            partition: if all_samples {
                 PartitionSamples::All
             } else {
                 PartitionSamples::OwnProblem
@@ -520,23 +594,34 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
         "gradient" => Algorithm::Gradient(GradientIrlSettings::default()),
         other => {
             return Err(format!(
-                "--algorithm: unknown algorithm '{other}' (known: moirl, bilevel, gradient)"
+                "{}: unknown algorithm '{other}' (known: moirl, bilevel, gradient)",
+                if args.algorithm.is_some() {
+                    "--algorithm".to_string()
+                } else {
+                    format!("{}algorithm.name", study.label())
+                }
             )
             .into())
         }
     };
     let settings = StudySettings {
         algorithm,
-        n_windows: args.windows,
-        rest: args.rest,
+        n_windows: args.windows.or(study.n_windows),
+        rest: args.rest || study.rest,
         seed: args.seed,
         ..Default::default()
     };
+    let solver = args
+        .solver
+        .clone()
+        .or_else(|| study.solver.clone())
+        .unwrap_or_else(|| "ddp".into());
     let request = StudyRequest {
         dataset: &args.dataset,
         protocols,
         settings,
-        solver: &args.solver,
+        study,
+        solver: &solver,
         out: &args.out,
         shard: args.shard.unwrap_or(Shard::ALL),
         discard: args.force,
@@ -649,18 +734,30 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
     args.control.init_threads()?;
     moirl::output::check_output_dir(&args.out, EVALUATION_FILE, "evaluate", args.force)?;
     let (schedule, fit) = read_schedule(&args.weights, args.fit.as_deref())?;
-    let names = moirl::cost::FeatureSet::reaching_study().names();
-    schedule
-        .validate(&names)
-        .map_err(|e| format!("{}: {e}", args.weights.display()))?;
-    let solver = solver_by_name(&args.solver).map_err(|e| format!("--solver: {e}"))?;
-    let (demos, models) = load(&args.dataset)?;
+    let study = StudyConfig::load(args.study.as_deref())?;
+    let names = study.task.feature_names();
+    schedule.validate(&names).map_err(|e| {
+        format!(
+            "{}: {e} (the study's features: {})",
+            args.weights.display(),
+            names.join(", ")
+        )
+    })?;
+    let solver_name = args
+        .solver
+        .clone()
+        .or_else(|| study.solver.clone())
+        .unwrap_or_else(|| "ddp".into());
+    let solver = solver_by_name(&solver_name).map_err(|e| format!("--solver: {e}"))?;
+    let rest = args.rest || study.rest;
+    let (demos, models) = load_for(&args.dataset, &study)?;
     let progress = Progress::new("trials", demos.len(), &args.control);
     let (errors, predictions) = study::evaluate_schedule(
         &schedule,
         &demos,
         &models,
-        args.rest,
+        rest,
+        &study.task,
         solver.as_ref(),
         &|e: &TrialError| {
             progress.inc(&format!(
@@ -681,8 +778,9 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         "weights": args.weights.display().to_string(),
         "fit": fit,
         "schedule": schedule,
-        "solver": args.solver,
-        "rest": args.rest,
+        "solver": solver_name,
+        "rest": rest,
+        "task": (!study.task.is_default()).then_some(&study.task),
         "trials": demos.iter().map(|d| d.id()).collect::<Vec<_>>(),
     });
     let recorded: BTreeMap<String, (f64, &[[f64; 2]])> = demos

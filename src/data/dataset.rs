@@ -108,7 +108,7 @@ pub struct SubjectEntry {
 }
 
 /// One `[[trials]]` entry of the manifest.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrialEntry {
     /// The subject's id (a `[[subjects]]` entry).
@@ -121,6 +121,11 @@ pub struct TrialEntry {
     pub file: String,
     /// Its format.
     pub kind: TrialKind,
+    /// The trial's own target (m): one coordinate, or one per axis the study's task fixes
+    /// (`target = [0.3, 0.1, 0.25]` for x, y, z); without it the subject's `target` applies
+    /// (one-axis tasks only). Checked against the task's axes when a study runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target: Option<crate::ocp::TargetValue>,
 }
 
 /// The content of `manifest.toml`. Serialises to the format in the module documentation.
@@ -430,6 +435,27 @@ impl Dataset {
                         t.subject, t.posture, t.trial
                     ),
                 ));
+            }
+            if let Some(target) = &t.target {
+                let values = target.to_vec();
+                if values.is_empty() || values.len() > 3 {
+                    errors.push(DataError::invalid(
+                        &mfile,
+                        at(&p("target")),
+                        key(&p("target")),
+                        format!(
+                            "{} values: a target is one coordinate or one per constrained axis (1 to 3, m)",
+                            values.len()
+                        ),
+                    ));
+                } else if let Some(j) = values.iter().position(|v| !v.is_finite()) {
+                    errors.push(DataError::invalid(
+                        &mfile,
+                        at(&p("target")),
+                        key(&p("target")),
+                        format!("entry {j} = {} is not finite", values[j]),
+                    ));
+                }
             }
             let path = dir.join(&t.file);
             if t.file.trim().is_empty() || !path.is_file() {

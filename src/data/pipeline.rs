@@ -14,6 +14,10 @@
 //! 5. `T_d = round((t_off − t_on) / dt)` (at least 2), knots `t_k = t_on + k·dt`, `k = 0…T_d`,
 //!    and `q`, `v` interpolated there ([`Interpolation`]; clamped to the recording's range).
 //!
+//! With `segment = false` step 4 is skipped: the recording is the movement (onset at its first
+//! sample, offset at its last), `T_d = ⌊(t_last − t_first) / dt⌋`, and the first knot keeps
+//! the recorded velocity.
+//!
 //! Defaults ([`PipelineConfig::default`]): `dt = 0.01` s, 4th-order Butterworth with a 6 Hz
 //! cutoff (Winter's usual choice for marker data; forward-backward, so −6 dB at 6 Hz and
 //! effective order 8), onset/offset at 5 % of the peak fingertip speed, not-a-knot cubic spline
@@ -70,6 +74,11 @@ pub struct PipelineConfig {
     pub onset_speed: SpeedSignal,
     /// Resampling interpolation. Default: not-a-knot cubic spline.
     pub interpolation: Interpolation,
+    /// Find the movement's onset and offset in the recording (default true). false: the
+    /// recording is the movement already (as published data often are): onset at the first
+    /// sample, offset at the last, no speed threshold; the first knot's velocity is the
+    /// recorded one (not zero).
+    pub segment: bool,
 }
 
 impl Default for PipelineConfig {
@@ -81,6 +90,7 @@ impl Default for PipelineConfig {
             onset_threshold: 0.05,
             onset_speed: SpeedSignal::Hand,
             interpolation: Interpolation::Cubic,
+            segment: true,
         }
     }
 }
@@ -146,6 +156,9 @@ pub struct Demonstration {
     pub arm: ArmAnthropometrics,
     /// Horizontal shoulder→bar distance (m): the terminal constraint `x_hand(T) = target`.
     pub target: f64,
+    /// The trial's own target from the manifest (m; one value per constrained axis), which
+    /// replaces `target` when present.
+    pub trial_target: Option<Vec<f64>>,
     /// Onset/offset found in the recording (its clock, s); knot `k` is at `onset + k·dt`.
     pub movement: Movement,
     /// Sampling rate of the recording (Hz).
@@ -224,6 +237,23 @@ impl Demonstration {
     }
 }
 
+/// The movement of a recording that is the movement already (`segment = false`): onset at the
+/// first sample, offset at the last, the peak where the speed is largest.
+fn whole_recording(t: &[f64], speed: &[f64], peak: f64) -> Movement {
+    let k = speed
+        .iter()
+        .position(|&s| s == peak)
+        .unwrap_or(0)
+        .min(t.len().saturating_sub(1));
+    Movement {
+        onset: t.first().copied().unwrap_or(0.0),
+        offset: t.last().copied().unwrap_or(0.0),
+        peak_time: t.get(k).copied().unwrap_or(0.0),
+        peak_speed: peak,
+        threshold: 0.0,
+    }
+}
+
 /// Runs the pipeline (module documentation) on one recording of `subject`, described by
 /// `trial`; `file` names the trial file in errors. `config` must be valid
 /// ([`PipelineConfig::validate`]).
@@ -293,7 +323,7 @@ pub fn process_recording(
         SpeedSignal::Hand => (MIN_PEAK_HAND_SPEED, "m/s", "hand speed"),
         SpeedSignal::Joint => (MIN_PEAK_JOINT_SPEED, "rad/s", "joint speed"),
     };
-    if peak < floor {
+    if config.segment && peak < floor {
         return Err(DataError::invalid(
             file,
             Location::File,
@@ -304,14 +334,24 @@ pub fn process_recording(
             ),
         ));
     }
-    let movement = detect_movement(t, &speed, config.onset_threshold).map_err(|e| {
-        let signal = match config.onset_speed {
-            SpeedSignal::Hand => "hand speed",
-            SpeedSignal::Joint => "joint speed",
-        };
-        DataError::invalid(file, Location::File, signal, e.to_string())
-    })?;
-    let t_d = (movement.duration() / config.dt).round() as usize;
+    let movement = if config.segment {
+        detect_movement(t, &speed, config.onset_threshold).map_err(|e| {
+            let signal = match config.onset_speed {
+                SpeedSignal::Hand => "hand speed",
+                SpeedSignal::Joint => "joint speed",
+            };
+            DataError::invalid(file, Location::File, signal, e.to_string())
+        })?
+    } else {
+        whole_recording(t, &speed, peak)
+    };
+    // without segmentation the knots must stay inside the recording: the last one at or
+    // before its last sample (to rounding)
+    let t_d = if config.segment {
+        (movement.duration() / config.dt).round() as usize
+    } else {
+        (movement.duration() / config.dt + 1e-6).floor() as usize
+    };
     if t_d < 2 {
         return Err(DataError::invalid(
             file,
@@ -339,6 +379,7 @@ pub fn process_recording(
         v: resample2(t, &v, &times, config.interpolation),
         arm: subject.arm,
         target: subject.target,
+        trial_target: trial.target.as_ref().map(|t| t.to_vec()),
         movement,
         sample_rate_hz: fs,
     })

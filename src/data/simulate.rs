@@ -1526,6 +1526,7 @@ fn run_trial(shared: &Shared, s: usize, p: usize, t: usize) -> Outcome {
         trial,
         file,
         kind,
+        target: None,
     };
     // Each recording's noise is redrawn until the pipeline finds the movement in it.
     let pipeline_subject = Subject {
@@ -2025,6 +2026,7 @@ fn generate(
                     trial: t.trial,
                     file: file.strip_prefix(prefix).unwrap_or(&file).to_string(),
                     kind,
+                    target: None,
                 })
             })
             .collect(),

@@ -14,7 +14,9 @@ pub mod sensitivity;
 pub mod sqp;
 
 pub use evaluation::{KnotDerivatives, Multipliers, ProblemWorkspace};
-pub use problem::{Bounds, OcpProblem, TerminalConstraint};
+pub use problem::{
+    axis_index, axis_name, parse_axes, Bounds, OcpProblem, TargetValue, TerminalConstraint,
+};
 pub use registry::{solver_by_name, SOLVER_NAMES};
 
 use nalgebra::DVector;

@@ -53,7 +53,7 @@ pub(crate) fn remove_old_figures(dir: &Path) -> Result<(), PlotError> {
 pub fn write_figures(dir: &Path, run: &LoadedRun) -> Result<Vec<PathBuf>, PlotError> {
     remove_old_figures(dir)?;
     let mut written = Vec::new();
-    let features = crate::cost::FeatureSet::reaching_study().names();
+    let features = run.manifest.settings.task.feature_names();
     let protocols: Vec<Protocol> = run
         .manifest
         .protocols

@@ -25,11 +25,13 @@
 //! The random choices come from one seed, drawn before any fit runs; fits run in parallel
 //! (rayon) and their results do not depend on the thread count.
 
+pub mod config;
 pub mod export;
 mod figures;
 mod report;
 pub mod results;
 
+pub use config::{AlgorithmChoice, StudyConfig, StudyModel, StudyTask};
 pub use figures::write_figures;
 pub use report::{
     compare_report, history_json, profile_correlation, rmse_csv, run_summary, summary_markdown,
@@ -150,6 +152,10 @@ pub struct StudySettings {
     /// None for a dataset without a ground truth.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub truth: Option<WeightSchedule>,
+    /// The study's model, task frame and axes, and features ([`StudyConfig`]); the reaching
+    /// study's by default (then left out of `run.json`).
+    #[serde(default, skip_serializing_if = "StudyTask::is_default")]
+    pub task: StudyTask,
 }
 
 impl Default for StudySettings {
@@ -161,6 +167,7 @@ impl Default for StudySettings {
             seed: 1,
             sdpd_demonstrations: 3,
             truth: None,
+            task: StudyTask::default(),
         }
     }
 }
@@ -270,13 +277,21 @@ pub fn plan(protocol: Protocol, demos: &[Recorded], settings: &StudySettings) ->
 /// has it), its columns put in [`FeatureSet::reaching_study`]'s order by name. None when the
 /// file does not exist; an error naming the file when it cannot be read or lacks a feature.
 pub fn truth_profile(dataset: &std::path::Path) -> Result<Option<WeightSchedule>, String> {
+    truth_profile_for(dataset, &FeatureSet::reaching_study().names())
+}
+
+/// [`truth_profile`] with its columns put in the order of `names` (a study's features).
+pub fn truth_profile_for(
+    dataset: &std::path::Path,
+    names: &[String],
+) -> Result<Option<WeightSchedule>, String> {
     let path = dataset.join("truth").join("profile.json");
     if !path.is_file() {
         return Ok(None);
     }
     let file = path.display().to_string();
     let raw = WeightSchedule::from_file(&path).map_err(|e| e.to_string())?;
-    let names = FeatureSet::reaching_study().names();
+    let names = names.to_vec();
     if raw.features.is_empty() {
         raw.validate(&names).map_err(|e| format!("{file}: {e}"))?;
         return Ok(Some(WeightSchedule {
@@ -304,12 +319,68 @@ pub fn truth_profile(dataset: &std::path::Path) -> Result<Option<WeightSchedule>
 
 /// The DOC of a recorded trial: the subject's arm, the recorded start posture, the subject's
 /// target for the fingertip's x at knot T_d, the URDF bounds, the study's seven features, and
-/// `weights`.
+/// `weights` (the reaching study's task: [`task_problem`] with [`StudyTask::default`]).
 pub fn trial_problem(
     demo: &Recorded,
     model: Arc<Model>,
     weights: WeightSchedule,
     rest: bool,
+) -> Result<OcpProblem, IrlError> {
+    task_problem(demo, model, weights, rest, &StudyTask::default())
+}
+
+/// The target coordinates (m) of a trial under `task`: the trial's own `target` from the
+/// manifest (one value per axis of the task), else the subject's (one-axis tasks). The error
+/// says what is missing or of the wrong length.
+pub fn trial_target(demo: &Recorded, task: &StudyTask) -> Result<Vec<f64>, String> {
+    let m = task.axes.len();
+    match &demo.trial_target {
+        Some(v) if v.len() == m => Ok(v.clone()),
+        Some(v) => Err(format!(
+            "its target has {} value(s), the study's task fixes {m} axis/axes ({})",
+            v.len(),
+            task.axes_label()
+        )),
+        None if m == 1 => Ok(vec![demo.target]),
+        None => Err(format!(
+            "no target of its own: the study's task fixes {m} axes ({}), so the trial needs `target = [...]` with {m} values in the manifest (the subject's target is one coordinate)",
+            task.axes_label()
+        )),
+    }
+}
+
+/// Every trial's target under `task` ([`trial_target`]), checked before anything is fitted;
+/// the error lists the trials at fault (at most 5).
+pub fn check_targets(demos: &[Recorded], task: &StudyTask) -> Result<(), String> {
+    let bad: Vec<String> = demos
+        .iter()
+        .filter_map(|d| trial_target(d, task).err().map(|e| format!("{}: {e}", d.id())))
+        .collect();
+    if bad.is_empty() {
+        return Ok(());
+    }
+    let more = if bad.len() > 5 {
+        format!(" (and {} more)", bad.len() - 5)
+    } else {
+        String::new()
+    };
+    Err(format!(
+        "{} trial(s) without a usable target: {}{more}",
+        bad.len(),
+        bad[..bad.len().min(5)].join("; ")
+    ))
+}
+
+/// The DOC of a recorded trial under a study's `task`: the subject's model, the recorded start
+/// posture (at rest), the trial's target ([`trial_target`]) for `task.frame`'s world
+/// coordinates `task.axes` at knot T_d (with `rest`, also v_T = 0), the URDF bounds, the
+/// task's features and `weights`.
+pub fn task_problem(
+    demo: &Recorded,
+    model: Arc<Model>,
+    weights: WeightSchedule,
+    rest: bool,
+    task: &StudyTask,
 ) -> Result<OcpProblem, IrlError> {
     let err = |reason: String| IrlError::Demonstration {
         demo: demo.id(),
@@ -319,10 +390,18 @@ pub fn trial_problem(
         RigidBodyDynamics::new(model.clone(), demo.dt, Integrator::SemiImplicitEuler)
             .map_err(|e| err(e.to_string()))?,
     );
-    let mut features = FeatureSet::reaching_study();
+    let mut features = task.feature_set().map_err(err)?;
     features.prepare(&model).map_err(|e| err(e.to_string()))?;
-    let frame_id = model.frame_id("hand").map_err(|e| err(e.to_string()))?;
-    let target = TerminalConstraint::coordinate("hand", frame_id, 0, demo.target, rest);
+    let frame_id = model
+        .frame_id(&task.frame)
+        .map_err(|e| err(e.to_string()))?;
+    let target = TerminalConstraint {
+        frame: task.frame.clone(),
+        frame_id,
+        axes: task.axes.clone(),
+        values: trial_target(demo, task).map_err(err)?,
+        rest,
+    };
     let bounds = Bounds {
         q_lower: model.lower_position_limit(),
         q_upper: model.upper_position_limit(),
@@ -615,7 +694,7 @@ pub fn fit_case(
     let train: Vec<&Recorded> = case.training.iter().map(|&i| &demos[i]).collect();
     let n_w =
         n_windows.unwrap_or_else(|| (train.iter().map(|d| d.t_d()).min().unwrap_or(2) / 2).max(1));
-    let names = FeatureSet::reaching_study().names();
+    let names = settings.task.feature_names();
     let initial = WeightSchedule::constant(names.clone(), &vec![1.0; names.len()], n_w);
     let row = |i: usize, rmse: [f64; 2]| {
         let d = &demos[i];
@@ -656,7 +735,7 @@ pub fn fit_case(
         let Some(model) = model_of(d) else {
             return failed(format!("no model for subject {}", d.subject));
         };
-        match trial_problem(d, model, initial.clone(), settings.rest) {
+        match task_problem(d, model, initial.clone(), settings.rest, &settings.task) {
             Ok(p) => problems.push(p),
             Err(e) => return failed(e.to_string()),
         }
@@ -754,7 +833,7 @@ fn predict_covered(
     Vec<Vec<f64>>,
     Vec<f64>,
 ) {
-    let names = FeatureSet::reaching_study().names();
+    let names = settings.task.feature_names();
     let model_of = |d: &Recorded| models.get(&d.subject).cloned();
     let mut errors = Vec::with_capacity(case.covered.len());
     let mut predictions = Vec::new();
@@ -763,7 +842,9 @@ fn predict_covered(
         let d = &demos[i];
         let mut rmse = [f64::NAN; 2];
         let problem =
-            model_of(d).and_then(|m| trial_problem(d, m, schedule.clone(), settings.rest).ok());
+            model_of(d).and_then(|m| {
+                task_problem(d, m, schedule.clone(), settings.rest, &settings.task).ok()
+            });
         if let Some(p) = problem {
             let sol = solver.solve(&p, None, &mut |_| {});
             if sol.status == SolveStatus::Converged {
@@ -850,13 +931,14 @@ impl CostShares {
 
 /// Predicts every demonstration with one fixed schedule (no fitting): `moirl evaluate`.
 /// Returns one error row per demonstration (NaN when its prediction failed) and the converged
-/// predictions, both in dataset order. `progress` sees each trial's row as it is computed
-/// (from the worker threads).
+/// predictions, both in dataset order. Each trial's DOC is [`task_problem`] under `task`.
+/// `progress` sees each trial's row as it is computed (from the worker threads).
 pub fn evaluate_schedule(
     schedule: &WeightSchedule,
     demos: &[Recorded],
     models: &BTreeMap<String, Arc<Model>>,
     rest: bool,
+    task: &StudyTask,
     solver: &dyn OcpSolver,
     progress: &(dyn Fn(&TrialError) + Sync),
 ) -> (Vec<TrialError>, Vec<TrialPrediction>) {
@@ -865,7 +947,7 @@ pub fn evaluate_schedule(
         .map(|d| {
             let solution = models
                 .get(&d.subject)
-                .and_then(|m| trial_problem(d, m.clone(), schedule.clone(), rest).ok())
+                .and_then(|m| task_problem(d, m.clone(), schedule.clone(), rest, task).ok())
                 .map(|p| solver.solve(&p, None, &mut |_| {}))
                 .filter(|sol| sol.status == SolveStatus::Converged);
             let rmse = solution

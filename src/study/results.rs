@@ -222,6 +222,13 @@ pub fn dataset_digest(demos: &[Recorded]) -> String {
                 eat(&x.to_bits().to_le_bytes());
             }
         }
+        // the trial's own target (datasets without one keep their digest)
+        if let Some(target) = &d.trial_target {
+            eat(b"target");
+            for x in target {
+                eat(&x.to_bits().to_le_bytes());
+            }
+        }
     }
     format!("{hash:016x}")
 }

@@ -1,0 +1,428 @@
+//! The study file (`study.toml`): which model, which terminal task, which features, how many
+//! weight windows, which solver and which IRL algorithm every study command (`learn`,
+//! `evaluate`, `compare`, `demo`) uses. Without a study file, [`StudyConfig::default`] is the
+//! reaching study: each subject's planar arm from the manifest's anthropometrics, the hand's
+//! world x fixed at the subject's target, the seven candidate costs
+//! ([`FeatureSet::reaching_study`]).
+//!
+//! ```toml
+//! [model]
+//! human_arm = true            # each subject's arm from the manifest (the default), or
+//! # urdf = "robot.urdf"       # one URDF for every subject (relative to the study file)
+//! frame = "hand"              # the task's end-effector frame (default "hand")
+//! [task]
+//! axes = ["x"]                # world coordinates of `frame` fixed at knot T (non-empty subset of x, y, z)
+//! rest = false                # also v_T = 0 (`--rest` turns it on as well)
+//! [[features]]                # any registered feature with its parameters (default: the study's seven)
+//! type = "energy"
+//! epsilon = 1e-4
+//! [weights]
+//! n_windows = 10              # default ⌊min T_d / 2⌋ per fit
+//! [solver]
+//! name = "ddp"                # or "sqp"
+//! [algorithm]
+//! name = "moirl"              # moirl | bilevel | gradient
+//! variant = "robust"          # MO-IRL only: robust | literal
+//! smoothness = 0.0            # MO-IRL only: λ ≥ 0
+//! all_samples = false         # MO-IRL only
+//! ```
+//!
+//! Every key is checked (unknown keys are refused) and every error names the file and the key.
+//! The part of the study that decides results — model, frame, axes, features — is
+//! [`StudyTask`], recorded in a run's `run.json` (`settings.task`), so a changed study is a
+//! different run; the rest (`rest`, `n_windows`, solver, algorithm) lands in the run's settings
+//! as the command-line flags do. A command-line flag overrides the study file's value.
+
+use crate::cost::FeatureSet;
+use crate::dynamics::{load_urdf, Model};
+use crate::ocp::{axis_name, parse_axes};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Where the subjects' models come from.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum StudyModel {
+    /// Each subject's planar arm, generated from the manifest's anthropometrics.
+    #[default]
+    HumanArm,
+    /// One URDF for every subject.
+    Urdf {
+        /// Absolute (or as given, relative to the working directory) path of the URDF.
+        path: String,
+        /// FNV-1a digest (16 hex digits) of the URDF's bytes: an edited model is another run.
+        digest: String,
+    },
+}
+
+/// What decides a study's DOCs beside the dataset and the weights: the model, the task frame,
+/// the constrained world axes and the features (in column order). Recorded in `run.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StudyTask {
+    /// The subjects' models.
+    pub model: StudyModel,
+    /// The end-effector frame of the terminal task.
+    pub frame: String,
+    /// World axes (0 = x, 1 = y, 2 = z) of `frame`'s origin fixed at knot T, in order.
+    pub axes: Vec<usize>,
+    /// The features as a JSON array of tagged objects (`[{"type": "torque"}, …]`), column
+    /// order.
+    pub features: serde_json::Value,
+}
+
+impl Default for StudyTask {
+    /// The reaching study: human arms, the hand's x, the seven candidate costs.
+    fn default() -> Self {
+        Self {
+            model: StudyModel::HumanArm,
+            frame: "hand".into(),
+            axes: vec![0],
+            features: reaching_features_json(),
+        }
+    }
+}
+
+fn reaching_features_json() -> serde_json::Value {
+    serde_json::to_value(&FeatureSet::reaching_study().features).unwrap_or_default()
+}
+
+impl StudyTask {
+    /// True for the reaching study's task (not written into `run.json`, so runs made before
+    /// study files existed resume).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The features, freshly built (not yet prepared for a model).
+    pub fn feature_set(&self) -> Result<FeatureSet, String> {
+        let features = serde_json::from_value(self.features.clone())
+            .map_err(|e| format!("features: {e}"))?;
+        Ok(FeatureSet { features })
+    }
+
+    /// The feature names in column order (empty if the features cannot be built).
+    pub fn feature_names(&self) -> Vec<String> {
+        self.feature_set().map(|f| f.names()).unwrap_or_default()
+    }
+
+    /// `"x"`, `"x, y, z"`: the constrained axes by name.
+    pub fn axes_label(&self) -> String {
+        self.axes
+            .iter()
+            .map(|&a| axis_name(a))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    /// The URDF model of a [`StudyModel::Urdf`] study (None for human arms).
+    pub fn urdf_model(&self) -> Result<Option<Model>, String> {
+        match &self.model {
+            StudyModel::HumanArm => Ok(None),
+            StudyModel::Urdf { path, .. } => load_urdf(path)
+                .map(Some)
+                .map_err(|e| format!("{path}: {e}")),
+        }
+    }
+
+    /// Checks the task against one model: the frame exists and every feature prepares for it
+    /// (e.g. a `hand_velocity` frame the model lacks). The error is the reason, naming the key
+    /// (`model.frame`, `features[i]`).
+    pub fn check_model(&self, model: &Model) -> Result<(), String> {
+        model.frame_id(&self.frame).map_err(|e| {
+            format!(
+                "model.frame: {e} (the model's frames: {})",
+                model
+                    .frames
+                    .iter()
+                    .map(|f| f.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })?;
+        let mut features = self.feature_set()?;
+        features
+            .prepare(model)
+            .map_err(|e| format!("features: {e}"))?;
+        Ok(())
+    }
+}
+
+/// The IRL algorithm of a study file's `[algorithm]` table, as names (the command line's flags
+/// take precedence, key by key).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct AlgorithmChoice {
+    /// `moirl`, `bilevel` or `gradient`.
+    pub name: Option<String>,
+    /// MO-IRL variant `robust` or `literal`.
+    pub variant: Option<String>,
+    /// MO-IRL smoothness λ ≥ 0.
+    pub smoothness: Option<f64>,
+    /// MO-IRL partition over every sample.
+    pub all_samples: Option<bool>,
+}
+
+/// A study file, read and checked ([`StudyConfig::from_file`]); [`Default`] is the reaching
+/// study.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct StudyConfig {
+    /// The file it was read from (None: the defaults).
+    pub file: Option<PathBuf>,
+    /// Model, frame, axes, features.
+    pub task: StudyTask,
+    /// `[task] rest`: v_T = 0 in every DOC.
+    pub rest: bool,
+    /// `[weights] n_windows`.
+    pub n_windows: Option<usize>,
+    /// `[solver] name`.
+    pub solver: Option<String>,
+    /// `[algorithm]`.
+    pub algorithm: AlgorithmChoice,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StudyFile {
+    model: Option<ModelFile>,
+    task: Option<TaskFile>,
+    features: Option<toml::Value>,
+    weights: Option<WeightsFile>,
+    solver: Option<SolverFile>,
+    algorithm: Option<AlgorithmFile>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelFile {
+    urdf: Option<String>,
+    human_arm: Option<bool>,
+    frame: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TaskFile {
+    axes: Option<Vec<String>>,
+    rest: Option<bool>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WeightsFile {
+    n_windows: Option<usize>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SolverFile {
+    name: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AlgorithmFile {
+    name: Option<String>,
+    variant: Option<String>,
+    smoothness: Option<f64>,
+    all_samples: Option<bool>,
+}
+
+/// An arm of average anthropometrics: the study file's features and frame are checked on it
+/// when the subjects' arms come from the manifest (every generated arm has the same frames).
+const REFERENCE_ARM: crate::dynamics::human_arm::ArmAnthropometrics =
+    crate::dynamics::human_arm::ArmAnthropometrics {
+        sex: crate::dynamics::human_arm::Sex::Male,
+        body_mass: 72.0,
+        upper_arm: 0.31,
+        forearm: 0.27,
+        hand: 0.19,
+    };
+
+/// FNV-1a (64 bit) of `bytes` as 16 hex digits.
+fn fnv1a(bytes: &[u8]) -> String {
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        hash ^= u64::from(*b);
+        hash = hash.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{hash:016x}")
+}
+
+impl StudyConfig {
+    /// Reads and checks a study file (paths in it are relative to its folder). Every error
+    /// starts with the file and names the key: `study.toml: task.axes: [1] 'w' is not one of
+    /// x, y, z`.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, String> {
+        let path = path.as_ref();
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{file}: {e}"))?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let mut config = Self::from_toml_str(&text, &file, dir)?;
+        config.file = Some(path.to_path_buf());
+        Ok(config)
+    }
+
+    /// The study file read from `path`, or the reaching study's defaults without one.
+    pub fn load(path: Option<&Path>) -> Result<Self, String> {
+        path.map_or_else(|| Ok(Self::default()), Self::from_file)
+    }
+
+    /// Parses study TOML; `file` labels errors, `dir` resolves `model.urdf`.
+    pub fn from_toml_str(text: &str, file: &str, dir: &Path) -> Result<Self, String> {
+        let raw: StudyFile = toml::from_str(text).map_err(|e| format!("{file}: {e}"))?;
+        let key = |key: &str, reason: String| format!("{file}: {key}: {reason}");
+        let mut task = StudyTask::default();
+        let model = raw.model.unwrap_or(ModelFile {
+            urdf: None,
+            human_arm: None,
+            frame: None,
+        });
+        let mut urdf_model = None;
+        match (&model.urdf, model.human_arm) {
+            (Some(_), Some(true)) => {
+                return Err(key(
+                    "model.urdf",
+                    "give either urdf or human_arm = true, not both".into(),
+                ))
+            }
+            (None, Some(false)) => {
+                return Err(key(
+                    "model.human_arm",
+                    "false without a model.urdf: name the URDF of the subjects' model".into(),
+                ))
+            }
+            (Some(urdf), _) => {
+                let full = dir.join(urdf);
+                let bytes = std::fs::read(&full).map_err(|e| {
+                    key(
+                        "model.urdf",
+                        format!(
+                            "'{urdf}' cannot be read ({}: {e}; the path is relative to the study file's folder)",
+                            full.display()
+                        ),
+                    )
+                })?;
+                let loaded = load_urdf(&full).map_err(|e| key("model.urdf", e.to_string()))?;
+                task.model = StudyModel::Urdf {
+                    path: full.display().to_string(),
+                    digest: fnv1a(&bytes),
+                };
+                urdf_model = Some(loaded);
+            }
+            (None, _) => {}
+        }
+        if let Some(frame) = model.frame {
+            if frame.is_empty() {
+                return Err(key("model.frame", "empty".into()));
+            }
+            task.frame = frame;
+        }
+        let mut rest = false;
+        if let Some(t) = raw.task {
+            if let Some(names) = t.axes {
+                task.axes = parse_axes(&names).map_err(|r| key("task.axes", r))?;
+            }
+            rest = t.rest.unwrap_or(false);
+        }
+        if let Some(features) = raw.features {
+            let set = FeatureSet::from_toml_value(&features, file).map_err(|e| e.to_string())?;
+            if set.features.is_empty() {
+                return Err(key("features", "no feature: list at least one".into()));
+            }
+            let names = set.names();
+            for (i, n) in names.iter().enumerate() {
+                if names[..i].contains(n) {
+                    return Err(key(
+                        &format!("features[{i}]"),
+                        format!(
+                            "'{n}' appears twice: a schedule's columns are named by feature type"
+                        ),
+                    ));
+                }
+            }
+            task.features = serde_json::to_value(&set.features)
+                .map_err(|e| key("features", e.to_string()))?;
+        }
+        match &urdf_model {
+            Some(m) => task.check_model(m).map_err(|r| format!("{file}: {r}"))?,
+            None => {
+                // human arms: the frames every generated arm has
+                let arm = crate::dynamics::human_arm::human_arm_model(&REFERENCE_ARM)
+                    .map_err(|e| key("model", e.to_string()))?;
+                task.check_model(&arm).map_err(|r| format!("{file}: {r}"))?;
+            }
+        }
+        let n_windows = match raw.weights.and_then(|w| w.n_windows) {
+            Some(0) => return Err(key("weights.n_windows", "at least one window".into())),
+            n => n,
+        };
+        let solver = match raw.solver {
+            Some(s) => {
+                crate::ocp::solver_by_name(&s.name).map_err(|r| key("solver.name", r))?;
+                Some(s.name)
+            }
+            None => None,
+        };
+        let mut algorithm = AlgorithmChoice::default();
+        if let Some(a) = raw.algorithm {
+            if let Some(name) = &a.name {
+                if !["moirl", "bilevel", "gradient"].contains(&name.as_str()) {
+                    return Err(key(
+                        "algorithm.name",
+                        format!("unknown algorithm '{name}' (known: moirl, bilevel, gradient)"),
+                    ));
+                }
+            }
+            let moirl = a.name.as_deref().is_none_or(|n| n == "moirl");
+            for (k, given) in [
+                ("variant", a.variant.is_some()),
+                ("smoothness", a.smoothness.is_some()),
+                ("all_samples", a.all_samples.is_some()),
+            ] {
+                if given && !moirl {
+                    return Err(key(
+                        &format!("algorithm.{k}"),
+                        "a setting of MO-IRL (algorithm.name = \"moirl\")".into(),
+                    ));
+                }
+            }
+            if let Some(v) = &a.variant {
+                if !["robust", "literal"].contains(&v.as_str()) {
+                    return Err(key(
+                        "algorithm.variant",
+                        format!("unknown MO-IRL variant '{v}' (known: robust, literal)"),
+                    ));
+                }
+            }
+            if let Some(l) = a.smoothness {
+                if !(l.is_finite() && l >= 0.0) {
+                    return Err(key(
+                        "algorithm.smoothness",
+                        format!("{l} is not a finite λ ≥ 0"),
+                    ));
+                }
+            }
+            algorithm = AlgorithmChoice {
+                name: a.name,
+                variant: a.variant,
+                smoothness: a.smoothness,
+                all_samples: a.all_samples,
+            };
+        }
+        Ok(Self {
+            file: None,
+            task,
+            rest,
+            n_windows,
+            solver,
+            algorithm,
+        })
+    }
+
+    /// `"study.toml: "` or `""`: the prefix of errors about the study's content.
+    pub fn label(&self) -> String {
+        self.file
+            .as_ref()
+            .map(|f| format!("{}: ", f.display()))
+            .unwrap_or_default()
+    }
+}

@@ -202,6 +202,7 @@ fn write_dataset(dir: &std::path::Path) -> Manifest {
                 trial: 1,
                 file: "S01/P1_1.csv".into(),
                 kind: TrialKind::Joints,
+                target: None,
             },
             TrialEntry {
                 subject: "S02".into(),
@@ -209,6 +210,7 @@ fn write_dataset(dir: &std::path::Path) -> Manifest {
                 trial: 1,
                 file: "S02/P1_1.csv".into(),
                 kind: TrialKind::Markers,
+                target: None,
             },
             TrialEntry {
                 subject: "S02".into(),
@@ -216,6 +218,7 @@ fn write_dataset(dir: &std::path::Path) -> Manifest {
                 trial: 2,
                 file: "S02/P1_2.c3d".into(),
                 kind: TrialKind::C3d,
+                target: None,
             },
             TrialEntry {
                 subject: "S02".into(),
@@ -223,6 +226,7 @@ fn write_dataset(dir: &std::path::Path) -> Manifest {
                 trial: 1,
                 file: "S02/P2_1.trc".into(),
                 kind: TrialKind::Trc,
+                target: None,
             },
         ],
     };

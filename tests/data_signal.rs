@@ -36,6 +36,7 @@ fn entry() -> TrialEntry {
         trial: 1,
         file: "t.csv".into(),
         kind: TrialKind::Joints,
+        target: None,
     }
 }
 
@@ -191,4 +192,66 @@ fn pipeline_with_filter_and_hand_speed() {
         // forward-flexed arm).
         assert!(tau[0][0] > 0.0);
     }
+}
+
+/// `segment = false`: a recording that is the movement already (cut inside the reach, moving at
+/// both ends) is taken whole — onset at its first sample, offset at its last, the knots inside
+/// it, the first knot's velocity the recorded one — where segmentation would trim it.
+#[test]
+fn pipeline_without_segmentation_takes_the_recording_whole() {
+    let reach = Reach::standard();
+    // 200 Hz from 0.35 s to 1.05 s: inside the reach (0.3–1.1 s), so the arm moves at both ends
+    let full = reach.joints(200.0, 1.5, true);
+    let keep: Vec<usize> = (0..full.time.len())
+        .filter(|&i| (0.35 - 1e-9..=1.05 + 1e-9).contains(&full.time[i]))
+        .collect();
+    let cut = moirl::data::JointSamples {
+        time: keep.iter().map(|&i| full.time[i]).collect(),
+        q: keep.iter().map(|&i| full.q[i]).collect(),
+        v: full
+            .v
+            .as_ref()
+            .map(|v| keep.iter().map(|&i| v[i]).collect()),
+    };
+    let first = cut.time[0];
+    let last = *cut.time.last().unwrap();
+    let rec = Recording::Joints(cut.clone());
+    let config = PipelineConfig {
+        filter_order: 0,
+        onset_speed: SpeedSignal::Joint,
+        segment: false,
+        ..PipelineConfig::default()
+    };
+    let d = process_recording(&rec, &subject(), &entry(), "t.csv", &config).unwrap();
+    assert_eq!(d.movement.onset, first);
+    assert_eq!(d.movement.offset, last);
+    assert_eq!(d.t_d(), ((last - first) / 0.01 + 1e-6).floor() as usize);
+    assert_eq!(d.t_d(), 70);
+    for j in 0..2 {
+        assert!((d.q[0][j] - cut.q[0][j]).abs() < 1e-12);
+        assert!((d.v[0][j] - cut.v.as_ref().unwrap()[0][j]).abs() < 1e-9);
+    }
+    assert!(
+        d.v[0][0].abs() > 0.05,
+        "the recording starts moving: {:?}",
+        d.v[0]
+    );
+    // with segmentation the same recording is trimmed to where the speed passes 5 % of its peak
+    let segmented = process_recording(
+        &rec,
+        &subject(),
+        &entry(),
+        "t.csv",
+        &PipelineConfig {
+            segment: true,
+            ..config.clone()
+        },
+    );
+    if let Ok(s) = segmented {
+        assert!(s.movement.onset > first || s.movement.offset < last);
+    }
+    // the manifest key
+    let parsed: PipelineConfig = toml::from_str("segment = false").unwrap();
+    assert!(!parsed.segment);
+    assert!(PipelineConfig::default().segment);
 }

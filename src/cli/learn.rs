@@ -168,8 +168,7 @@ pub fn load_for(
         }
     }
     let demos = dataset.demonstrations()?;
-    study::check_targets(&demos, task)
-        .map_err(|e| format!("{}: {e}", manifest.display()))?;
+    study::check_targets(&demos, task).map_err(|e| format!("{}: {e}", manifest.display()))?;
     let one_axis_x = task.axes == [0];
     for s in dataset.subjects.iter().filter(|_| one_axis_x) {
         let mut ends: Vec<f64> = demos
@@ -193,7 +192,9 @@ pub fn load_for(
             );
         }
     }
-    let urdf = task.urdf_model().map_err(|e| format!("{label}model.urdf: {e}"))?;
+    let urdf = task
+        .urdf_model()
+        .map_err(|e| format!("{label}model.urdf: {e}"))?;
     if let Some(m) = &urdf {
         // the demonstrations hold the planar arm's two joint angles
         if m.nv() != 2 {

@@ -58,6 +58,7 @@
 //!         trial,
 //!         file: format!("S01/P1_{trial:02}.csv"),
 //!         kind,
+//!         target: None, // the subject's target
 //!     };
 //!     write_trial(&dir, &entry, &rec, &manifest.markers).unwrap();
 //!     manifest.trials.push(entry);

@@ -95,8 +95,8 @@ impl StudyTask {
 
     /// The features, freshly built (not yet prepared for a model).
     pub fn feature_set(&self) -> Result<FeatureSet, String> {
-        let features = serde_json::from_value(self.features.clone())
-            .map_err(|e| format!("features: {e}"))?;
+        let features =
+            serde_json::from_value(self.features.clone()).map_err(|e| format!("features: {e}"))?;
         Ok(FeatureSet { features })
     }
 
@@ -339,8 +339,8 @@ impl StudyConfig {
                     ));
                 }
             }
-            task.features = serde_json::to_value(&set.features)
-                .map_err(|e| key("features", e.to_string()))?;
+            task.features =
+                serde_json::to_value(&set.features).map_err(|e| key("features", e.to_string()))?;
         }
         match &urdf_model {
             Some(m) => task.check_model(m).map_err(|r| format!("{file}: {r}"))?,

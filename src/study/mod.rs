@@ -354,7 +354,11 @@ pub fn trial_target(demo: &Recorded, task: &StudyTask) -> Result<Vec<f64>, Strin
 pub fn check_targets(demos: &[Recorded], task: &StudyTask) -> Result<(), String> {
     let bad: Vec<String> = demos
         .iter()
-        .filter_map(|d| trial_target(d, task).err().map(|e| format!("{}: {e}", d.id())))
+        .filter_map(|d| {
+            trial_target(d, task)
+                .err()
+                .map(|e| format!("{}: {e}", d.id()))
+        })
         .collect();
     if bad.is_empty() {
         return Ok(());
@@ -841,10 +845,8 @@ fn predict_covered(
     for &i in &case.covered {
         let d = &demos[i];
         let mut rmse = [f64::NAN; 2];
-        let problem =
-            model_of(d).and_then(|m| {
-                task_problem(d, m, schedule.clone(), settings.rest, &settings.task).ok()
-            });
+        let problem = model_of(d)
+            .and_then(|m| task_problem(d, m, schedule.clone(), settings.rest, &settings.task).ok());
         if let Some(p) = problem {
             let sol = solver.solve(&p, None, &mut |_| {});
             if sol.status == SolveStatus::Converged {

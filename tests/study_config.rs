@@ -1,0 +1,504 @@
+//! The study file (`study.toml`, `moirl::study::StudyConfig`): the defaults are the reaching
+//! study; every mistake (unknown key, axis, feature, frame, model, solver, algorithm, wrong
+//! value) is an error naming the file and the key, never a panic.
+
+use moirl::study::{StudyConfig, StudyModel, StudyTask};
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn parse(text: &str) -> Result<StudyConfig, String> {
+    StudyConfig::from_toml_str(text, "study.toml", &root())
+}
+
+#[test]
+fn no_study_file_is_the_reaching_study() {
+    let d = StudyConfig::load(None).unwrap();
+    assert_eq!(d, StudyConfig::default());
+    assert!(d.task.is_default());
+    assert_eq!(d.task.frame, "hand");
+    assert_eq!(d.task.axes, vec![0]);
+    assert_eq!(
+        d.task.feature_names(),
+        moirl::cost::FeatureSet::reaching_study().names()
+    );
+    // an empty file is the defaults too
+    assert_eq!(parse("").unwrap(), StudyConfig::default());
+}
+
+#[test]
+fn a_full_study_file_reads_every_key() {
+    let c = parse(
+        r#"
+[model]
+urdf = "robots/ur5_robot.urdf"
+frame = "tool0"
+[task]
+axes = ["x", "y", "z"]
+rest = true
+[[features]]
+type = "energy"
+epsilon = 1e-4
+[[features]]
+type = "hand_velocity"
+frame = "tool0"
+[[features]]
+type = "torque"
+[weights]
+n_windows = 4
+[solver]
+name = "sqp"
+[algorithm]
+name = "moirl"
+variant = "literal"
+smoothness = 0.5
+all_samples = true
+"#,
+    )
+    .unwrap();
+    assert!(matches!(&c.task.model, StudyModel::Urdf { path, digest }
+        if path.ends_with("ur5_robot.urdf") && digest.len() == 16));
+    assert_eq!(c.task.frame, "tool0");
+    assert_eq!(c.task.axes, vec![0, 1, 2]);
+    assert!(c.rest);
+    assert_eq!(
+        c.task.feature_names(),
+        vec!["energy", "hand_velocity", "torque"]
+    );
+    // the feature's parameter is kept
+    assert_eq!(c.task.features[0]["epsilon"], 1e-4);
+    assert_eq!(c.n_windows, Some(4));
+    assert_eq!(c.solver.as_deref(), Some("sqp"));
+    assert_eq!(c.algorithm.variant.as_deref(), Some("literal"));
+    assert_eq!(c.algorithm.smoothness, Some(0.5));
+    assert_eq!(c.algorithm.all_samples, Some(true));
+    // the task round-trips through run.json
+    let json = serde_json::to_string(&c.task).unwrap();
+    let back: StudyTask = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, c.task);
+    assert!(!back.is_default());
+}
+
+#[test]
+fn every_mistake_names_the_file_and_key() {
+    let cases: &[(&str, &[&str])] = &[
+        ("[model]\nurfd = \"a.urdf\"", &["study.toml", "urfd"]),
+        ("[tsak]\naxes = [\"x\"]", &["study.toml", "tsak"]),
+        ("[task]\naxes = [\"w\"]", &["task.axes", "'w'"]),
+        ("[task]\naxes = []", &["task.axes", "no axis"]),
+        ("[task]\naxes = [\"x\", \"x\"]", &["task.axes", "twice"]),
+        ("[task]\naxes = \"x\"", &["study.toml", "axes"]),
+        ("[task]\nrest = 1", &["study.toml", "rest"]),
+        (
+            "[model]\nframe = \"thumb\"",
+            &["model.frame", "thumb", "hand"],
+        ),
+        ("[model]\nframe = \"\"", &["model.frame", "empty"]),
+        (
+            "[model]\nurdf = \"robots/nope.urdf\"",
+            &["model.urdf", "nope.urdf", "relative to the study file"],
+        ),
+        (
+            "[model]\nurdf = \"robots/ur5_robot.urdf\"\nhuman_arm = true",
+            &["model.urdf", "not both"],
+        ),
+        ("[model]\nhuman_arm = false", &["model.human_arm"]),
+        (
+            "[model]\nurdf = \"robots/ur5_robot.urdf\"",
+            &["model.frame", "hand", "tool0"],
+        ),
+        (
+            "[[features]]\ntype = \"jerk\"",
+            &["study.toml", "features[0]", "jerk"],
+        ),
+        (
+            "[[features]]\ntype = \"energy\"\nepsilon = \"small\"",
+            &["study.toml", "features[0]"],
+        ),
+        (
+            "[[features]]\ntype = \"torque\"\n[[features]]\ntype = \"torque\"",
+            &["features[1]", "twice"],
+        ),
+        (
+            "[[features]]\ntype = \"hand_velocity\"\nframe = \"tool0\"",
+            &["study.toml", "features", "tool0"],
+        ),
+        ("features = []", &["features", "no feature"]),
+        ("[weights]\nn_windows = 0", &["weights.n_windows"]),
+        ("[weights]\nn_windows = -2", &["study.toml", "n_windows"]),
+        ("[weights]\nwindows = 3", &["study.toml", "windows"]),
+        (
+            "[solver]\nname = \"ipopt\"",
+            &["solver.name", "ipopt", "ddp"],
+        ),
+        ("[algorithm]\nname = \"ppo\"", &["algorithm.name", "ppo"]),
+        (
+            "[algorithm]\nname = \"bilevel\"\nvariant = \"robust\"",
+            &["algorithm.variant", "MO-IRL"],
+        ),
+        (
+            "[algorithm]\nvariant = \"sloppy\"",
+            &["algorithm.variant", "sloppy"],
+        ),
+        ("[algorithm]\nsmoothness = -1.0", &["algorithm.smoothness"]),
+        ("[algorithm]\nsmoothness = nan", &["algorithm.smoothness"]),
+        ("[simulate]\nseed = 1", &["study.toml", "simulate"]),
+        ("not toml at all", &["study.toml"]),
+    ];
+    for (text, needles) in cases {
+        let err = parse(text).expect_err(text);
+        assert!(err.starts_with("study.toml"), "{text}: {err}");
+        for n in *needles {
+            assert!(err.contains(n), "{text}: '{n}' not in: {err}");
+        }
+    }
+}
+
+#[test]
+fn a_study_file_on_disk_resolves_its_urdf_beside_it() {
+    let dir = std::env::temp_dir().join(format!("moirl-study-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(root().join("robots/ur5_robot.urdf"), dir.join("ur5.urdf")).unwrap();
+    let file = dir.join("study.toml");
+    std::fs::write(
+        &file,
+        "[model]\nurdf = \"ur5.urdf\"\nframe = \"tool0\"\n[task]\naxes = [\"x\", \"z\"]\n[[features]]\ntype = \"torque\"\n",
+    )
+    .unwrap();
+    let c = StudyConfig::from_file(&file).unwrap();
+    assert_eq!(c.file.as_deref(), Some(file.as_path()));
+    assert!(c.label().contains("study.toml"));
+    let model = c.task.urdf_model().unwrap().unwrap();
+    assert_eq!(model.nv(), 6);
+    // an edited URDF is another study (its digest)
+    let before = c.task.clone();
+    let mut text = std::fs::read_to_string(dir.join("ur5.urdf")).unwrap();
+    text.push_str("\n<!-- edited -->\n");
+    std::fs::write(dir.join("ur5.urdf"), text).unwrap();
+    assert_ne!(StudyConfig::from_file(&file).unwrap().task, before);
+    // a missing file names itself
+    let err = StudyConfig::from_file(Path::new("/nonexistent/study.toml")).unwrap_err();
+    assert!(err.contains("/nonexistent/study.toml"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+// ---- through the binary: learn, evaluate and compare under a study file ----
+
+use std::process::{Command, Output};
+
+fn moirl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_moirl"))
+        .args(args)
+        .output()
+        .expect("the moirl binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = moirl(args);
+    assert!(
+        out.status.success(),
+        "moirl {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn refused(args: &[&str]) -> String {
+    let out = moirl(args);
+    assert!(!out.status.success(), "moirl {args:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("moirl-study-{}-{name}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    dir
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// 1 subject × 1 posture × 2 trials of `moirl simulate` (seed 5), without its true profile.
+fn tiny_dataset(name: &str) -> PathBuf {
+    let dir = temp(name);
+    ok(&[
+        "simulate",
+        "--out",
+        s(&dir),
+        "--subjects",
+        "1",
+        "--postures",
+        "1",
+        "--trials",
+        "2",
+        "--seed",
+        "5",
+        "--format",
+        "joints",
+        "--quiet",
+    ]);
+    std::fs::remove_file(dir.join("truth/profile.json")).unwrap();
+    dir
+}
+
+/// `learn`, `evaluate` and `compare` take the study's features and windows; the run records
+/// the study's task, a changed study is refused as another run (unless --force), and a
+/// schedule of other features is refused by `evaluate` naming the study's.
+#[test]
+fn learn_and_evaluate_use_the_study_file() {
+    let data = tiny_dataset("features");
+    let dir = temp("features-study");
+    std::fs::create_dir_all(&dir).unwrap();
+    let study = dir.join("study.toml");
+    std::fs::write(
+        &study,
+        "[task]\nrest = true\n[[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"energy\"\nepsilon = 1e-3\n[[features]]\ntype = \"torque\"\n[weights]\nn_windows = 2\n[solver]\nname = \"ddp\"\n",
+    )
+    .unwrap();
+    let run = dir.join("run");
+    ok(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sipi",
+        "--study",
+        s(&study),
+        "--out",
+        s(&run),
+        "--quiet",
+    ]);
+    let manifest = json(&run.join("run.json"));
+    let task = &manifest["settings"]["task"];
+    assert_eq!(task["frame"], "hand");
+    assert_eq!(task["features"].as_array().unwrap().len(), 3);
+    assert_eq!(task["features"][1]["epsilon"], 1e-3);
+    assert_eq!(manifest["settings"]["rest"], true);
+    let weights = json(&run.join("weights.json"));
+    let schedule = &weights[0]["schedule"];
+    assert_eq!(
+        schedule["features"],
+        serde_json::json!(["joint_acceleration", "energy", "torque"])
+    );
+    assert_eq!(schedule["windows"].as_array().unwrap().len(), 2);
+    // another study in the same folder is another run
+    let other = dir.join("other.toml");
+    std::fs::write(
+        &other,
+        "[task]\nrest = true\n[[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"energy\"\nepsilon = 1e-2\n[[features]]\ntype = \"torque\"\n[weights]\nn_windows = 2\n",
+    )
+    .unwrap();
+    let err = refused(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sipi",
+        "--study",
+        s(&other),
+        "--out",
+        s(&run),
+        "--quiet",
+    ]);
+    assert!(err.contains("settings") && err.contains("epsilon"), "{err}");
+    // without a study file the run is also another one (the reaching study's features)
+    let err = refused(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sipi",
+        "--rest",
+        "--windows",
+        "2",
+        "--out",
+        s(&run),
+        "--quiet",
+    ]);
+    assert!(err.contains("settings"), "{err}");
+    // evaluate with the learned schedule under the same study
+    let eval = dir.join("eval");
+    ok(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&run.join("weights.json")),
+        "--study",
+        s(&study),
+        "--out",
+        s(&eval),
+        "--quiet",
+    ]);
+    let rows = std::fs::read_to_string(eval.join("rmse.csv")).unwrap();
+    assert_eq!(rows.lines().count(), 3, "{rows}");
+    assert!(!rows.contains("NaN"), "{rows}");
+    assert_eq!(
+        json(&eval.join("evaluation.json"))["task"]["axes"],
+        serde_json::json!([0])
+    );
+    // ... and refused under the reaching study, whose features differ
+    let err = refused(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&run.join("weights.json")),
+        "--out",
+        s(&temp("eval-default")),
+        "--quiet",
+    ]);
+    assert!(err.contains("hand_velocity"), "{err}");
+    // a study file's mistake stops the command before anything runs, naming the key
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[task]\naxes = [\"x\", \"q\"]\n").unwrap();
+    let err = refused(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sipi",
+        "--study",
+        s(&bad),
+        "--out",
+        s(&temp("bad-run")),
+        "--quiet",
+    ]);
+    assert!(
+        err.contains("bad.toml") && err.contains("task.axes"),
+        "{err}"
+    );
+    let err = refused(&[
+        "compare",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sipi",
+        "--study",
+        s(&bad),
+        "--out",
+        s(&temp("bad-compare")),
+        "--quiet",
+    ]);
+    assert!(err.contains("task.axes"), "{err}");
+    std::fs::remove_dir_all(&data).ok();
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Per-trial targets: with the task fixing the hand's x and z, each trial's manifest `target`
+/// (its recorded end point) is where the learned cost's predictions end; a trial without a
+/// target of that length is refused before fitting, naming the manifest and the trial.
+#[test]
+fn per_trial_targets_on_two_axes() {
+    use moirl::data::{Dataset, Manifest};
+    use moirl::ocp::TargetValue;
+    let data = tiny_dataset("targets");
+    let dataset = Dataset::load(&data).unwrap();
+    let demos = dataset.demonstrations().unwrap();
+    let model = dataset.subjects[0].model().unwrap();
+    let hand = model.frame_id("hand").unwrap();
+    let mut work = moirl::dynamics::Data::<f64>::new(&model);
+    let end_of = |q: &[f64], work: &mut moirl::dynamics::Data<f64>| {
+        model.forward_kinematics(work, q);
+        let p = model.frame_position(work, hand);
+        [p[0], p[2]]
+    };
+    let mut manifest: Manifest =
+        toml::from_str(&std::fs::read_to_string(data.join("manifest.toml")).unwrap()).unwrap();
+    let mut targets = Vec::new();
+    for (entry, d) in manifest.trials.iter_mut().zip(&demos) {
+        let end = end_of(d.q.last().unwrap(), &mut work);
+        entry.target = Some(TargetValue::Vector(end.to_vec()));
+        targets.push(end);
+    }
+    manifest.save(&data).unwrap();
+    let dir = temp("targets-study");
+    std::fs::create_dir_all(&dir).unwrap();
+    let study = dir.join("study.toml");
+    // SQP: on the planar arm x, z and rest fix the whole terminal state, and the DDP's cold
+    // start does not converge on one of the two predictions (observed), the SQP does
+    std::fs::write(
+        &study,
+        "[task]\naxes = [\"x\", \"z\"]\nrest = true\n[weights]\nn_windows = 1\n[solver]\nname = \"sqp\"\n[algorithm]\nname = \"gradient\"\n",
+    )
+    .unwrap();
+    let run = dir.join("run");
+    ok(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sipi",
+        "--study",
+        s(&study),
+        "--out",
+        s(&run),
+        "--quiet",
+    ]);
+    let case = json(&run.join("cases/sipi.json"));
+    let predictions = case["predictions"].as_array().unwrap();
+    assert_eq!(predictions.len(), 2);
+    for (p, want) in predictions.iter().zip(&targets) {
+        let q: Vec<f64> = p["q"]
+            .as_array()
+            .unwrap()
+            .last()
+            .unwrap()
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let got = end_of(&q, &mut work);
+        for a in 0..2 {
+            assert!((got[a] - want[a]).abs() < 1e-6, "{got:?} vs {want:?}");
+        }
+    }
+    // one trial's target of the wrong length
+    manifest.trials[1].target = Some(TargetValue::Scalar(0.5));
+    manifest.save(&data).unwrap();
+    let err = refused(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sipi",
+        "--study",
+        s(&study),
+        "--out",
+        s(&temp("targets-bad")),
+        "--quiet",
+    ]);
+    assert!(
+        err.contains("manifest.toml") && err.contains("S01/P1/2") && err.contains("x, z"),
+        "{err}"
+    );
+    // no target at all: the subject's is one coordinate
+    manifest.trials[1].target = None;
+    manifest.save(&data).unwrap();
+    let err = refused(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sipi",
+        "--study",
+        s(&study),
+        "--out",
+        s(&temp("targets-none")),
+        "--quiet",
+    ]);
+    assert!(
+        err.contains("S01/P1/2") && err.contains("target = [...]"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&data).ok();
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -6,10 +6,16 @@
 //! - [`cost`]: per-knot cost features ([`Feature`], typetag plugins) and time-windowed weights.
 //! - [`ocp`]: the direct optimal control problem and its solvers ([`OcpSolver`]).
 //! - [`irl`]: learning cost weights from demonstrations ([`IrlAlgorithm`]).
+//! - [`cli`]: the `moirl` command itself, callable from a user's own binary
+//!   ([`cli::main`]) so that features and other plugins linked into it work in every command.
 
 // Index loops mirror the maths (sums over joints and knots) and stay as they are.
 #![allow(clippy::needless_range_loop)]
 
+// The command-line tool (`cli`) names the library `moirl::…`, as a user's binary would.
+extern crate self as moirl;
+
+pub mod cli;
 pub mod cost;
 pub mod data;
 pub mod dynamics;

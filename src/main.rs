@@ -1,13 +1,6 @@
-//! The `moirl` command-line tool. Each subcommand lives in its own module under `src/cli/`.
-
-mod cli;
-
-use clap::Parser;
+//! The `moirl` command-line tool: [`moirl::cli::main`] (each subcommand lives in its own module
+//! under `src/cli/`). A binary of one's own that links feature plugins calls the same function.
 
 fn main() {
-    let args = cli::Cli::parse();
-    if let Err(e) = cli::run(args) {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    moirl::cli::main()
 }

@@ -316,7 +316,16 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
     let mut settings = request.settings.clone();
     settings.task = request.study.task.clone();
     let mut protocols = request.protocols.clone();
-    settings.truth = study::truth_profile_for(request.dataset, &settings.task.feature_names())?;
+    settings.truth = match study::truth_profile_for(request.dataset, &settings.task.feature_names())
+    {
+        Ok(truth) => truth,
+        // a study of other features than the truth's has no oracle: said, not fatal
+        Err(e) if !settings.task.is_default() => {
+            eprintln!("warning: {e}: the run has no oracle under the study's features");
+            None
+        }
+        Err(e) => return Err(e.into()),
+    };
     if settings.truth.is_some() && !protocols.contains(&Protocol::Oracle) {
         protocols.push(Protocol::Oracle);
     }

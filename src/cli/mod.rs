@@ -1,4 +1,12 @@
-//! Command-line interface: argument parsing and dispatch.
+//! Command-line interface: argument parsing and dispatch — the `moirl` command as a library
+//! entry point.
+//!
+//! [`main`] is the whole `moirl` command (arguments from the process, errors to stderr, exit
+//! status 1 on failure); [`run_args`] runs one command line and returns its error. A program of
+//! one's own that defines cost features (typetag plugins, `#[typetag::serde(name = "…")]`
+//! impls of [`crate::Feature`]) and calls `moirl::cli::main()` gets every command with those
+//! features usable by name — in problem files and in a study file's `[[features]]`
+//! (`learn`, `evaluate`, `compare`, `demo`): see `examples/custom_feature_cli.rs`.
 
 mod compare;
 mod demo;
@@ -57,6 +65,27 @@ enum Command {
 
 /// Errors of the command-line tool: a message that names the file and field at fault.
 pub type CliResult = Result<(), Box<dyn std::error::Error>>;
+
+/// The `moirl` command: parses the process's arguments, runs the command, prints an error to
+/// stderr and exits with status 1 when it fails (`--help` and argument errors as clap does).
+pub fn main() {
+    let args = Cli::parse();
+    if let Err(e) = run(args) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+/// Runs one command line (`args[0]` is the program name, as in `std::env::args`), returning
+/// the command's error instead of exiting; argument errors (and `--help`) are errors too.
+pub fn run_args<I, T>(args: I) -> CliResult
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let cli = Cli::try_parse_from(args)?;
+    run(cli)
+}
 
 /// Runs one parsed command.
 pub fn run(cli: Cli) -> CliResult {

@@ -206,6 +206,7 @@ fn a_recorded_trial_without_samples_has_no_problem() {
             hand: 0.19,
         },
         target: 0.5,
+        trial_target: None,
         movement: moirl::data::signal::Movement {
             onset: 0.0,
             offset: 0.0,

@@ -203,6 +203,7 @@ fn labelled(subject: &str, posture: &str, trial: u32) -> moirl::data::Demonstrat
             hand: 0.19,
         },
         target: 0.5,
+        trial_target: None,
         movement: moirl::data::signal::Movement {
             onset: 0.0,
             offset: 0.02,

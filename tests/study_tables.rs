@@ -32,6 +32,7 @@ fn recording(q: Vec<[f64; 2]>) -> moirl::data::Demonstration {
             hand: 0.18,
         },
         target: 0.5,
+        trial_target: None,
         movement: moirl::data::signal::Movement {
             onset: 0.0,
             offset: 0.03,

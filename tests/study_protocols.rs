@@ -193,8 +193,8 @@ fn labelled(subject: &str, posture: &str, trial: u32) -> moirl::data::Demonstrat
         trial,
         file: format!("{subject}_{posture}_{trial}.csv").into(),
         dt: 0.01,
-        q: vec![[0.0, 0.5]; 3],
-        v: vec![[0.0, 0.0]; 3],
+        q: vec![vec![0.0, 0.5]; 3],
+        v: vec![vec![0.0, 0.0]; 3],
         arm: moirl::dynamics::human_arm::ArmAnthropometrics {
             sex: moirl::dynamics::human_arm::Sex::Male,
             body_mass: 70.0,

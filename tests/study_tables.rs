@@ -22,8 +22,8 @@ fn recording(q: Vec<[f64; 2]>) -> moirl::data::Demonstration {
         trial: 1,
         file: "S1_P1_1.csv".into(),
         dt: 0.01,
-        q,
-        v: vec![[0.0, 0.0]; n],
+        q: q.iter().map(|q| q.to_vec()).collect(),
+        v: vec![vec![0.0, 0.0]; n],
         arm: moirl::dynamics::human_arm::ArmAnthropometrics {
             sex: moirl::dynamics::human_arm::Sex::Female,
             body_mass: 60.0,
@@ -91,6 +91,7 @@ fn row(protocol: Protocol, posture: &str, held_out: bool, q1: f64, q2: f64) -> T
         held_out,
         rmse_q1_deg: q1,
         rmse_q2_deg: q2,
+        rmse_joints_deg: Vec::new(),
     }
 }
 

@@ -194,18 +194,8 @@ pub fn load_for(
     }
     let urdf = task
         .urdf_model()
-        .map_err(|e| format!("{label}model.urdf: {e}"))?;
-    if let Some(m) = &urdf {
-        // the demonstrations hold the planar arm's two joint angles
-        if m.nv() != 2 {
-            return Err(format!(
-                "{label}model.urdf: the model has {} joints; the dataset's demonstrations hold 2 joint angles (q1, q2)",
-                m.nv()
-            )
-            .into());
-        }
-    }
-    let urdf = urdf.map(Arc::new);
+        .map_err(|e| format!("{label}model.urdf: {e}"))?
+        .map(Arc::new);
     let mut models = BTreeMap::new();
     for s in &dataset.subjects {
         let model = match &urdf {
@@ -215,6 +205,24 @@ pub fn load_for(
         task.check_model(&model)
             .map_err(|e| format!("{label}{e} (subject {})", s.id))?;
         models.insert(s.id.clone(), model);
+    }
+    // every recording has the model's joints
+    for d in &demos {
+        let nv = models.get(&d.subject).map_or(0, |m| m.nv());
+        if d.n_joints() != nv {
+            return Err(format!(
+                "{}: {} joint angle(s) per sample, the model of subject {} has {nv} joints{}",
+                d.file.display(),
+                d.n_joints(),
+                d.subject,
+                if urdf.is_some() {
+                    format!(" ({label}model.urdf)")
+                } else {
+                    " (the planar arm: q1, q2)".into()
+                }
+            )
+            .into());
+        }
     }
     Ok((demos, models))
 }
@@ -793,7 +801,7 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         "task": (!study.task.is_default()).then_some(&study.task),
         "trials": demos.iter().map(|d| d.id()).collect::<Vec<_>>(),
     });
-    let recorded: BTreeMap<String, (f64, &[[f64; 2]])> = demos
+    let recorded: BTreeMap<String, (f64, &[Vec<f64>])> = demos
         .iter()
         .map(|d| (d.id(), (d.dt, d.q.as_slice())))
         .collect();

@@ -220,25 +220,43 @@ fn check_columns(
 /// [`check_time`], angles and velocities by [`check_joint_values`].
 pub fn read_joint_csv(path: &Path) -> Result<JointSamples, DataError> {
     let file = path.display().to_string();
-    let s = |v: &[&str]| v.iter().map(|c| c.to_string()).collect::<Vec<_>>();
-    let required = s(&JOINT_COLUMNS[..3]);
-    let optional = vec![s(&JOINT_COLUMNS[3..])];
-    let table = read_table(path, "time,q1,q2 or time,q1,q2,v1,v2", &|h| {
-        check_columns(h, &required, &optional, "joint CSV file")
+    let table = read_table(path, "time,q1…qn or time,q1…qn,v1…vn", &|h| {
+        let n = joint_count(h);
+        let names = |p: char| (1..=n).map(|j| format!("{p}{j}")).collect::<Vec<_>>();
+        let mut required = vec!["time".to_string()];
+        required.extend(names('q'));
+        if n == 0 {
+            return Err((
+                "q1".into(),
+                "missing column (required in a joint CSV file)".into(),
+            ));
+        }
+        check_columns(h, &required, &[names('v')], "joint CSV file")
     })?;
+    let n = joint_count(&table.header);
     let col = |name: &str| table.column(name).expect("checked header");
     let time = col("time").to_vec();
-    let pair = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| [*x, *y]).collect::<Vec<_>>();
-    let q = pair(col("q1"), col("q2"));
-    let v = table
-        .column("v1")
-        .zip(table.column("v2"))
-        .map(|(a, b)| pair(a, b));
+    let rows = |p: char| -> Vec<Vec<f64>> {
+        let cols: Vec<&[f64]> = (1..=n).map(|j| col(&format!("{p}{j}"))).collect();
+        (0..time.len())
+            .map(|i| cols.iter().map(|c| c[i]).collect())
+            .collect()
+    };
+    let q = rows('q');
+    let v = table.column("v1").map(|_| rows('v'));
     check_time(&time, &table.rows, &file, "time")?;
     let samples = JointSamples { time, q, v };
     check_joint_values(&samples, &table.rows, &file)?;
     check_velocities_match(&samples, &file)?;
     Ok(samples)
+}
+
+/// The number of joints of a joint CSV header: n for columns `q1…qn` (the largest `qj` with
+/// every `q1…qj` present).
+fn joint_count(header: &[String]) -> usize {
+    (1..)
+        .take_while(|j| header.iter().any(|h| *h == format!("q{j}")))
+        .count()
 }
 
 /// Checks that a joint file's own velocities are those of its angles: for each joint `j`, the
@@ -248,7 +266,7 @@ pub fn read_joint_csv(path: &Path) -> Result<JointSamples, DataError> {
 fn check_velocities_match(samples: &JointSamples, file: &str) -> Result<(), DataError> {
     let Some(v) = &samples.v else { return Ok(()) };
     let (t, q) = (&samples.time, &samples.q);
-    for j in 0..2 {
+    for j in 0..q.first().map_or(0, |r| r.len()) {
         let (mut integral, mut span, mut worst) = (0.0_f64, 0.0_f64, 0.0_f64);
         for i in 1..t.len().min(q.len()).min(v.len()) {
             integral += 0.5 * (v[i - 1][j] + v[i][j]) * (t[i] - t[i - 1]);
@@ -395,14 +413,36 @@ pub fn write_joint_csv(path: &Path, samples: &JointSamples) -> Result<(), DataEr
             format!("q and v must have one row per time sample ({n})"),
         ));
     }
-    let ncol = if samples.v.is_some() { 5 } else { 3 };
-    let header: Vec<String> = JOINT_COLUMNS[..ncol]
-        .iter()
-        .map(|c| c.to_string())
-        .collect();
+    let nq = samples.q.first().map_or(0, |r| r.len());
+    if let Some(i) = samples.q.iter().position(|r| r.len() != nq) {
+        return Err(DataError::invalid(
+            &file,
+            Location::File,
+            "q",
+            format!("row {i} has {} joints, row 0 has {nq}", samples.q[i].len()),
+        ));
+    }
+    if let Some(i) = samples
+        .v
+        .as_ref()
+        .and_then(|v| v.iter().position(|r| r.len() != nq))
+    {
+        return Err(DataError::invalid(
+            &file,
+            Location::File,
+            "v",
+            format!("row {i} does not have the {nq} joints of q"),
+        ));
+    }
+    let mut header = vec!["time".to_string()];
+    header.extend((1..=nq).map(|j| format!("q{j}")));
+    if samples.v.is_some() {
+        header.extend((1..=nq).map(|j| format!("v{j}")));
+    }
     let rows: Vec<Vec<f64>> = (0..n)
         .map(|i| {
-            let mut r = vec![samples.time[i], samples.q[i][0], samples.q[i][1]];
+            let mut r = vec![samples.time[i]];
+            r.extend_from_slice(&samples.q[i]);
             if let Some(v) = &samples.v {
                 r.extend_from_slice(&v[i]);
             }

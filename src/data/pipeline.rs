@@ -7,8 +7,8 @@
 //! 2. if `filter_order > 0`: `q` (and a joint file's own `v`) through a Butterworth low-pass of
 //!    order `filter_order` and cutoff `cutoff_hz` applied forward-backward
 //!    ([`Butterworth::filtfilt`]; the recording needs more than `3(order + 1)` samples);
-//! 3. velocities `v(t)`: the joint file's own (filtered) `v1, v2` if present, else
-//!    [`central_difference2`] of the filtered `q`;
+//! 3. velocities `v(t)`: the joint file's own (filtered) `v1…vn` if present, else
+//!    [`central_difference`] of each filtered joint angle;
 //! 4. the speed signal — fingertip speed `|J(q) v|` of the subject's planar arm (m/s) or joint
 //!    speed `‖v‖₂` (rad/s) — and [`detect_movement`] at `onset_threshold` × its peak;
 //! 5. `T_d = round((t_off − t_on) / dt)` (at least 2), knots `t_k = t_on + k·dt`, `k = 0…T_d`,
@@ -28,7 +28,7 @@ use super::error::{DataError, Location};
 use super::filter::Butterworth;
 use super::kinematics::{hand_velocity, inverse_kinematics};
 use super::samples::Recording;
-use super::signal::{central_difference2, detect_movement, resample2, Interpolation, Movement};
+use super::signal::{central_difference, detect_movement, resample, Interpolation, Movement};
 use crate::dynamics::human_arm::{
     human_arm_model, human_arm_urdf, ArmAnthropometrics, HumanArmError,
 };
@@ -147,11 +147,11 @@ pub struct Demonstration {
     pub file: PathBuf,
     /// Knot spacing (s).
     pub dt: f64,
-    /// Joint angles `[q1, q2]` (rad) at knots `0…T_d` (see [`super::kinematics`] for the
-    /// convention).
-    pub q: Vec<[f64; 2]>,
-    /// Joint velocities `[v1, v2]` (rad/s) at knots `0…T_d`.
-    pub v: Vec<[f64; 2]>,
+    /// Joint angles `[q1, …, qn]` (rad) at knots `0…T_d` (the planar arm's `[q1, q2]`: see
+    /// [`super::kinematics`] for the convention; a URDF's joints in its order otherwise).
+    pub q: Vec<Vec<f64>>,
+    /// Joint velocities `[v1, …, vn]` (rad/s) at knots `0…T_d`.
+    pub v: Vec<Vec<f64>>,
     /// The subject's arm (sex, body mass, segment lengths), for the URDF / model.
     pub arm: ArmAnthropometrics,
     /// Horizontal shoulder→bar distance (m): the terminal constraint `x_hand(T) = target`.
@@ -184,14 +184,26 @@ impl Demonstration {
     /// The fingertip's x (m, forward from the shoulder) at the last knot `T_d`, by the planar
     /// arm's forward kinematics (`L1 sin q1 + L2 sin(q1 + q2)`, `L2 = forearm + hand`): where the
     /// recorded reach ends, to compare with `target`.
+    /// NaN unless the demonstration holds the planar arm's two joints.
     pub fn final_hand_x(&self) -> f64 {
-        let q = self.q.last().copied().unwrap_or([0.0; 2]);
-        super::kinematics::hand_position(q, self.arm.upper_arm, self.arm.forearm + self.arm.hand)[0]
+        match self.q.last().map(|q| q.as_slice()) {
+            Some(&[q1, q2]) => super::kinematics::hand_position(
+                [q1, q2],
+                self.arm.upper_arm,
+                self.arm.forearm + self.arm.hand,
+            )[0],
+            _ => f64::NAN,
+        }
     }
 
-    /// The state `x_k = (q1, q2, v1, v2)` at knot `k`.
-    pub fn state(&self, k: usize) -> [f64; 4] {
-        [self.q[k][0], self.q[k][1], self.v[k][0], self.v[k][1]]
+    /// Number of joints n (columns of `q`).
+    pub fn n_joints(&self) -> usize {
+        self.q.first().map_or(0, |q| q.len())
+    }
+
+    /// The state `x_k = (q, v)` at knot `k` (2n entries).
+    pub fn state(&self, k: usize) -> Vec<f64> {
+        self.q[k].iter().chain(&self.v[k]).copied().collect()
     }
 
     /// The window of knot `k` in a shared schedule of `n_w` windows, by phase:
@@ -212,29 +224,45 @@ impl Demonstration {
         human_arm_model(&self.arm)
     }
 
-    /// The states `x_k = (q1, q2, v1, v2)` for `k = 0…T_d` as vectors, the form IRL
+    /// The states `x_k = (q, v)` for `k = 0…T_d` as vectors, the form IRL
     /// demonstrations hold (`moirl::irl::Demonstration { id: d.id(), states: d.states() }`).
     pub fn states(&self) -> Vec<DVector<f64>> {
         (0..self.q.len())
-            .map(|k| DVector::from_row_slice(&self.state(k)))
+            .map(|k| DVector::from_vec(self.state(k)))
             .collect()
     }
 
     /// Joint torques by inverse dynamics on `model` (normally [`Demonstration::model`]),
     /// consistent with the semi-implicit Euler integrator: `a_k = (v_{k+1} − v_k)/dt`,
-    /// `τ_k = RNEA(q_k, v_k, a_k)` (N·m) for `k = 0…T_d − 1`. The model must have 2 DOF.
+    /// `τ_k = RNEA(q_k, v_k, a_k)` (N·m) for `k = 0…T_d − 1`. The model must have the
+    /// demonstration's joints.
     pub fn torques(&self, model: &Model) -> Vec<DVector<f64>> {
         let mut data = Data::new(model);
         (0..self.t_d())
             .map(|k| {
-                let a = [
-                    (self.v[k + 1][0] - self.v[k][0]) / self.dt,
-                    (self.v[k + 1][1] - self.v[k][1]) / self.dt,
-                ];
+                let a: Vec<f64> = self.v[k + 1]
+                    .iter()
+                    .zip(&self.v[k])
+                    .map(|(b, a)| (b - a) / self.dt)
+                    .collect();
                 model.rnea(&mut data, &self.q[k], &self.v[k], &a).clone()
             })
             .collect()
     }
+}
+
+/// `f` applied to each column of `rows` (one row per sample, the same length each): the
+/// per-joint signal operations (filter, difference, resampling) on n-joint samples. The result
+/// has as many rows as `f` returns samples.
+fn by_column(rows: &[Vec<f64>], f: impl Fn(&[f64]) -> Vec<f64>) -> Vec<Vec<f64>> {
+    let n = rows.first().map_or(0, |r| r.len());
+    let columns: Vec<Vec<f64>> = (0..n)
+        .map(|j| f(&rows.iter().map(|r| r[j]).collect::<Vec<_>>()))
+        .collect();
+    let len = columns.first().map_or(rows.len(), |c| c.len());
+    (0..len)
+        .map(|i| columns.iter().map(|c| c[i]).collect())
+        .collect()
 }
 
 /// The movement of a recording that is the movement already (`segment = false`): onset at the
@@ -270,8 +298,12 @@ pub fn process_recording(
     let fs = 1.0 / h;
     let (q_raw, v_raw) = match recording {
         Recording::Joints(j) => (j.q.clone(), j.v.clone()),
-        Recording::Markers(m) => (inverse_kinematics(m), None),
+        Recording::Markers(m) => (
+            inverse_kinematics(m).iter().map(|q| q.to_vec()).collect(),
+            None,
+        ),
     };
+    let nq = q_raw.first().map_or(0, |q| q.len());
     let (q, v_given) = if config.filter_order > 0 {
         let filter =
             Butterworth::lowpass(config.filter_order, config.cutoff_hz, fs).map_err(|e| {
@@ -295,24 +327,38 @@ pub fn process_recording(
             ));
         }
         (
-            filter.filtfilt2(&q_raw),
-            v_raw.map(|v| filter.filtfilt2(&v)),
+            by_column(&q_raw, |x| filter.filtfilt(x)),
+            v_raw.map(|v| by_column(&v, |x| filter.filtfilt(x))),
         )
     } else {
         (q_raw, v_raw)
     };
-    let v = v_given.unwrap_or_else(|| central_difference2(t, &q));
+    let v = v_given.unwrap_or_else(|| by_column(&q, |x| central_difference(t, x)));
     let lengths = subject.lengths();
+    if config.segment && config.onset_speed == SpeedSignal::Hand && nq != 2 {
+        return Err(DataError::invalid(
+            file,
+            Location::File,
+            "pipeline.onset_speed",
+            format!(
+                "'hand' speed is the planar arm's (2 joints); this recording has {nq}: set onset_speed = \"joint\" (or segment = false) in the manifest's [pipeline]"
+            ),
+        ));
+    }
     let speed: Vec<f64> = match config.onset_speed {
-        SpeedSignal::Hand => q
+        SpeedSignal::Hand if nq == 2 => q
             .iter()
             .zip(&v)
             .map(|(q, v)| {
-                let [x, z] = hand_velocity(*q, *v, lengths.upper_arm, lengths.l2());
+                let [x, z] =
+                    hand_velocity([q[0], q[1]], [v[0], v[1]], lengths.upper_arm, lengths.l2());
                 x.hypot(z)
             })
             .collect(),
-        SpeedSignal::Joint => v.iter().map(|v| v[0].hypot(v[1])).collect(),
+        _ => v
+            .iter()
+            .map(|v| v.iter().map(|x| x * x).sum::<f64>().sqrt())
+            .collect(),
     };
     let peak = speed
         .iter()
@@ -375,8 +421,8 @@ pub fn process_recording(
         trial: trial.trial,
         file: PathBuf::from(file),
         dt: config.dt,
-        q: resample2(t, &q, &times, config.interpolation),
-        v: resample2(t, &v, &times, config.interpolation),
+        q: by_column(&q, |x| resample(t, x, &times, config.interpolation)),
+        v: by_column(&v, |x| resample(t, x, &times, config.interpolation)),
         arm: subject.arm,
         target: subject.target,
         trial_target: trial.target.as_ref().map(|t| t.to_vec()),

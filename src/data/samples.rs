@@ -69,7 +69,7 @@ impl Marker {
     }
 }
 
-/// Joint angles against time, as in a joint CSV file.
+/// Joint angles against time, as in a joint CSV file (`time,q1…qn[,v1…vn]`).
 ///
 /// `time[i]` (s) strictly increasing and uniformly sampled; `q[i] = [q1, q2]` (rad): shoulder
 /// flexion (0 with the upper arm hanging along −z, positive towards +x) and elbow flexion
@@ -79,10 +79,11 @@ impl Marker {
 pub struct JointSamples {
     /// Sample times (s).
     pub time: Vec<f64>,
-    /// Joint angles `[q1, q2]` (rad), one per sample.
-    pub q: Vec<[f64; 2]>,
-    /// Joint velocities `[v1, v2]` (rad/s), one per sample, when recorded.
-    pub v: Option<Vec<[f64; 2]>>,
+    /// Joint angles `[q1, …, qn]` (rad), one row per sample (n = 2 for the planar arm; the
+    /// model's joints for a URDF study).
+    pub q: Vec<Vec<f64>>,
+    /// Joint velocities `[v1, …, vn]` (rad/s), one row per sample, when recorded.
+    pub v: Option<Vec<Vec<f64>>>,
 }
 
 impl JointSamples {

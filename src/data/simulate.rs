@@ -1722,7 +1722,7 @@ fn noisy_joints(
             for (j, o) in out.iter_mut().enumerate() {
                 *o += drift[j][i] + sd * standard_normal(rng);
             }
-            out
+            out.to_vec()
         })
         .collect();
     JointSamples {

@@ -53,7 +53,7 @@ pub fn push_prediction_rows(
     protocol: Protocol,
     fit: &str,
     predictions: &[TrialPrediction],
-    recorded: &BTreeMap<String, (f64, &[[f64; 2]])>,
+    recorded: &BTreeMap<String, (f64, &[Vec<f64>])>,
     held_out: &BTreeMap<String, bool>,
 ) {
     for p in predictions {
@@ -62,8 +62,13 @@ pub fn push_prediction_rows(
         let held = held_out.get(&id).copied().unwrap_or(true);
         for (k, q) in p.q.iter().enumerate() {
             let (r1, r2) = q_rec.get(k).map_or((String::new(), String::new()), |r| {
-                (format!("{:e}", r[0]), format!("{:e}", r[1]))
+                let at = |j: usize| r.get(j).map_or(String::new(), |x| format!("{x:e}"));
+                (at(0), at(1))
             });
+            let (q1, q2) = (
+                q.first().copied().unwrap_or(f64::NAN),
+                q.get(1).copied().unwrap_or(f64::NAN),
+            );
             let _ = writeln!(
                 out,
                 "{},{fit},{},{},{},{held},{k},{:.6},{:e},{:e},{r1},{r2}",
@@ -72,8 +77,8 @@ pub fn push_prediction_rows(
                 p.posture,
                 p.trial,
                 k as f64 * dt,
-                q[0],
-                q[1]
+                q1,
+                q2
             );
         }
     }
@@ -85,7 +90,7 @@ pub const PREDICTIONS_HEADER: &str =
 
 /// `predictions.csv` of `run` (see the module documentation).
 pub fn predictions_csv(run: &LoadedRun) -> String {
-    let recorded: BTreeMap<String, (f64, &[[f64; 2]])> = run
+    let recorded: BTreeMap<String, (f64, &[Vec<f64>])> = run
         .recordings
         .trials
         .iter()

@@ -354,7 +354,7 @@ fn rmse_groups(run: &LoadedRun, protocols: &[Protocol], key: Key) -> (Vec<String
                         .errors
                         .iter()
                         .filter(|e| e.protocol == p && e.held_out && &key_of(e) == g)
-                        .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
+                        .map(|e| e.mean_deg())
                         .filter(|v| v.is_finite())
                         .collect()
                 })
@@ -415,9 +415,11 @@ fn trial_traces(run: &LoadedRun, protocols: &[Protocol]) -> Option<(String, Vec<
     best.map(|(_, _, id, traces)| (id, traces))
 }
 
-fn degrees(q: &[[f64; 2]]) -> Vec<[f64; 2]> {
+/// The first two joint angles in degrees (the trial figures show q1 and q2; a missing joint
+/// is NaN).
+fn degrees(q: &[Vec<f64>]) -> Vec<[f64; 2]> {
     q.iter()
-        .map(|q| [q[0].to_degrees(), q[1].to_degrees()])
+        .map(|q| [0, 1].map(|j| q.get(j).copied().unwrap_or(f64::NAN).to_degrees()))
         .collect()
 }
 

@@ -421,16 +421,11 @@ pub fn task_problem(
         .map_err(|e| err(e.to_string()))
 }
 
-/// A recorded trial as an IRL demonstration (states `(q, v)` per knot).
+/// A recorded trial as an IRL demonstration (states `(q, v)` per knot, 2n entries).
 pub fn irl_demonstration(demo: &Recorded) -> Demonstration {
     Demonstration {
         id: demo.id(),
-        states: demo
-            .q
-            .iter()
-            .zip(&demo.v)
-            .map(|(q, v)| DVector::from_vec(vec![q[0], q[1], v[0], v[1]]))
-            .collect(),
+        states: demo.states(),
     }
 }
 
@@ -471,9 +466,41 @@ pub struct TrialError {
     /// RMSE of q1 over knots 0…T_d (deg); NaN if the prediction failed (`null` in JSON).
     #[serde(with = "crate::output::non_finite_as_null")]
     pub rmse_q1_deg: f64,
-    /// RMSE of q2 (deg).
+    /// RMSE of q2 (deg; 0 for a one-joint model).
     #[serde(with = "crate::output::non_finite_as_null")]
     pub rmse_q2_deg: f64,
+    /// RMSE of every joint (deg) for a model of other than 2 joints (empty for the planar arm,
+    /// whose two are above).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub rmse_joints_deg: Vec<f64>,
+}
+
+impl TrialError {
+    /// The mean RMSE over the joints (deg): `(q1 + q2)/2` for the planar arm, the mean of
+    /// [`TrialError::rmse_joints_deg`] otherwise; NaN for a failed prediction.
+    pub fn mean_deg(&self) -> f64 {
+        if self.rmse_joints_deg.is_empty() {
+            0.5 * (self.rmse_q1_deg + self.rmse_q2_deg)
+        } else {
+            self.rmse_joints_deg.iter().sum::<f64>() / self.rmse_joints_deg.len() as f64
+        }
+    }
+}
+
+/// The error fields of a prediction from its per-joint RMSE (deg; NaN entries for a failed
+/// prediction): `(q1, q2, all joints when not 2)`.
+fn rmse_fields(per_joint: &[f64]) -> (f64, f64, Vec<f64>) {
+    let q1 = per_joint.first().copied().unwrap_or(f64::NAN);
+    let q2 = match per_joint.len() {
+        1 => 0.0,
+        _ => per_joint.get(1).copied().unwrap_or(f64::NAN),
+    };
+    let all = if per_joint.len() == 2 {
+        Vec::new()
+    } else {
+        per_joint.to_vec()
+    };
+    (q1, q2, all)
 }
 
 /// A converged prediction of one trial under a fit: the joint angles `q[k] = (q1, q2)` (rad)
@@ -486,8 +513,8 @@ pub struct TrialPrediction {
     pub posture: String,
     /// Trial number.
     pub trial: u32,
-    /// Joint angles per knot (rad).
-    pub q: Vec<[f64; 2]>,
+    /// Joint angles per knot (rad; n joints each).
+    pub q: Vec<Vec<f64>>,
 }
 
 /// Everything one fit case produced: the unit a run stores (one file per case), resumes,
@@ -546,16 +573,25 @@ pub trait RunObserver: Sync {
 /// The observer that watches nothing.
 impl RunObserver for () {}
 
-/// RMSE (deg) of q1 and q2 of a prediction against a recording.
+/// RMSE (deg) of q1 and q2 of a prediction against a recording (the first two joints; NaN for
+/// a joint the recording does not have).
 pub fn joint_rmse_deg(demo: &Recorded, xs: &[DVector<f64>]) -> [f64; 2] {
-    let mut sum = [0.0; 2];
+    let all = joints_rmse_deg(demo, xs);
+    [0, 1].map(|j| all.get(j).copied().unwrap_or(f64::NAN))
+}
+
+/// RMSE (deg) of every joint of a prediction against a recording, over knots 0…T_d (the
+/// prediction's states `(q, v, …)` hold the recording's n joints first).
+pub fn joints_rmse_deg(demo: &Recorded, xs: &[DVector<f64>]) -> Vec<f64> {
+    let nq = demo.n_joints();
+    let mut sum = vec![0.0; nq];
     for (q, x) in demo.q.iter().zip(xs) {
-        for i in 0..2 {
+        for i in 0..nq.min(x.len()) {
             sum[i] += (q[i] - x[i]).powi(2);
         }
     }
     let n = demo.q.len().max(1) as f64;
-    sum.map(|s| (s / n).sqrt().to_degrees())
+    sum.iter().map(|s| (s / n).sqrt().to_degrees()).collect()
 }
 
 /// Runs `protocol` on `demos`: plans the fits, fits each (in parallel), and predicts every
@@ -702,6 +738,7 @@ pub fn fit_case(
     let initial = WeightSchedule::constant(names.clone(), &vec![1.0; names.len()], n_w);
     let row = |i: usize, rmse: [f64; 2]| {
         let d = &demos[i];
+        let (_, _, all) = rmse_fields(&vec![f64::NAN; d.n_joints()]);
         TrialError {
             protocol: case.protocol,
             fit: case.id.clone(),
@@ -711,6 +748,7 @@ pub fn fit_case(
             held_out: !case.training.contains(&i),
             rmse_q1_deg: rmse[0],
             rmse_q2_deg: rmse[1],
+            rmse_joints_deg: all,
         }
     };
     // A failed fit still reports its covered trials, as failed predictions (NaN).
@@ -844,19 +882,19 @@ fn predict_covered(
     let mut shares = CostShares::new(schedule.n_windows(), names.len());
     for &i in &case.covered {
         let d = &demos[i];
-        let mut rmse = [f64::NAN; 2];
+        let mut rmse = vec![f64::NAN; d.n_joints()];
         let problem = model_of(d)
             .and_then(|m| task_problem(d, m, schedule.clone(), settings.rest, &settings.task).ok());
         if let Some(p) = problem {
             let sol = solver.solve(&p, None, &mut |_| {});
             if sol.status == SolveStatus::Converged {
-                rmse = joint_rmse_deg(d, &sol.trajectory.xs);
+                rmse = joints_rmse_deg(d, &sol.trajectory.xs);
                 shares.add(&p, &sol.trajectory.xs, &sol.trajectory.us);
                 predictions.push(TrialPrediction {
                     subject: d.subject.clone(),
                     posture: d.posture.clone(),
                     trial: d.trial,
-                    q: sol.trajectory.xs.iter().map(|x| [x[0], x[1]]).collect(),
+                    q: joint_angles(&sol.trajectory.xs, p.nv()),
                 });
             }
         }
@@ -867,12 +905,20 @@ fn predict_covered(
             posture: d.posture.clone(),
             trial: d.trial,
             held_out: !case.training.contains(&i),
-            rmse_q1_deg: rmse[0],
-            rmse_q2_deg: rmse[1],
+            rmse_q1_deg: rmse_fields(&rmse).0,
+            rmse_q2_deg: rmse_fields(&rmse).1,
+            rmse_joints_deg: rmse_fields(&rmse).2,
         });
     }
     let (window_shares, feature_totals) = shares.means();
     (errors, predictions, window_shares, feature_totals)
+}
+
+/// The joint angles (the first `nq` entries of each state) of a trajectory.
+fn joint_angles(xs: &[DVector<f64>], nq: usize) -> Vec<Vec<f64>> {
+    xs.iter()
+        .map(|x| x.iter().take(nq).copied().collect())
+        .collect()
 }
 
 /// Running sums of per-window cost shares and feature totals over predictions.
@@ -954,12 +1000,15 @@ pub fn evaluate_schedule(
                 .filter(|sol| sol.status == SolveStatus::Converged);
             let rmse = solution
                 .as_ref()
-                .map_or([f64::NAN; 2], |sol| joint_rmse_deg(d, &sol.trajectory.xs));
+                .map_or(vec![f64::NAN; d.n_joints()], |sol| {
+                    joints_rmse_deg(d, &sol.trajectory.xs)
+                });
+            let (q1, q2, all) = rmse_fields(&rmse);
             let prediction = solution.map(|sol| TrialPrediction {
                 subject: d.subject.clone(),
                 posture: d.posture.clone(),
                 trial: d.trial,
-                q: sol.trajectory.xs.iter().map(|x| [x[0], x[1]]).collect(),
+                q: joint_angles(&sol.trajectory.xs, d.n_joints()),
             });
             let row = TrialError {
                 protocol: Protocol::Fixed,
@@ -968,8 +1017,9 @@ pub fn evaluate_schedule(
                 posture: d.posture.clone(),
                 trial: d.trial,
                 held_out: true,
-                rmse_q1_deg: rmse[0],
-                rmse_q2_deg: rmse[1],
+                rmse_q1_deg: q1,
+                rmse_q2_deg: q2,
+                rmse_joints_deg: all,
             };
             progress(&row);
             (row, prediction)

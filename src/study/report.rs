@@ -97,7 +97,7 @@ fn table(errors: &[TrialError], protocols: &[Protocol], held_out_only: bool) -> 
             }
             let (q1, _) = mean(sel.iter().map(|e| e.rmse_q1_deg));
             let (q2, _) = mean(sel.iter().map(|e| e.rmse_q2_deg));
-            let (avg, _) = mean(sel.iter().map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg)));
+            let (avg, _) = mean(sel.iter().map(|e| e.mean_deg()));
             out.push_str(&format!(" {q1:.2} | {q2:.2} | **{avg:.2}** |"));
         }
         out.push('\n');
@@ -190,7 +190,7 @@ pub fn compare_report(runs: &[(&str, &StudyResult, f64)]) -> (String, String) {
                 .errors
                 .iter()
                 .filter(|e| !held || e.held_out)
-                .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
+                .map(|e| e.mean_deg())
                 .collect();
             if rows.is_empty() {
                 // no such trials, not failed predictions
@@ -318,7 +318,7 @@ fn held_mean(
     let v: Vec<f64> = errors
         .iter()
         .filter(|e| e.protocol == protocol && e.held_out && keep(e))
-        .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
+        .map(|e| e.mean_deg())
         .filter(|v| v.is_finite())
         .collect();
     let n = v.len();
@@ -437,7 +437,7 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
         let in_sample: Vec<f64> = errors
             .iter()
             .filter(|e| e.protocol == p && !e.held_out)
-            .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
+            .map(|e| e.mean_deg())
             .filter(|v| v.is_finite())
             .collect();
         let in_sample = if in_sample.is_empty() {
@@ -560,6 +560,7 @@ mod tests {
                     held_out,
                     rmse_q1_deg: rmse,
                     rmse_q2_deg: rmse,
+                    rmse_joints_deg: Vec::new(),
                 })
                 .collect(),
             predictions: vec![],

@@ -284,8 +284,8 @@ pub struct RecordedTrial {
     pub trial: u32,
     /// Knot spacing (s).
     pub dt: f64,
-    /// Joint angles per knot (rad).
-    pub q: Vec<[f64; 2]>,
+    /// Joint angles per knot (rad; n joints each).
+    pub q: Vec<Vec<f64>>,
 }
 
 /// The recorded joint angles of every trial of a run, in dataset order.

@@ -71,8 +71,8 @@ impl Reach {
         let (q, v): (Vec<_>, Vec<_>) = time.iter().map(|&t| self.at(t)).unzip();
         JointSamples {
             time,
-            q,
-            v: with_v.then_some(v),
+            q: q.iter().map(|q: &[f64; 2]| q.to_vec()).collect(),
+            v: with_v.then(|| v.iter().map(|v: &[f64; 2]| v.to_vec()).collect()),
         }
     }
 

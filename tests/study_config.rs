@@ -502,3 +502,79 @@ fn per_trial_targets_on_two_axes() {
     std::fs::remove_dir_all(&data).ok();
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Joint CSV files of any number of joints: `time,q1…qn[,v1…vn]` read back as n-joint rows;
+/// a gap in the joint columns or velocities of other joints are refused naming the column; a
+/// recording whose joints are not the study model's is refused naming the file.
+#[test]
+fn joint_files_of_n_joints_are_read_and_checked_against_the_model() {
+    use moirl::data::{read_joint_csv, write_joint_csv, JointSamples};
+    let dir = temp("n-joints");
+    std::fs::create_dir_all(&dir).unwrap();
+    let time: Vec<f64> = (0..20).map(|i| i as f64 * 0.01).collect();
+    let q: Vec<Vec<f64>> = time
+        .iter()
+        .map(|t| vec![0.1 * t, -1.2 + t, 1.4, -1.8 + 0.5 * t, -1.57, 0.0])
+        .collect();
+    let v: Vec<Vec<f64>> = time
+        .iter()
+        .map(|_| vec![0.1, 1.0, 0.0, 0.5, 0.0, 0.0])
+        .collect();
+    let file = dir.join("six.csv");
+    let samples = JointSamples {
+        time: time.clone(),
+        q: q.clone(),
+        v: Some(v),
+    };
+    write_joint_csv(&file, &samples).unwrap();
+    let header = std::fs::read_to_string(&file).unwrap();
+    assert!(
+        header.starts_with("time,q1,q2,q3,q4,q5,q6,v1,v2,v3,v4,v5,v6"),
+        "{header}"
+    );
+    let back = read_joint_csv(&file).unwrap();
+    assert_eq!(back.q[0].len(), 6);
+    assert_eq!(back.v.as_ref().unwrap()[3].len(), 6);
+    for (a, b) in back.q.iter().zip(&q) {
+        assert_eq!(a, b);
+    }
+    // a missing joint column, and velocities of fewer joints
+    let bad = dir.join("bad.csv");
+    std::fs::write(&bad, "time,q1,q3\n0,0,0\n0.01,0,0\n0.02,0,0\n0.03,0,0\n").unwrap();
+    let err = read_joint_csv(&bad).unwrap_err().to_string();
+    assert!(err.contains("bad.csv") && err.contains("q3"), "{err}");
+    std::fs::write(
+        &bad,
+        "time,q1,q2,v1\n0,0,0,0\n0.01,0,0,0\n0.02,0,0,0\n0.03,0,0,0\n",
+    )
+    .unwrap();
+    let err = read_joint_csv(&bad).unwrap_err().to_string();
+    assert!(err.contains("v2"), "{err}");
+    // the planar arm's 2-joint recordings under a UR5 study
+    let data = tiny_dataset("two-joints");
+    let study = dir.join("ur5.toml");
+    std::fs::copy(root().join("robots/ur5_robot.urdf"), dir.join("ur5.urdf")).unwrap();
+    std::fs::write(
+        &study,
+        "[model]\nurdf = \"ur5.urdf\"\nframe = \"tool0\"\n[[features]]\ntype = \"torque\"\n",
+    )
+    .unwrap();
+    let err = refused(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sipi",
+        "--study",
+        s(&study),
+        "--out",
+        s(&temp("two-joints-run")),
+        "--quiet",
+    ]);
+    assert!(
+        err.contains("P1_01.csv") && err.contains("2 joint angle(s)") && err.contains("6 joints"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&data).ok();
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -27,6 +27,8 @@
 //! all_samples = false         # MO-IRL only
 //! ```
 //!
+//! Under a URDF, the dataset's joint CSV trials hold the model's n joints (`time,q1…qn[,v1…vn]`).
+//!
 //! Every key is checked (unknown keys are refused) and every error names the file and the key.
 //! The part of the study that decides results — model, frame, axes, features — is
 //! [`StudyTask`], recorded in a run's `run.json` (`settings.task`), so a changed study is a

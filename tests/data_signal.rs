@@ -207,11 +207,11 @@ fn pipeline_without_segmentation_takes_the_recording_whole() {
         .collect();
     let cut = moirl::data::JointSamples {
         time: keep.iter().map(|&i| full.time[i]).collect(),
-        q: keep.iter().map(|&i| full.q[i]).collect(),
+        q: keep.iter().map(|&i| full.q[i].clone()).collect(),
         v: full
             .v
             .as_ref()
-            .map(|v| keep.iter().map(|&i| v[i]).collect()),
+            .map(|v| keep.iter().map(|&i| v[i].clone()).collect()),
     };
     let first = cut.time[0];
     let last = *cut.time.last().unwrap();

@@ -99,7 +99,7 @@ fn the_dataset_loads_and_its_demonstrations_start_at_the_posture_and_end_at_the_
         let demos = ds.demonstrations().unwrap();
         for d in &demos {
             let q0 = postures.iter().find(|p| p.label == d.posture).unwrap().q0;
-            let start = d.q[0];
+            let start = &d.q[0];
             // Markers: 1 mm noise; joints: 0.3° white + 1° drift.
             let tol_q = if kind == "markers" { 0.015 } else { 0.04 };
             for j in 0..2 {
@@ -112,7 +112,7 @@ fn the_dataset_loads_and_its_demonstrations_start_at_the_posture_and_end_at_the_
                     q0[j]
                 );
             }
-            let end = d.q[d.t_d()];
+            let end = [d.q[d.t_d()][0], d.q[d.t_d()][1]];
             let x = hand_position(end, d.arm.upper_arm, d.arm.forearm + d.arm.hand)[0];
             let tol_x = if kind == "markers" { 0.004 } else { 0.02 };
             assert!(

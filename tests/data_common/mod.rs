@@ -78,7 +78,8 @@ impl Reach {
 
     pub fn markers(&self, rate: f64, total: f64, shoulder: [f64; 3]) -> MarkerSamples {
         let j = self.joints(rate, total, false);
-        markers_from_joints(&j.time, &j.q, &LENGTHS, shoulder)
+        let q: Vec<[f64; 2]> = j.q.iter().map(|q| [q[0], q[1]]).collect();
+        markers_from_joints(&j.time, &q, &LENGTHS, shoulder)
     }
 }
 

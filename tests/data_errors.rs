@@ -70,11 +70,23 @@ fn joint_csv_column_errors() {
             .map(|r| r.rsplit_once(',').unwrap().0.to_string())
             .collect::<Vec<_>>(),
     );
+    // one joint angle is a one-joint recording (checked against the model's joints when a
+    // study loads it); a gap in the joint columns is an error
+    assert_eq!(read_joint_csv(&p).unwrap().q[0].len(), 1);
+    let p = joint_file(
+        &dir,
+        "b2.csv",
+        "time,q2",
+        &rows
+            .iter()
+            .map(|r| r.rsplit_once(',').unwrap().0.to_string())
+            .collect::<Vec<_>>(),
+    );
     assert_error(
         &read_joint_csv(&p).unwrap_err(),
-        "b.csv",
+        "b2.csv",
         Location::Line(1),
-        "q2",
+        "q1",
         "missing column",
     );
     let p = joint_file(

@@ -220,19 +220,23 @@ fn check_columns(
 /// [`check_time`], angles and velocities by [`check_joint_values`].
 pub fn read_joint_csv(path: &Path) -> Result<JointSamples, DataError> {
     let file = path.display().to_string();
-    let table = read_table(path, "time,q1…qn or time,q1…qn,v1…vn", &|h| {
-        let n = joint_count(h);
-        let names = |p: char| (1..=n).map(|j| format!("{p}{j}")).collect::<Vec<_>>();
-        let mut required = vec!["time".to_string()];
-        required.extend(names('q'));
-        if n == 0 {
-            return Err((
-                "q1".into(),
-                "missing column (required in a joint CSV file)".into(),
-            ));
-        }
-        check_columns(h, &required, &[names('v')], "joint CSV file")
-    })?;
+    let table = read_table(
+        path,
+        "time,q1,q2 or time,q1,q2,v1,v2; with n joints time,q1…qn[,v1…vn]",
+        &|h| {
+            let n = joint_count(h);
+            let names = |p: char| (1..=n).map(|j| format!("{p}{j}")).collect::<Vec<_>>();
+            let mut required = vec!["time".to_string()];
+            required.extend(names('q'));
+            if n == 0 {
+                return Err((
+                    "q1".into(),
+                    "missing column (required in a joint CSV file)".into(),
+                ));
+            }
+            check_columns(h, &required, &[names('v')], "joint CSV file")
+        },
+    )?;
     let n = joint_count(&table.header);
     let col = |name: &str| table.column(name).expect("checked header");
     let time = col("time").to_vec();

@@ -49,7 +49,7 @@
 //!     target: None, // 0.85 × arm length
 //! });
 //! for (trial, kind, rec) in [
-//!     (1, TrialKind::Joints, Recording::Joints(JointSamples { time: time.clone(), q, v: None })),
+//!     (1, TrialKind::Joints, Recording::Joints(JointSamples { time: time.clone(), q: q.iter().map(|q| q.to_vec()).collect(), v: None })),
 //!     (2, TrialKind::Markers, Recording::Markers(markers)),
 //! ] {
 //!     let entry = TrialEntry {

@@ -146,7 +146,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     .iter()
                     .flat_map(|c| &c.errors)
                     .filter(|e| e.protocol == p && e.held_out)
-                    .map(|e| 0.5 * (e.rmse_q1_deg + e.rmse_q2_deg))
+                    .map(|e| e.mean_deg())
                     .collect()
             };
             for fixed_protocol in [Protocol::Oracle, Protocol::Baseline] {

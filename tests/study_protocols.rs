@@ -209,8 +209,8 @@ fn labelled(subject: &str, posture: &str, trial: u32) -> moirl::data::Demonstrat
         trial,
         file: format!("{subject}_{posture}_{trial}.csv").into(),
         dt: 0.01,
-        q: vec![[0.0, 0.5]; 3],
-        v: vec![[0.0, 0.0]; 3],
+        q: vec![vec![0.0, 0.5]; 3],
+        v: vec![vec![0.0, 0.0]; 3],
         arm: moirl::dynamics::human_arm::ArmAnthropometrics {
             sex: moirl::dynamics::human_arm::Sex::Male,
             body_mass: 70.0,
@@ -219,6 +219,7 @@ fn labelled(subject: &str, posture: &str, trial: u32) -> moirl::data::Demonstrat
             hand: 0.19,
         },
         target: 0.5,
+        trial_target: None,
         movement: moirl::data::signal::Movement {
             onset: 0.0,
             offset: 0.02,

@@ -1295,13 +1295,7 @@ fn build_problem(
     }
     features.prepare(model).map_err(|e| e.to_string())?;
     let frame_id = model.frame_id("hand").map_err(|e| e.to_string())?;
-    let target = TerminalConstraint {
-        frame: "hand".into(),
-        frame_id,
-        axis: 0,
-        value: target,
-        rest: true,
-    };
+    let target = TerminalConstraint::coordinate("hand", frame_id, 0, target, true);
     let bounds = Bounds {
         q_lower: model.lower_position_limit(),
         q_upper: model.upper_position_limit(),
@@ -1345,7 +1339,7 @@ fn check_solution(
     let mut data = Data::<f64>::new(model);
     model.forward_kinematics(&mut data, &x_t[..2]);
     let hand_x = model.frame_position(&data, problem.target.frame_id)[0];
-    let err = (hand_x - problem.target.value).abs();
+    let err = (hand_x - problem.target.values[0]).abs();
     let speed = x_t[2].abs().max(x_t[3].abs());
     if !(err <= ACCEPT_TOLERANCE && speed <= ACCEPT_TOLERANCE) {
         return Err(format!(
@@ -1532,6 +1526,7 @@ fn run_trial(shared: &Shared, s: usize, p: usize, t: usize) -> Outcome {
         trial,
         file,
         kind,
+        target: None,
     };
     // Each recording's noise is redrawn until the pipeline finds the movement in it.
     let pipeline_subject = Subject {
@@ -1727,7 +1722,7 @@ fn noisy_joints(
             for (j, o) in out.iter_mut().enumerate() {
                 *o += drift[j][i] + sd * standard_normal(rng);
             }
-            out
+            out.to_vec()
         })
         .collect();
     JointSamples {
@@ -2031,6 +2026,7 @@ fn generate(
                     trial: t.trial,
                     file: file.strip_prefix(prefix).unwrap_or(&file).to_string(),
                     kind,
+                    target: None,
                 })
             })
             .collect(),

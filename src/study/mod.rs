@@ -25,11 +25,13 @@
 //! The random choices come from one seed, drawn before any fit runs; fits run in parallel
 //! (rayon) and their results do not depend on the thread count.
 
+pub mod config;
 pub mod export;
 mod figures;
 mod report;
 pub mod results;
 
+pub use config::{AlgorithmChoice, StudyConfig, StudyModel, StudyTask};
 pub use figures::write_figures;
 pub use report::{
     compare_report, history_json, profile_correlation, rmse_csv, run_summary, summary_markdown,
@@ -154,6 +156,10 @@ pub struct StudySettings {
     /// None for a dataset without a ground truth.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub truth: Option<WeightSchedule>,
+    /// The study's model, task frame and axes, and features ([`StudyConfig`]); the reaching
+    /// study's by default (then left out of `run.json`).
+    #[serde(default, skip_serializing_if = "StudyTask::is_default")]
+    pub task: StudyTask,
 }
 
 impl Default for StudySettings {
@@ -165,6 +171,7 @@ impl Default for StudySettings {
             seed: 1,
             sdpd_demonstrations: 3,
             truth: None,
+            task: StudyTask::default(),
         }
     }
 }
@@ -274,13 +281,21 @@ pub fn plan(protocol: Protocol, demos: &[Recorded], settings: &StudySettings) ->
 /// has it), its columns put in [`FeatureSet::reaching_study`]'s order by name. None when the
 /// file does not exist; an error naming the file when it cannot be read or lacks a feature.
 pub fn truth_profile(dataset: &std::path::Path) -> Result<Option<WeightSchedule>, String> {
+    truth_profile_for(dataset, &FeatureSet::reaching_study().names())
+}
+
+/// [`truth_profile`] with its columns put in the order of `names` (a study's features).
+pub fn truth_profile_for(
+    dataset: &std::path::Path,
+    names: &[String],
+) -> Result<Option<WeightSchedule>, String> {
     let path = dataset.join("truth").join("profile.json");
     if !path.is_file() {
         return Ok(None);
     }
     let file = path.display().to_string();
     let raw = WeightSchedule::from_file(&path).map_err(|e| e.to_string())?;
-    let names = FeatureSet::reaching_study().names();
+    let names = names.to_vec();
     if raw.features.is_empty() {
         raw.validate(&names).map_err(|e| format!("{file}: {e}"))?;
         return Ok(Some(WeightSchedule {
@@ -308,12 +323,72 @@ pub fn truth_profile(dataset: &std::path::Path) -> Result<Option<WeightSchedule>
 
 /// The DOC of a recorded trial: the subject's arm, the recorded start posture, the subject's
 /// target for the fingertip's x at knot T_d, the URDF bounds, the study's seven features, and
-/// `weights`.
+/// `weights` (the reaching study's task: [`task_problem`] with [`StudyTask::default`]).
 pub fn trial_problem(
     demo: &Recorded,
     model: Arc<Model>,
     weights: WeightSchedule,
     rest: bool,
+) -> Result<OcpProblem, IrlError> {
+    task_problem(demo, model, weights, rest, &StudyTask::default())
+}
+
+/// The target coordinates (m) of a trial under `task`: the trial's own `target` from the
+/// manifest (one value per axis of the task), else the subject's (one-axis tasks). The error
+/// says what is missing or of the wrong length.
+pub fn trial_target(demo: &Recorded, task: &StudyTask) -> Result<Vec<f64>, String> {
+    let m = task.axes.len();
+    match &demo.trial_target {
+        Some(v) if v.len() == m => Ok(v.clone()),
+        Some(v) => Err(format!(
+            "its target has {} value(s), the study's task fixes {m} axis/axes ({})",
+            v.len(),
+            task.axes_label()
+        )),
+        None if m == 1 => Ok(vec![demo.target]),
+        None => Err(format!(
+            "no target of its own: the study's task fixes {m} axes ({}), so the trial needs `target = [...]` with {m} values in the manifest (the subject's target is one coordinate)",
+            task.axes_label()
+        )),
+    }
+}
+
+/// Every trial's target under `task` ([`trial_target`]), checked before anything is fitted;
+/// the error lists the trials at fault (at most 5).
+pub fn check_targets(demos: &[Recorded], task: &StudyTask) -> Result<(), String> {
+    let bad: Vec<String> = demos
+        .iter()
+        .filter_map(|d| {
+            trial_target(d, task)
+                .err()
+                .map(|e| format!("{}: {e}", d.id()))
+        })
+        .collect();
+    if bad.is_empty() {
+        return Ok(());
+    }
+    let more = if bad.len() > 5 {
+        format!(" (and {} more)", bad.len() - 5)
+    } else {
+        String::new()
+    };
+    Err(format!(
+        "{} trial(s) without a usable target: {}{more}",
+        bad.len(),
+        bad[..bad.len().min(5)].join("; ")
+    ))
+}
+
+/// The DOC of a recorded trial under a study's `task`: the subject's model, the recorded start
+/// posture (at rest), the trial's target ([`trial_target`]) for `task.frame`'s world
+/// coordinates `task.axes` at knot T_d (with `rest`, also v_T = 0), the URDF bounds, the
+/// task's features and `weights`.
+pub fn task_problem(
+    demo: &Recorded,
+    model: Arc<Model>,
+    weights: WeightSchedule,
+    rest: bool,
+    task: &StudyTask,
 ) -> Result<OcpProblem, IrlError> {
     let err = |reason: String| IrlError::Demonstration {
         demo: demo.id(),
@@ -323,14 +398,16 @@ pub fn trial_problem(
         RigidBodyDynamics::new(model.clone(), demo.dt, Integrator::SemiImplicitEuler)
             .map_err(|e| err(e.to_string()))?,
     );
-    let mut features = FeatureSet::reaching_study();
+    let mut features = task.feature_set().map_err(err)?;
     features.prepare(&model).map_err(|e| err(e.to_string()))?;
-    let frame_id = model.frame_id("hand").map_err(|e| err(e.to_string()))?;
+    let frame_id = model
+        .frame_id(&task.frame)
+        .map_err(|e| err(e.to_string()))?;
     let target = TerminalConstraint {
-        frame: "hand".into(),
+        frame: task.frame.clone(),
         frame_id,
-        axis: 0,
-        value: demo.target,
+        axes: task.axes.clone(),
+        values: trial_target(demo, task).map_err(err)?,
         rest,
     };
     let bounds = Bounds {
@@ -348,16 +425,11 @@ pub fn trial_problem(
         .map_err(|e| err(e.to_string()))
 }
 
-/// A recorded trial as an IRL demonstration (states `(q, v)` per knot).
+/// A recorded trial as an IRL demonstration (states `(q, v)` per knot, 2n entries).
 pub fn irl_demonstration(demo: &Recorded) -> Demonstration {
     Demonstration {
         id: demo.id(),
-        states: demo
-            .q
-            .iter()
-            .zip(&demo.v)
-            .map(|(q, v)| DVector::from_vec(vec![q[0], q[1], v[0], v[1]]))
-            .collect(),
+        states: demo.states(),
     }
 }
 
@@ -398,9 +470,41 @@ pub struct TrialError {
     /// RMSE of q1 over knots 0…T_d (deg); NaN if the prediction failed (`null` in JSON).
     #[serde(with = "crate::output::non_finite_as_null")]
     pub rmse_q1_deg: f64,
-    /// RMSE of q2 (deg).
+    /// RMSE of q2 (deg; 0 for a one-joint model).
     #[serde(with = "crate::output::non_finite_as_null")]
     pub rmse_q2_deg: f64,
+    /// RMSE of every joint (deg) for a model of other than 2 joints (empty for the planar arm,
+    /// whose two are above).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub rmse_joints_deg: Vec<f64>,
+}
+
+impl TrialError {
+    /// The mean RMSE over the joints (deg): `(q1 + q2)/2` for the planar arm, the mean of
+    /// [`TrialError::rmse_joints_deg`] otherwise; NaN for a failed prediction.
+    pub fn mean_deg(&self) -> f64 {
+        if self.rmse_joints_deg.is_empty() {
+            0.5 * (self.rmse_q1_deg + self.rmse_q2_deg)
+        } else {
+            self.rmse_joints_deg.iter().sum::<f64>() / self.rmse_joints_deg.len() as f64
+        }
+    }
+}
+
+/// The error fields of a prediction from its per-joint RMSE (deg; NaN entries for a failed
+/// prediction): `(q1, q2, all joints when not 2)`.
+fn rmse_fields(per_joint: &[f64]) -> (f64, f64, Vec<f64>) {
+    let q1 = per_joint.first().copied().unwrap_or(f64::NAN);
+    let q2 = match per_joint.len() {
+        1 => 0.0,
+        _ => per_joint.get(1).copied().unwrap_or(f64::NAN),
+    };
+    let all = if per_joint.len() == 2 {
+        Vec::new()
+    } else {
+        per_joint.to_vec()
+    };
+    (q1, q2, all)
 }
 
 /// A converged prediction of one trial under a fit: the joint angles `q[k] = (q1, q2)` (rad)
@@ -413,8 +517,8 @@ pub struct TrialPrediction {
     pub posture: String,
     /// Trial number.
     pub trial: u32,
-    /// Joint angles per knot (rad).
-    pub q: Vec<[f64; 2]>,
+    /// Joint angles per knot (rad; n joints each).
+    pub q: Vec<Vec<f64>>,
 }
 
 /// Everything one fit case produced: the unit a run stores (one file per case), resumes,
@@ -473,16 +577,25 @@ pub trait RunObserver: Sync {
 /// The observer that watches nothing.
 impl RunObserver for () {}
 
-/// RMSE (deg) of q1 and q2 of a prediction against a recording.
+/// RMSE (deg) of q1 and q2 of a prediction against a recording (the first two joints; NaN for
+/// a joint the recording does not have).
 pub fn joint_rmse_deg(demo: &Recorded, xs: &[DVector<f64>]) -> [f64; 2] {
-    let mut sum = [0.0; 2];
+    let all = joints_rmse_deg(demo, xs);
+    [0, 1].map(|j| all.get(j).copied().unwrap_or(f64::NAN))
+}
+
+/// RMSE (deg) of every joint of a prediction against a recording, over knots 0…T_d (the
+/// prediction's states `(q, v, …)` hold the recording's n joints first).
+pub fn joints_rmse_deg(demo: &Recorded, xs: &[DVector<f64>]) -> Vec<f64> {
+    let nq = demo.n_joints();
+    let mut sum = vec![0.0; nq];
     for (q, x) in demo.q.iter().zip(xs) {
-        for i in 0..2 {
+        for i in 0..nq.min(x.len()) {
             sum[i] += (q[i] - x[i]).powi(2);
         }
     }
     let n = demo.q.len().max(1) as f64;
-    sum.map(|s| (s / n).sqrt().to_degrees())
+    sum.iter().map(|s| (s / n).sqrt().to_degrees()).collect()
 }
 
 /// Runs `protocol` on `demos`: plans the fits, fits each (in parallel), and predicts every
@@ -640,10 +753,11 @@ pub fn fit_case(
     let train: Vec<&Recorded> = case.training.iter().map(|&i| &demos[i]).collect();
     let n_w =
         n_windows.unwrap_or_else(|| (train.iter().map(|d| d.t_d()).min().unwrap_or(2) / 2).max(1));
-    let names = FeatureSet::reaching_study().names();
+    let names = settings.task.feature_names();
     let initial = WeightSchedule::constant(names.clone(), &vec![1.0; names.len()], n_w);
     let row = |i: usize, rmse: [f64; 2]| {
         let d = &demos[i];
+        let (_, _, all) = rmse_fields(&vec![f64::NAN; d.n_joints()]);
         TrialError {
             protocol: case.protocol,
             fit: case.id.clone(),
@@ -653,6 +767,7 @@ pub fn fit_case(
             held_out: !case.training.contains(&i),
             rmse_q1_deg: rmse[0],
             rmse_q2_deg: rmse[1],
+            rmse_joints_deg: all,
         }
     };
     // A failed fit still reports its covered trials, as failed predictions (NaN).
@@ -681,7 +796,7 @@ pub fn fit_case(
         let Some(model) = model_of(d) else {
             return failed(format!("no model for subject {}", d.subject));
         };
-        match trial_problem(d, model, initial.clone(), settings.rest) {
+        match task_problem(d, model, initial.clone(), settings.rest, &settings.task) {
             Ok(p) => problems.push(p),
             Err(e) => return failed(e.to_string()),
         }
@@ -779,26 +894,26 @@ fn predict_covered(
     Vec<Vec<f64>>,
     Vec<f64>,
 ) {
-    let names = FeatureSet::reaching_study().names();
+    let names = settings.task.feature_names();
     let model_of = |d: &Recorded| models.get(&d.subject).cloned();
     let mut errors = Vec::with_capacity(case.covered.len());
     let mut predictions = Vec::new();
     let mut shares = CostShares::new(schedule.n_windows(), names.len());
     for &i in &case.covered {
         let d = &demos[i];
-        let mut rmse = [f64::NAN; 2];
-        let problem =
-            model_of(d).and_then(|m| trial_problem(d, m, schedule.clone(), settings.rest).ok());
+        let mut rmse = vec![f64::NAN; d.n_joints()];
+        let problem = model_of(d)
+            .and_then(|m| task_problem(d, m, schedule.clone(), settings.rest, &settings.task).ok());
         if let Some(p) = problem {
             let sol = solver.solve(&p, None, &mut |_| {});
             if sol.status == SolveStatus::Converged {
-                rmse = joint_rmse_deg(d, &sol.trajectory.xs);
+                rmse = joints_rmse_deg(d, &sol.trajectory.xs);
                 shares.add(&p, &sol.trajectory.xs, &sol.trajectory.us);
                 predictions.push(TrialPrediction {
                     subject: d.subject.clone(),
                     posture: d.posture.clone(),
                     trial: d.trial,
-                    q: sol.trajectory.xs.iter().map(|x| [x[0], x[1]]).collect(),
+                    q: joint_angles(&sol.trajectory.xs, p.nv()),
                 });
             }
         }
@@ -809,12 +924,20 @@ fn predict_covered(
             posture: d.posture.clone(),
             trial: d.trial,
             held_out: !case.training.contains(&i),
-            rmse_q1_deg: rmse[0],
-            rmse_q2_deg: rmse[1],
+            rmse_q1_deg: rmse_fields(&rmse).0,
+            rmse_q2_deg: rmse_fields(&rmse).1,
+            rmse_joints_deg: rmse_fields(&rmse).2,
         });
     }
     let (window_shares, feature_totals) = shares.means();
     (errors, predictions, window_shares, feature_totals)
+}
+
+/// The joint angles (the first `nq` entries of each state) of a trajectory.
+fn joint_angles(xs: &[DVector<f64>], nq: usize) -> Vec<Vec<f64>> {
+    xs.iter()
+        .map(|x| x.iter().take(nq).copied().collect())
+        .collect()
 }
 
 /// Running sums of per-window cost shares and feature totals over predictions.
@@ -875,13 +998,14 @@ impl CostShares {
 
 /// Predicts every demonstration with one fixed schedule (no fitting): `moirl evaluate`.
 /// Returns one error row per demonstration (NaN when its prediction failed) and the converged
-/// predictions, both in dataset order. `progress` sees each trial's row as it is computed
-/// (from the worker threads).
+/// predictions, both in dataset order. Each trial's DOC is [`task_problem`] under `task`.
+/// `progress` sees each trial's row as it is computed (from the worker threads).
 pub fn evaluate_schedule(
     schedule: &WeightSchedule,
     demos: &[Recorded],
     models: &BTreeMap<String, Arc<Model>>,
     rest: bool,
+    task: &StudyTask,
     solver: &dyn OcpSolver,
     progress: &(dyn Fn(&TrialError) + Sync),
 ) -> (Vec<TrialError>, Vec<TrialPrediction>) {
@@ -890,17 +1014,20 @@ pub fn evaluate_schedule(
         .map(|d| {
             let solution = models
                 .get(&d.subject)
-                .and_then(|m| trial_problem(d, m.clone(), schedule.clone(), rest).ok())
+                .and_then(|m| task_problem(d, m.clone(), schedule.clone(), rest, task).ok())
                 .map(|p| solver.solve(&p, None, &mut |_| {}))
                 .filter(|sol| sol.status == SolveStatus::Converged);
             let rmse = solution
                 .as_ref()
-                .map_or([f64::NAN; 2], |sol| joint_rmse_deg(d, &sol.trajectory.xs));
+                .map_or(vec![f64::NAN; d.n_joints()], |sol| {
+                    joints_rmse_deg(d, &sol.trajectory.xs)
+                });
+            let (q1, q2, all) = rmse_fields(&rmse);
             let prediction = solution.map(|sol| TrialPrediction {
                 subject: d.subject.clone(),
                 posture: d.posture.clone(),
                 trial: d.trial,
-                q: sol.trajectory.xs.iter().map(|x| [x[0], x[1]]).collect(),
+                q: joint_angles(&sol.trajectory.xs, d.n_joints()),
             });
             let row = TrialError {
                 protocol: Protocol::Fixed,
@@ -909,8 +1036,9 @@ pub fn evaluate_schedule(
                 posture: d.posture.clone(),
                 trial: d.trial,
                 held_out: true,
-                rmse_q1_deg: rmse[0],
-                rmse_q2_deg: rmse[1],
+                rmse_q1_deg: q1,
+                rmse_q2_deg: q2,
+                rmse_joints_deg: all,
             };
             progress(&row);
             (row, prediction)

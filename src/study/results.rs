@@ -222,6 +222,13 @@ pub fn dataset_digest(demos: &[Recorded]) -> String {
                 eat(&x.to_bits().to_le_bytes());
             }
         }
+        // the trial's own target (datasets without one keep their digest)
+        if let Some(target) = &d.trial_target {
+            eat(b"target");
+            for x in target {
+                eat(&x.to_bits().to_le_bytes());
+            }
+        }
     }
     format!("{hash:016x}")
 }
@@ -277,8 +284,8 @@ pub struct RecordedTrial {
     pub trial: u32,
     /// Knot spacing (s).
     pub dt: f64,
-    /// Joint angles per knot (rad).
-    pub q: Vec<[f64; 2]>,
+    /// Joint angles per knot (rad; n joints each).
+    pub q: Vec<Vec<f64>>,
 }
 
 /// The recorded joint angles of every trial of a run, in dataset order.

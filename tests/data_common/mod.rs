@@ -71,14 +71,15 @@ impl Reach {
         let (q, v): (Vec<_>, Vec<_>) = time.iter().map(|&t| self.at(t)).unzip();
         JointSamples {
             time,
-            q,
-            v: with_v.then_some(v),
+            q: q.iter().map(|q: &[f64; 2]| q.to_vec()).collect(),
+            v: with_v.then(|| v.iter().map(|v: &[f64; 2]| v.to_vec()).collect()),
         }
     }
 
     pub fn markers(&self, rate: f64, total: f64, shoulder: [f64; 3]) -> MarkerSamples {
         let j = self.joints(rate, total, false);
-        markers_from_joints(&j.time, &j.q, &LENGTHS, shoulder)
+        let q: Vec<[f64; 2]> = j.q.iter().map(|q| [q[0], q[1]]).collect();
+        markers_from_joints(&j.time, &q, &LENGTHS, shoulder)
     }
 }
 

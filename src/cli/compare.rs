@@ -88,26 +88,7 @@ fn predictions_csv(runs: &[AlgorithmRun], demos: &[moirl::data::Demonstration]) 
     let mut out = format!("algorithm,{}", study::export::PREDICTIONS_HEADER);
     for run in runs {
         let mut text = String::new();
-        for case in &run.cases {
-            let held: BTreeMap<String, bool> = case
-                .errors
-                .iter()
-                .map(|e| {
-                    (
-                        format!("{}/{}/{}", e.subject, e.posture, e.trial),
-                        e.held_out,
-                    )
-                })
-                .collect();
-            study::export::push_prediction_rows(
-                &mut text,
-                case.outcome.case.protocol,
-                &case.outcome.case.id,
-                &case.predictions,
-                &recorded,
-                &held,
-            );
-        }
+        study::export::push_case_predictions(&mut text, &run.cases, &recorded);
         for line in text.lines() {
             out.push_str(run.name);
             out.push(',');

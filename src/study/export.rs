@@ -10,7 +10,7 @@
 //!   (Runs store the predicted angles only; velocities and torques are not kept.)
 
 use super::results::LoadedRun;
-use super::{Protocol, TrialPrediction};
+use super::{CaseResult, Protocol, TrialPrediction};
 use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
@@ -88,16 +88,15 @@ pub fn push_prediction_rows(
 pub const PREDICTIONS_HEADER: &str =
     "protocol,fit,subject,posture,trial,held_out,knot,t_s,q1,q2,recorded_q1,recorded_q2\n";
 
-/// `predictions.csv` of `run` (see the module documentation).
-pub fn predictions_csv(run: &LoadedRun) -> String {
-    let recorded: BTreeMap<String, (f64, &[Vec<f64>])> = run
-        .recordings
-        .trials
-        .iter()
-        .map(|t| (t.id.clone(), (t.dt, t.q.as_slice())))
-        .collect();
-    let mut out = String::from(PREDICTIONS_HEADER);
-    for c in &run.cases {
+/// The rows of every case's converged predictions, each fit's held-out flags from its error
+/// rows and the recorded angles from `recorded` (by `subject/posture/trial`), appended to
+/// `out` in the format of `predictions.csv` (no header).
+pub fn push_case_predictions(
+    out: &mut String,
+    cases: &[CaseResult],
+    recorded: &BTreeMap<String, (f64, &[Vec<f64>])>,
+) {
+    for c in cases {
         let held: BTreeMap<String, bool> = c
             .errors
             .iter()
@@ -109,14 +108,26 @@ pub fn predictions_csv(run: &LoadedRun) -> String {
             })
             .collect();
         push_prediction_rows(
-            &mut out,
+            out,
             c.outcome.case.protocol,
             &c.outcome.case.id,
             &c.predictions,
-            &recorded,
+            recorded,
             &held,
         );
     }
+}
+
+/// `predictions.csv` of `run` (see the module documentation).
+pub fn predictions_csv(run: &LoadedRun) -> String {
+    let recorded: BTreeMap<String, (f64, &[Vec<f64>])> = run
+        .recordings
+        .trials
+        .iter()
+        .map(|t| (t.id.clone(), (t.dt, t.q.as_slice())))
+        .collect();
+    let mut out = String::from(PREDICTIONS_HEADER);
+    push_case_predictions(&mut out, &run.cases, &recorded);
     out
 }
 

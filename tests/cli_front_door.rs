@@ -221,7 +221,7 @@ fn assert_close(a: &[moirl::data::Demonstration], b: &[moirl::data::Demonstratio
         for (p, q) in x.q.iter().zip(&y.q) {
             assert!((p[0] - q[0]).abs() < 1e-9 && (p[1] - q[1]).abs() < 1e-9);
         }
-        assert!((x.arm.upper_arm - y.arm.upper_arm).abs() < 1e-12);
+        assert!((x.arm.unwrap().upper_arm - y.arm.unwrap().upper_arm).abs() < 1e-12);
     }
 }
 
@@ -869,7 +869,7 @@ fn a_trc_file_written_by_another_tool_reads_as_recorded() {
     }
     // the dataset around it: lengths from the markers, the movement found
     let dataset = moirl::data::Dataset::load(&dir).unwrap();
-    let arm = dataset.subjects[0].arm;
+    let arm = dataset.subjects[0].arm.unwrap();
     assert!((arm.upper_arm - 0.30).abs() < 1e-6 && (arm.forearm - 0.26).abs() < 1e-6);
     assert!((arm.hand - 0.18).abs() < 1e-6);
     let d = &dataset.demonstrations().unwrap()[0];

@@ -89,7 +89,7 @@ fn c3d_files_written_by_the_c3d_package_read_as_written() {
     }
     // the subject's lengths, estimated from both trials' markers
     let e = expected("reach_yforward");
-    let arm = dataset.subjects[0].arm;
+    let arm = dataset.subjects[0].arm.unwrap();
     let [l1, l2, l3] = e.lengths;
     assert!((arm.upper_arm - l1).abs() < 2e-4, "{}", arm.upper_arm);
     assert!((arm.forearm - l2).abs() < 2e-4, "{}", arm.forearm);

@@ -177,8 +177,8 @@ fn write_dataset(dir: &std::path::Path) -> Manifest {
         subjects: vec![
             SubjectEntry {
                 id: "S01".into(),
-                sex: Sex::Male,
-                body_mass: 72.0,
+                sex: Some(Sex::Male),
+                body_mass: Some(72.0),
                 upper_arm: Some(LENGTHS.upper_arm),
                 forearm: Some(LENGTHS.forearm),
                 hand: Some(LENGTHS.hand),
@@ -187,8 +187,8 @@ fn write_dataset(dir: &std::path::Path) -> Manifest {
             // Lengths estimated from markers.
             SubjectEntry {
                 id: "S02".into(),
-                sex: Sex::Female,
-                body_mass: 60.0,
+                sex: Some(Sex::Female),
+                body_mass: Some(60.0),
                 upper_arm: None,
                 forearm: None,
                 hand: None,
@@ -271,9 +271,9 @@ fn dataset_loads_and_makes_demonstrations() {
             LengthSource::Default
         ]
     );
-    assert!((s2.arm.upper_arm - LENGTHS.upper_arm).abs() < 1e-6);
-    assert!((s2.arm.forearm - LENGTHS.forearm).abs() < 1e-6);
-    assert!((s2.arm.hand - LENGTHS.hand).abs() < 1e-6);
+    assert!((s2.arm.unwrap().upper_arm - LENGTHS.upper_arm).abs() < 1e-6);
+    assert!((s2.arm.unwrap().forearm - LENGTHS.forearm).abs() < 1e-6);
+    assert!((s2.arm.unwrap().hand - LENGTHS.hand).abs() < 1e-6);
     assert!((s2.target - 0.85 * LENGTHS.total()).abs() < 1e-6);
     assert!(s2.urdf().unwrap().contains("<robot name=\"human_arm\">"));
     assert_eq!(s2.model().unwrap().nv(), 2);

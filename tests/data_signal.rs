@@ -17,13 +17,13 @@ use moirl::dynamics::human_arm::{ArmAnthropometrics, Sex};
 fn subject() -> Subject {
     Subject {
         id: "S01".into(),
-        arm: ArmAnthropometrics {
+        arm: Some(ArmAnthropometrics {
             sex: Sex::Male,
             body_mass: 72.0,
             upper_arm: LENGTHS.upper_arm,
             forearm: LENGTHS.forearm,
             hand: LENGTHS.hand,
-        },
+        }),
         target: 0.6,
         sources: [LengthSource::Manifest; 4],
     }

@@ -198,13 +198,13 @@ fn a_recorded_trial_without_samples_has_no_problem() {
         dt: 0.01,
         q: vec![],
         v: vec![],
-        arm: moirl::dynamics::human_arm::ArmAnthropometrics {
+        arm: Some(moirl::dynamics::human_arm::ArmAnthropometrics {
             sex: moirl::dynamics::human_arm::Sex::Male,
             body_mass: 70.0,
             upper_arm: 0.3,
             forearm: 0.27,
             hand: 0.19,
-        },
+        }),
         target: 0.5,
         trial_target: None,
         movement: moirl::data::signal::Movement {

@@ -113,7 +113,8 @@ fn the_dataset_loads_and_its_demonstrations_start_at_the_posture_and_end_at_the_
                 );
             }
             let end = [d.q[d.t_d()][0], d.q[d.t_d()][1]];
-            let x = hand_position(end, d.arm.upper_arm, d.arm.forearm + d.arm.hand)[0];
+            let arm = d.arm.unwrap();
+            let x = hand_position(end, arm.upper_arm, arm.forearm + arm.hand)[0];
             let tol_x = if kind == "markers" { 0.004 } else { 0.02 };
             assert!(
                 (x - d.target).abs() < tol_x,

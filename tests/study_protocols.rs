@@ -211,13 +211,13 @@ fn labelled(subject: &str, posture: &str, trial: u32) -> moirl::data::Demonstrat
         dt: 0.01,
         q: vec![vec![0.0, 0.5]; 3],
         v: vec![vec![0.0, 0.0]; 3],
-        arm: moirl::dynamics::human_arm::ArmAnthropometrics {
+        arm: Some(moirl::dynamics::human_arm::ArmAnthropometrics {
             sex: moirl::dynamics::human_arm::Sex::Male,
             body_mass: 70.0,
             upper_arm: 0.3,
             forearm: 0.27,
             hand: 0.19,
-        },
+        }),
         target: 0.5,
         trial_target: None,
         movement: moirl::data::signal::Movement {

@@ -24,13 +24,13 @@ fn recording(q: Vec<[f64; 2]>) -> moirl::data::Demonstration {
         dt: 0.01,
         q: q.iter().map(|q| q.to_vec()).collect(),
         v: vec![vec![0.0, 0.0]; n],
-        arm: moirl::dynamics::human_arm::ArmAnthropometrics {
+        arm: Some(moirl::dynamics::human_arm::ArmAnthropometrics {
             sex: moirl::dynamics::human_arm::Sex::Female,
             body_mass: 60.0,
             upper_arm: 0.3,
             forearm: 0.25,
             hand: 0.18,
-        },
+        }),
         target: 0.5,
         trial_target: None,
         movement: moirl::data::signal::Movement {

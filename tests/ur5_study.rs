@@ -78,15 +78,14 @@ fn make_dataset(dir: &Path) {
         "[pipeline]\ndt = 0.02\nfilter_order = 0\nsegment = false\nonset_speed = \"joint\"\n",
     )
     .unwrap();
-    // the manifest still wants the planar arm's anthropometrics of every subject; a URDF study
-    // does not use them
+    // a URDF study's subject needs only its id (every trial has its own target)
     manifest.subjects.push(SubjectEntry {
         id: "R1".into(),
-        sex: moirl::dynamics::human_arm::Sex::Male,
-        body_mass: 70.0,
-        upper_arm: Some(0.3),
-        forearm: Some(0.27),
-        hand: Some(0.19),
+        sex: None,
+        body_mass: None,
+        upper_arm: None,
+        forearm: None,
+        hand: None,
         target: None,
     });
     for (c, (q0, target)) in CONDITIONS.iter().enumerate() {

@@ -11,7 +11,7 @@ use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::Args;
 use moirl::cost::WeightSchedule;
-use moirl::data::{Dataset, Demonstration};
+use moirl::data::{Anthropometrics, Dataset, Demonstration};
 use moirl::dynamics::Model;
 use moirl::irl::{
     BilevelSettings, GradientIrlSettings, IrlIteration, MoIrlSettings, PartitionSamples,
@@ -151,7 +151,12 @@ pub fn load_for(
 ) -> Result<(Vec<Demonstration>, SubjectModels), Box<dyn std::error::Error>> {
     let task = &config.task;
     let label = config.label();
-    let dataset = Dataset::load(dir)?;
+    // a URDF study builds no arm from the manifest: its subjects need no anthropometrics
+    let needs = match task.model {
+        moirl::study::StudyModel::HumanArm => Anthropometrics::Required,
+        _ => Anthropometrics::Optional,
+    };
+    let dataset = Dataset::load_for(dir, needs)?;
     let manifest = dir.join(moirl::data::dataset::MANIFEST_FILE);
     if dataset.trials.is_empty() {
         return Err(format!(

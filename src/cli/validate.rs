@@ -33,12 +33,16 @@ pub fn run(args: ValidateArgs) -> CliResult {
     let mut out = format!("# {}\n\n", args.dataset.display());
     out.push_str("| subject | upper arm (m) | forearm (m) | hand (m) | target (m) | from |\n|---|---|---|---|---|---|\n");
     for s in &dataset.subjects {
+        let l = s.lengths();
+        let len = |f: fn(&moirl::data::kinematics::SegmentLengths) -> f64| {
+            l.as_ref().map_or("–".to_string(), |l| format!("{:.3}", f(l)))
+        };
         out.push_str(&format!(
-            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {} |\n",
+            "| {} | {} | {} | {} | {:.3} | {} |\n",
             s.id,
-            s.arm.upper_arm,
-            s.arm.forearm,
-            s.arm.hand,
+            len(|l| l.upper_arm),
+            len(|l| l.forearm),
+            len(|l| l.hand),
             s.target,
             s.sources
                 .iter()

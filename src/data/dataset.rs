@@ -19,8 +19,8 @@
 //!
 //! [[subjects]]
 //! id = "S01"
-//! sex = "male"              # or "female"
-//! body_mass = 72.0          # kg
+//! sex = "male"              # or "female"; optional for a URDF study (joint trials)
+//! body_mass = 72.0          # kg; optional for a URDF study (joint trials)
 //! upper_arm = 0.31          # m, shoulder→elbow; optional with marker trials
 //! forearm = 0.27            # m, elbow→wrist; optional with marker trials
 //! hand = 0.19               # m, wrist→3rd fingertip; optional
@@ -88,10 +88,14 @@ pub enum TrialKind {
 pub struct SubjectEntry {
     /// Unique subject id.
     pub id: String,
-    /// Sex (`male` / `female`), selecting the Dumas et al. (2007) rows.
-    pub sex: Sex,
-    /// Body mass (kg).
-    pub body_mass: f64,
+    /// Sex (`male` / `female`), selecting the Dumas et al. (2007) rows. Required unless the
+    /// dataset is loaded for a URDF model ([`Anthropometrics::Optional`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sex: Option<Sex>,
+    /// Body mass (kg). Required unless the dataset is loaded for a URDF model
+    /// ([`Anthropometrics::Optional`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub body_mass: Option<f64>,
     /// Shoulder→elbow length (m); estimated from markers when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub upper_arm: Option<f64>,
@@ -241,37 +245,58 @@ pub enum LengthSource {
     Default,
 }
 
+/// Whether a dataset's subjects must carry the planar arm's anthropometrics.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Anthropometrics {
+    /// Every subject needs `sex`, `body_mass` and its segment lengths (given or estimated from
+    /// its marker trials): the human-arm model is built from them.
+    Required,
+    /// The model is a URDF: a subject with only joint trials needs only its `id`; the fields
+    /// given are still validated. A subject with marker trials is resolved as under `Required`.
+    Optional,
+}
+
 /// A subject with every length resolved and validated.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Subject {
     /// Subject id.
     pub id: String,
-    /// Sex, body mass (kg) and segment lengths (m), valid for the arm generator.
-    pub arm: ArmAnthropometrics,
-    /// Horizontal shoulder→bar distance (m), less than the arm length.
+    /// Sex, body mass (kg) and segment lengths (m), valid for the arm generator; `None` for a
+    /// subject without them (a dataset loaded with [`Anthropometrics::Optional`]).
+    pub arm: Option<ArmAnthropometrics>,
+    /// Horizontal shoulder→bar distance (m): the manifest's, else `0.85 · arm length`, less
+    /// than the arm length; NaN when the subject has neither a `target` nor an arm (its trials
+    /// then need their own `target`, checked when a study runs).
     pub target: f64,
     /// Sources of `[upper_arm, forearm, hand, target]`.
     pub sources: [LengthSource; 4],
 }
 
 impl Subject {
-    /// The segment lengths (m).
-    pub fn lengths(&self) -> SegmentLengths {
-        SegmentLengths {
-            upper_arm: self.arm.upper_arm,
-            forearm: self.arm.forearm,
-            hand: self.arm.hand,
-        }
+    /// The segment lengths (m); `None` without anthropometrics.
+    pub fn lengths(&self) -> Option<SegmentLengths> {
+        self.arm.map(|a| SegmentLengths {
+            upper_arm: a.upper_arm,
+            forearm: a.forearm,
+            hand: a.hand,
+        })
     }
 
-    /// The subject's URDF from the anthropometric generator.
+    /// The subject's URDF from the anthropometric generator; an error without anthropometrics.
     pub fn urdf(&self) -> Result<String, HumanArmError> {
-        human_arm_urdf(&self.arm)
+        human_arm_urdf(&self.require_arm()?)
     }
 
-    /// The subject's rigid-body model from the anthropometric generator.
+    /// The subject's rigid-body model from the anthropometric generator; an error without
+    /// anthropometrics.
     pub fn model(&self) -> Result<Model, HumanArmError> {
-        human_arm_model(&self.arm)
+        human_arm_model(&self.require_arm()?)
+    }
+
+    fn require_arm(&self) -> Result<ArmAnthropometrics, HumanArmError> {
+        self.arm.ok_or_else(|| HumanArmError::Missing {
+            subject: self.id.clone(),
+        })
     }
 }
 
@@ -305,6 +330,12 @@ impl Dataset {
     /// Loads and validates the dataset in `dir` (see the module documentation): the whole
     /// dataset, or every error found (one [`DataError`], [`DataError::Many`] for several).
     pub fn load(dir: impl AsRef<Path>) -> Result<Dataset, DataError> {
+        Dataset::load_for(dir, Anthropometrics::Required)
+    }
+
+    /// [`Dataset::load`] for a model that does (`Required`, the human arm) or does not
+    /// (`Optional`, a URDF) need the subjects' anthropometrics.
+    pub fn load_for(dir: impl AsRef<Path>, needs: Anthropometrics) -> Result<Dataset, DataError> {
         let dir = dir.as_ref();
         let manifest_path = dir.join(MANIFEST_FILE);
         let mfile = manifest_path.display().to_string();
@@ -357,10 +388,10 @@ impl Dataset {
                     format!("duplicate subject id '{}' (also subjects[{first}])", s.id),
                 ));
             }
-            // Checks the given fields; absent lengths get a placeholder that passes.
+            // Checks the given fields; absent ones get a placeholder that passes.
             let probe = ArmAnthropometrics {
-                sex: s.sex,
-                body_mass: s.body_mass,
+                sex: s.sex.unwrap_or(Sex::Male),
+                body_mass: s.body_mass.unwrap_or(70.0),
                 upper_arm: s.upper_arm.unwrap_or(0.3),
                 forearm: s.forearm.unwrap_or(0.3),
                 hand: s.hand.unwrap_or(0.2),
@@ -502,6 +533,23 @@ impl Dataset {
                     Recording::Joints(_) => None,
                 })
                 .collect();
+            let has_markers = manifest
+                .trials
+                .iter()
+                .any(|t| t.subject == s.id && t.kind != TrialKind::Joints);
+            let complete = s.sex.is_some()
+                && s.body_mass.is_some()
+                && s.upper_arm.is_some()
+                && s.forearm.is_some();
+            if needs == Anthropometrics::Optional && !has_markers && !complete {
+                subjects.push(Subject {
+                    id: s.id.clone(),
+                    arm: None,
+                    target: s.target.unwrap_or(f64::NAN),
+                    sources: [LengthSource::Manifest; 4],
+                });
+                continue;
+            }
             match resolve_subject(s, &markers) {
                 Ok(subject) => subjects.push(subject),
                 Err(_) if unread_markers[i] => {} // its unreadable marker trial is reported
@@ -618,6 +666,14 @@ fn resolve_subject(
     s: &SubjectEntry,
     markers: &[&MarkerSamples],
 ) -> Result<Subject, (&'static str, String)> {
+    let required = |field: &'static str| {
+        (
+            field,
+            "missing: the human-arm model is built from the subject's sex, body mass and segment lengths (a study with [model] urdf needs none of them for joint trials)".to_string(),
+        )
+    };
+    let sex = s.sex.ok_or_else(|| required("sex"))?;
+    let body_mass = s.body_mass.ok_or_else(|| required("body_mass"))?;
     let estimate = estimate_segment_lengths(markers);
     let pick = |given: Option<f64>, est: Option<f64>, field: &'static str| match (given, est) {
         (Some(v), _) => Ok((v, LengthSource::Manifest)),
@@ -633,14 +689,14 @@ fn resolve_subject(
         (Some(v), _) => (v, LengthSource::Manifest),
         (None, Some(v)) => (v, LengthSource::Markers),
         (None, None) => {
-            let table = s.sex.dumas_2007();
+            let table = sex.dumas_2007();
             let ratio = table.hand.reference_length / table.forearm.reference_length;
             (forearm * ratio, LengthSource::Default)
         }
     };
     let arm = ArmAnthropometrics {
-        sex: s.sex,
-        body_mass: s.body_mass,
+        sex,
+        body_mass,
         upper_arm,
         forearm,
         hand,
@@ -676,7 +732,7 @@ fn resolve_subject(
     }
     Ok(Subject {
         id: s.id.clone(),
-        arm,
+        arm: Some(arm),
         target,
         sources: [su, sf, sh, st],
     })

@@ -41,8 +41,8 @@
 //! let mut manifest = Manifest::default();
 //! manifest.subjects.push(SubjectEntry {
 //!     id: "S01".into(),
-//!     sex: Sex::Male,
-//!     body_mass: 70.0,
+//!     sex: Some(Sex::Male),
+//!     body_mass: Some(70.0),
 //!     upper_arm: None, // estimated from the markers
 //!     forearm: None,
 //!     hand: None,
@@ -66,7 +66,7 @@
 //! manifest.save(&dir).unwrap();
 //!
 //! let dataset = Dataset::load(&dir).unwrap();
-//! assert!((dataset.subjects[0].arm.upper_arm - 0.3).abs() < 1e-9);
+//! assert!((dataset.subjects[0].arm.unwrap().upper_arm - 0.3).abs() < 1e-9);
 //! let demos = dataset.demonstrations().unwrap();
 //! assert_eq!(demos.len(), 2);
 //! assert_eq!(demos[0].q.len(), demos[0].t_d() + 1);
@@ -89,7 +89,8 @@ pub use csv_io::{
     write_marker_csv_with,
 };
 pub use dataset::{
-    read_recording, write_trial, Dataset, LengthSource, Manifest, Subject, SubjectEntry, Trial,
+    read_recording, write_trial, Anthropometrics, Dataset, LengthSource, Manifest, Subject,
+    SubjectEntry, Trial,
     TrialEntry, TrialKind,
 };
 pub use error::{DataError, Location};

@@ -152,8 +152,9 @@ pub struct Demonstration {
     pub q: Vec<Vec<f64>>,
     /// Joint velocities `[v1, …, vn]` (rad/s) at knots `0…T_d`.
     pub v: Vec<Vec<f64>>,
-    /// The subject's arm (sex, body mass, segment lengths), for the URDF / model.
-    pub arm: ArmAnthropometrics,
+    /// The subject's arm (sex, body mass, segment lengths), for the URDF / model; `None` for a
+    /// subject without anthropometrics (a URDF study's dataset).
+    pub arm: Option<ArmAnthropometrics>,
     /// Horizontal shoulder→bar distance (m): the terminal constraint `x_hand(T) = target`.
     pub target: f64,
     /// The trial's own target from the manifest (m; one value per constrained axis), which
@@ -184,13 +185,13 @@ impl Demonstration {
     /// The fingertip's x (m, forward from the shoulder) at the last knot `T_d`, by the planar
     /// arm's forward kinematics (`L1 sin q1 + L2 sin(q1 + q2)`, `L2 = forearm + hand`): where the
     /// recorded reach ends, to compare with `target`.
-    /// NaN unless the demonstration holds the planar arm's two joints.
+    /// NaN unless the demonstration holds the planar arm's two joints and the subject's arm.
     pub fn final_hand_x(&self) -> f64 {
-        match self.q.last().map(|q| q.as_slice()) {
-            Some(&[q1, q2]) => super::kinematics::hand_position(
+        match (self.q.last().map(|q| q.as_slice()), &self.arm) {
+            (Some(&[q1, q2]), Some(arm)) => super::kinematics::hand_position(
                 [q1, q2],
-                self.arm.upper_arm,
-                self.arm.forearm + self.arm.hand,
+                arm.upper_arm,
+                arm.forearm + arm.hand,
             )[0],
             _ => f64::NAN,
         }
@@ -214,14 +215,21 @@ impl Demonstration {
         (k * n_w / t_d).min(n_w.saturating_sub(1))
     }
 
-    /// The subject's URDF from the anthropometric generator.
+    /// The subject's URDF from the anthropometric generator; an error without anthropometrics.
     pub fn urdf(&self) -> Result<String, HumanArmError> {
-        human_arm_urdf(&self.arm)
+        human_arm_urdf(&self.require_arm()?)
     }
 
-    /// The subject's rigid-body model from the anthropometric generator.
+    /// The subject's rigid-body model from the anthropometric generator; an error without
+    /// anthropometrics.
     pub fn model(&self) -> Result<Model, HumanArmError> {
-        human_arm_model(&self.arm)
+        human_arm_model(&self.require_arm()?)
+    }
+
+    fn require_arm(&self) -> Result<ArmAnthropometrics, HumanArmError> {
+        self.arm.ok_or_else(|| HumanArmError::Missing {
+            subject: self.subject.clone(),
+        })
     }
 
     /// The states `x_k = (q, v)` for `k = 0…T_d` as vectors, the form IRL
@@ -335,6 +343,17 @@ pub fn process_recording(
     };
     let v = v_given.unwrap_or_else(|| by_column(&q, |x| central_difference(t, x)));
     let lengths = subject.lengths();
+    if config.segment && config.onset_speed == SpeedSignal::Hand && nq == 2 && lengths.is_none() {
+        return Err(DataError::invalid(
+            file,
+            Location::File,
+            "pipeline.onset_speed",
+            format!(
+                "'hand' speed needs the planar arm's segment lengths, and subject '{}' has none in the manifest: set onset_speed = \"joint\" (or segment = false) in the manifest's [pipeline]",
+                subject.id
+            ),
+        ));
+    }
     if config.segment && config.onset_speed == SpeedSignal::Hand && nq != 2 {
         return Err(DataError::invalid(
             file,
@@ -345,8 +364,8 @@ pub fn process_recording(
             ),
         ));
     }
-    let speed: Vec<f64> = match config.onset_speed {
-        SpeedSignal::Hand if nq == 2 => q
+    let speed: Vec<f64> = match (config.onset_speed, lengths) {
+        (SpeedSignal::Hand, Some(lengths)) if nq == 2 => q
             .iter()
             .zip(&v)
             .map(|(q, v)| {

@@ -1531,7 +1531,7 @@ fn run_trial(shared: &Shared, s: usize, p: usize, t: usize) -> Outcome {
     // Each recording's noise is redrawn until the pipeline finds the movement in it.
     let pipeline_subject = Subject {
         id: id.clone(),
-        arm: subject.truth.arm,
+        arm: Some(subject.truth.arm),
         target: subject.truth.target,
         sources: [LengthSource::Manifest; 4],
     };
@@ -2002,8 +2002,8 @@ fn generate(
         .iter()
         .map(|s| SubjectEntry {
             id: s.truth.id.clone(),
-            sex: s.truth.arm.sex,
-            body_mass: s.truth.arm.body_mass,
+            sex: Some(s.truth.arm.sex),
+            body_mass: Some(s.truth.arm.body_mass),
             upper_arm: Some(s.truth.arm.upper_arm),
             forearm: Some(s.truth.arm.forearm),
             hand: Some(s.truth.arm.hand),

@@ -200,6 +200,12 @@ pub enum HumanArmError {
         /// What is wrong.
         reason: String,
     },
+    /// The subject has no anthropometrics (a dataset loaded for a URDF model).
+    #[error("subject '{subject}' has no anthropometrics (sex, body_mass, segment lengths): the human-arm model cannot be built")]
+    Missing {
+        /// The subject's id.
+        subject: String,
+    },
     /// The generated URDF was rejected by the URDF loader (a bug, not a user error).
     #[error("generated human-arm URDF: {0}")]
     Urdf(#[from] UrdfError),

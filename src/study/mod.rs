@@ -334,8 +334,9 @@ pub fn trial_problem(
 }
 
 /// The target coordinates (m) of a trial under `task`: the trial's own `target` from the
-/// manifest (one value per axis of the task), else the subject's (one-axis tasks). The error
-/// says what is missing or of the wrong length.
+/// manifest (one value per axis of the task), else the subject's (one-axis tasks; NaN for a
+/// subject with neither a target nor anthropometrics is refused). The error says what is
+/// missing or of the wrong length.
 pub fn trial_target(demo: &Recorded, task: &StudyTask) -> Result<Vec<f64>, String> {
     let m = task.axes.len();
     match &demo.trial_target {
@@ -345,7 +346,10 @@ pub fn trial_target(demo: &Recorded, task: &StudyTask) -> Result<Vec<f64>, Strin
             v.len(),
             task.axes_label()
         )),
-        None if m == 1 => Ok(vec![demo.target]),
+        None if m == 1 && demo.target.is_finite() => Ok(vec![demo.target]),
+        None if m == 1 => Err(
+            "no target: the trial has no `target` and its subject neither a `target` nor the anthropometrics to derive one from".into(),
+        ),
         None => Err(format!(
             "no target of its own: the study's task fixes {m} axes ({}), so the trial needs `target = [...]` with {m} values in the manifest (the subject's target is one coordinate)",
             task.axes_label()

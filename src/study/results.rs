@@ -204,18 +204,28 @@ pub fn dataset_digest(demos: &[Recorded]) -> String {
     };
     for d in demos {
         eat(d.id().as_bytes());
-        let arm = &d.arm;
-        let sex = format!("{:?}", arm.sex);
-        eat(sex.as_bytes());
-        for x in [
-            d.dt,
-            d.target,
-            arm.body_mass,
-            arm.upper_arm,
-            arm.forearm,
-            arm.hand,
-        ] {
-            eat(&x.to_bits().to_le_bytes());
+        // a subject without anthropometrics (a URDF study's dataset) eats "none" and NaNs
+        match &d.arm {
+            Some(arm) => {
+                let sex = format!("{:?}", arm.sex);
+                eat(sex.as_bytes());
+                for x in [
+                    d.dt,
+                    d.target,
+                    arm.body_mass,
+                    arm.upper_arm,
+                    arm.forearm,
+                    arm.hand,
+                ] {
+                    eat(&x.to_bits().to_le_bytes());
+                }
+            }
+            None => {
+                eat(b"none");
+                for x in [d.dt, d.target] {
+                    eat(&x.to_bits().to_le_bytes());
+                }
+            }
         }
         for s in d.q.iter().chain(&d.v) {
             for x in s {

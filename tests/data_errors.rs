@@ -10,8 +10,8 @@ use data_common::{manifest_with, scratch, Reach};
 use moirl::data::dataset::MANIFEST_FILE;
 use moirl::data::{
     read_c3d, read_joint_csv, read_marker_csv, read_trc, write_c3d, write_joint_csv,
-    write_marker_csv, write_trc, DataError, Dataset, LengthUnit, Location, MarkerConfig,
-    MarkerSamples,
+    write_marker_csv, write_trc, Anthropometrics, DataError, Dataset, LengthUnit, Location,
+    MarkerConfig, MarkerSamples,
 };
 use std::path::{Path, PathBuf};
 
@@ -380,6 +380,89 @@ fn trial(subject: &str, trial: u32, file: &str, kind: &str) -> String {
 }
 
 const LENGTHS_TOML: &str = "upper_arm = 0.31\nforearm = 0.27\nhand = 0.19\n";
+
+/// A URDF study's subject needs only its id (`Anthropometrics::Optional`); the human arm still
+/// refuses a subject without `body_mass`, naming the manifest and the field.
+#[test]
+fn anthropometrics_optional_only_for_a_urdf_model() {
+    let joints = |pipeline: &str, subject: &str| {
+        format!(
+            "[pipeline]\n{pipeline}\n[[subjects]]\n{subject}\n{}",
+            trial("R1", 1, "good.csv", "joints")
+        )
+    };
+    // id only: loads for a URDF model, with no arm and no subject target
+    let dir = dataset(
+        "anthro-id-only",
+        &joints("onset_speed = \"joint\"", "id = \"R1\""),
+    );
+    let ds = Dataset::load_for(&dir, Anthropometrics::Optional).unwrap();
+    assert_eq!(ds.subjects[0].arm, None);
+    assert!(ds.subjects[0].target.is_nan());
+    assert!(ds.subjects[0].model().is_err());
+    let demos = ds.demonstrations().unwrap();
+    assert_eq!(demos.len(), 1);
+    assert_eq!(demos[0].arm, None);
+    assert!(demos[0].final_hand_x().is_nan());
+    // … but not for the human arm: the first missing field is named
+    let e = Dataset::load(&dir).unwrap_err();
+    let text = std::fs::read_to_string(dir.join(MANIFEST_FILE)).unwrap();
+    let line = line_of(&text, "[[subjects]]", 1);
+    assert_error(
+        &e,
+        MANIFEST_FILE,
+        Location::Line(line),
+        "subjects[0].sex",
+        "missing",
+    );
+    // the human arm refuses a subject without body_mass, naming the field
+    let text = manifest_with(
+        "upper_arm = 0.31\nforearm = 0.27\n",
+        &trial("S01", 1, "good.csv", "joints"),
+    )
+    .replace("body_mass = 72.0\n", "");
+    let dir = dataset("anthro-no-mass", &text);
+    let e = Dataset::load(&dir).unwrap_err();
+    let line = line_of(&text, "[[subjects]]", 1);
+    assert_error(
+        &e,
+        MANIFEST_FILE,
+        Location::Line(line),
+        "subjects[0].body_mass",
+        "missing",
+    );
+    // … which a URDF model does not need
+    let ds = Dataset::load_for(&dir, Anthropometrics::Optional).unwrap();
+    assert_eq!(ds.subjects[0].arm, None);
+    // fields given are still validated for a URDF model
+    let text = joints("onset_speed = \"joint\"", "id = \"R1\"\nbody_mass = 7000.0");
+    let dir = dataset("anthro-bad-mass", &text);
+    let e = Dataset::load_for(&dir, Anthropometrics::Optional).unwrap_err();
+    let line = line_of(&text, "body_mass", 1);
+    assert_error(
+        &e,
+        MANIFEST_FILE,
+        Location::Line(line),
+        "subjects[0].body_mass",
+        "",
+    );
+    // the hand-speed onset needs the lengths: the trial file is named
+    let dir = dataset("anthro-hand-speed", &joints("", "id = \"R1\""));
+    let ds = Dataset::load_for(&dir, Anthropometrics::Optional).unwrap();
+    let e = ds.demonstrations().unwrap_err();
+    assert_eq!(e.field(), Some("pipeline.onset_speed"), "{e}");
+    assert!(e.to_string().contains("segment lengths"), "{e}");
+    // a marker trial is turned into angles of the planar arm: its subject needs the arm
+    let text = format!(
+        "[[subjects]]\nid = \"R1\"\n{}",
+        trial("R1", 1, "m.csv", "markers")
+    );
+    let dir = dataset("anthro-markers", &text);
+    write_marker_csv(&dir.join("m.csv"), &markers()).unwrap();
+    let e = Dataset::load_for(&dir, Anthropometrics::Optional).unwrap_err();
+    assert_eq!(e.field(), Some("subjects[0].sex"), "{e}");
+    assert!(e.to_string().contains("missing"), "{e}");
+}
 
 #[test]
 fn manifest_errors_name_line_and_key() {

@@ -11,7 +11,7 @@ use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::Args;
 use moirl::cost::WeightSchedule;
-use moirl::data::{Anthropometrics, Dataset, Demonstration};
+use moirl::data::{Anthropometrics, Dataset, Demonstration, TrialKind};
 use moirl::dynamics::Model;
 use moirl::irl::{
     BilevelSettings, GradientIrlSettings, IrlIteration, MoIrlSettings, PartitionSamples,
@@ -224,7 +224,18 @@ pub fn load_for(
                 d.n_joints(),
                 d.subject,
                 if urdf.is_some() {
-                    format!(" ({label}model.urdf)")
+                    let markers = dataset
+                        .trials
+                        .iter()
+                        .any(|t| t.path == d.file && t.entry.kind != TrialKind::Joints);
+                    format!(
+                        " ({label}model.urdf){}",
+                        if markers {
+                            ": a marker trial gives the planar arm's two angles; a URDF study reads joint CSV trials of its joints"
+                        } else {
+                            ""
+                        }
+                    )
                 } else {
                     " (the planar arm: q1, q2)".into()
                 }

@@ -35,7 +35,8 @@ pub fn run(args: ValidateArgs) -> CliResult {
     for s in &dataset.subjects {
         let l = s.lengths();
         let len = |f: fn(&moirl::data::kinematics::SegmentLengths) -> f64| {
-            l.as_ref().map_or("–".to_string(), |l| format!("{:.3}", f(l)))
+            l.as_ref()
+                .map_or("–".to_string(), |l| format!("{:.3}", f(l)))
         };
         out.push_str(&format!(
             "| {} | {} | {} | {} | {:.3} | {} |\n",

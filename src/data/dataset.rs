@@ -268,7 +268,8 @@ pub struct Subject {
     /// than the arm length; NaN when the subject has neither a `target` nor an arm (its trials
     /// then need their own `target`, checked when a study runs).
     pub target: f64,
-    /// Sources of `[upper_arm, forearm, hand, target]`.
+    /// Sources of `[upper_arm, forearm, hand, target]` (all `Manifest` for a subject without
+    /// an arm).
     pub sources: [LengthSource; 4],
 }
 

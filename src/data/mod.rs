@@ -90,8 +90,7 @@ pub use csv_io::{
 };
 pub use dataset::{
     read_recording, write_trial, Anthropometrics, Dataset, LengthSource, Manifest, Subject,
-    SubjectEntry, Trial,
-    TrialEntry, TrialKind,
+    SubjectEntry, Trial, TrialEntry, TrialKind,
 };
 pub use error::{DataError, Location};
 pub use filter::Butterworth;

@@ -188,11 +188,9 @@ impl Demonstration {
     /// NaN unless the demonstration holds the planar arm's two joints and the subject's arm.
     pub fn final_hand_x(&self) -> f64 {
         match (self.q.last().map(|q| q.as_slice()), &self.arm) {
-            (Some(&[q1, q2]), Some(arm)) => super::kinematics::hand_position(
-                [q1, q2],
-                arm.upper_arm,
-                arm.forearm + arm.hand,
-            )[0],
+            (Some(&[q1, q2]), Some(arm)) => {
+                super::kinematics::hand_position([q1, q2], arm.upper_arm, arm.forearm + arm.hand)[0]
+            }
             _ => f64::NAN,
         }
     }

@@ -17,10 +17,10 @@
 //! onset_speed = "hand"      # or "joint"
 //! interpolation = "cubic"   # or "linear"
 //!
-//! [[subjects]]
-//! id = "S01"
-//! sex = "male"              # or "female"; optional for a URDF study (joint trials)
-//! body_mass = 72.0          # kg; optional for a URDF study (joint trials)
+//! [[subjects]]              # Anthropometrics::Optional (a URDF study): only `id` needed
+//! id = "S01"                # for joint trials; fields given are still validated
+//! sex = "male"              # or "female"
+//! body_mass = 72.0          # kg
 //! upper_arm = 0.31          # m, shoulder→elbow; optional with marker trials
 //! forearm = 0.27            # m, elbow→wrist; optional with marker trials
 //! hand = 0.19               # m, wrist→3rd fingertip; optional

@@ -144,6 +144,28 @@ fn ur5_reaches_are_learned_back_with_sipi() {
     make_dataset(&data);
     let run = tmp.join("run");
     let study = root().join("examples/ur5_reach/study.toml");
+    // `validate --study`: the id-only subjects load for the URDF study and its checks pass;
+    // without the study (the human arm) the same manifest is refused, naming what is missing
+    let validate = |extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_moirl"))
+            .args(["validate", s(&data)])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let ok = validate(&["--study", s(&study)]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(String::from_utf8_lossy(&ok.stdout).contains("the trials fit its model and task"));
+    let refused = validate(&[]);
+    let e = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        !refused.status.success() && e.contains("missing") && e.contains("human-arm"),
+        "{e}"
+    );
     let start = std::time::Instant::now();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_moirl"))
         .args([

@@ -2,12 +2,15 @@
 //! every trial file and every trial through the pipeline — and prints one row per trial:
 //! samples, sampling rate, movement onset and offset (s, the recording's clock), duration,
 //! knots `T_d`, peak speed, the final fingertip x against the subject's target (m), and what is
-//! wrong with it. Exits non-zero when a trial cannot be used.
+//! wrong with it. Exits non-zero when a trial cannot be used. With `--study FILE`, a URDF
+//! study's subjects need no anthropometrics, and the demonstrations are then checked against
+//! the study's model (joints) and task (targets on its axes), as `learn` checks them.
 
 use super::learn::END_POINT_TOLERANCE;
 use super::CliResult;
 use clap::Args;
-use moirl::data::{process_recording, Dataset, SpeedSignal};
+use moirl::data::{process_recording, Anthropometrics, Dataset, SpeedSignal};
+use moirl::study::{StudyConfig, StudyModel};
 use std::path::PathBuf;
 
 /// Arguments of `moirl validate`.
@@ -15,12 +18,21 @@ use std::path::PathBuf;
 pub struct ValidateArgs {
     /// The dataset folder (with manifest.toml).
     dataset: PathBuf,
+    /// A study file: its model decides whether subjects need anthropometrics (the human arm)
+    /// or not (a URDF), and the trials are checked against its model and task.
+    #[arg(long)]
+    study: Option<PathBuf>,
 }
 
 /// Runs `moirl validate`: the per-trial table on stdout, the subjects' lengths and their
 /// sources above it.
 pub fn run(args: ValidateArgs) -> CliResult {
-    let dataset = Dataset::load(&args.dataset)?;
+    let config = StudyConfig::load(args.study.as_deref())?;
+    let needs = match config.task.model {
+        StudyModel::HumanArm => Anthropometrics::Required,
+        _ => Anthropometrics::Optional,
+    };
+    let dataset = Dataset::load_for(&args.dataset, needs)?;
     let manifest = args.dataset.join(moirl::data::dataset::MANIFEST_FILE);
     if dataset.trials.is_empty() {
         return Err(format!("{}: the dataset has no trials", manifest.display()).into());
@@ -66,7 +78,9 @@ pub fn run(args: ValidateArgs) -> CliResult {
         match process_recording(&t.recording, subject, &t.entry, &file, pipeline) {
             Ok(d) => {
                 let end = d.final_hand_x();
-                let check = if (end - d.target).abs() > END_POINT_TOLERANCE {
+                let check = if !end.is_finite() {
+                    "ok (no arm: end point not checked)".to_string()
+                } else if (end - d.target).abs() > END_POINT_TOLERANCE {
                     warned += 1;
                     format!("end point {:.3} m from the target", (end - d.target).abs())
                 } else {
@@ -98,7 +112,22 @@ pub fn run(args: ValidateArgs) -> CliResult {
         dataset.trials.len(),
         dataset.trials.len() - failed
     ));
+    // the study's own checks: joints against its model, targets against its task's axes
+    let study_check = match args.study.as_ref() {
+        Some(file) => match super::learn::load_for(&args.dataset, &config) {
+            Ok(_) => {
+                out.push_str(&format!(
+                    "Study {}: the trials fit its model and task.\n",
+                    file.display()
+                ));
+                Ok(())
+            }
+            Err(e) => Err(format!("study {}: {e}", file.display())),
+        },
+        None => Ok(()),
+    };
     print!("{out}");
+    study_check?;
     if failed > 0 {
         return Err(format!(
             "{}: {failed} of {} trials cannot be used (see the table)",

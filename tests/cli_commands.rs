@@ -8,15 +8,8 @@ mod common;
 use common::*;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
-
-fn moirl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_moirl"))
-        .args(args)
-        .output()
-        .expect("the moirl binary runs")
-}
 
 fn ok(args: &[&str]) -> Output {
     let out = moirl(args);

@@ -6,14 +6,10 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn moirl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_moirl"))
-        .args(args)
-        .output()
-        .expect("the moirl binary runs")
-}
+mod common;
+use common::moirl;
 
 fn ok(args: &[&str]) -> Output {
     let out = moirl(args);

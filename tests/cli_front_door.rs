@@ -5,14 +5,10 @@
 //! postures, 2 trials) so that every test takes seconds.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn moirl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_moirl"))
-        .args(args)
-        .output()
-        .expect("the moirl binary runs")
-}
+mod common;
+use common::moirl;
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).to_string()

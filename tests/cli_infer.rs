@@ -3,14 +3,9 @@
 //! the truth; bad fractions, unknown methods and a foreign output folder refused.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn moirl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_moirl"))
-        .args(args)
-        .output()
-        .expect("the moirl binary runs")
-}
+mod common;
+use common::moirl;
 
 fn temp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("moirl-infer-{}-{name}", std::process::id()));

@@ -186,14 +186,8 @@ fn a_study_file_on_disk_resolves_its_urdf_beside_it() {
 
 // ---- through the binary: learn, evaluate and compare under a study file ----
 
-use std::process::{Command, Output};
-
-fn moirl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_moirl"))
-        .args(args)
-        .output()
-        .expect("the moirl binary runs")
-}
+mod common;
+use common::moirl;
 
 fn ok(args: &[&str]) -> String {
     let out = moirl(args);

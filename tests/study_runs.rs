@@ -5,15 +5,10 @@
 
 use moirl::study::Shard;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn moirl(args: &[&str]) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_moirl"))
-        .args(args)
-        .output()
-        .expect("the moirl binary runs");
-    out
-}
+mod common;
+use common::moirl;
 
 fn ok(args: &[&str]) -> Output {
     succeeded(moirl(args))

@@ -825,7 +825,6 @@ impl GradientIrl {
             );
             scores.push((lambda, m));
         }
-        record.offset += check.solves;
         let lowest = scores.iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
         let chosen = scores
             .iter()

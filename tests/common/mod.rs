@@ -149,3 +149,12 @@ pub fn reference_rows(file: &str) -> Vec<(String, Value)> {
         })
         .collect()
 }
+
+/// Runs the `moirl` binary built for the tests with `args`; its output (status, stdout,
+/// stderr), whatever the exit status.
+pub fn moirl(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_moirl"))
+        .args(args)
+        .output()
+        .expect("the moirl binary runs")
+}

@@ -238,15 +238,26 @@ struct Fit<'a> {
     solves: usize,
 }
 
+/// The schedule of scaled weights `w̃` (window-major, `n_windows` × `scale.len()`): raw
+/// weights `W_si = w̃_si / c_i`.
+fn schedule_of(
+    names: &[String],
+    scale: &[f64],
+    w: &DVector<f64>,
+    n_windows: usize,
+) -> WeightSchedule {
+    let nf = scale.len();
+    WeightSchedule {
+        features: names.to_vec(),
+        windows: (0..n_windows)
+            .map(|s| (0..nf).map(|i| w[s * nf + i] / scale[i]).collect())
+            .collect(),
+    }
+}
+
 impl Fit<'_> {
     fn schedule(&self, w: &DVector<f64>) -> WeightSchedule {
-        let nf = self.scale.len();
-        WeightSchedule {
-            features: self.names.clone(),
-            windows: (0..self.n_windows)
-                .map(|s| (0..nf).map(|i| w[s * nf + i] / self.scale[i]).collect())
-                .collect(),
-        }
+        schedule_of(&self.names, &self.scale, w, self.n_windows)
     }
 
     /// Every demonstration's prediction under `w` (warm-started from `warm`, else cold), the
@@ -613,12 +624,7 @@ impl IrlAlgorithm for GradientIrl {
             normalise(&mut w, n_w);
             w
         };
-        let schedule_of = |w: &DVector<f64>, n_w: usize| WeightSchedule {
-            features: names.clone(),
-            windows: (0..n_w)
-                .map(|s| (0..nf).map(|i| w[s * nf + i] / scale[i]).collect())
-                .collect(),
-        };
+        let schedule_of = |w: &DVector<f64>, n_w: usize| schedule_of(&names, &scale, w, n_w);
 
         // the validation's fixed fit and chosen time-varying weights start the final fit
         let mut fixed_start = None;

@@ -215,6 +215,7 @@ fn a_recorded_trial_without_samples_has_no_problem() {
             threshold: 0.05,
         },
         sample_rate_hz: 100.0,
+        starts_at_rest: true,
     };
     let schedule = moirl::cost::WeightSchedule::constant(
         moirl::cost::FeatureSet::reaching_study().names(),

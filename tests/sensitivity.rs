@@ -59,7 +59,7 @@ fn oracle_solvers() -> Vec<Box<dyn OcpSolver>> {
 }
 
 /// The reference problem of `row` with parameter `p` moved by `delta` (the start stays at rest
-/// with `g(q0)`).
+/// with `g(q0)`; the reference problems start at rest).
 fn perturbed(row: &Value, p: Parameter, delta: f64) -> OcpProblem {
     let mut q = reference_problem(row);
     match p {
@@ -426,6 +426,86 @@ fn target_problem(
     );
     OcpProblem::from_toml_str(&text, "target problem", std::path::Path::new("."))
         .unwrap_or_else(|e| panic!("{e}\n{text}"))
+}
+
+/// A moving start (`OcpProblem::with_start_velocity`): `x_0 = (q0, v0, rnea(q0, v0, 0))`, the
+/// DOC's first velocity is `v0`, and the start-posture sensitivity (the previous torque moving
+/// with q0 at fixed v0) equals central differences of re-solved problems; bad velocities are
+/// refused naming the entry.
+#[test]
+fn a_moving_start_has_its_velocity_and_exact_start_sensitivities() {
+    let settings = SensitivitySettings::default();
+    let q0 = vec![0.2, 1.2];
+    let v0 = vec![0.3, -0.2];
+    let build = |q0: &[f64]| {
+        target_problem(
+            "robots/arm2dof.urdf",
+            "hand",
+            q0,
+            40,
+            &["x"],
+            &[0.55],
+            false,
+        )
+        .with_start_velocity(v0.clone())
+        .unwrap()
+    };
+    let problem = build(&q0);
+    let nv = problem.nv();
+    let x0 = problem.initial_state();
+    let model = problem.dynamics.model();
+    let mut data = moirl::dynamics::Data::<f64>::new(model);
+    let tau0 = model.rnea(&mut data, &q0, &v0, &[0.0, 0.0]).clone();
+    assert_eq!(&x0[..2], &q0[..]);
+    assert_eq!(&x0[2..4], &v0[..]);
+    for i in 0..nv {
+        assert!((x0[4 + i] - tau0[i]).abs() < 1e-12, "{x0:?} vs {tau0}");
+    }
+    let sol = solve("moving start", &solvers_under_test()[1], &problem, None);
+    assert_eq!(sol.trajectory.xs[0].rows(0, 4).as_slice(), &x0[..4]);
+    let sens = SolutionSensitivity::new(&problem, &sol, &settings).unwrap();
+    let oracle = oracle_solvers();
+    let h = 1e-5;
+    for joint in 0..nv {
+        let tangent = sens.tangent(Parameter::StartPosture { joint }).unwrap();
+        let ends: Vec<Trajectory> = [h, -h]
+            .iter()
+            .map(|&delta| {
+                let mut moved = q0.clone();
+                moved[joint] += delta;
+                solve(
+                    "moving start",
+                    &oracle,
+                    &build(&moved),
+                    Some(&sol.trajectory),
+                )
+                .trajectory
+            })
+            .collect();
+        let fd = difference(&ends[0], &ends[1], 0.5 / h);
+        let rel = qv_norm(&difference(&tangent, &fd, 1.0), nv) / qv_norm(&fd, nv).max(1e-8);
+        println!("moving start: q0[{joint}]: rel. error vs FD {rel:.2e}");
+        assert!(rel <= 1e-5, "q0[{joint}]: relative {rel:.3e}");
+    }
+    let plain = || {
+        target_problem(
+            "robots/arm2dof.urdf",
+            "hand",
+            &q0,
+            40,
+            &["x"],
+            &[0.55],
+            false,
+        )
+    };
+    for (v, field) in [
+        (vec![0.1], "v0"),
+        (vec![0.1, f64::NAN], "v0[1]"),
+        (vec![1e3, 0.0], "v0[0]"),
+    ] {
+        let e = plain().with_start_velocity(v).unwrap_err().to_string();
+        assert!(e.contains(field), "{e}");
+    }
 }
 
 /// Several constrained coordinates (the planar arm's hand on x and z, the UR5's tool on x, y, z

@@ -228,6 +228,7 @@ fn labelled(subject: &str, posture: &str, trial: u32) -> moirl::data::Demonstrat
             threshold: 0.05,
         },
         sample_rate_hz: 100.0,
+        starts_at_rest: true,
     }
 }
 

@@ -41,6 +41,7 @@ fn recording(q: Vec<[f64; 2]>) -> moirl::data::Demonstration {
             threshold: 0.05,
         },
         sample_rate_hz: 100.0,
+        starts_at_rest: true,
     }
 }
 

@@ -16,7 +16,8 @@
 //!
 //! With `segment = false` step 4 is skipped: the recording is the movement (onset at its first
 //! sample, offset at its last), `T_d = ⌊(t_last − t_first) / dt⌋`, and the first knot keeps
-//! the recorded velocity.
+//! the recorded velocity, from which the trial's DOC starts
+//! ([`Demonstration::starts_at_rest`]).
 //!
 //! Defaults ([`PipelineConfig::default`]): `dt = 0.01` s, 4th-order Butterworth with a 6 Hz
 //! cutoff (Winter's usual choice for marker data; forward-backward, so −6 dB at 6 Hz and
@@ -164,6 +165,10 @@ pub struct Demonstration {
     pub movement: Movement,
     /// Sampling rate of the recording (Hz).
     pub sample_rate_hz: f64,
+    /// True when the pipeline found the movement's onset in the recording (`segment = true`):
+    /// the DOC starts at rest. False for a recording that is the movement already
+    /// (`segment = false`): the DOC starts from the recorded velocity `v[0]`.
+    pub starts_at_rest: bool,
 }
 
 impl Demonstration {
@@ -445,5 +450,6 @@ pub fn process_recording(
         trial_target: trial.target.as_ref().map(|t| t.to_vec()),
         movement,
         sample_rate_hz: fs,
+        starts_at_rest: config.segment,
     })
 }

@@ -122,8 +122,9 @@ pub struct Bounds {
 
 /// A direct optimal control problem over T running knots of `dynamics`.
 ///
-/// The solver state is `(q, v, p)` with `p` the previous torque (`p⁺ = u`, `p_0 = g(q0)`), so
-/// torque change is Markovian; `x_0 = (q0, 0, g(q0))`.
+/// The solver state is `(q, v, p)` with `p` the previous torque (`p⁺ = u`,
+/// `p_0 = rnea(q0, v0, 0)`, `g(q0)` at rest), so torque change is Markovian;
+/// `x_0 = (q0, v0, p_0)`.
 #[derive(Debug)]
 pub struct OcpProblem {
     /// Discrete dynamics `x⁺ = f(x, u)` of the state `(q, v)`.
@@ -134,9 +135,13 @@ pub struct OcpProblem {
     pub weights: WeightSchedule,
     /// Number of running knots T.
     pub horizon: usize,
-    /// Start posture (the arm starts at rest, `v_0 = 0`).
+    /// Start posture (rad).
     pub q0: Vec<f64>,
-    /// `g(q0)`: the gravity torque of the start posture (the "previous" torque at k = 0).
+    /// Start velocity (rad/s): zero (the arm starts at rest, as in the reaching study) unless
+    /// set by [`OcpProblem::with_start_velocity`].
+    pub v0: Vec<f64>,
+    /// `rnea(q0, v0, 0)` (N·m): the torque that holds the start state without acceleration
+    /// (the gravity torque `g(q0)` at rest), the "previous" torque at k = 0.
     pub u_init: Vec<f64>,
     /// Terminal equality.
     pub target: TerminalConstraint,
@@ -153,6 +158,8 @@ struct ProblemFile {
     dt: f64,
     horizon: usize,
     q0: Vec<f64>,
+    #[serde(default)]
+    v0: Option<Vec<f64>>,
     #[serde(default)]
     integrator: Integrator,
     target: TargetFile,
@@ -315,6 +322,10 @@ impl OcpProblem {
             target,
             bounds,
         )
+        .and_then(|p| match raw.v0 {
+            Some(v0) => p.with_start_velocity(v0),
+            None => Ok(p),
+        })
         .map_err(|e| match e {
             ProblemError::Field { field, reason, .. } => ProblemError::Field {
                 file: file.into(),
@@ -434,6 +445,7 @@ impl OcpProblem {
             features,
             weights,
             horizon,
+            v0: vec![0.0; q0.len()],
             q0,
             u_init,
             target,
@@ -441,11 +453,53 @@ impl OcpProblem {
         })
     }
 
-    /// The initial state of the augmented system, `x_0 = (q0, 0, g(q0))`.
+    /// The problem starting from velocity `v0` (rad/s, one per joint, finite, within the
+    /// velocity bounds) instead of rest: `x_0 = (q0, v0, rnea(q0, v0, 0))` — for a recording
+    /// that is the movement already, whose first sample is not at rest.
+    pub fn with_start_velocity(mut self, v0: Vec<f64>) -> Result<Self, ProblemError> {
+        let field = |f: &str, reason: String| ProblemError::Field {
+            file: "<problem>".into(),
+            field: f.into(),
+            reason,
+        };
+        if v0.len() != self.q0.len() {
+            return Err(field(
+                "v0",
+                format!(
+                    "{} values for {} joints: one velocity per joint",
+                    v0.len(),
+                    self.q0.len()
+                ),
+            ));
+        }
+        for (i, &v) in v0.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(field(&format!("v0[{i}]"), format!("{v} is not finite")));
+            }
+            if let Some(&limit) = self.bounds.v_max.get(i) {
+                if v.abs() > limit {
+                    return Err(field(
+                        &format!("v0[{i}]"),
+                        format!("{v} rad/s exceeds the velocity limit {limit} rad/s"),
+                    ));
+                }
+            }
+        }
+        let model = self.dynamics.model();
+        let mut data = Data::<f64>::new(model);
+        let zeros = vec![0.0; v0.len()];
+        self.u_init = model
+            .rnea(&mut data, &self.q0, &v0, &zeros)
+            .as_slice()
+            .to_vec();
+        self.v0 = v0;
+        Ok(self)
+    }
+
+    /// The initial state of the augmented system, `x_0 = (q0, v0, u_init)`.
     pub fn initial_state(&self) -> Vec<f64> {
-        let n = self.q0.len();
         let mut x = self.q0.clone();
-        x.extend(std::iter::repeat_n(0.0, n));
+        x.extend_from_slice(&self.v0);
         x.extend_from_slice(&self.u_init);
         x
     }

@@ -384,7 +384,8 @@ pub fn check_targets(demos: &[Recorded], task: &StudyTask) -> Result<(), String>
 }
 
 /// The DOC of a recorded trial under a study's `task`: the subject's model, the recorded start
-/// posture (at rest), the trial's target ([`trial_target`]) for `task.frame`'s world
+/// posture (at rest, or, for a recording that is the movement already — `segment = false` —
+/// moving with its first sample's velocity), the trial's target ([`trial_target`]) for `task.frame`'s world
 /// coordinates `task.axes` at knot T_d (with `rest`, also v_T = 0), the URDF bounds, the
 /// task's features and `weights`.
 pub fn task_problem(
@@ -425,8 +426,14 @@ pub fn task_problem(
         .first()
         .map(|q| q.to_vec())
         .ok_or_else(|| err("no samples".into()))?;
-    OcpProblem::new(dynamics, features, weights, demo.t_d(), q0, target, bounds)
-        .map_err(|e| err(e.to_string()))
+    let problem = OcpProblem::new(dynamics, features, weights, demo.t_d(), q0, target, bounds)
+        .map_err(|e| err(e.to_string()))?;
+    match demo.v.first() {
+        Some(v0) if !demo.starts_at_rest => problem
+            .with_start_velocity(v0.clone())
+            .map_err(|e| err(format!("its first sample's velocity: {e}"))),
+        _ => Ok(problem),
+    }
 }
 
 /// A recorded trial as an IRL demonstration (states `(q, v)` per knot, 2n entries).

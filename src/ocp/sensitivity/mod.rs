@@ -118,8 +118,8 @@ pub enum Parameter {
         /// Index among the constrained coordinates.
         coordinate: usize,
     },
-    /// Start posture entry `q0[joint]` (rad or m), the start staying at rest with the previous
-    /// torque `g(q0)`.
+    /// Start posture entry `q0[joint]` (rad or m), the start velocity `v0` held and the
+    /// previous torque following it, `rnea(q0, v0, 0)` (`g(q0)` at rest).
     StartPosture {
         /// Joint index.
         joint: usize,
@@ -642,7 +642,8 @@ impl SolutionSensitivity {
         let model = problem.dynamics.model();
         let mut data = Data::<f64>::new(model);
         let zeros = vec![0.0; nv];
-        model.rnea_derivatives(&mut data, &problem.q0, &zeros, &zeros);
+        // x_0 = (q0, v0, rnea(q0, v0, 0))
+        model.rnea_derivatives(&mut data, &problem.q0, &problem.v0, &zeros);
         let mut dx0_dq0 = DMatrix::zeros(nx, nv);
         for j in 0..nv {
             dx0_dq0[(j, j)] = 1.0;

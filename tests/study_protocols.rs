@@ -362,3 +362,37 @@ fn protocol_splits_follow_their_definitions() {
     // the demonstrations are drawn at random, not the first of each group
     assert!(sdpi_first_picks.len() > 1, "{sdpi_first_picks:?}");
 }
+
+/// A trial's DOC starts at rest when the pipeline segmented the recording, and from the
+/// recorded first velocity when the recording is the movement already (`segment = false`);
+/// a recorded velocity beyond the model's limit is refused naming the trial.
+#[test]
+fn a_trial_that_is_the_movement_already_starts_with_its_recorded_velocity() {
+    let arm = moirl::dynamics::human_arm::ArmAnthropometrics {
+        sex: moirl::dynamics::human_arm::Sex::Male,
+        body_mass: 70.0,
+        upper_arm: 0.3,
+        forearm: 0.27,
+        hand: 0.19,
+    };
+    let model = Arc::new(moirl::dynamics::human_arm::human_arm_model(&arm).unwrap());
+    let weights = WeightSchedule::constant(
+        moirl::cost::FeatureSet::reaching_study().names(),
+        &[0.3, 0.03, 0.4, 0.07, 0.003, 0.2, 0.004],
+        1,
+    );
+    let mut demo = labelled("S1", "P1", 1);
+    demo.v[0] = vec![0.2, -0.1];
+    let at_rest = study::trial_problem(&demo, model.clone(), weights.clone(), false).unwrap();
+    assert_eq!(at_rest.v0, vec![0.0, 0.0]);
+    demo.starts_at_rest = false;
+    let moving = study::trial_problem(&demo, model.clone(), weights.clone(), false).unwrap();
+    assert_eq!(moving.v0, vec![0.2, -0.1]);
+    assert_eq!(&moving.initial_state()[2..4], &[0.2, -0.1]);
+    assert_ne!(moving.u_init, at_rest.u_init);
+    demo.v[0] = vec![1e4, 0.0];
+    let e = study::trial_problem(&demo, model, weights, false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("S1") && e.contains("v0[0]"), "{e}");
+}

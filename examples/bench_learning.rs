@@ -9,15 +9,18 @@
 //! (the true profile) and the fixed-weight bilevel baseline are run once, then every algorithm
 //! runs SDPD, SDPI and SIPI. Printed per row: held-out RMSE (deg, mean of q1 and q2), its ratio
 //! to the oracle and to the baseline, in-sample RMSE, profile correlation with the truth (mean
-//! and lowest over fits), OCP solves per fit and the baseline's over them, time per fit, and
-//! the subjects for whom the protocol's held-out RMSE is above the baseline's. The same table
-//! goes to `moirl-out/bench_learning/report.md`, and one boxplot figure per dataset × variant
-//! (held-out RMSE per trial, by protocol, one box per algorithm, baseline and oracle).
+//! and lowest over fits), OCP solves per fit and in all (SIPI is one fit, the baseline one per
+//! subject) with the baseline's over them, time per fit, and the subjects for whom the
+//! protocol's held-out RMSE is above the baseline's (by how much). The same table goes to
+//! `moirl-out/bench_learning/report.md`, and one boxplot figure per dataset × variant (held-out
+//! RMSE per trial, by protocol, one box per algorithm, baseline and oracle).
 //!
 //! Run: `cargo run --release --example bench_learning [-- OPTIONS]`
 //! - `--datasets realistic,devset` (default both; `PATH` for any dataset folder with `truth/`)
 //! - `--algorithms gradient,moirl,literal` (default `gradient,moirl`; `literal` is the study's
-//!   MO-IRL, `moirl` the robust default variant, `gradient` the gradient IRL default)
+//!   MO-IRL, `moirl` the robust default variant, `gradient` the gradient IRL default,
+//!   `gradient_loo` it with λ chosen by approximate leave-one-out instead of held-out
+//!   demonstrations, `gradient_unregularised` without the prior)
 //! - `--variants rest,free` (default both)
 //! - `--protocols sdpd,sdpi,sipi` (default all three)
 //!
@@ -26,7 +29,7 @@
 
 use moirl::data::simulate::{simulate, SimulateOptions, SimulationConfig};
 use moirl::data::Dataset;
-use moirl::irl::{GradientIrlSettings, MoIrlSettings};
+use moirl::irl::{GradientIrlSettings, MoIrlSettings, Selection};
 use moirl::ocp::solver_by_name;
 use moirl::plot::{box_figure, BoxSeries};
 use moirl::study::{self, Algorithm, CaseResult, Protocol, StudySettings, TruthRow};
@@ -48,6 +51,10 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
     Ok(match name {
         "gradient" => Algorithm::Gradient(GradientIrlSettings::default()),
         "gradient_unregularised" => Algorithm::Gradient(GradientIrlSettings::unregularised()),
+        "gradient_loo" => Algorithm::Gradient(GradientIrlSettings {
+            selection: Selection::ApproximateLeaveOneOut,
+            ..GradientIrlSettings::default()
+        }),
         "moirl" => Algorithm::Moirl(MoIrlSettings::robust()),
         "literal" => Algorithm::Moirl(MoIrlSettings::literal()),
         other => return Err(format!("--algorithms: unknown '{other}'")),
@@ -105,7 +112,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect::<Result<_, _>>()?;
     let solver = solver_by_name("ddp")?;
     let mut report = String::from(
-        "| dataset | DOC | algorithm | protocol | held-out RMSE | / oracle | / baseline | in-sample RMSE | profile r (lowest) | solves per fit | baseline / it | time per fit (s) | subjects above baseline |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| dataset | DOC | algorithm | protocol | held-out RMSE | / oracle | / baseline | in-sample RMSE | profile r (lowest) | solves per fit | baseline / it | solves in all | baseline / it | time per fit (s) | subjects above baseline |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (name, dir) in &datasets {
         let dataset = Dataset::load(dir)?;
@@ -180,7 +187,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let baseline = rows.iter().find(|r| r.protocol == Protocol::Baseline);
                 let oracle = rows.iter().find(|r| r.protocol == Protocol::Oracle);
                 let print_row = |r: &TruthRow, label: &str| {
-                    let above: Vec<&str> = match baseline {
+                    let above: Vec<String> = match baseline {
                         Some(b)
                             if r.protocol != Protocol::Baseline
                                 && r.protocol != Protocol::Oracle =>
@@ -189,14 +196,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                                 .iter()
                                 .zip(&b.per_subject)
                                 .filter(|((_, v), (_, bv))| v > bv)
-                                .map(|((s, _), _)| s.as_str())
+                                .map(|((s, v), (_, bv))| format!("{s} (+{:.2})", v - bv))
                                 .collect()
                         }
                         _ => Vec::new(),
                     };
                     let ratio = baseline.map_or(f64::NAN, |b| b.solves_per_fit / r.solves_per_fit);
+                    let ratio_all =
+                        baseline.map_or(f64::NAN, |b| b.solves_in_all / r.solves_in_all);
                     format!(
-                        "| {name} | {variant} | {label} | {} | {} | {} | {} | {} | {} ({}) | {:.0} | {} | {:.1} | {} |\n",
+                        "| {name} | {variant} | {label} | {} | {} | {} | {} | {} | {} ({}) | {:.0} | {} | {:.0} | {} | {:.1} | {} |\n",
                         r.protocol.name(),
                         cell(r.held_out_rmse),
                         cell(r.vs_oracle),
@@ -209,6 +218,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             String::new()
                         } else {
                             format!("{ratio:.1}×")
+                        },
+                        r.solves_in_all,
+                        if r.protocol == Protocol::Baseline || r.protocol == Protocol::Oracle {
+                            String::new()
+                        } else {
+                            format!("{ratio_all:.1}×")
                         },
                         r.time_per_fit_s,
                         if above.is_empty() { "none".to_string() } else { above.join(" ") },

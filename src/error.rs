@@ -230,6 +230,16 @@ pub enum IrlError {
         /// The solver status.
         status: String,
     },
+    /// A setting of the algorithm out of its range (a hand-edited settings or run file).
+    #[error("{algorithm} settings: {field}: {reason}")]
+    Settings {
+        /// The algorithm's name.
+        algorithm: String,
+        /// The setting (`shrinkage[1]`, `validation_fraction`, …).
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
 }
 
 /// A run folder (`run.json`, `recordings.json`, `cases/`) that cannot be read, written, resumed

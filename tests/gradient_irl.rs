@@ -9,7 +9,7 @@
 mod common;
 use common::*;
 use moirl::irl::{
-    Demonstration, GradientIrl, GradientIrlSettings, IrlAlgorithm, IterationKind, MoIrl,
+    Demonstration, GradientIrl, GradientIrlSettings, IrlAlgorithm, IterationKind, MoIrl, Selection,
 };
 use moirl::ocp::{solver_by_name, OcpProblem, OcpSolver, SolveStatus};
 use rand::{rngs::StdRng, RngExt, SeedableRng};
@@ -233,6 +233,10 @@ fn the_default_keeps_a_fixed_truth_fixed_on_noisy_data() {
     };
     let shrunk = fit(GradientIrlSettings::default());
     let free = fit(GradientIrlSettings::unregularised());
+    let loo = fit(GradientIrlSettings {
+        selection: Selection::ApproximateLeaveOneOut,
+        ..GradientIrlSettings::default()
+    });
     let (vs, vf) = (
         variation_across_windows(&shrunk.schedule.windows),
         variation_across_windows(&free.schedule.windows),
@@ -253,9 +257,33 @@ fn the_default_keeps_a_fixed_truth_fixed_on_noisy_data() {
     assert_eq!(validation.len(), 4, "{validation:?}");
     assert!(shrunk.history.iter().any(|h| h.selection));
     // the noise has no time structure: the default stays (nearly) constant, the unregularised
-    // fit does not
+    // fit does not; so does the leave-one-out selection
+    let vl = variation_across_windows(&loo.schedule.windows);
     assert!(vf > 0.1, "unregularised variation {vf}");
     assert!(vs < 0.25 * vf, "default {vs} vs unregularised {vf}");
+    assert!(
+        vl < 0.25 * vf,
+        "leave-one-out selection {vl} vs unregularised {vf}"
+    );
+    // leave-one-out: every fit is on every demonstration (its only selection entries are the
+    // scores), the fixed fit and at least one λ scored, every score finite
+    let scores: Vec<f64> = loo
+        .history
+        .iter()
+        .filter(|h| h.selection)
+        .map(|h| {
+            assert_eq!(h.kind, IterationKind::Validation);
+            h.merit
+        })
+        .collect();
+    assert!(
+        scores.len() >= 2 && scores.iter().all(|m| m.is_finite()),
+        "{scores:?}"
+    );
+    eprintln!(
+        "leave-one-out: scores {scores:?}, {} solves",
+        loo.ocp_solves
+    );
 }
 
 #[test]
@@ -276,7 +304,8 @@ fn the_default_learns_a_time_varying_truth() {
         .rfind(|h| !h.selection && h.n_windows == 1)
         .unwrap()
         .merit;
-    let last = fit.history.last().unwrap().merit;
+    // the last merit of the fit (not a leave-one-out score)
+    let last = fit.history.iter().rfind(|h| !h.selection).unwrap().merit;
     eprintln!(
         "fixed fit {fixed:.3e} → time-varying {last:.3e} in {} solves ({} windows)",
         fit.ocp_solves,

@@ -38,17 +38,35 @@
 //!    `κ = λ · M(r) / Σ_i r_i²`: with λ = 1, doubling every weight of every window costs as
 //!    much as the whole merit of the fixed fit.
 //!
-//! λ is chosen by held-out validation on the training demonstrations
-//! ([`Shrinkage::Validated`]): a seeded share of them ([`super::validation_split`]) is held out,
-//! stages 1–2 run on the others for every candidate λ (largest first, each from the previous
-//! one's weights: a regularisation path), every candidate's weights — and the fixed fit's own
-//! (λ = ∞) — predict the held-out demonstrations (cold-started, as the protocols predict a
-//! trial), and the largest λ whose held-out merit is within [`super::moirl::VALIDATION_TIE`] of
-//! the lowest wins (stronger priors win ties). Then both stages run again on every
-//! demonstration with that λ (λ = ∞: the fixed fit is the result, one window), the fixed stage
-//! from the validation's fixed weights and the time-varying one from the validation's weights
-//! of that λ when they are lower in objective than the fixed weights. With one demonstration no
-//! split exists and the largest candidate is used.
+//! λ is chosen among the candidates and λ = ∞ (the fixed fit itself) by how well each predicts
+//! demonstrations it did not see ([`Shrinkage::Validated`]), in one of two ways
+//! ([`Selection`]):
+//! - **Held out** (the default, [`Selection::HeldOut`]): a seeded share of the demonstrations
+//!   ([`super::validation_split`]) is held out, stages 1–2 run on the others along the
+//!   candidates (largest λ first, each from the previous one's weights, at most
+//!   [`GradientIrlSettings::path_iterations`] each: a regularisation path), every candidate
+//!   predicts the held-out demonstrations cold (as the protocols predict a trial), the largest
+//!   λ within [`super::moirl::VALIDATION_TIE`] of the lowest held-out merit wins, and both
+//!   stages run again on every demonstration with that λ (λ = ∞: the fixed fit is the result,
+//!   one window), the fixed stage from the validation's fixed weights and the time-varying one
+//!   from the validation's weights of that λ when they are lower in objective than the fixed
+//!   weights.
+//! - **Approximate leave-one-out** ([`Selection::ApproximateLeaveOneOut`]): stages 1–2 run once
+//!   on every demonstration along the same path (cut after a candidate clearly worse than the
+//!   best so far). At the fixed fit and at each candidate's weights, demonstration d's merit
+//!   under the fit *without* d is predicted by one constrained Gauss–Newton step of that fit
+//!   from the fit with d (`δ_d = −H_{−d}⁻¹ ∇F_{−d}`, `Σ δ_d = 0`; exact for linear residuals,
+//!   the approximate leave-one-out of Rad & Maleki 2020, and the fixed fit it shrinks toward
+//!   moved by its own `δ_d`) — no solve beyond the fits. The **one-standard-error rule**
+//!   (Breiman et al. 1984) picks the strongest prior whose leave-one-out merit is within one
+//!   standard error (paired over demonstrations) of the lowest, or within
+//!   [`super::moirl::VALIDATION_TIE`]; its fit continues to convergence. On the learning
+//!   benchmark (`examples/bench_learning.rs`, realistic set and devset, both DOCs, 12
+//!   protocol rows) it needs 2 % more to 23 % fewer OCP solves per fit than the held-out
+//!   selection (median −13 %) for held-out RMSEs higher by 0.035° on average (up to 0.12°;
+//!   higher in 8 rows, equal in 3, lower in 1), so it is not the default.
+//!
+//! With one demonstration no demonstration can be left out and the largest candidate is used.
 //! [`Shrinkage::Fixed`] sets λ; [`Shrinkage::Off`] is the single unregularised stage at the
 //! problems' N_w (the algorithm before this prior existed).
 //!
@@ -118,6 +136,23 @@ pub struct GradientIrlSettings {
     pub validation_fraction: f64,
     /// Seed of the held-out choice (default 1).
     pub validation_seed: u64,
+    /// How [`Shrinkage::Validated`] scores a candidate λ (default: held out).
+    pub selection: Selection,
+}
+
+/// How [`Shrinkage::Validated`] scores the candidate λ (module documentation).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// Fit stages 1–2 on all but a seeded share of the demonstrations
+    /// ([`GradientIrlSettings::validation_fraction`], [`GradientIrlSettings::validation_seed`]),
+    /// predict that share cold, then refit on all.
+    #[default]
+    HeldOut,
+    /// Fit on every demonstration along the path and score each candidate by its approximate
+    /// leave-one-demonstration-out merit (one Newton step of the fit without demonstration d
+    /// from the fit with it; no extra solve).
+    ApproximateLeaveOneOut,
 }
 
 impl Default for GradientIrlSettings {
@@ -145,7 +180,82 @@ impl GradientIrlSettings {
             path_iterations: 8,
             validation_fraction: 0.25,
             validation_seed: 1,
+            selection: Selection::HeldOut,
         }
+    }
+
+    /// Checks every setting's range: at least one iteration (and path iteration), damping
+    /// μ > 0 growing by a factor > 1 and shrinking by one in (0, 1], finite non-negative
+    /// tolerances, smoothness, length scale and λ (each candidate), a validation fraction in
+    /// (0, 1). The error names the setting.
+    pub fn check(&self) -> Result<(), IrlError> {
+        let bad = |field: &str, reason: String| {
+            Err(IrlError::Settings {
+                algorithm: "gradient IRL".into(),
+                field: field.into(),
+                reason,
+            })
+        };
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        if self.max_iterations == 0 {
+            return bad("max_iterations", "at least 1".into());
+        }
+        if self.path_iterations == 0 {
+            return bad("path_iterations", "at least 1".into());
+        }
+        if self.max_step_trials == 0 {
+            return bad("max_step_trials", "at least 1".into());
+        }
+        if !(self.initial_damping.is_finite() && self.initial_damping > 0.0) {
+            return bad(
+                "initial_damping",
+                format!("{} is not a finite μ > 0", self.initial_damping),
+            );
+        }
+        if !(self.damping_increase.is_finite() && self.damping_increase > 1.0) {
+            return bad(
+                "damping_increase",
+                format!("{} is not a finite factor > 1", self.damping_increase),
+            );
+        }
+        if !(self.damping_decrease > 0.0 && self.damping_decrease <= 1.0) {
+            return bad(
+                "damping_decrease",
+                format!("{} is not a factor in (0, 1]", self.damping_decrease),
+            );
+        }
+        for (field, v) in [
+            ("gradient_tolerance", self.gradient_tolerance),
+            ("merit_tolerance", self.merit_tolerance),
+            ("smoothness", self.smoothness),
+            ("length_scale", self.length_scale),
+        ] {
+            if !non_negative(v) {
+                return bad(field, format!("{v} is not finite and ≥ 0"));
+            }
+        }
+        match &self.shrinkage {
+            Shrinkage::Off => {}
+            Shrinkage::Fixed(l) if !non_negative(*l) => {
+                return bad("shrinkage", format!("λ = {l} is not finite and ≥ 0"));
+            }
+            Shrinkage::Fixed(_) => {}
+            Shrinkage::Validated(candidates) => {
+                if let Some(i) = candidates.iter().position(|l| !non_negative(*l)) {
+                    return bad(
+                        &format!("shrinkage[{i}]"),
+                        format!("λ = {} is not finite and ≥ 0", candidates[i]),
+                    );
+                }
+            }
+        }
+        if !(self.validation_fraction > 0.0 && self.validation_fraction < 1.0) {
+            return bad(
+                "validation_fraction",
+                format!("{} is not in (0, 1)", self.validation_fraction),
+            );
+        }
+        Ok(())
     }
 
     /// The default: the fixed fit, then the time-varying fit shrunk toward it with λ chosen on
@@ -167,6 +277,7 @@ pub struct GradientIrl {
 }
 
 /// The predictions of one weight vector.
+#[derive(Clone)]
 struct Predictions {
     solutions: Vec<OcpSolution>,
     /// The data merit (without the prior).
@@ -175,6 +286,7 @@ struct Predictions {
 
 /// A quadratic prior on the flattened scaled weights: `ridge (1/N_w) Σ_s ‖w̃_s − r_s‖²
 /// + roughness N_w Σ_s ‖w̃_{s+1} − w̃_s‖² + ρ Σ_s ‖w̃_{s+1} − w̃_s‖²`.
+#[derive(Clone)]
 struct Prior {
     reference: Option<DVector<f64>>,
     ridge: f64,
@@ -306,11 +418,41 @@ impl Fit<'_> {
         settings: &SensitivitySettings,
     ) -> (DVector<f64>, DMatrix<f64>, usize) {
         use rayon::prelude::*;
+        let n = self.n_windows * self.scale.len();
+        let terms: Vec<Option<(DVector<f64>, DMatrix<f64>)>> = self
+            .residuals(pred, settings)
+            .into_par_iter()
+            .map(|t| t.map(|(r, jac)| (2.0 * jac.transpose() * &r, 2.0 * jac.transpose() * &jac)))
+            .collect();
+        let mut g = DVector::zeros(n);
+        let mut gn = DMatrix::zeros(n, n);
+        let mut skipped = 0;
+        for t in terms {
+            match t {
+                Some((gd, gnd)) => {
+                    g += gd;
+                    gn += gnd;
+                }
+                None => skipped += 1,
+            }
+        }
+        (g, gn, skipped)
+    }
+
+    /// Per demonstration d, its weighted residual `r_d = (x*_d − x_d)/√(D T_d)` (flattened over
+    /// knots and (q, v)) and its Jacobian `J_d = ∂r_d/∂w̃` at the predictions (the problems'
+    /// weights are those of the predictions); None where the sensitivities cannot be computed.
+    /// Computed in parallel over the demonstrations.
+    fn residuals(
+        &self,
+        pred: &Predictions,
+        settings: &SensitivitySettings,
+    ) -> Vec<Option<(DVector<f64>, DMatrix<f64>)>> {
+        use rayon::prelude::*;
         let nf = self.scale.len();
         let n = self.n_windows * nf;
         let dcount = self.demos.len() as f64;
-        let terms: Vec<Option<(DVector<f64>, DMatrix<f64>)>> = pred
-            .solutions
+        pred.solutions
             .par_iter()
             .enumerate()
             .map(|(d, sol)| {
@@ -346,23 +488,17 @@ impl Fit<'_> {
                         }
                     }
                 }
-                let rv = DVector::from_vec(r);
-                Some((2.0 * jac.transpose() * &rv, 2.0 * jac.transpose() * &jac))
+                Some((DVector::from_vec(r), jac))
             })
-            .collect();
-        let mut g = DVector::zeros(n);
-        let mut gn = DMatrix::zeros(n, n);
-        let mut skipped = 0;
-        for t in terms {
-            match t {
-                Some((gd, gnd)) => {
-                    g += gd;
-                    gn += gnd;
-                }
-                None => skipped += 1,
-            }
+            .collect()
+    }
+
+    /// Sets every problem's weights to those of `w`.
+    fn set_weights(&mut self, w: &DVector<f64>) {
+        let schedule = self.schedule(w);
+        for p in self.problems.iter_mut() {
+            p.weights = schedule.clone();
         }
-        (g, gn, skipped)
     }
 }
 
@@ -378,6 +514,160 @@ fn normalise(w: &mut DVector<f64>, n_windows: usize) {
 fn spread(w1: &DVector<f64>, n_windows: usize) -> DVector<f64> {
     let nf = w1.len();
     DVector::from_fn(n_windows * nf, |j, _| w1[j % nf])
+}
+
+/// The approximate leave-one-demonstration-out merit at a fit `w` of the objective
+/// `F(w) = Σ_e ‖r_e(w)‖² + P(w)` (`terms[e] = (r_e, J_e)` at `w`, [`Fit::residuals`]): for
+/// each demonstration d, one Newton step of `F_{−d} = F − ‖r_d‖²` from `w`,
+/// `δ_d = −H_{−d}⁻¹ ∇F_{−d}(w)` with the Gauss–Newton `H_{−d} = Σ_{e≠d} 2J_eᵀJ_e + ∇²P`, on the
+/// free weights (those not at 0 with the gradient pushing below it), with `Σ δ = 0` (the fits
+/// normalise `Σ w̃`; the constrained Newton step); then `d`'s predicted residual
+/// `r_d + J_d δ_d`. Returns `Σ_d ‖r_d + J_d δ_d‖²` (the merit of every demonstration as
+/// predicted by a fit without it) and the `δ_d`. `priors[d]`, when given, is the prior of the
+/// fit without d (the fixed fit it shrinks toward also moves without d); else `prior`.
+/// None when a demonstration's sensitivities are missing or a system is singular.
+fn approximate_loo(
+    terms: &[Option<(DVector<f64>, DMatrix<f64>)>],
+    w: &DVector<f64>,
+    prior: &Prior,
+    priors: Option<&[Prior]>,
+    nf: usize,
+) -> Option<LeaveOneOut> {
+    let terms: Vec<&(DVector<f64>, DMatrix<f64>)> =
+        terms.iter().map(Option::as_ref).collect::<Option<_>>()?;
+    let n = w.len();
+    let mut g_all = DVector::zeros(n);
+    let mut h_all = DMatrix::zeros(n, n);
+    let per: Vec<(DVector<f64>, DMatrix<f64>)> = terms
+        .iter()
+        .map(|(r, j)| (2.0 * j.transpose() * r, 2.0 * j.transpose() * j))
+        .collect();
+    for (g, h) in &per {
+        g_all += g;
+        h_all += h;
+    }
+    let (_, gp, hp) = prior.terms(w, nf);
+    let g_full = &g_all + &gp;
+    let free: Vec<usize> = (0..n).filter(|&j| w[j] > 0.0 || g_full[j] < 0.0).collect();
+    let m = free.len();
+    let mut scores = Vec::with_capacity(terms.len());
+    let mut shifts = Vec::with_capacity(terms.len());
+    for (d, ((r, jac), (gd, hd))) in terms.iter().zip(&per).enumerate() {
+        let gp_d = match priors {
+            Some(p) => p[d].terms(w, nf).1,
+            None => gp.clone(),
+        };
+        let g = &g_all - gd + gp_d;
+        let h = &h_all - hd + &hp;
+        // the Newton step with the fits' normalisation Σ w̃ = const linearised: Σ δ = 0
+        let diag_max = free.iter().fold(0.0f64, |a, &j| a.max(h[(j, j)]));
+        let mut a = DMatrix::zeros(m + 1, m + 1);
+        let mut b = DVector::zeros(m + 1);
+        for (p, &i) in free.iter().enumerate() {
+            b[p] = -g[i];
+            for (q, &j) in free.iter().enumerate() {
+                a[(p, q)] = h[(i, j)];
+            }
+            a[(p, p)] += 1e-12 * diag_max.max(1e-300);
+            // the constraint row scaled like the Hessian (δ does not depend on the scale)
+            a[(p, m)] = diag_max.max(1e-300);
+            a[(m, p)] = diag_max.max(1e-300);
+        }
+        let step = a.lu().solve(&b)?;
+        let mut delta = DVector::zeros(n);
+        for (p, &i) in free.iter().enumerate() {
+            delta[i] = step[p];
+        }
+        scores.push((r + jac * &delta).norm_squared());
+        shifts.push(delta);
+    }
+    scores
+        .iter()
+        .all(|s| s.is_finite())
+        .then_some(LeaveOneOut { scores, shifts })
+}
+
+/// One candidate λ of [`GradientIrl::fit_by_loo`]'s path: its weights, their predictions,
+/// why its fit stopped and its leave-one-out scores.
+struct PathEnd {
+    lambda: f64,
+    weights: DVector<f64>,
+    predictions: Predictions,
+    stop: StopReason,
+    loo: Option<LeaveOneOut>,
+}
+
+/// What [`approximate_loo`] found: per demonstration d, its predicted merit term
+/// `‖r_d + J_d δ_d‖²` by the fit without it, and that fit's weight change `δ_d`.
+struct LeaveOneOut {
+    scores: Vec<f64>,
+    shifts: Vec<DVector<f64>>,
+}
+
+impl LeaveOneOut {
+    /// The leave-one-out merit: `Σ_d ‖r_d + J_d δ_d‖²`.
+    fn total(&self) -> f64 {
+        self.scores.iter().sum()
+    }
+}
+
+/// The paired standard error of the difference of two candidates' leave-one-out totals
+/// (`√D · sd_d(a_d − b_d)`) and that difference `Σ a − Σ b`.
+fn paired_difference(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let diff: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    let d = diff.len() as f64;
+    let mean = diff.iter().sum::<f64>() / d;
+    let var = if diff.len() > 1 {
+        diff.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (d - 1.0)
+    } else {
+        0.0
+    };
+    (diff.iter().sum(), (d * var).sqrt())
+}
+
+/// Whether the last of `candidates` (as in [`one_standard_error`]) is clearly worse: unscored,
+/// or above both the previous candidate's total and the lowest total so far by more than one
+/// paired standard error.
+fn clearly_worse(candidates: &[Option<&[f64]>]) -> bool {
+    let Some((last, before)) = candidates.split_last() else {
+        return false;
+    };
+    let Some(last) = last else {
+        return true;
+    };
+    let Some(Some(previous)) = before.last() else {
+        return false;
+    };
+    let Some(best) = before
+        .iter()
+        .flatten()
+        .min_by(|a, b| a.iter().sum::<f64>().total_cmp(&b.iter().sum::<f64>()))
+    else {
+        return false;
+    };
+    let (over_best, se_best) = paired_difference(last, best);
+    let (over_previous, _) = paired_difference(last, previous);
+    over_previous > 0.0 && over_best > se_best
+}
+
+/// The one-standard-error rule on leave-one-out scores: among `candidates` (in order of
+/// preference: strongest prior first; per demonstration scores, None when not scored), the
+/// first whose total exceeds the lowest total by at most the standard error of that
+/// difference (paired over demonstrations: `√D · sd_d(s_c,d − s_best,d)`) or by
+/// [`VALIDATION_TIE`] of it. None when no candidate was scored.
+fn one_standard_error(candidates: &[Option<&[f64]>]) -> Option<usize> {
+    let totals: Vec<f64> = candidates
+        .iter()
+        .map(|c| c.map_or(f64::INFINITY, |s| s.iter().sum()))
+        .collect();
+    let best = (0..totals.len())
+        .filter(|&i| totals[i].is_finite())
+        .min_by(|&a, &b| totals[a].total_cmp(&totals[b]))?;
+    let best_scores = candidates[best]?;
+    candidates.iter().enumerate().find_map(|(i, c)| {
+        let (excess, se) = paired_difference((*c)?, best_scores);
+        (excess <= se || excess <= VALIDATION_TIE * totals[best]).then_some(i)
+    })
 }
 
 /// What [`GradientIrl::validate`] found.
@@ -439,10 +729,7 @@ impl GradientIrl {
         let mut stop = StopReason::MaxIterations;
         for _ in 0..max_iterations {
             // the problems hold the weights of `current` (the last accepted prediction)
-            let schedule = fit.schedule(&w);
-            for p in fit.problems.iter_mut() {
-                p.weights = schedule.clone();
-            }
+            fit.set_weights(&w);
             let (mut g, mut gn, _skipped) = fit.derivatives(&current, &set.sensitivity);
             let (_, gs, hs) = prior.terms(&w, nf);
             g += gs;
@@ -604,6 +891,7 @@ impl IrlAlgorithm for GradientIrl {
     ) -> Result<IrlResult, IrlError> {
         let start = Instant::now();
         let set = &self.settings;
+        set.check()?;
         let FitBasis {
             names,
             n_windows: target,
@@ -684,6 +972,24 @@ impl IrlAlgorithm for GradientIrl {
                     None
                 } else if held.is_empty() {
                     Some(path[0])
+                } else if set.selection == Selection::ApproximateLeaveOneOut {
+                    return self.fit_by_loo(
+                        demonstrations,
+                        problems,
+                        solver,
+                        &path,
+                        target,
+                        &scale,
+                        &names,
+                        initial(1),
+                        &mut Record {
+                            start,
+                            history: &mut history,
+                            observer: &mut *observer,
+                            offset: 0,
+                            selection: false,
+                        },
+                    );
                 } else {
                     let Validation {
                         lambda,
@@ -756,6 +1062,155 @@ impl IrlAlgorithm for GradientIrl {
 }
 
 impl GradientIrl {
+    /// [`Shrinkage::Validated`] with [`Selection::ApproximateLeaveOneOut`]: the fixed fit on
+    /// every demonstration from `w_start`, then the time-varying fits along `path` (descending
+    /// λ, each from the previous one's weights, at most `path_iterations` each); every candidate
+    /// — the fixed fit (λ = ∞) and each λ — is scored by [`approximate_loo`] (for a λ, with the
+    /// prior's reference moved by the fixed fit's own leave-one-out shift; the path stops
+    /// after a [`clearly_worse`] candidate), the [`one_standard_error`] rule chooses (λ = ∞
+    /// first), and the chosen fit continues to convergence (at most `max_iterations` in all). The scores are recorded as
+    /// [`IterationKind::Validation`] entries (selection entries: `step` is the λ, 0 for ∞).
+    #[allow(clippy::too_many_arguments)]
+    fn fit_by_loo(
+        &self,
+        demonstrations: &[Demonstration],
+        problems: &mut [OcpProblem],
+        solver: &dyn OcpSolver,
+        path: &[f64],
+        target: usize,
+        scale: &[f64],
+        names: &[String],
+        w_start: DVector<f64>,
+        record: &mut Record,
+    ) -> Result<IrlResult, IrlError> {
+        let set = &self.settings;
+        let nf = scale.len();
+        let mut fit = Fit {
+            demos: demonstrations.iter().collect(),
+            problems: problems.iter_mut().collect(),
+            solver,
+            scale: scale.to_vec(),
+            n_windows: 1,
+            names: names.to_vec(),
+            solves: 0,
+        };
+        let Some(first) = fit.predict(&w_start, None) else {
+            return Err(IrlError::InitialPrediction {
+                demo: demonstrations[0].id.clone(),
+                status: "a prediction of the initial weights did not converge".into(),
+            });
+        };
+        record.push(&fit, first.merit, 0.0, true, IterationKind::Initial);
+        let (w1, fixed, stop1) = self.minimise(
+            &mut fit,
+            w_start.clone(),
+            first,
+            &Prior::plain(0.0),
+            set.max_iterations,
+            record,
+        );
+        let m1 = fixed.merit;
+        let score = |fit: &mut Fit,
+                     record: &mut Record,
+                     w: &DVector<f64>,
+                     pred: &Predictions,
+                     prior: &Prior,
+                     priors: Option<&[Prior]>,
+                     lambda: f64| {
+            fit.set_weights(w);
+            let terms = fit.residuals(pred, &set.sensitivity);
+            let loo = approximate_loo(&terms, w, prior, priors, nf);
+            let value = loo.as_ref().map_or(f64::INFINITY, LeaveOneOut::total);
+            let was = std::mem::replace(&mut record.selection, true);
+            record.push(fit, value, lambda, true, IterationKind::Validation);
+            record.selection = was;
+            loo
+        };
+        let fixed_loo = score(&mut fit, record, &w1, &fixed, &Prior::plain(0.0), None, 0.0);
+        // the candidates after the fixed fit: (λ, weights, predictions, stop, scores)
+        let mut ends: Vec<PathEnd> = Vec::new();
+        fit.n_windows = target;
+        let mut w = spread(&w1, target);
+        let mut current = fixed;
+        for &lambda in path {
+            let prior = self.shrinkage_prior(&w1, m1, target, lambda);
+            let (wl, pred, stop) =
+                self.minimise(&mut fit, w, current, &prior, set.path_iterations, record);
+            // the prior of the fit without d shrinks toward the fixed fit without d
+            let moved: Option<Vec<Prior>> = fixed_loo.as_ref().map(|l| {
+                l.shifts
+                    .iter()
+                    .map(|s| Prior {
+                        reference: Some(spread(&(&w1 + s), target)),
+                        ..prior.clone()
+                    })
+                    .collect()
+            });
+            let loo = score(
+                &mut fit,
+                record,
+                &wl,
+                &pred,
+                &prior,
+                moved.as_deref(),
+                lambda,
+            );
+            w = wl.clone();
+            current = pred.clone();
+            ends.push(PathEnd {
+                lambda,
+                weights: wl,
+                predictions: pred,
+                stop,
+                loo,
+            });
+            // weaker priors past one clearly worse than the best so far are not fitted: the
+            // leave-one-out merit along the path is U-shaped and the rule prefers strong priors
+            let scored: Vec<Option<&[f64]>> = std::iter::once(&fixed_loo)
+                .chain(ends.iter().map(|e| &e.loo))
+                .map(|l| l.as_ref().map(|l| l.scores.as_slice()))
+                .collect();
+            if clearly_worse(&scored) {
+                break;
+            }
+        }
+        let candidates: Vec<Option<&[f64]>> = std::iter::once(&fixed_loo)
+            .chain(ends.iter().map(|e| &e.loo))
+            .map(|l| l.as_ref().map(|l| l.scores.as_slice()))
+            .collect();
+        let chosen = one_standard_error(&candidates).unwrap_or(0);
+        let (schedule, stop) = match chosen.checked_sub(1).map(|i| ends.swap_remove(i)) {
+            None => {
+                fit.n_windows = 1;
+                (fit.schedule(&w1), stop1)
+            }
+            Some(PathEnd {
+                lambda,
+                weights: wl,
+                predictions: pred,
+                stop,
+                ..
+            }) => {
+                let remaining = set.max_iterations.saturating_sub(set.path_iterations);
+                if remaining > 0 && stop == StopReason::MaxIterations {
+                    let prior = self.shrinkage_prior(&w1, m1, target, lambda);
+                    let (wf, _, stop) =
+                        self.minimise(&mut fit, wl, pred, &prior, remaining, record);
+                    (fit.schedule(&wf), stop)
+                } else {
+                    (fit.schedule(&wl), stop)
+                }
+            }
+        };
+        Ok(IrlResult {
+            schedule,
+            initial_schedule: schedule_of(names, scale, &w_start, 1),
+            history: std::mem::take(record.history),
+            ocp_solves: fit.solves,
+            stop,
+        })
+    }
+
     /// The validation of [`Shrinkage::Validated`]: the stages on the demonstrations not in
     /// `held` along `path` (descending λ), each candidate's weights (and the fixed fit's,
     /// λ = ∞) predicting the `held` ones cold. Returns the chosen λ (None: the fixed fit), the
@@ -884,6 +1339,186 @@ mod tests {
             for k in 0..6 {
                 assert!(((gp.1[k] - gm.1[k]) / (2.0 * eps) - h[(j, k)]).abs() < 1e-6);
             }
+        }
+    }
+
+    /// Linear residuals `r_e = A_e w − b_e` with a ridge prior: the constrained (Σ w = 1)
+    /// Newton step from the full fit is the exact leave-one-out fit, so the approximate
+    /// leave-one-out score must equal the exact one (with the prior's reference fixed, and
+    /// with it moved per left-out demonstration).
+    #[test]
+    fn approximate_leave_one_out_is_exact_for_linear_residuals() {
+        let (n, rows, demos) = (4, 6, 4);
+        let a: Vec<DMatrix<f64>> = (0..demos)
+            .map(|e| {
+                DMatrix::from_fn(rows, n, |i, j| {
+                    ((1 + i + 7 * j + 13 * e) as f64 * 0.37).sin() + if i == j { 1.0 } else { 0.0 }
+                })
+            })
+            .collect();
+        let truth = DVector::from_vec(vec![0.2, 0.3, 0.1, 0.4]);
+        let b: Vec<DVector<f64>> = (0..demos)
+            .map(|e| {
+                &a[e] * &truth + DVector::from_fn(rows, |i, _| 0.01 * ((i + 3 * e) as f64).cos())
+            })
+            .collect();
+        let reference = DVector::from_vec(vec![0.25, 0.25, 0.25, 0.25]);
+        let ridge = 0.5;
+        // argmin Σ_{e ∈ keep} ‖A_e w − b_e‖² + ridge ‖w − ref‖² subject to Σ w = 1
+        let solve = |keep: &[usize], reference: &DVector<f64>| -> DVector<f64> {
+            let mut k = DMatrix::zeros(n + 1, n + 1);
+            let mut rhs = DVector::zeros(n + 1);
+            for &e in keep {
+                let h = 2.0 * a[e].transpose() * &a[e];
+                let g = 2.0 * a[e].transpose() * &b[e];
+                k.view_mut((0, 0), (n, n)).add_assign(&h);
+                rhs.rows_mut(0, n).add_assign(&g);
+            }
+            for j in 0..n {
+                k[(j, j)] += 2.0 * ridge;
+                rhs[j] += 2.0 * ridge * reference[j];
+                k[(j, n)] = 1.0;
+                k[(n, j)] = 1.0;
+            }
+            rhs[n] = 1.0;
+            k.lu().solve(&rhs).unwrap().rows(0, n).into_owned()
+        };
+        use std::ops::AddAssign;
+        let all: Vec<usize> = (0..demos).collect();
+        let prior_at = |r: &DVector<f64>| Prior {
+            reference: Some(r.clone()),
+            ridge,
+            roughness: 0.0,
+            smoothness: 0.0,
+        };
+        let moved: Vec<DVector<f64>> = (0..demos)
+            .map(|d| DVector::from_fn(n, |j, _| 0.25 + 0.02 * ((j + d) as f64).sin()))
+            .collect();
+        for shifted in [false, true] {
+            let w = solve(&all, &reference);
+            assert!(w.iter().all(|&x| x > 0.0));
+            let terms: Vec<Option<(DVector<f64>, DMatrix<f64>)>> = (0..demos)
+                .map(|e| Some((&a[e] * &w - &b[e], a[e].clone())))
+                .collect();
+            let priors: Vec<Prior> = moved.iter().map(&prior_at).collect();
+            let loo = approximate_loo(
+                &terms,
+                &w,
+                &prior_at(&reference),
+                shifted.then_some(priors.as_slice()),
+                n,
+            )
+            .unwrap();
+            let (score, shifts) = (loo.total(), &loo.shifts);
+            let mut exact = 0.0;
+            for d in 0..demos {
+                let keep: Vec<usize> = all.iter().copied().filter(|&e| e != d).collect();
+                let w_d = solve(&keep, if shifted { &moved[d] } else { &reference });
+                assert!((&w + &shifts[d] - &w_d).amax() < 1e-10, "shift of {d}");
+                exact += (&a[d] * &w_d - &b[d]).norm_squared();
+            }
+            assert!(
+                (score - exact).abs() < 1e-10 * exact,
+                "{score} vs exact {exact} (moved: {shifted})"
+            );
+            // and it is a held-out error: above the in-sample one
+            let in_sample: f64 = terms
+                .iter()
+                .map(|t| t.as_ref().unwrap().0.norm_squared())
+                .sum();
+            assert!(score > in_sample);
+        }
+    }
+
+    #[test]
+    fn one_standard_error_prefers_the_strongest_prior_within_noise() {
+        // candidate 0 (the fixed fit) is worse by 0.3 in all; the paired differences
+        // (0.1, 0.1, 0.1) have no spread: outside one standard error → the best (1) wins
+        let best = [1.0, 1.0, 1.0];
+        let worse = [1.1, 1.1, 1.1];
+        assert_eq!(one_standard_error(&[Some(&worse), Some(&best)]), Some(1));
+        // the same excess with a spread: differences (0.6, −0.2, −0.1), sd ≈ 0.436,
+        // √3·sd ≈ 0.755 ≥ 0.3 → the fixed fit is within noise and wins
+        let noisy = [1.6, 0.8, 0.9];
+        assert_eq!(one_standard_error(&[Some(&noisy), Some(&best)]), Some(0));
+        // an unscored candidate is skipped, and within VALIDATION_TIE counts as a tie
+        let tie = [1.005, 1.005, 1.005];
+        assert_eq!(
+            one_standard_error(&[None, Some(&tie), Some(&best)]),
+            Some(1)
+        );
+        assert_eq!(one_standard_error(&[None, None]), None);
+    }
+
+    #[test]
+    fn the_path_stops_past_a_clearly_worse_candidate() {
+        let best = [1.0, 1.0, 1.0];
+        let worse = [1.1, 1.2, 1.1];
+        let worst = [1.3, 1.4, 1.2];
+        // improving, or worse within noise of the best: go on
+        assert!(!clearly_worse(&[Some(&worse), Some(&best)]));
+        assert!(!clearly_worse(&[Some(&best), Some(&[1.6, 0.8, 0.9])]));
+        // worse than the previous and than the best beyond one standard error: stop
+        assert!(clearly_worse(&[Some(&best), Some(&worse)]));
+        assert!(clearly_worse(&[Some(&best), Some(&worse), Some(&worst)]));
+        // better than the previous (the path turned down again): go on
+        assert!(!clearly_worse(&[Some(&best), Some(&worst), Some(&worse)]));
+        // an unscored candidate stops the path; the first never does
+        assert!(clearly_worse(&[Some(&best), None]));
+        assert!(!clearly_worse(&[Some(&best)]));
+    }
+
+    #[test]
+    fn settings_out_of_range_are_refused_naming_the_setting() {
+        assert!(GradientIrlSettings::default().check().is_ok());
+        assert!(GradientIrlSettings::unregularised().check().is_ok());
+        let cases = [
+            (
+                GradientIrlSettings {
+                    shrinkage: Shrinkage::Validated(vec![1.0, f64::NAN]),
+                    ..GradientIrlSettings::default()
+                },
+                "shrinkage[1]",
+            ),
+            (
+                GradientIrlSettings {
+                    shrinkage: Shrinkage::Fixed(-0.5),
+                    ..GradientIrlSettings::default()
+                },
+                "shrinkage",
+            ),
+            (
+                GradientIrlSettings {
+                    validation_fraction: 1.0,
+                    ..GradientIrlSettings::default()
+                },
+                "validation_fraction",
+            ),
+            (
+                GradientIrlSettings {
+                    damping_increase: 1.0,
+                    ..GradientIrlSettings::default()
+                },
+                "damping_increase",
+            ),
+            (
+                GradientIrlSettings {
+                    length_scale: f64::INFINITY,
+                    ..GradientIrlSettings::default()
+                },
+                "length_scale",
+            ),
+            (
+                GradientIrlSettings {
+                    path_iterations: 0,
+                    ..GradientIrlSettings::default()
+                },
+                "path_iterations",
+            ),
+        ];
+        for (settings, field) in cases {
+            let e = settings.check().unwrap_err().to_string();
+            assert!(e.contains(&format!("{field}:")), "{field}: {e}");
         }
     }
 

@@ -13,7 +13,7 @@ pub mod subproblem;
 
 pub use bilevel::{Bilevel, BilevelObjective, BilevelSettings};
 pub use demonstration::{fit_basis, merit, validation_split, Demonstration, FitBasis};
-pub use gradient::{GradientIrl, GradientIrlSettings};
+pub use gradient::{GradientIrl, GradientIrlSettings, Selection, Shrinkage};
 pub use moirl::{
     Fallback, InitialWeights, MoIrl, MoIrlSettings, PartitionSamples, Refinement, WindowChoice,
 };

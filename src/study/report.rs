@@ -389,6 +389,9 @@ pub struct TruthRow {
     pub correlation: (f64, f64),
     /// Mean OCP solves per fit.
     pub solves_per_fit: f64,
+    /// OCP solves of all the protocol's fits (SIPI has one fit where the baseline has one per
+    /// subject).
+    pub solves_in_all: f64,
     /// Mean wall time per fit (s).
     pub time_per_fit_s: f64,
     /// Held-out RMSE per subject, in subject order (NaN where it has none).
@@ -468,6 +471,7 @@ pub fn truth_rows(cases: &[CaseResult]) -> Option<Vec<TruthRow>> {
                 )
             };
             let (solves, _) = mean(fits.iter().map(|c| c.outcome.ocp_solves as f64));
+            let solves_in_all = fits.iter().map(|c| c.outcome.ocp_solves as f64).sum();
             let (time, _) = mean(fits.iter().map(|c| c.outcome.time_s));
             TruthRow {
                 protocol: p,
@@ -481,6 +485,7 @@ pub fn truth_rows(cases: &[CaseResult]) -> Option<Vec<TruthRow>> {
                 },
                 correlation,
                 solves_per_fit: solves,
+                solves_in_all,
                 time_per_fit_s: time,
                 per_subject: subjects
                     .iter()

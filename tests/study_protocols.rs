@@ -201,6 +201,102 @@ fn protocol_results_do_not_depend_on_the_thread_count() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// A run its observer cancels during the first fit stops there: the interrupted fit is
+/// dropped (no result, `finished` not called), the other case never starts, and no OCP solve
+/// reaches the solver after the cancellation.
+#[test]
+fn a_cancelled_run_drops_the_interrupted_fit_and_skips_the_rest() {
+    use moirl::ocp::{IterationReport, OcpProblem, OcpSolution, OcpSolver, Trajectory};
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let dir = std::env::temp_dir().join(format!("moirl-study-cancel-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    let config = SimulationConfig {
+        subjects: 2,
+        postures: default_postures().into_iter().take(2).collect(),
+        trials: 2,
+        seed: 21,
+        ..SimulationConfig::default()
+    };
+    simulate(&config, &dir, &SimulateOptions::default(), &mut |_, _| {}).unwrap();
+    let dataset = Dataset::load(&dir).unwrap();
+    let demos = dataset.demonstrations().unwrap();
+    let models: BTreeMap<String, Arc<moirl::dynamics::Model>> = dataset
+        .subjects
+        .iter()
+        .map(|s| (s.id.clone(), Arc::new(s.model().unwrap())))
+        .collect();
+    struct Counting {
+        inner: Box<dyn OcpSolver>,
+        solves: AtomicUsize,
+    }
+    impl OcpSolver for Counting {
+        fn name(&self) -> &str {
+            self.inner.name()
+        }
+        fn solve(
+            &self,
+            problem: &OcpProblem,
+            warm: Option<&Trajectory>,
+            observer: &mut dyn FnMut(&IterationReport),
+        ) -> OcpSolution {
+            self.solves.fetch_add(1, Ordering::Relaxed);
+            self.inner.solve(problem, warm, observer)
+        }
+    }
+    struct Cancelling<'a> {
+        solver: &'a Counting,
+        cancel: AtomicBool,
+        solves_at_cancel: AtomicUsize,
+        finished: AtomicUsize,
+    }
+    impl study::RunObserver for Cancelling<'_> {
+        fn iteration(&self, _: &study::FitCase, _: &moirl::irl::IrlIteration) {
+            if !self.cancel.swap(true, Ordering::Relaxed) {
+                let n = self.solver.solves.load(Ordering::Relaxed);
+                self.solves_at_cancel.store(n, Ordering::Relaxed);
+            }
+        }
+        fn finished(&self, _: &study::CaseResult, _: usize, _: usize) {
+            self.finished.fetch_add(1, Ordering::Relaxed);
+        }
+        fn cancelled(&self) -> bool {
+            self.cancel.load(Ordering::Relaxed)
+        }
+    }
+    let solver = Counting {
+        inner: solver_by_name("ddp").unwrap(),
+        solves: AtomicUsize::new(0),
+    };
+    let observer = Cancelling {
+        solver: &solver,
+        cancel: AtomicBool::new(false),
+        solves_at_cancel: AtomicUsize::new(0),
+        finished: AtomicUsize::new(0),
+    };
+    let settings = StudySettings {
+        n_windows: Some(4),
+        ..Default::default()
+    };
+    let cases = study::plan(Protocol::Sdpi, &demos, &settings);
+    assert_eq!(cases.len(), 2);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let results =
+        pool.install(|| study::fit_cases(&cases, &demos, &models, &settings, &solver, &observer));
+    assert!(
+        observer.cancel.load(Ordering::Relaxed),
+        "the fit reported an iteration"
+    );
+    assert!(results.is_empty(), "{} results", results.len());
+    assert_eq!(observer.finished.load(Ordering::Relaxed), 0);
+    let at_cancel = observer.solves_at_cancel.load(Ordering::Relaxed);
+    assert!(at_cancel > 0);
+    assert_eq!(solver.solves.load(Ordering::Relaxed), at_cancel);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// A recorded trial with only the fields the protocol split reads (subject, posture, trial).
 fn labelled(subject: &str, posture: &str, trial: u32) -> moirl::data::Demonstration {
     moirl::data::Demonstration {

@@ -206,6 +206,7 @@ pub fn run(args: DemoArgs) -> CliResult {
         // the folder holds the demo's own dataset
         other_files: true,
         control: args.control,
+        cancel: None,
     };
     let run = run_study(&request)?.ok_or("demo: some fits have no result")?;
     let intent = InferArgs {

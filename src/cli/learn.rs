@@ -24,6 +24,7 @@ use moirl::study::{
 };
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 /// Arguments of `moirl learn`.
@@ -31,62 +32,62 @@ use std::sync::Arc;
 pub struct LearnArgs {
     /// The dataset folder (with manifest.toml).
     #[arg(long)]
-    dataset: PathBuf,
+    pub dataset: PathBuf,
     /// Protocols, comma-separated: sdpd, sdpi, sipi, baseline.
     #[arg(long, value_delimiter = ',', required = true)]
-    protocol: Vec<String>,
+    pub protocol: Vec<String>,
     /// A study file (study.toml: model, task, features, windows, solver, algorithm); default:
     /// the reaching study. The flags below override its values.
     #[arg(long)]
-    study: Option<PathBuf>,
+    pub study: Option<PathBuf>,
     /// gradient (the default: exact-gradient IRL shrunk toward the fixed-weight fit, its
     /// strength chosen on held-out demonstrations), moirl (MO-IRL; `--variant literal` for the
     /// study's algorithm) or bilevel (the baseline is always bilevel with N_w = 1); default: the
     /// study file's, else gradient.
     #[arg(long)]
-    algorithm: Option<String>,
+    pub algorithm: Option<String>,
     /// ddp or sqp; default: the study file's, else ddp.
     #[arg(long)]
-    solver: Option<String>,
+    pub solver: Option<String>,
     /// Output folder: run.json, recordings.json, cases/, the tables and figures/.
     #[arg(long)]
-    out: PathBuf,
+    pub out: PathBuf,
     /// Also fit the fixed-weight subject-dependent bilevel baseline (= adding `baseline` to
     /// --protocol).
     #[arg(long)]
-    baseline: bool,
+    pub baseline: bool,
     /// Number of weight windows N_w (default ⌊min T_d / 2⌋).
     #[arg(long)]
-    windows: Option<usize>,
+    pub windows: Option<usize>,
     /// Require v_T = 0 in every DOC (default: only the hand's x is constrained).
     #[arg(long)]
-    rest: bool,
+    pub rest: bool,
     /// MO-IRL partition sums over every sample instead of each problem's own.
     #[arg(long)]
-    all_samples: bool,
+    pub all_samples: bool,
     /// MO-IRL variant: `robust` (default: coarse-to-fine windows from the best fixed-weight
     /// fit, a fallback step when the MO-IRL step is rejected, N_w chosen on held-out training
     /// demonstrations) or `literal` (the study's algorithm: one stage at N_w, the first failed
     /// line search ends the fit).
     #[arg(long)]
-    variant: Option<String>,
+    pub variant: Option<String>,
     /// Smoothness prior λ across neighbouring windows' scaled weights, of MO-IRL or gradient
     /// IRL (default 0; gradient IRL's validated prior has its own smoothness term).
     #[arg(long)]
-    smoothness: Option<f64>,
+    pub smoothness: Option<f64>,
     /// Seed of the random choice of training demonstrations.
     #[arg(long, default_value_t = 1)]
-    seed: u64,
+    pub seed: u64,
     /// Run only shard i of n of the planned cases (1-based, round robin), e.g. for a Slurm
     /// job array `--shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT`; combine with
     /// `moirl merge`.
     #[arg(long)]
-    shard: Option<Shard>,
+    pub shard: Option<Shard>,
     /// Discard an earlier run in --out instead of resuming it.
     #[arg(long)]
-    force: bool,
+    pub force: bool,
     #[command(flatten)]
-    control: RunControl,
+    pub control: RunControl,
 }
 
 /// Arguments of `moirl evaluate`.
@@ -269,6 +270,10 @@ pub struct StudyRequest<'a> {
     pub control: RunControl,
     /// The study (its task goes into `settings.task`).
     pub study: StudyConfig,
+    /// Set (by another thread) to stop the run: the running fits are cut short and dropped,
+    /// the cases finished so far stay in `out` ([`RunObserver::cancelled`]), and
+    /// [`run_study`] returns an error saying so. None: the run cannot be cancelled.
+    pub cancel: Option<Arc<AtomicBool>>,
 }
 
 /// Writes every finished case and reports progress.
@@ -276,9 +281,14 @@ struct CaseWriter<'a> {
     dir: &'a RunDir,
     progress: &'a Progress,
     failures: std::sync::Mutex<Vec<String>>,
+    cancel: Option<&'a AtomicBool>,
 }
 
 impl RunObserver for CaseWriter<'_> {
+    fn cancelled(&self) -> bool {
+        self.cancel.is_some_and(|c| c.load(Ordering::Relaxed))
+    }
+
     fn iteration(&self, case: &FitCase, it: &IrlIteration) {
         self.progress.message(&format!(
             "{}: merit {:.3e} after {} solves",
@@ -418,12 +428,23 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
         dir: &dir,
         progress: &progress,
         failures: std::sync::Mutex::new(Vec::new()),
+        cancel: request.cancel.as_deref(),
     };
-    study::run_cases(&todo, &demos, &models, &settings, solver.as_ref(), &writer);
+    let done = study::run_cases(&todo, &demos, &models, &settings, solver.as_ref(), &writer);
     progress.finish();
+    let cancelled = writer.cancelled();
     let failures = writer.failures.into_inner().unwrap_or_default();
     if !failures.is_empty() {
         return Err(failures.join("\n").into());
+    }
+    if cancelled {
+        return Err(format!(
+            "{}: interrupted; {} of the {} cases to fit finished and are kept (the same run again resumes it)",
+            request.out.display(),
+            done.fits.len(),
+            todo.len()
+        )
+        .into());
     }
     let run = study::load_run(request.out)?;
     let missing = run.missing();
@@ -573,6 +594,25 @@ pub fn parse_protocols(names: &[String], baseline: bool) -> Result<Vec<Protocol>
 /// Runs `moirl learn`: the protocols' fits into a run folder, then its tables and figures.
 pub fn run_learn(args: LearnArgs) -> CliResult {
     args.control.init_threads()?;
+    if let Some(run) = learn(&args, None)? {
+        if !args.control.quiet {
+            println!("{}", study::run_summary(&run));
+        }
+        failed_fits(&run)?;
+    }
+    Ok(())
+}
+
+/// `moirl learn` as a library call (the Python front's `moirl.learn`): resolves the flags over
+/// the study file (a flag wins; defaults: algorithm gradient, solver ddp, variant robust) and
+/// runs [`run_study`] with progress on stderr per `args.control` (whose `jobs` is not applied
+/// here: run it inside a rayon pool of that size). Returns the complete run (failed fits
+/// included: see [`failed_fits`]), or None when other shards' cases are missing; `cancel`
+/// stops it (see [`StudyRequest::cancel`]).
+pub fn learn(
+    args: &LearnArgs,
+    cancel: Option<Arc<AtomicBool>>,
+) -> Result<Option<LoadedRun>, Box<dyn std::error::Error>> {
     let protocols = parse_protocols(&args.protocol, args.baseline)?;
     let study = StudyConfig::load(args.study.as_deref())?;
     let choice = &study.algorithm;
@@ -673,14 +713,9 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
         discard: args.force,
         other_files: args.force,
         control: args.control,
+        cancel,
     };
-    if let Some(run) = run_study(&request)? {
-        if !args.control.quiet {
-            println!("{}", study::run_summary(&run));
-        }
-        failed_fits(&run)?;
-    }
-    Ok(())
+    run_study(&request)
 }
 
 /// Reads one schedule: either `{"features", "windows"}` (`features` required: the column

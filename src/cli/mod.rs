@@ -23,6 +23,9 @@ mod validate;
 
 use clap::{Parser, Subcommand};
 
+pub use learn::{failed_fits, learn, LearnArgs};
+pub use progress::{Progress, RunControl};
+
 /// moirl — inverse optimal control and inverse reinforcement learning of human and robot motion.
 #[derive(Parser, Debug)]
 #[command(name = "moirl", version, about)]

@@ -576,6 +576,15 @@ pub trait RunObserver: Sync {
     fn finished(&self, result: &CaseResult, done: usize, total: usize) {
         let _ = (result, done, total);
     }
+    /// True once the run is to stop (a front end's Ctrl-C, say); checked before every OCP solve
+    /// of [`fit_cases`]. From then on cases not started are skipped, the OCP solves of the
+    /// running ones return at once without solving (status [`SolveStatus::NumericalFailure`],
+    /// the problem's initial guess), and a case cut short this way is dropped: it is neither
+    /// passed to [`RunObserver::finished`] nor returned. Cases finished before are kept.
+    /// Default: never.
+    fn cancelled(&self) -> bool {
+        false
+    }
 }
 
 /// The observer that watches nothing.
@@ -652,9 +661,17 @@ pub fn fit_cases(
     rayon::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|_| loop {
+                if observer.cancelled() {
+                    break;
+                }
                 let j = next.fetch_add(1, Ordering::Relaxed);
                 let Some(&k) = order.get(j) else { break };
-                let out = fit_case(&cases[k], demos, models, settings, solver, observer);
+                let guarded = Interruptible::new(solver, observer);
+                let out = fit_case(&cases[k], demos, models, settings, &guarded, observer);
+                if guarded.interrupted() {
+                    // cut short by the observer: not a result
+                    continue;
+                }
                 let n = done.fetch_add(1, Ordering::Relaxed) + 1;
                 observer.finished(&out, n, cases.len());
                 if let Ok(mut slot) = slots[k].lock() {
@@ -667,6 +684,63 @@ pub fn fit_cases(
         .into_iter()
         .filter_map(|m| m.into_inner().ok().flatten())
         .collect()
+}
+
+/// The solver of one case of [`fit_cases`] under an observer that may cancel the run
+/// ([`RunObserver::cancelled`]): once cancelled, every solve returns at once, unsolved, and the
+/// case is marked interrupted.
+struct Interruptible<'a> {
+    inner: &'a dyn OcpSolver,
+    observer: &'a dyn RunObserver,
+    interrupted: std::sync::atomic::AtomicBool,
+}
+
+impl<'a> Interruptible<'a> {
+    fn new(inner: &'a dyn OcpSolver, observer: &'a dyn RunObserver) -> Self {
+        Self {
+            inner,
+            observer,
+            interrupted: std::sync::atomic::AtomicBool::new(false),
+        }
+    }
+
+    /// Whether a solve was skipped because the run was cancelled.
+    fn interrupted(&self) -> bool {
+        self.interrupted.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+impl OcpSolver for Interruptible<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn solve(
+        &self,
+        problem: &OcpProblem,
+        warm_start: Option<&crate::ocp::Trajectory>,
+        observer: &mut dyn FnMut(&crate::ocp::IterationReport),
+    ) -> crate::ocp::OcpSolution {
+        if !self.observer.cancelled() {
+            return self.inner.solve(problem, warm_start, observer);
+        }
+        self.interrupted
+            .store(true, std::sync::atomic::Ordering::Relaxed);
+        let n_terminal =
+            problem.target.n_coordinates() + if problem.target.rest { problem.nv() } else { 0 };
+        crate::ocp::OcpSolution {
+            status: SolveStatus::NumericalFailure,
+            iterations: 0,
+            cost: f64::NAN,
+            kkt: crate::ocp::KktResidual {
+                stationarity: f64::INFINITY,
+                dynamics: f64::INFINITY,
+                constraints: f64::INFINITY,
+            },
+            trajectory: problem.initial_guess(),
+            terminal_multipliers: vec![0.0; n_terminal],
+        }
+    }
 }
 
 /// One algorithm's fits in [`compare_algorithms`].

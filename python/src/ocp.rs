@@ -165,9 +165,11 @@ impl Problem {
             None => match values.len() {
                 1 => vec!["x".into()],
                 3 => vec!["x".into(), "y".into(), "z".into()],
-                k => return Err(PyValueError::new_err(format!(
+                k => {
+                    return Err(PyValueError::new_err(format!(
                     "axes: name the world axes of the {k} target values (e.g. axes=[\"x\", \"z\"])"
-                ))),
+                )))
+                }
             },
         };
         let axes =
@@ -202,9 +204,11 @@ impl Problem {
                     "q_upper" => &mut b.q_upper,
                     "v_max" => &mut b.v_max,
                     "tau_max" => &mut b.tau_max,
-                    other => return Err(PyValueError::new_err(format!(
+                    other => {
+                        return Err(PyValueError::new_err(format!(
                         "bounds: unknown key '{other}' (known: q_lower, q_upper, v_max, tau_max)"
-                    ))),
+                    )))
+                    }
                 };
                 *slot = convert::vector(&v, &format!("bounds['{key}']"), n, Finite::InfAllowed)?;
             }

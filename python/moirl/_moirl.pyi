@@ -43,6 +43,9 @@ class Robot:
     def nv(self) -> int:
         """Number of velocity coordinates (= nq)."""
     @property
+    def path(self) -> Optional[Path]:
+        """The URDF file it was loaded from (None for a generated arm or a problem's copy)."""
+    @property
     def name(self) -> str:
         """The model's name."""
     @property

@@ -15,6 +15,7 @@ use std::sync::Arc;
 /// kg, N·m), gravity in world coordinates.
 #[pyclass(module = "moirl", frozen)]
 pub struct Robot {
+    /// The model (shared with the problems built on it).
     pub model: Arc<Model>,
     /// The URDF it was loaded from (None for a generated arm).
     pub path: Option<PathBuf>,
@@ -58,6 +59,12 @@ impl Robot {
     #[getter]
     fn nv(&self) -> usize {
         self.model.nv()
+    }
+
+    /// The URDF file it was loaded from (None for a generated arm or a problem's copy).
+    #[getter]
+    fn path(&self) -> Option<PathBuf> {
+        self.path.clone()
     }
 
     /// The model's name.

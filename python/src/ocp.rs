@@ -26,6 +26,7 @@ use std::time::Instant;
 /// equality on the frame's world coordinates (and v_T = 0 with `rest`) and box bounds.
 #[pyclass(module = "moirl", frozen)]
 pub struct Problem {
+    /// The problem (immutable; shared with its solutions, for their sensitivities).
     pub inner: Arc<OcpProblem>,
 }
 

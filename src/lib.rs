@@ -25,6 +25,7 @@ pub mod irl;
 pub mod ocp;
 pub mod output;
 pub mod plot;
+pub mod report;
 pub mod study;
 
 pub use cost::Feature;

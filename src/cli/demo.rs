@@ -13,6 +13,8 @@
 //!    "Intent inference" at the end of `summary.md`. A few trials and fractions only, to keep
 //!    the demo short (each DOC-based estimate searches the duration: ~1–2 s); `moirl infer
 //!    --run OUT --dataset OUT/data` does all of them.
+//! 5. Writes the run's page `OUT/report.html` ([`moirl::report`], with the inference) and ends
+//!    by printing its path.
 
 use super::infer::{execute as infer, InferArgs};
 use super::learn::{failed_fits, run_study, StudyRequest};
@@ -228,6 +230,8 @@ pub fn run(args: DemoArgs) -> CliResult {
         max_trials: Some(INTENT_TRIALS),
         figure_trials: 3,
         force: false,
+        // the run's own page (below) shows the inference
+        no_report: true,
     };
     let section = infer(&intent)?;
     let summary_path = args.out.join("summary.md");
@@ -237,6 +241,8 @@ pub fn run(args: DemoArgs) -> CliResult {
         &summary_path,
         with_intent_section(&summary, &section).as_bytes(),
     )?;
+    // the page again, now with the intent inference (OUT/intent)
+    let report = super::report::write_run_report(&args.out, &run, None, None, None);
     if !args.control.quiet {
         let result = run.study_result();
         println!("{}", study::summary_markdown(&result.fits, &result.errors));
@@ -249,6 +255,18 @@ pub fn run(args: DemoArgs) -> CliResult {
             args.out.display(),
             start.elapsed().as_secs_f64()
         );
+    }
+    match report {
+        Ok((path, size)) => {
+            if !args.control.quiet {
+                println!(
+                    "Report: {} ({:.1} MB; open it in a browser)",
+                    path.display(),
+                    size as f64 / 1e6
+                );
+            }
+        }
+        Err(e) => eprintln!("warning: no {}: {e}", moirl::report::REPORT_FILE),
     }
     failed_fits(&run)
 }

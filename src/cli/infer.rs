@@ -81,6 +81,9 @@ pub struct InferArgs {
     /// Write into a non-empty --out.
     #[arg(long)]
     pub(crate) force: bool,
+    /// No report.html in --out (the demo writes the run's own page instead).
+    #[arg(skip)]
+    pub(crate) no_report: bool,
 }
 
 /// The file that marks an output folder of `moirl infer`.
@@ -183,23 +186,18 @@ pub(crate) fn execute(args: &InferArgs) -> Result<String, Box<dyn std::error::Er
     );
     let results: Vec<(Vec<Row>, Completions)> = jobs
         .par_iter()
-        .enumerate()
-        .map(|(i, job)| {
-            infer_trial(
-                job,
-                &demos,
-                &models,
-                args,
-                &methods,
-                solver.as_ref(),
-                drawn.contains(&i),
-            )
-        })
+        .map(|job| infer_trial(job, &demos, &models, args, &methods, solver.as_ref()))
         .collect();
     let mut rows: Vec<Row> = Vec::new();
     let mut figures: Vec<(usize, Completions)> = Vec::new();
+    let mut completions = String::from("subject,posture,trial,fraction,method,observed,knot,t_s");
+    for j in 0..demos.first().map_or(0, |d| d.n_joints()) {
+        completions.push_str(&format!(",q{}", j + 1));
+    }
+    completions.push('\n');
     for (i, (r, c)) in results.into_iter().enumerate() {
         rows.extend(r);
+        push_completions(&mut completions, &demos[jobs[i].demo], &c);
         if drawn.contains(&i) {
             figures.push((jobs[i].demo, c));
         }
@@ -222,8 +220,52 @@ pub(crate) fn execute(args: &InferArgs) -> Result<String, Box<dyn std::error::Er
         &figures,
     )?;
     write_atomically(&args.out.join("intent.md"), md.as_bytes())?;
+    write_atomically(
+        &args.out.join(moirl::report::COMPLETIONS_FILE),
+        completions.as_bytes(),
+    )?;
     write_atomically(&args.out.join(INTENT_FILE), csv.as_bytes())?;
+    if let (Some(run_dir), false) = (&args.run, args.no_report) {
+        // the run's page with this inference, in the inference's folder
+        let report = study::results::load_run(run_dir)
+            .map_err(|e| e.to_string())
+            .and_then(|run| {
+                super::report::write_run_report(
+                    run_dir,
+                    &run,
+                    Some(&args.dataset),
+                    Some(&args.out),
+                    Some(&args.out.join(moirl::report::REPORT_FILE)),
+                )
+                .map_err(|e| e.to_string())
+            });
+        match report {
+            Ok((path, _)) => eprintln!("infer: wrote {}", path.display()),
+            Err(e) => eprintln!("warning: no {}: {e}", moirl::report::REPORT_FILE),
+        }
+    }
     Ok(md)
+}
+
+/// Appends the completions of one trial to `completions.csv`: per (method, fraction) the
+/// predicted knots from the cut (the last observed sample) on, rad.
+fn push_completions(out: &mut String, d: &Demonstration, completions: &Completions) {
+    for (m, f, k, q) in completions {
+        let cut = k.saturating_sub(1);
+        for (knot, qk) in q.iter().enumerate().skip(cut) {
+            out.push_str(&format!(
+                "{},{},{},{f},{m},{k},{knot},{:.4}",
+                d.subject,
+                d.posture,
+                d.trial,
+                knot as f64 * d.dt
+            ));
+            for v in qk {
+                out.push_str(&format!(",{v:.6}"));
+            }
+            out.push('\n');
+        }
+    }
 }
 
 fn method_rank(m: &str) -> usize {
@@ -329,7 +371,7 @@ fn angles(demos: &[Demonstration], which: &[usize]) -> Vec<Vec<Vec<f64>>> {
         .collect()
 }
 
-/// Every fraction × method of one trial; with `keep`, the predicted angles for its figure.
+/// Every fraction × method of one trial, and the predicted angles of every completion.
 fn infer_trial(
     job: &Job,
     demos: &[Demonstration],
@@ -337,7 +379,6 @@ fn infer_trial(
     args: &InferArgs,
     methods: &[&'static str],
     solver: &dyn OcpSolver,
-    keep: bool,
 ) -> (Vec<Row>, Completions) {
     let d = &demos[job.demo];
     let full = Observation {
@@ -484,7 +525,7 @@ fn infer_trial(
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             rows.push(match result {
                 Ok((p, status)) => {
-                    if keep && !p.q.is_empty() {
+                    if !p.q.is_empty() {
                         completions.push((m, fraction, k, p.q.clone()));
                     }
                     row(fraction, m, Some(&p), k, ms, status)

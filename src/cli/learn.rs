@@ -533,11 +533,16 @@ pub fn check_windows(n_w: usize, cases: &[FitCase], demos: &[Demonstration]) -> 
 }
 
 /// Tables and their CSV exports (`weights.csv`, `predictions.csv`) into `out`, figures into
-/// `out/figures`.
+/// `out/figures`, and the page `out/report.html` (a report that cannot be made — e.g. the
+/// dataset has moved — is a warning, not a failure of the run).
 pub fn finish_run(out: &Path, run: &LoadedRun, control: &RunControl) -> CliResult {
     let mut tables = study::write_tables(out, run)?;
     tables.extend(study::export::write_exports(out, run)?);
     let figures = study::write_figures(&out.join("figures"), run)?;
+    match super::report::write_run_report(out, run, None, None, None) {
+        Ok((path, _)) => tables.push(path),
+        Err(e) => eprintln!("warning: no {}: {e}", moirl::report::REPORT_FILE),
+    }
     if control.verbose {
         for f in tables.iter().chain(&figures) {
             eprintln!("wrote {}", f.display());

@@ -16,6 +16,7 @@ mod learn;
 mod merge;
 mod plot;
 mod progress;
+mod report;
 mod robot;
 mod simulate;
 mod solve;
@@ -55,6 +56,9 @@ enum Command {
     Merge(merge::MergeArgs),
     /// Redraw the figures of a run folder from its saved results.
     Plot(plot::PlotArgs),
+    /// The run's report: one self-contained HTML page (tables, the arm animated recorded
+    /// against predicted, weights, merit curves, intent), and a GIF of one trial.
+    Report(report::ReportArgs),
     /// Intent inference: the target, duration and completion of each trial from its first
     /// part (learned cost, minimum-jerk, ProMP); intent.csv and intent.md.
     Infer(infer::InferArgs),
@@ -100,6 +104,7 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Demo(args) => demo::run(args),
         Command::Merge(args) => merge::run(args),
         Command::Plot(args) => plot::run(args),
+        Command::Report(args) => report::run(args),
         Command::Validate(args) => validate::run(args),
         Command::Infer(args) => infer::run(args),
     }

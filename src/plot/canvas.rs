@@ -36,7 +36,7 @@ static FONT_BYTES: &[u8] = include_bytes!(concat!(
 ));
 
 /// Registers the embedded font as the "sans-serif" family (once per process).
-fn ensure_font() -> Result<(), String> {
+pub(crate) fn ensure_font() -> Result<(), String> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     REGISTERED
         .get_or_init(|| {

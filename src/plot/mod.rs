@@ -31,6 +31,8 @@ mod profile;
 mod quartiles;
 mod style;
 
+pub(crate) use canvas::ensure_font;
+
 /// An error while drawing or writing a figure; names the file.
 #[derive(Debug, thiserror::Error)]
 #[error("{file}: {reason}")]

@@ -187,7 +187,7 @@
       const cb = htmlEl("input", { type: "checkbox", "data-track": tr.key }, null, lab);
       cb.checked = !S.hidden[tr.key];
       cb.addEventListener("change", () => { S.hidden[tr.key] = !cb.checked; buildTrial(false); });
-      htmlEl("span", { class: "swatch", style: "background:" + tr.colour }, null, lab);
+      htmlEl("span", { class: "swatch", style: "background:" + tr.colour + ";opacity:" + (tr.opacity || 1) }, null, lab);
       lab.appendChild(document.createTextNode(tr.label + (tr.pred && tr.pred.rmse_deg !== null ? " · RMSE " + tr.pred.rmse_deg.toFixed(2) + "°" : "")));
     }
     $("view-note").textContent = D.dims === 2 ? "(sagittal plane, x forward, z up; mm)" : "(3-D, drag to orbit)";

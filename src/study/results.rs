@@ -482,7 +482,8 @@ pub const TABLE_FILES: [&str; 6] = [
 pub const FIGURES_DIR: &str = "figures";
 
 /// Removes the run held in `path`, if it holds one (a `run.json`): run.json, recordings.json,
-/// cases/, the tables, the CSV exports and our figures in figures/ (the folder itself when that empties it).
+/// cases/, the tables, the CSV exports, report.html and our figures in figures/ (the folder
+/// itself when that empties it).
 /// Nothing else goes: a dataset or other files in the folder stay, and a folder without a
 /// run.json is left untouched.
 pub fn discard_run(path: &Path) -> Result<(), ResultsError> {
@@ -492,7 +493,7 @@ pub fn discard_run(path: &Path) -> Result<(), ResultsError> {
     for f in TABLE_FILES
         .iter()
         .chain(&super::export::EXPORT_FILES)
-        .chain(&[RECORDINGS_FILE, RUN_FILE])
+        .chain(&[RECORDINGS_FILE, RUN_FILE, crate::report::REPORT_FILE])
     {
         let p = path.join(f);
         if p.exists() {

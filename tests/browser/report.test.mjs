@@ -47,7 +47,11 @@ try {
   page.on("pageerror", (e) => errors.push("exception: " + e.message));
   page.on("request", (r) => { if (!/^(file|data):/.test(r.url())) requests.push(r.url()); });
   await page.goto(pathToFileURL(report).href);
-  await page.waitForSelector("body[data-ready='1']", { timeout: 20000 });
+  try {
+    await page.waitForSelector("body[data-ready='1']", { timeout: 20000 });
+  } catch (e) {
+    throw new Error("the page did not finish drawing (" + e.message.split("\n")[0] + "): " + errors.join(" | "));
+  }
 
   // the picker lists every trial
   const listed = await page.$$eval("#trial option", (os) => os.map((o) => o.dataset.id));

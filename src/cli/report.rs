@@ -9,10 +9,8 @@
 use super::CliResult;
 use clap::Args;
 use moirl::data::{Anthropometrics, Dataset, Demonstration};
-use moirl::dynamics::Model;
 use moirl::report::{self, ReportData, REPORT_FILE};
 use moirl::study::{self, LoadedRun, StudyModel};
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -43,7 +41,7 @@ fn load_dataset(
     dir: &Path,
     run: &LoadedRun,
     dataset: Option<&Path>,
-) -> Result<(Vec<Demonstration>, BTreeMap<String, Arc<Model>>), Box<dyn std::error::Error>> {
+) -> Result<(Vec<Demonstration>, super::learn::SubjectModels), Box<dyn std::error::Error>> {
     let run_file = dir.join(study::results::RUN_FILE);
     let path = dataset.map_or_else(|| PathBuf::from(&run.manifest.dataset), Path::to_path_buf);
     let task = &run.manifest.settings.task;
@@ -75,7 +73,7 @@ fn load_dataset(
         .urdf_model()
         .map_err(|e| format!("{}: settings.task.model: {e}", run_file.display()))?
         .map(Arc::new);
-    let mut models = BTreeMap::new();
+    let mut models = super::learn::SubjectModels::new();
     for s in &data.subjects {
         let model = match &urdf {
             Some(m) => m.clone(),

@@ -355,6 +355,9 @@ pub struct ReportData {
     pub colours: Vec<String>,
 }
 
+/// One prediction of a trial while building: its fit's index, its error row, its q per knot.
+type Prediction<'a> = (usize, &'a TrialError, &'a Vec<Vec<f64>>);
+
 /// `sdpd (gradient)`, `baseline (bilevel)`, `oracle (truth)`.
 pub fn protocol_label(run: &LoadedRun, p: Protocol) -> String {
     let algorithm = match (p, &run.manifest.settings.algorithm) {
@@ -495,8 +498,8 @@ pub fn build(
         .enumerate()
         .map(|(i, t)| (t.as_str(), i))
         .collect();
-    let mut predictions: Vec<Vec<(usize, &TrialError, &Vec<Vec<f64>>)>> =
-        vec![Vec::new(); recs.len()];
+    // per trial: (fit index, its error row, its predicted q)
+    let mut predictions: Vec<Vec<Prediction>> = vec![Vec::new(); recs.len()];
     let order = |p: &str| {
         run.manifest
             .protocols

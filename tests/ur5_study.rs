@@ -231,5 +231,23 @@ fn ur5_reaches_are_learned_back_with_sipi() {
     );
     let summary = std::fs::read_to_string(run.join("summary.md")).unwrap();
     assert!(summary.contains("oracle"), "{summary}");
+    // the run's page draws the UR5 in 3-D, from the base to tool0, at its 3-D targets
+    let html = std::fs::read_to_string(run.join("report.html")).unwrap();
+    let start = r#"<script type="application/json" id="moirl-data">"#;
+    let a = html.find(start).unwrap() + start.len();
+    let page: serde_json::Value =
+        serde_json::from_str(&html[a..a + html[a..].find("</script>").unwrap()]).unwrap();
+    assert_eq!(page["dims"], 3);
+    assert_eq!(page["target_axes"], serde_json::json!([0, 1, 2]));
+    let sk = &page["skeletons"][0];
+    let names = sk["names"].as_array().unwrap();
+    assert_eq!(names.len(), 8, "six joints, the tool, the base: {names:?}");
+    let trial = &page["trials"][0];
+    let knots = trial["knots"].as_u64().unwrap() as usize;
+    assert_eq!(
+        trial["recorded"]["p"].as_array().unwrap().len(),
+        knots * 8 * 3
+    );
+    assert_eq!(trial["recorded"]["q"].as_array().unwrap().len(), knots * 6);
     std::fs::remove_dir_all(&tmp).ok();
 }

@@ -9,19 +9,132 @@
 #[path = "common/reference.rs"]
 mod reference;
 
-use moirl::ocp::{solver_by_name, SolveStatus};
+use moirl::ocp::ddp::DdpSolver;
+use moirl::ocp::sqp::SqpSolver;
+use moirl::ocp::{solver_by_name, KnotDerivatives, OcpProblem, SolveProfile, SolveStatus};
 use reference::problem_of;
 use serde_json::Value;
+use std::hint::black_box;
 use std::path::Path;
-use std::time::Instant;
+use std::time::{Duration, Instant};
+
+/// Prints a profile: per phase, ms per iteration and share of the solve time.
+fn print_profile(name: &str, p: &SolveProfile, solves: usize) {
+    let per_it = |d: Duration| d.as_secs_f64() * 1e3 / p.iterations.max(1) as f64;
+    println!(
+        "\n{name}: {solves} solves, {} iterations, {:.3} ms per iteration, {:.2} ms per solve",
+        p.iterations,
+        per_it(p.total),
+        p.total.as_secs_f64() * 1e3 / solves.max(1) as f64
+    );
+    let mut phases = p.phases.clone();
+    phases.sort_by(|a, b| b.1.cmp(&a.1));
+    for (phase, d, count) in
+        phases
+            .iter()
+            .copied()
+            .chain(std::iter::once(("other", p.unattributed(), 0)))
+    {
+        println!(
+            "  {phase:<46} {:>8.3} ms/it {:>5.1} %  ({count} calls)",
+            per_it(d),
+            100.0 * d.as_secs_f64() / p.total.as_secs_f64()
+        );
+    }
+}
+
+/// Median time (µs) per knot of `calc` (dynamics + cost), `calc_diff` (all derivatives) and
+/// the dynamics with Jacobians alone, over the knots of `problem`'s solution.
+fn knot_costs(problem: &OcpProblem) -> (f64, f64, f64) {
+    let sol = DdpSolver::default().solve_profiled(problem, None).0;
+    let traj = &sol.trajectory;
+    let mut ws = problem.create_workspace();
+    let mut kd = KnotDerivatives::new(problem);
+    let mut next = vec![0.0; problem.nx()];
+    let nv = problem.nv();
+    let mut data = problem.dynamics.create_data();
+    let (mut xn, mut fx, mut fu) = (
+        vec![0.0; 2 * nv],
+        nalgebra::DMatrix::zeros(2 * nv, 2 * nv),
+        nalgebra::DMatrix::zeros(2 * nv, nv),
+    );
+    let median = |f: &mut dyn FnMut(usize)| {
+        let mut samples: Vec<f64> = (0..15)
+            .map(|_| {
+                let start = Instant::now();
+                for _ in 0..20 {
+                    for k in 0..problem.horizon {
+                        f(k);
+                    }
+                }
+                start.elapsed().as_secs_f64() * 1e6 / (20 * problem.horizon) as f64
+            })
+            .collect();
+        samples.sort_by(f64::total_cmp);
+        samples[7]
+    };
+    let calc = median(&mut |k| {
+        let l = problem
+            .calc(
+                &mut ws,
+                k,
+                traj.xs[k].as_slice(),
+                traj.us[k].as_slice(),
+                &mut next,
+            )
+            .unwrap();
+        black_box(l);
+    });
+    let calc_diff = median(&mut |k| {
+        problem
+            .calc_diff(
+                &mut ws,
+                k,
+                traj.xs[k].as_slice(),
+                traj.us[k].as_slice(),
+                &mut kd,
+            )
+            .unwrap();
+        black_box(&kd);
+    });
+    let dynamics = median(&mut |k| {
+        problem
+            .dynamics
+            .step_derivatives(
+                &mut data,
+                &traj.xs[k].as_slice()[..2 * nv],
+                traj.us[k].as_slice(),
+                &mut xn,
+                &mut fx,
+                &mut fu,
+            )
+            .unwrap();
+        black_box(&xn);
+    });
+    (calc, calc_diff, dynamics)
+}
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let args: Vec<String> = std::env::args().collect();
+    let arg = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1).cloned())
+    };
+    let repeats: usize = arg("--repeats").map_or(5, |r| r.parse().expect("--repeats N"));
+    let case_filter = arg("--case");
+    let solvers: Vec<String> = arg("--solver").map_or(vec!["ddp".into(), "sqp".into()], |s| {
+        s.split(',').map(String::from).collect()
+    });
     println!(
         "{:<30} | {:>9} {:>9} | {:>9} {:>9} | {:>13} {:>13}",
         "case", "DDP it", "DDP ms", "SQP it", "SQP ms", "CSQP it/ms", "BoxFDDP it/ms"
     );
     let (mut worst_ddp, mut worst_sqp, mut all_converged) = (0.0f64, 0.0f64, true);
+    let (mut ddp_profile, mut sqp_profile, mut profiled) =
+        (SolveProfile::default(), SolveProfile::default(), 0);
+    let mut first_problem = None;
     for file in ["ocp_solutions.json", "ocp_active_bounds.json"] {
         let doc: Value = serde_json::from_str(
             &std::fs::read_to_string(root.join("tests/data").join(file)).unwrap(),
@@ -40,6 +153,12 @@ fn main() {
                     ""
                 }
             );
+            if case_filter
+                .as_ref()
+                .is_some_and(|f| !label.contains(f.as_str()))
+            {
+                continue;
+            }
             let problem = problem_of(row, root);
             let peer = |solver: &str| {
                 rows.iter()
@@ -61,10 +180,14 @@ fn main() {
             };
             let mut cells = Vec::new();
             for name in ["ddp", "sqp"] {
+                if !solvers.iter().any(|s| s == name) {
+                    cells.push((0, f64::NAN));
+                    continue;
+                }
                 let solver = solver_by_name(name).unwrap();
                 let mut times = Vec::new();
                 let mut iterations = 0;
-                for _ in 0..5 {
+                for _ in 0..repeats {
                     let start = Instant::now();
                     let sol = solver.solve(&problem, None, &mut |_| {});
                     times.push(start.elapsed().as_secs_f64() * 1e3);
@@ -72,7 +195,7 @@ fn main() {
                     all_converged &= sol.status == SolveStatus::Converged;
                 }
                 times.sort_by(f64::total_cmp);
-                let median = times[2];
+                let median = times[times.len() / 2];
                 if name == "ddp" {
                     worst_ddp = worst_ddp.max(median);
                 } else {
@@ -80,6 +203,13 @@ fn main() {
                 }
                 cells.push((iterations, median));
             }
+            if solvers.iter().any(|s| s == "ddp") {
+                ddp_profile.merge(&DdpSolver::default().solve_profiled(&problem, None).1);
+            }
+            if solvers.iter().any(|s| s == "sqp") {
+                sqp_profile.merge(&SqpSolver::default().solve_profiled(&problem, None).1);
+            }
+            profiled += 1;
             println!(
                 "{label:<30} | {:>9} {:>9.2} | {:>9} {:>9.2} | {:>13} {:>13}",
                 cells[0].0,
@@ -89,9 +219,27 @@ fn main() {
                 peer("csqp"),
                 peer("boxfddp")
             );
+            first_problem.get_or_insert(problem);
         }
     }
     println!(
         "\nall converged: {all_converged}; slowest DDP {worst_ddp:.2} ms (target 10), slowest SQP {worst_sqp:.2} ms (target 50)"
     );
+    // where an iteration goes: one profiled solve per case, phases summed over the cases
+    println!("\nprofile (one solve per case, phases summed over the cases; wall time)");
+    if solvers.iter().any(|s| s == "ddp") {
+        print_profile("DDP", &ddp_profile, profiled);
+    }
+    if solvers.iter().any(|s| s == "sqp") {
+        print_profile("SQP", &sqp_profile, profiled);
+    }
+    if let Some(problem) = first_problem {
+        let (calc, calc_diff, dynamics) = knot_costs(&problem);
+        println!(
+            "\nper knot (first case, median): calc {calc:.2} µs, calc_diff {calc_diff:.2} µs \
+             (of which dynamics with Jacobians {dynamics:.2} µs, cost derivatives and \
+             assembly {:.2} µs)",
+            calc_diff - dynamics
+        );
+    }
 }

@@ -9,6 +9,7 @@ mod curvature;
 pub mod ddp;
 mod evaluation;
 mod problem;
+mod profile;
 mod registry;
 pub mod sensitivity;
 pub mod sqp;
@@ -17,6 +18,7 @@ pub use evaluation::{KnotDerivatives, Multipliers, ProblemWorkspace};
 pub use problem::{
     axis_index, axis_name, parse_axes, Bounds, OcpProblem, TargetValue, TerminalConstraint,
 };
+pub use profile::SolveProfile;
 pub use registry::{solver_by_name, SOLVER_NAMES};
 
 use nalgebra::DVector;

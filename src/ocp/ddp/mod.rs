@@ -89,7 +89,7 @@ mod solver;
 
 #[cfg(doc)]
 use super::SolveStatus;
-use super::{IterationReport, OcpProblem, OcpSolution, OcpSolver, Trajectory};
+use super::{IterationReport, OcpProblem, OcpSolution, OcpSolver, SolveProfile, Trajectory};
 use serde::{Deserialize, Serialize};
 
 /// Settings of [`DdpSolver`]; every field has a default (serde fills missing fields from
@@ -201,6 +201,20 @@ impl DdpSolver {
     /// A solver with these settings.
     pub fn new(settings: DdpSettings) -> Self {
         Self { settings }
+    }
+
+    /// [`OcpSolver::solve`] with a wall-time profile of the solve by phase (linearisation,
+    /// backward pass, terminal step, line-search rollouts, …; see [`SolveProfile`]). The
+    /// solution is the same as `solve`'s.
+    pub fn solve_profiled(
+        &self,
+        problem: &OcpProblem,
+        warm_start: Option<&Trajectory>,
+    ) -> (OcpSolution, SolveProfile) {
+        let (solution, profile) = solver::Run::new(problem, &self.settings)
+            .profiled()
+            .solve_profiled(warm_start, &mut |_| {});
+        (solution, profile.unwrap_or_default())
     }
 }
 

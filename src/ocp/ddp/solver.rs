@@ -7,9 +7,10 @@ use super::linalg::{
     gemv_t, neg_solve_matrix, neg_solve_vector, psd_part, symmetrize,
 };
 use super::DdpSettings;
+use crate::ocp::profile::Profiler;
 use crate::ocp::{
     IterationReport, KktResidual, KnotDerivatives, Multipliers, OcpProblem, OcpSolution,
-    ProblemWorkspace, SolveStatus, Trajectory,
+    ProblemWorkspace, SolveProfile, SolveStatus, Trajectory,
 };
 use nalgebra::{DMatrix, DVector};
 
@@ -138,6 +139,8 @@ pub(crate) struct Run<'a> {
     /// Smooth part of the expected merit change, `α d1 + ½ α² d2` (bound terms exact).
     d1: f64,
     d2: f64,
+    /// Wall time per phase, when asked for.
+    prof: Profiler,
 }
 
 /// A NaN, an infinite cost or a dynamics error while linearising.
@@ -254,7 +257,14 @@ impl<'a> Run<'a> {
             reg: s.regularization_initial,
             d1: 0.0,
             d2: 0.0,
+            prof: Profiler::default(),
         }
+    }
+
+    /// Collect a [`SolveProfile`] of this run (see [`Run::solve_profiled`]).
+    pub fn profiled(mut self) -> Self {
+        self.prof = Profiler::new(true);
+        self
     }
 
     /// Sets the starting trajectory: `warm` if its controls fit (length T, nu each, finite) —
@@ -307,6 +317,13 @@ impl<'a> Run<'a> {
     /// the full-step trial just evaluated with derivatives), the gaps, the terminal residual,
     /// Jacobian and curvature, and the cost at the current iterate.
     fn linearize(&mut self, from_trial: bool) -> Result<(), Failed> {
+        let t0 = self.prof.start();
+        let r = self.linearize_inner(from_trial);
+        self.prof.stop("linearise (knot derivatives, terminal)", t0);
+        r
+    }
+
+    fn linearize_inner(&mut self, from_trial: bool) -> Result<(), Failed> {
         self.linearized = false;
         let p = self.problem;
         let mut cost = 0.0;
@@ -392,6 +409,12 @@ impl<'a> Run<'a> {
     /// True AL bound pieces at the current iterate, the merit, `μ̃`, the AL measures and the
     /// violation.
     fn augment(&mut self) {
+        let t0 = self.prof.start();
+        self.augment_inner();
+        self.prof.stop("bound terms, merit", t0);
+    }
+
+    fn augment_inner(&mut self) {
         let t = self.horizon;
         let mut bounds = 0.0;
         for k in 1..=t {
@@ -467,6 +490,13 @@ impl<'a> Run<'a> {
     /// directions (3·nv extra evaluations per knot); the p rows and columns keep the exact
     /// torque-change curvature. Used only when the Gauss–Newton iteration stalls.
     fn exact_hessians(&mut self) -> Result<(), Failed> {
+        let t0 = self.prof.start();
+        let r = self.exact_hessians_inner();
+        self.prof.stop("exact Lagrangian Hessians", t0);
+        r
+    }
+
+    fn exact_hessians_inner(&mut self) -> Result<(), Failed> {
         let (nx, nu, nv) = (self.nx, self.nu, self.nv);
         let p = self.problem;
         let grad = |kd: &KnotDerivatives, lam: &DVector<f64>, g: &mut DVector<f64>| {
@@ -960,8 +990,19 @@ impl<'a> Run<'a> {
         let infeasible = self.max_gap > 0.0;
         let mut alpha = 1.0;
         while alpha >= s.min_step {
+            let t0 = self.prof.start();
             let trial = self.try_step(alpha);
+            self.prof.stop(
+                if alpha == 1.0 {
+                    "line search: full step with knot derivatives"
+                } else {
+                    "line search: shorter steps"
+                },
+                t0,
+            );
+            let t0 = self.prof.start();
             let expected = self.model_change(alpha);
+            self.prof.stop("line search: model", t0);
             if trial.is_finite() {
                 let change = trial - self.merit;
                 let tiny = 1e-14 * (1.0 + self.merit.abs());
@@ -1006,29 +1047,42 @@ impl<'a> Run<'a> {
     /// active-set iteration may cycle, and the last step is used). False on failure.
     fn compute_step(&mut self) -> bool {
         let s = self.s;
+        let t0 = self.prof.start();
         self.reset_model();
+        self.prof.stop("bound active set", t0);
         for refinement in 0..=s.active_set_refinements {
+            let t0 = self.prof.start();
             let mut ok = self.backward();
             while !ok && self.reg < s.regularization_max {
                 self.reg = (self.reg * s.regularization_factor).max(s.regularization_min);
                 ok = self.backward();
             }
+            self.prof.stop("backward pass", t0);
             if !ok {
                 return false;
             }
+            let t0 = self.prof.start();
             if refinement == 0 {
                 self.value_stationarity();
             }
+            self.prof.stop("costates, stationarity", t0);
+            let t0 = self.prof.start();
             if s.exact_terminal_step {
                 self.terminal_step();
             } else {
                 self.dmu.fill(0.0);
             }
+            self.prof.stop("terminal step", t0);
+            let t0 = self.prof.start();
             self.rollout_linear();
+            self.prof.stop("linear rollout", t0);
             if refinement == s.active_set_refinements {
                 break;
             }
-            if self.refine_model() == 0 {
+            let t0 = self.prof.start();
+            let changed = self.refine_model();
+            self.prof.stop("bound active set", t0);
+            if changed == 0 {
                 break;
             }
         }
@@ -1105,16 +1159,31 @@ impl<'a> Run<'a> {
 
     /// The whole solve.
     pub fn solve(
-        mut self,
+        self,
         warm: Option<&Trajectory>,
         observer: &mut dyn FnMut(&IterationReport),
     ) -> OcpSolution {
+        self.solve_profiled(warm, observer).0
+    }
+
+    /// The whole solve, with its profile if [`Run::profiled`] asked for one.
+    pub fn solve_profiled(
+        mut self,
+        warm: Option<&Trajectory>,
+        observer: &mut dyn FnMut(&IterationReport),
+    ) -> (OcpSolution, Option<SolveProfile>) {
+        let start = self.prof.start();
         let s = self.s;
-        if !self.set_start(warm) || self.linearize(false).is_err() {
-            return self.finish(SolveStatus::NumericalFailure, 0);
+        let t0 = self.prof.start();
+        let started = self.set_start(warm);
+        self.prof.stop("start trajectory", t0);
+        if !started || self.linearize(false).is_err() {
+            return self.finish(SolveStatus::NumericalFailure, 0, start);
         }
         if warm.is_some() && s.estimate_multipliers {
+            let t0 = self.prof.start();
             self.estimate_multipliers();
+            self.prof.stop("warm-start multipliers", t0);
         }
         self.augment();
         let mut omega = s.inner_tolerance.max(s.stationarity_tolerance);
@@ -1122,7 +1191,7 @@ impl<'a> Run<'a> {
         let mut iteration = 0;
         let mut updates_in_a_row = 0;
         if !self.compute_step() {
-            return self.finish(SolveStatus::NumericalFailure, 0);
+            return self.finish(SolveStatus::NumericalFailure, 0, start);
         }
         let status = loop {
             let feasible = self.violation <= s.constraint_tolerance
@@ -1229,12 +1298,18 @@ impl<'a> Run<'a> {
             }
             observer(&self.report(iteration, step.map_or(0.0, |(a, _)| a)));
         };
-        self.finish(status, iteration)
+        self.finish(status, iteration, start)
     }
 
     /// The solution, with the KKT residual of [`OcpProblem::kkt_residual`] at the returned
     /// point and multipliers (costates λ, μ̃, and the bound estimates ν̃).
-    fn finish(mut self, status: SolveStatus, iterations: usize) -> OcpSolution {
+    fn finish(
+        mut self,
+        status: SolveStatus,
+        iterations: usize,
+        start: Option<std::time::Instant>,
+    ) -> (OcpSolution, Option<SolveProfile>) {
+        let t0 = self.prof.start();
         let traj = Trajectory {
             xs: std::mem::take(&mut self.xs),
             us: std::mem::take(&mut self.us),
@@ -1261,14 +1336,21 @@ impl<'a> Run<'a> {
                 .total_cost(&mut self.ws, &traj)
                 .unwrap_or(f64::NAN)
         };
-        OcpSolution {
+        self.prof.stop("final KKT residual", t0);
+        let profile = self.prof.0.take().map(|mut p| {
+            p.total = start.map_or_else(Default::default, |t| t.elapsed());
+            p.iterations = iterations;
+            p
+        });
+        let solution = OcpSolution {
             status,
             iterations,
             cost,
             kkt,
             trajectory: traj,
             terminal_multipliers: self.mu_tilde,
-        }
+        };
+        (solution, profile)
     }
 }
 

@@ -45,9 +45,10 @@ mod qp;
 mod riccati;
 
 use super::curvature::{Curvature, CurvatureScheme};
+use super::profile::Profiler;
 use super::{
     IterationReport, KktResidual, KnotDerivatives, Multipliers, OcpProblem, OcpSolution, OcpSolver,
-    ProblemWorkspace, SolveStatus, Trajectory,
+    ProblemWorkspace, SolveProfile, SolveStatus, Trajectory,
 };
 use nalgebra::{DMatrix, DVector};
 use qp::{QpOutcome, QpSubproblem};
@@ -236,9 +237,40 @@ impl OcpSolver for SqpSolver {
         warm_start: Option<&Trajectory>,
         observer: &mut dyn FnMut(&IterationReport),
     ) -> OcpSolution {
+        self.solve_with(problem, warm_start, observer, &mut None)
+    }
+}
+
+impl SqpSolver {
+    /// [`OcpSolver::solve`] with a wall-time profile of the solve by phase (knot derivatives,
+    /// Hessian blocks, Riccati convexification, QP set-up and Clarabel's solve, line search;
+    /// see [`SolveProfile`]). The solution is the same as `solve`'s.
+    pub fn solve_profiled(
+        &self,
+        problem: &OcpProblem,
+        warm_start: Option<&Trajectory>,
+    ) -> (OcpSolution, SolveProfile) {
+        let start = std::time::Instant::now();
+        let mut profile = Some(SolveProfile::default());
+        let solution = self.solve_with(problem, warm_start, &mut |_| {}, &mut profile);
+        let mut profile = profile.unwrap_or_default();
+        profile.total = start.elapsed();
+        profile.iterations = solution.iterations;
+        (solution, profile)
+    }
+
+    /// The solve, adding its phases to `profile` if one is given.
+    fn solve_with(
+        &self,
+        problem: &OcpProblem,
+        warm_start: Option<&Trajectory>,
+        observer: &mut dyn FnMut(&IterationReport),
+        profile: &mut Option<SolveProfile>,
+    ) -> OcpSolution {
         let mut run = Run::new(problem, &self.settings, warm_start);
+        run.set_profiling(profile.is_some());
         let status = run.iterate(observer);
-        let first = run.finish(status);
+        let first = run.finish(status, profile);
         let s = &self.settings;
         if first.status == SolveStatus::Converged
             || s.merit_multiplier_search
@@ -255,9 +287,10 @@ impl OcpSolver for SqpSolver {
             ..s.clone()
         };
         let mut run = Run::new(problem, &settings, warm_start);
+        run.set_profiling(profile.is_some());
         run.iteration_offset = first.iterations;
         let status = run.iterate(observer);
-        let mut second = run.finish(status);
+        let mut second = run.finish(status, profile);
         second.iterations += first.iterations;
         if second.status == SolveStatus::Converged {
             second
@@ -342,6 +375,8 @@ struct Run<'a> {
     iterations: usize,
     /// Added to the iteration numbers reported to the observer.
     iteration_offset: usize,
+    /// Wall time per phase, when asked for.
+    prof: Profiler,
 }
 
 /// Merit parts at a point: cost J, `yᵀc` and `‖c‖₂²`.
@@ -462,12 +497,26 @@ impl<'a> Run<'a> {
             rho: settings.initial_penalty,
             iterations: 0,
             iteration_offset: 0,
+            prof: Profiler::default(),
         }
+    }
+
+    /// Collect the wall time per phase (this run's and its QP's).
+    fn set_profiling(&mut self, on: bool) {
+        self.prof = Profiler::new(on);
+        self.qp.prof = Profiler::new(on);
     }
 
     /// Derivatives, cost, gaps and terminal constraint at the current iterate; `false` on a
     /// dynamics error or a non-finite value.
     fn evaluate(&mut self) -> bool {
+        let t0 = self.prof.start();
+        let ok = self.evaluate_inner();
+        self.prof.stop("knot derivatives, gaps, terminal", t0);
+        ok
+    }
+
+    fn evaluate_inner(&mut self) -> bool {
         let mut cost = 0.0;
         for k in 0..self.horizon {
             let kd = &mut self.kds[k];
@@ -589,6 +638,7 @@ impl<'a> Run<'a> {
     /// Fills the QP at the current iterate (relaxation σ = 1): Hessian blocks (exact or
     /// Gauss–Newton) convexified by the Riccati recursion, linearised constraints, bounds.
     fn assemble(&mut self, exact: bool) -> bool {
+        let t0 = self.prof.start();
         let (nx, nu, t) = (self.nx, self.nu, self.horizon);
         let off = self.qp.offsets();
         let step = self.settings.finite_difference_step;
@@ -609,6 +659,8 @@ impl<'a> Run<'a> {
         self.qp
             .set_iterate(&self.xs, &self.us, self.settings.screening_margin);
         self.build_augmentation(exact);
+        self.prof.stop("QP linearisation (dynamics, gradient)", t0);
+        let t0 = self.prof.start();
         // Hessian blocks: exact (finite differences) or Gauss–Newton
         if exact {
             self.curvature.terminal(
@@ -643,10 +695,22 @@ impl<'a> Run<'a> {
             }
         }
         let finite = |m: &DMatrix<f64>| m.iter().all(|v| v.is_finite());
-        if !finite(&self.h_term) || !self.h_blocks.iter().all(finite) {
+        let finite = finite(&self.h_term) && self.h_blocks.iter().all(finite);
+        self.prof.stop(
+            if exact {
+                "Hessian blocks (exact)"
+            } else {
+                "Hessian blocks (Gauss-Newton)"
+            },
+            t0,
+        );
+        if !finite {
             return false;
         }
-        self.convexify_search(exact)
+        let t0 = self.prof.start();
+        let ok = self.convexify_search(exact);
+        self.prof.stop("Riccati convexification", t0);
+        ok
     }
 
     /// Convexification: the Riccati recursion on `H + δI` with the augmentation ρ (terminal
@@ -1124,9 +1188,12 @@ impl<'a> Run<'a> {
                 // the linearised constraints stay inconsistent: no feasible point nearby
                 return SolveStatus::Infeasible;
             }
+            let t0 = self.prof.start();
             let (g_d, d_p_d, dy_c) = self.read_solution();
             self.qp.active_set(&mut self.active);
-            let Some(alpha) = self.line_search(sigma, g_d, d_p_d, dy_c) else {
+            let step = self.line_search(sigma, g_d, d_p_d, dy_c);
+            self.prof.stop("line search (rollouts)", t0);
+            let Some(alpha) = step else {
                 return SolveStatus::NumericalFailure;
             };
             self.accept(if s.merit_multiplier_search {
@@ -1145,7 +1212,9 @@ impl<'a> Run<'a> {
             if !self.evaluate() {
                 return SolveStatus::NumericalFailure;
             }
+            let t0 = self.prof.start();
             let (kkt, compl) = self.kkt();
+            self.prof.stop("KKT residual", t0);
             observer(&IterationReport {
                 iteration: self.iteration_offset + self.iterations,
                 cost: self.cost,
@@ -1162,7 +1231,8 @@ impl<'a> Run<'a> {
     }
 
     /// The solution at the current iterate; its KKT residual from [`OcpProblem::kkt_residual`].
-    fn finish(mut self, status: SolveStatus) -> OcpSolution {
+    fn finish(mut self, status: SolveStatus, profile: &mut Option<SolveProfile>) -> OcpSolution {
+        let t0 = self.prof.start();
         let trajectory = Trajectory {
             xs: self.xs,
             us: self.us,
@@ -1186,6 +1256,12 @@ impl<'a> Run<'a> {
             .problem
             .total_cost(&mut self.ws, &trajectory)
             .unwrap_or(f64::NAN);
+        self.prof.stop("final KKT residual", t0);
+        if let Some(p) = profile.as_mut() {
+            for part in [self.prof.0.take(), self.qp.prof.0.take()].iter().flatten() {
+                p.merge(part);
+            }
+        }
         OcpSolution {
             status,
             iterations: self.iterations,

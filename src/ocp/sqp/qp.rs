@@ -22,6 +22,7 @@
 //! near convergence) the pattern is fixed and the Clarabel solver is re-used through
 //! `update_P/q/A/b`; a change rebuilds the pattern and the solver.
 
+use super::super::profile::Profiler;
 use super::super::OcpProblem;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -102,6 +103,8 @@ pub(crate) struct QpSubproblem {
     cones: Vec<SupportedConeT<f64>>,
     settings: DefaultSettings<f64>,
     solver: Option<DefaultSolver<f64>>,
+    /// Wall time of the QP's set-up and of Clarabel's solve, when profiling.
+    pub(crate) prof: Profiler,
 }
 
 /// CSC matrix from triplets (no duplicates) and, for every triplet, its position in `nzval`.
@@ -274,6 +277,7 @@ impl QpSubproblem {
             cones: Vec::new(),
             settings,
             solver: None,
+            prof: Profiler::default(),
         }
     }
 
@@ -457,6 +461,7 @@ impl QpSubproblem {
     /// Solves the QP with the current data, re-using the Clarabel solver while the working set
     /// (hence the pattern) is unchanged.
     pub fn solve(&mut self) -> QpOutcome {
+        let t0 = self.prof.start();
         if self.dirty {
             self.rebuild();
         }
@@ -489,11 +494,19 @@ impl QpSubproblem {
                 self.settings.clone(),
             ) {
                 Ok(s) => self.solver = Some(s),
-                Err(_) => return QpOutcome::Failed,
+                Err(_) => {
+                    self.prof
+                        .stop("QP: pattern, data update, Clarabel set-up", t0);
+                    return QpOutcome::Failed;
+                }
             }
         }
+        self.prof
+            .stop("QP: pattern, data update, Clarabel set-up", t0);
+        let t0 = self.prof.start();
         let s = self.solver.as_mut().expect("solver");
         s.solve();
+        self.prof.stop("QP: Clarabel solve", t0);
         let sol = &s.solution;
         let finite = sol.x.iter().chain(&sol.z).all(|v| v.is_finite());
         match sol.status {

@@ -124,6 +124,8 @@ fn main() {
     };
     let repeats: usize = arg("--repeats").map_or(5, |r| r.parse().expect("--repeats N"));
     let case_filter = arg("--case");
+    // --no-profile: only the timed solves (for callgrind: one solve per case with --repeats 1)
+    let profile = !args.iter().any(|a| a == "--no-profile");
     let solvers: Vec<String> = arg("--solver").map_or(vec!["ddp".into(), "sqp".into()], |s| {
         s.split(',').map(String::from).collect()
     });
@@ -203,10 +205,10 @@ fn main() {
                 }
                 cells.push((iterations, median));
             }
-            if solvers.iter().any(|s| s == "ddp") {
+            if profile && solvers.iter().any(|s| s == "ddp") {
                 ddp_profile.merge(&DdpSolver::default().solve_profiled(&problem, None).1);
             }
-            if solvers.iter().any(|s| s == "sqp") {
+            if profile && solvers.iter().any(|s| s == "sqp") {
                 sqp_profile.merge(&SqpSolver::default().solve_profiled(&problem, None).1);
             }
             profiled += 1;
@@ -225,6 +227,9 @@ fn main() {
     println!(
         "\nall converged: {all_converged}; slowest DDP {worst_ddp:.2} ms (target 10), slowest SQP {worst_sqp:.2} ms (target 50)"
     );
+    if !profile {
+        return;
+    }
     // where an iteration goes: one profiled solve per case, phases summed over the cases
     println!("\nprofile (one solve per case, phases summed over the cases; wall time)");
     if solvers.iter().any(|s| s == "ddp") {

@@ -84,6 +84,7 @@
 //! exceeding its maximum); the solver never panics on a valid problem.
 
 mod augmented;
+mod fixed;
 mod linalg;
 mod solver;
 

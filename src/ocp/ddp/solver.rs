@@ -2,6 +2,7 @@
 //! passes, and the outer multiplier/penalty loop. See the parent module for the maths.
 
 use super::augmented::Augmented;
+use super::fixed::{backward_knot_dispatch, KnotInputs, KnotOutputs};
 use super::linalg::{
     cholesky_in_place, cholesky_solve, gemm_nn, gemm_nn_block, gemm_tn, gemm_tn_block, gemv_n,
     gemv_t, neg_solve_matrix, neg_solve_vector, psd_part, symmetrize,
@@ -701,6 +702,38 @@ impl<'a> Run<'a> {
             let (vxx_head, vxx_tail) = self.vxx.split_at_mut(k + 1);
             let (vx_next, vxx_next) = (&vx_tail[0], &vxx_tail[0]);
             let kd = &self.kd[k];
+            {
+                // the stack kernel for the common sizes, else the dynamic path below
+                let inputs = KnotInputs {
+                    vx_next: vx_next.as_slice(),
+                    vxx_next: vxx_next.as_slice(),
+                    gap: (!feasible).then(|| self.gaps[k + 1].as_slice()),
+                    lx: kd.lx.as_slice(),
+                    lu: kd.lu.as_slice(),
+                    lxx: kd.lxx.as_slice(),
+                    lux: kd.lux.as_slice(),
+                    luu: kd.luu.as_slice(),
+                    fx: kd.fx.as_slice(),
+                    fu: kd.fu.as_slice(),
+                    gx: self.mgx[k].as_slice(),
+                    hx: self.mhx[k].as_slice(),
+                    gu: self.mgu[k].as_slice(),
+                    hu: self.mhu[k].as_slice(),
+                    reg: self.reg,
+                };
+                let mut outputs = KnotOutputs {
+                    chol: self.luu[k].as_mut_slice(),
+                    kff: self.kff[k].as_mut_slice(),
+                    kfb: self.kfb[k].as_mut_slice(),
+                    vx: vx_head[k].as_mut_slice(),
+                    vxx: vxx_head[k].as_mut_slice(),
+                };
+                match backward_knot_dispatch(nx, self.nu, &inputs, &mut outputs) {
+                    Some(true) => continue,
+                    Some(false) => return false,
+                    None => {}
+                }
+            }
             self.vplus.copy_from(vx_next);
             if !feasible {
                 gemv_n(

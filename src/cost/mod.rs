@@ -87,22 +87,33 @@ pub fn accumulate_gauss_newton(
     hessian: &mut DMatrix<f64>,
 ) {
     let two_w = 2.0 * weight;
-    for &(oa, ja) in blocks {
+    let m = residual.len();
+    let ldh = hessian.nrows();
+    let h = hessian.as_mut_slice();
+    // column c of a block: its first m rows (column-major storage)
+    fn column(j: &DMatrix<f64>, c: usize, m: usize) -> &[f64] {
+        let ld = j.nrows();
+        &j.as_slice()[c * ld..c * ld + m]
+    }
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    for (ia, &(oa, ja)) in blocks.iter().enumerate() {
         for c in 0..ja.ncols() {
-            let mut g = 0.0;
-            for r in 0..residual.len() {
-                g += ja[(r, c)] * residual[r];
-            }
-            gradient[oa + c] += two_w * g;
+            gradient[oa + c] += two_w * dot(column(ja, c, m), residual);
         }
-        for &(ob, jb) in blocks {
+        // JᵀJ is symmetric: each pair of blocks (and of columns within a block) once, added
+        // to both of its mirror entries
+        for (ib, &(ob, jb)) in blocks[ia..].iter().enumerate() {
+            let same = ib == 0;
             for ca in 0..ja.ncols() {
-                for cb in 0..jb.ncols() {
-                    let mut h = 0.0;
-                    for r in 0..residual.len() {
-                        h += ja[(r, ca)] * jb[(r, cb)];
+                let col_a = column(ja, ca, m);
+                let first = if same { ca } else { 0 };
+                for cb in first..jb.ncols() {
+                    let v = two_w * dot(col_a, column(jb, cb, m));
+                    let (i, j) = (oa + ca, ob + cb);
+                    h[j * ldh + i] += v;
+                    if i != j || !same {
+                        h[i * ldh + j] += v;
                     }
-                    hessian[(oa + ca, ob + cb)] += two_w * h;
                 }
             }
         }

@@ -236,23 +236,29 @@ impl OcpProblem {
             }
         }
         out.cost = cost;
-        for a in 0..4 * n {
-            let (ax, ai) = z_target(a, n);
-            if ax {
-                out.lx[ai] = grad[a];
-            } else {
-                out.lu[ai] = grad[a];
-            }
-            for b in 0..4 * n {
-                let (bx, bi) = z_target(b, n);
-                let h = hess[(a, b)];
-                match (ax, bx) {
-                    (true, true) => out.lxx[(ai, bi)] = h,
-                    (false, true) => out.lux[(ai, bi)] = h,
-                    (false, false) => out.luu[(ai, bi)] = h,
-                    (true, false) => {}
-                }
-            }
+        // z = (q, v, u, u_prev) → x = (q, v, p = u_prev) and u, by blocks of n
+        let zn = 4 * n;
+        let (g, h) = (grad.as_slice(), hess.as_slice());
+        let z_of_x = |i: usize| if i < 2 * n { i } else { i + n };
+        let (lx, lu) = (out.lx.as_mut_slice(), out.lu.as_mut_slice());
+        lx[..2 * n].copy_from_slice(&g[..2 * n]);
+        lx[2 * n..].copy_from_slice(&g[3 * n..]);
+        lu.copy_from_slice(&g[2 * n..3 * n]);
+        let (lxx, lux, luu) = (
+            out.lxx.as_mut_slice(),
+            out.lux.as_mut_slice(),
+            out.luu.as_mut_slice(),
+        );
+        for j in 0..3 * n {
+            let hj = &h[z_of_x(j) * zn..(z_of_x(j) + 1) * zn];
+            let lxx_j = &mut lxx[j * 3 * n..(j + 1) * 3 * n];
+            lxx_j[..2 * n].copy_from_slice(&hj[..2 * n]);
+            lxx_j[2 * n..].copy_from_slice(&hj[3 * n..]);
+            lux[j * n..(j + 1) * n].copy_from_slice(&hj[2 * n..3 * n]);
+        }
+        for j in 0..n {
+            let hj = &h[(2 * n + j) * zn..(2 * n + j + 1) * zn];
+            luu[j * n..(j + 1) * n].copy_from_slice(&hj[2 * n..3 * n]);
         }
         Ok(())
     }

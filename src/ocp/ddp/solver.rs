@@ -2,7 +2,7 @@
 //! passes, and the outer multiplier/penalty loop. See the parent module for the maths.
 
 use super::augmented::Augmented;
-use super::fixed::{backward_knot_dispatch, KnotInputs, KnotOutputs};
+use super::fixed::{backward_knot_dispatch, terminal_sweeps_dispatch, KnotInputs, KnotOutputs};
 use super::linalg::{
     cholesky_in_place, cholesky_solve, gemm_nn, gemm_nn_block, gemm_tn, gemm_tn_block, gemv_n,
     gemv_t, neg_solve_matrix, neg_solve_vector, psd_part, symmetrize,
@@ -811,9 +811,29 @@ impl<'a> Run<'a> {
     /// (negative definite) makes the step satisfy `c + C_x δx_T = 0`. Skipped (δμ = 0, the plain
     /// AL step) when a pivot of `−ρ_e Z` is below 1e-2: the constraints barely respond.
     fn terminal_step(&mut self) {
+        self.dmu.fill(0.0);
+        let fixed = terminal_sweeps_dispatch(
+            &self.kd,
+            &self.luu,
+            &self.kff,
+            &self.kfb,
+            &self.gaps,
+            &self.cx,
+            &mut self.kmu,
+            self.dx.as_mut_slice(),
+            self.xmu.as_mut_slice(),
+        );
+        if !fixed {
+            self.terminal_sweeps_dynamic();
+        }
+        self.terminal_solve();
+    }
+
+    /// The two sweeps of [`Run::terminal_step`] on dynamic matrices (sizes without a stack
+    /// kernel): `kmu`, `δx_T` into `dx` and `∂δx_T/∂μ` into `xmu`.
+    fn terminal_sweeps_dynamic(&mut self) {
         let (t, m) = (self.horizon, self.c.len());
         let (r, c) = (self.fx_rows, self.fx_cols);
-        self.dmu.fill(0.0);
         self.vmu.tr_copy_from(&self.cx);
         for k in (0..t).rev() {
             let kd = &self.kd[k];
@@ -859,6 +879,12 @@ impl<'a> Run<'a> {
             gemm_nn(&mut self.xmu2, 1.0, &kd.fu, &self.umu, 1.0);
             std::mem::swap(&mut self.xmu, &mut self.xmu2);
         }
+    }
+
+    /// The m × m solve of [`Run::terminal_step`] from `dx`, `xmu` and `kmu`: `δμ`, and
+    /// `∂k/∂μ · δμ` added to the feedforwards.
+    fn terminal_solve(&mut self) {
+        let (t, m) = (self.horizon, self.c.len());
         gemm_nn(&mut self.zmat, -1.0, &self.cx, &self.xmu, 0.0);
         symmetrize(&mut self.zmat);
         let mut r = std::mem::take(&mut self.dmu);

@@ -431,26 +431,51 @@ impl OcpProblem {
         let (xl, xu) = self.state_bounds();
         let (ul, uu) = self.control_bounds();
         let mut violation: f64 = 0.0;
+        let nu = self.nu();
         let zero_x = DVector::zeros(nx);
-        let zero_u = DVector::zeros(self.nu());
-        let get = |v: &[DVector<f64>], k: usize, z: &DVector<f64>| {
-            v.get(k).cloned().unwrap_or_else(|| z.clone())
-        };
+        fn get(v: &[DVector<f64>], k: usize, n: usize) -> Option<&[f64]> {
+            v.get(k).map(|x| &x.as_slice()[..n])
+        }
+        let mut gx = vec![0.0; nx];
+        let mut gu = vec![0.0; nu];
         for k in 0..horizon {
             self.calc_diff(ws, k, traj.xs[k].as_slice(), traj.us[k].as_slice(), &mut kd)?;
-            let lam_next = get(&multipliers.dynamics, k, &zero_x);
-            gaps = gaps.max((&kd.x_next - &traj.xs[k + 1]).amax());
+            let lam_next = get(&multipliers.dynamics, k, nx).unwrap_or(zero_x.as_slice());
+            for (i, x) in traj.xs[k + 1].iter().enumerate() {
+                gaps = gaps.max((kd.x_next[i] - x).abs());
+            }
             // ∂L/∂u_k = l_u + F_uᵀ λ_{k+1} + ν_u
-            let gu = &kd.lu
-                + kd.fu.transpose() * &lam_next
-                + get(&multipliers.control_bounds, k, &zero_u);
-            stationarity = stationarity.max(gu.amax());
+            for (j, g) in gu.iter_mut().enumerate() {
+                *g = kd.lu[j]
+                    + kd.fu
+                        .column(j)
+                        .iter()
+                        .zip(lam_next)
+                        .map(|(a, b)| a * b)
+                        .sum::<f64>();
+            }
+            if let Some(nu_u) = get(&multipliers.control_bounds, k, nu) {
+                gu.iter_mut().zip(nu_u).for_each(|(g, n)| *g += n);
+            }
+            stationarity = gu.iter().fold(stationarity, |s, g| s.max(g.abs()));
             if k > 0 {
                 // ∂L/∂x_k = l_x + F_xᵀ λ_{k+1} − λ_k + ν_x
-                let lam = get(&multipliers.dynamics, k - 1, &zero_x);
-                let gx = &kd.lx + kd.fx.transpose() * &lam_next - lam
-                    + get(&multipliers.state_bounds, k - 1, &zero_x);
-                stationarity = stationarity.max(gx.amax());
+                for (j, g) in gx.iter_mut().enumerate() {
+                    *g = kd.lx[j]
+                        + kd.fx
+                            .column(j)
+                            .iter()
+                            .zip(lam_next)
+                            .map(|(a, b)| a * b)
+                            .sum::<f64>();
+                }
+                if let Some(lam) = get(&multipliers.dynamics, k - 1, nx) {
+                    gx.iter_mut().zip(lam).for_each(|(g, l)| *g -= l);
+                }
+                if let Some(nu_x) = get(&multipliers.state_bounds, k - 1, nx) {
+                    gx.iter_mut().zip(nu_x).for_each(|(g, n)| *g += n);
+                }
+                stationarity = gx.iter().fold(stationarity, |s, g| s.max(g.abs()));
             }
             for i in 0..self.nu() {
                 let u = traj.us[k][i];
@@ -472,8 +497,13 @@ impl OcpProblem {
             m,
             (0..m).map(|i| multipliers.terminal.get(i).copied().unwrap_or(0.0)),
         );
-        let gx = jac.transpose() * mu - get(&multipliers.dynamics, horizon - 1, &zero_x)
-            + get(&multipliers.state_bounds, horizon - 1, &zero_x);
+        let mut gx = jac.transpose() * mu;
+        if let Some(lam) = get(&multipliers.dynamics, horizon - 1, nx) {
+            gx.iter_mut().zip(lam).for_each(|(g, l)| *g -= l);
+        }
+        if let Some(nu_x) = get(&multipliers.state_bounds, horizon - 1, nx) {
+            gx.iter_mut().zip(nu_x).for_each(|(g, n)| *g += n);
+        }
         stationarity = stationarity.max(gx.amax());
         violation = c.iter().fold(violation, |v, ci| v.max(ci.abs()));
         Ok(KktResidual {

@@ -4,8 +4,11 @@
 //! measures the parallel speed-up (the same 8 fits on 1 thread and on every thread) and DDP
 //! against SQP on 4 fits, so that the ratios hold on a noisy shared machine.
 //!
-//! Run: `cargo run --release --example bench_study [-- --subjects N --trials N]`
-//! (the dataset is simulated once into `moirl-out/bench/data` and reused).
+//! With `--protocols sdpd,sdpi,sipi` (default `sdpd`) it also times SDPI and SIPI on the same
+//! dataset.
+//!
+//! Run: `cargo run --release --example bench_study [-- --subjects N --trials N --protocols
+//! sdpd,sdpi,sipi]` (the dataset is simulated once into `moirl-out/bench/data` and reused).
 
 use moirl::data::simulate::{read_truth_index, simulate, SimulateOptions, SimulationConfig};
 use moirl::data::{Dataset, Demonstration};
@@ -106,13 +109,32 @@ fn main() -> Result<(), Error> {
     let sqp = solver_by_name("sqp")?;
     let threads = rayon::current_num_threads();
 
-    let (wall, full) = timed(0, &cases, &demos, &models, &settings, ddp.as_ref())?;
-    let (failed, solves, per_fit, rmse) = stats(&full);
-    println!(
-        "SDPD, {} fits, DDP, {threads} threads: {wall:.1} s wall ({:.2}× the 60 s target), {failed} failed, {solves:.1} OCP solves and {per_fit:.2} s per fit, held-out RMSE {rmse:.2}°",
-        cases.len(),
-        wall / 60.0
-    );
+    let args: Vec<String> = std::env::args().collect();
+    let protocols: Vec<Protocol> = match args.iter().position(|a| a == "--protocols") {
+        Some(k) => args
+            .get(k + 1)
+            .ok_or("--protocols needs a value")?
+            .split(',')
+            .map(|p| p.parse())
+            .collect::<Result<_, _>>()?,
+        None => vec![Protocol::Sdpd],
+    };
+    for protocol in protocols {
+        let cases = study::plan(protocol, &demos, &settings);
+        let (wall, full) = timed(0, &cases, &demos, &models, &settings, ddp.as_ref())?;
+        let (failed, solves, per_fit, rmse) = stats(&full);
+        let total_solves = solves * cases.len() as f64;
+        println!(
+            "{protocol:?}, {} fits, DDP, {threads} threads: {wall:.1} s wall{}, {failed} failed, {solves:.1} OCP solves and {per_fit:.2} s per fit ({:.2} ms wall per solve), held-out RMSE {rmse:.3}°",
+            cases.len(),
+            if protocol == Protocol::Sdpd {
+                format!(" ({:.2}× the 15 s target)", wall / 15.0)
+            } else {
+                String::new()
+            },
+            1e3 * wall / total_solves.max(1.0)
+        );
+    }
 
     let some = &cases[..cases.len().min(8)];
     let (one, _) = timed(1, some, &demos, &models, &settings, ddp.as_ref())?;

@@ -1,10 +1,14 @@
 //! Benchmark: time and iterations per solve of DDP and SQP on every reference problem of
 //! `tests/data/ocp_solutions.json` and `ocp_active_bounds.json`, from the default initial guess,
 //! side by side with what Crocoddyl 3.2.1 + mim_solvers 0.3.0 achieved on this kind of machine
-//! (the `csqp` and `boxfddp` rows of the same files). Targets: every case converged, DDP ≤ 10 ms
-//! and SQP ≤ 50 ms per solve (release).
+//! (the `csqp` and `boxfddp` rows of the same files), and the medians and ratios; then a
+//! wall-time profile of one DDP and one SQP solve per case by phase
+//! ([`moirl::ocp::SolveProfile`]) and the per-knot cost of the evaluations.
 //!
-//! Run: `cargo run --release --example bench_ocp`
+//! Run: `cargo run --release --example bench_ocp [-- --solver ddp|sqp --case TEXT --repeats N
+//! --no-profile]`; for instruction counts (repeatable on a loaded machine):
+//! `valgrind --tool=callgrind --toggle-collect='*OcpSolver*solve*' target/release/examples/bench_ocp
+//! --solver ddp --repeats 1 --no-profile --case 'free [1.5'`.
 
 #[path = "common/reference.rs"]
 mod reference;
@@ -28,7 +32,7 @@ fn print_profile(name: &str, p: &SolveProfile, solves: usize) {
         p.total.as_secs_f64() * 1e3 / solves.max(1) as f64
     );
     let mut phases = p.phases.clone();
-    phases.sort_by(|a, b| b.1.cmp(&a.1));
+    phases.sort_by_key(|p| std::cmp::Reverse(p.1));
     for (phase, d, count) in
         phases
             .iter()
@@ -137,6 +141,8 @@ fn main() {
     let (mut ddp_profile, mut sqp_profile, mut profiled) =
         (SolveProfile::default(), SolveProfile::default(), 0);
     let mut first_problem = None;
+    // per case: DDP ms, SQP ms, CSQP ms (recorded), DDP iterations
+    let mut ratios: Vec<(f64, f64, f64, usize)> = Vec::new();
     for file in ["ocp_solutions.json", "ocp_active_bounds.json"] {
         let doc: Value = serde_json::from_str(
             &std::fs::read_to_string(root.join("tests/data").join(file)).unwrap(),
@@ -205,6 +211,18 @@ fn main() {
                 }
                 cells.push((iterations, median));
             }
+            let csqp_ms = rows
+                .iter()
+                .find(|r| {
+                    r["solver"] == "csqp"
+                        && r["q0"] == row["q0"]
+                        && r["variant"] == row["variant"]
+                        && r["weights"] == row["weights"]
+                        && r.get("case") == row.get("case")
+                })
+                .and_then(|r| r["time_s_median"].as_f64())
+                .map_or(f64::NAN, |t| t * 1e3);
+            ratios.push((cells[0].1, cells[1].1, csqp_ms, cells[0].0));
             if profile && solvers.iter().any(|s| s == "ddp") {
                 ddp_profile.merge(&DdpSolver::default().solve_profiled(&problem, None).1);
             }
@@ -226,6 +244,21 @@ fn main() {
     }
     println!(
         "\nall converged: {all_converged}; slowest DDP {worst_ddp:.2} ms (target 10), slowest SQP {worst_sqp:.2} ms (target 50)"
+    );
+    let median = |mut v: Vec<f64>| {
+        v.retain(|x| x.is_finite());
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    let ddp_median = median(ratios.iter().map(|r| r.0).collect());
+    let sqp_median = median(ratios.iter().map(|r| r.1).collect());
+    println!(
+        "median per solve: DDP {ddp_median:.2} ms (target 1.5), SQP {sqp_median:.2} ms (target 7); \
+         DDP per iteration {:.3} ms (median over cases); CSQP (mim_solvers, recorded) / DDP: median \
+         {:.0}×, CSQP / SQP: median {:.0}×",
+        median(ratios.iter().map(|r| r.0 / r.3.max(1) as f64).collect()),
+        median(ratios.iter().map(|r| r.2 / r.0).collect()),
+        median(ratios.iter().map(|r| r.2 / r.1).collect()),
     );
     if !profile {
         return;

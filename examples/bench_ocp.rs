@@ -1,27 +1,148 @@
 //! Benchmark: time and iterations per solve of DDP and SQP on every reference problem of
 //! `tests/data/ocp_solutions.json` and `ocp_active_bounds.json`, from the default initial guess,
 //! side by side with what Crocoddyl 3.2.1 + mim_solvers 0.3.0 achieved on this kind of machine
-//! (the `csqp` and `boxfddp` rows of the same files). Targets: every case converged, DDP ≤ 10 ms
-//! and SQP ≤ 50 ms per solve (release).
+//! (the `csqp` and `boxfddp` rows of the same files), and the medians and ratios; then a
+//! wall-time profile of one DDP and one SQP solve per case by phase
+//! ([`moirl::ocp::SolveProfile`]) and the per-knot cost of the evaluations.
 //!
-//! Run: `cargo run --release --example bench_ocp`
+//! Run: `cargo run --release --example bench_ocp [-- --solver ddp|sqp --case TEXT --repeats N
+//! --no-profile]`; for instruction counts (repeatable on a loaded machine):
+//! `valgrind --tool=callgrind --toggle-collect='*OcpSolver*solve*' target/release/examples/bench_ocp
+//! --solver ddp --repeats 1 --no-profile --case 'free [1.5'`.
 
 #[path = "common/reference.rs"]
 mod reference;
 
-use moirl::ocp::{solver_by_name, SolveStatus};
+use moirl::ocp::ddp::DdpSolver;
+use moirl::ocp::sqp::SqpSolver;
+use moirl::ocp::{solver_by_name, KnotDerivatives, OcpProblem, SolveProfile, SolveStatus};
 use reference::problem_of;
 use serde_json::Value;
+use std::hint::black_box;
 use std::path::Path;
-use std::time::Instant;
+use std::time::{Duration, Instant};
+
+/// Prints a profile: per phase, ms per iteration and share of the solve time.
+fn print_profile(name: &str, p: &SolveProfile, solves: usize) {
+    let per_it = |d: Duration| d.as_secs_f64() * 1e3 / p.iterations.max(1) as f64;
+    println!(
+        "\n{name}: {solves} solves, {} iterations, {:.3} ms per iteration, {:.2} ms per solve",
+        p.iterations,
+        per_it(p.total),
+        p.total.as_secs_f64() * 1e3 / solves.max(1) as f64
+    );
+    let mut phases = p.phases.clone();
+    phases.sort_by_key(|p| std::cmp::Reverse(p.1));
+    for (phase, d, count) in
+        phases
+            .iter()
+            .copied()
+            .chain(std::iter::once(("other", p.unattributed(), 0)))
+    {
+        println!(
+            "  {phase:<46} {:>8.3} ms/it {:>5.1} %  ({count} calls)",
+            per_it(d),
+            100.0 * d.as_secs_f64() / p.total.as_secs_f64()
+        );
+    }
+}
+
+/// Median time (µs) per knot of `calc` (dynamics + cost), `calc_diff` (all derivatives) and
+/// the dynamics with Jacobians alone, over the knots of `problem`'s solution.
+fn knot_costs(problem: &OcpProblem) -> (f64, f64, f64) {
+    let sol = DdpSolver::default().solve_profiled(problem, None).0;
+    let traj = &sol.trajectory;
+    let mut ws = problem.create_workspace();
+    let mut kd = KnotDerivatives::new(problem);
+    let mut next = vec![0.0; problem.nx()];
+    let nv = problem.nv();
+    let mut data = problem.dynamics.create_data();
+    let (mut xn, mut fx, mut fu) = (
+        vec![0.0; 2 * nv],
+        nalgebra::DMatrix::zeros(2 * nv, 2 * nv),
+        nalgebra::DMatrix::zeros(2 * nv, nv),
+    );
+    let median = |f: &mut dyn FnMut(usize)| {
+        let mut samples: Vec<f64> = (0..15)
+            .map(|_| {
+                let start = Instant::now();
+                for _ in 0..20 {
+                    for k in 0..problem.horizon {
+                        f(k);
+                    }
+                }
+                start.elapsed().as_secs_f64() * 1e6 / (20 * problem.horizon) as f64
+            })
+            .collect();
+        samples.sort_by(f64::total_cmp);
+        samples[7]
+    };
+    let calc = median(&mut |k| {
+        let l = problem
+            .calc(
+                &mut ws,
+                k,
+                traj.xs[k].as_slice(),
+                traj.us[k].as_slice(),
+                &mut next,
+            )
+            .unwrap();
+        black_box(l);
+    });
+    let calc_diff = median(&mut |k| {
+        problem
+            .calc_diff(
+                &mut ws,
+                k,
+                traj.xs[k].as_slice(),
+                traj.us[k].as_slice(),
+                &mut kd,
+            )
+            .unwrap();
+        black_box(&kd);
+    });
+    let dynamics = median(&mut |k| {
+        problem
+            .dynamics
+            .step_derivatives(
+                &mut data,
+                &traj.xs[k].as_slice()[..2 * nv],
+                traj.us[k].as_slice(),
+                &mut xn,
+                &mut fx,
+                &mut fu,
+            )
+            .unwrap();
+        black_box(&xn);
+    });
+    (calc, calc_diff, dynamics)
+}
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let args: Vec<String> = std::env::args().collect();
+    let arg = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1).cloned())
+    };
+    let repeats: usize = arg("--repeats").map_or(5, |r| r.parse().expect("--repeats N"));
+    let case_filter = arg("--case");
+    // --no-profile: only the timed solves (for callgrind: one solve per case with --repeats 1)
+    let profile = !args.iter().any(|a| a == "--no-profile");
+    let solvers: Vec<String> = arg("--solver").map_or(vec!["ddp".into(), "sqp".into()], |s| {
+        s.split(',').map(String::from).collect()
+    });
     println!(
         "{:<30} | {:>9} {:>9} | {:>9} {:>9} | {:>13} {:>13}",
         "case", "DDP it", "DDP ms", "SQP it", "SQP ms", "CSQP it/ms", "BoxFDDP it/ms"
     );
     let (mut worst_ddp, mut worst_sqp, mut all_converged) = (0.0f64, 0.0f64, true);
+    let (mut ddp_profile, mut sqp_profile, mut profiled) =
+        (SolveProfile::default(), SolveProfile::default(), 0);
+    let mut first_problem = None;
+    // per case: DDP ms, SQP ms, CSQP ms (recorded), DDP iterations
+    let mut ratios: Vec<(f64, f64, f64, usize)> = Vec::new();
     for file in ["ocp_solutions.json", "ocp_active_bounds.json"] {
         let doc: Value = serde_json::from_str(
             &std::fs::read_to_string(root.join("tests/data").join(file)).unwrap(),
@@ -40,6 +161,12 @@ fn main() {
                     ""
                 }
             );
+            if case_filter
+                .as_ref()
+                .is_some_and(|f| !label.contains(f.as_str()))
+            {
+                continue;
+            }
             let problem = problem_of(row, root);
             let peer = |solver: &str| {
                 rows.iter()
@@ -61,10 +188,14 @@ fn main() {
             };
             let mut cells = Vec::new();
             for name in ["ddp", "sqp"] {
+                if !solvers.iter().any(|s| s == name) {
+                    cells.push((0, f64::NAN));
+                    continue;
+                }
                 let solver = solver_by_name(name).unwrap();
                 let mut times = Vec::new();
                 let mut iterations = 0;
-                for _ in 0..5 {
+                for _ in 0..repeats {
                     let start = Instant::now();
                     let sol = solver.solve(&problem, None, &mut |_| {});
                     times.push(start.elapsed().as_secs_f64() * 1e3);
@@ -72,7 +203,7 @@ fn main() {
                     all_converged &= sol.status == SolveStatus::Converged;
                 }
                 times.sort_by(f64::total_cmp);
-                let median = times[2];
+                let median = times[times.len() / 2];
                 if name == "ddp" {
                     worst_ddp = worst_ddp.max(median);
                 } else {
@@ -80,6 +211,25 @@ fn main() {
                 }
                 cells.push((iterations, median));
             }
+            let csqp_ms = rows
+                .iter()
+                .find(|r| {
+                    r["solver"] == "csqp"
+                        && r["q0"] == row["q0"]
+                        && r["variant"] == row["variant"]
+                        && r["weights"] == row["weights"]
+                        && r.get("case") == row.get("case")
+                })
+                .and_then(|r| r["time_s_median"].as_f64())
+                .map_or(f64::NAN, |t| t * 1e3);
+            ratios.push((cells[0].1, cells[1].1, csqp_ms, cells[0].0));
+            if profile && solvers.iter().any(|s| s == "ddp") {
+                ddp_profile.merge(&DdpSolver::default().solve_profiled(&problem, None).1);
+            }
+            if profile && solvers.iter().any(|s| s == "sqp") {
+                sqp_profile.merge(&SqpSolver::default().solve_profiled(&problem, None).1);
+            }
+            profiled += 1;
             println!(
                 "{label:<30} | {:>9} {:>9.2} | {:>9} {:>9.2} | {:>13} {:>13}",
                 cells[0].0,
@@ -89,9 +239,45 @@ fn main() {
                 peer("csqp"),
                 peer("boxfddp")
             );
+            first_problem.get_or_insert(problem);
         }
     }
     println!(
         "\nall converged: {all_converged}; slowest DDP {worst_ddp:.2} ms (target 10), slowest SQP {worst_sqp:.2} ms (target 50)"
     );
+    let median = |mut v: Vec<f64>| {
+        v.retain(|x| x.is_finite());
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    let ddp_median = median(ratios.iter().map(|r| r.0).collect());
+    let sqp_median = median(ratios.iter().map(|r| r.1).collect());
+    println!(
+        "median per solve: DDP {ddp_median:.2} ms (target 1.5), SQP {sqp_median:.2} ms (target 7); \
+         DDP per iteration {:.3} ms (median over cases); CSQP (mim_solvers, recorded) / DDP: median \
+         {:.0}×, CSQP / SQP: median {:.0}×",
+        median(ratios.iter().map(|r| r.0 / r.3.max(1) as f64).collect()),
+        median(ratios.iter().map(|r| r.2 / r.0).collect()),
+        median(ratios.iter().map(|r| r.2 / r.1).collect()),
+    );
+    if !profile {
+        return;
+    }
+    // where an iteration goes: one profiled solve per case, phases summed over the cases
+    println!("\nprofile (one solve per case, phases summed over the cases; wall time)");
+    if solvers.iter().any(|s| s == "ddp") {
+        print_profile("DDP", &ddp_profile, profiled);
+    }
+    if solvers.iter().any(|s| s == "sqp") {
+        print_profile("SQP", &sqp_profile, profiled);
+    }
+    if let Some(problem) = first_problem {
+        let (calc, calc_diff, dynamics) = knot_costs(&problem);
+        println!(
+            "\nper knot (first case, median): calc {calc:.2} µs, calc_diff {calc_diff:.2} µs \
+             (of which dynamics with Jacobians {dynamics:.2} µs, cost derivatives and \
+             assembly {:.2} µs)",
+            calc_diff - dynamics
+        );
+    }
 }

@@ -236,23 +236,29 @@ impl OcpProblem {
             }
         }
         out.cost = cost;
-        for a in 0..4 * n {
-            let (ax, ai) = z_target(a, n);
-            if ax {
-                out.lx[ai] = grad[a];
-            } else {
-                out.lu[ai] = grad[a];
-            }
-            for b in 0..4 * n {
-                let (bx, bi) = z_target(b, n);
-                let h = hess[(a, b)];
-                match (ax, bx) {
-                    (true, true) => out.lxx[(ai, bi)] = h,
-                    (false, true) => out.lux[(ai, bi)] = h,
-                    (false, false) => out.luu[(ai, bi)] = h,
-                    (true, false) => {}
-                }
-            }
+        // z = (q, v, u, u_prev) → x = (q, v, p = u_prev) and u, by blocks of n
+        let zn = 4 * n;
+        let (g, h) = (grad.as_slice(), hess.as_slice());
+        let z_of_x = |i: usize| if i < 2 * n { i } else { i + n };
+        let (lx, lu) = (out.lx.as_mut_slice(), out.lu.as_mut_slice());
+        lx[..2 * n].copy_from_slice(&g[..2 * n]);
+        lx[2 * n..].copy_from_slice(&g[3 * n..]);
+        lu.copy_from_slice(&g[2 * n..3 * n]);
+        let (lxx, lux, luu) = (
+            out.lxx.as_mut_slice(),
+            out.lux.as_mut_slice(),
+            out.luu.as_mut_slice(),
+        );
+        for j in 0..3 * n {
+            let hj = &h[z_of_x(j) * zn..(z_of_x(j) + 1) * zn];
+            let lxx_j = &mut lxx[j * 3 * n..(j + 1) * 3 * n];
+            lxx_j[..2 * n].copy_from_slice(&hj[..2 * n]);
+            lxx_j[2 * n..].copy_from_slice(&hj[3 * n..]);
+            lux[j * n..(j + 1) * n].copy_from_slice(&hj[2 * n..3 * n]);
+        }
+        for j in 0..n {
+            let hj = &h[(2 * n + j) * zn..(2 * n + j + 1) * zn];
+            luu[j * n..(j + 1) * n].copy_from_slice(&hj[2 * n..3 * n]);
         }
         Ok(())
     }
@@ -425,26 +431,51 @@ impl OcpProblem {
         let (xl, xu) = self.state_bounds();
         let (ul, uu) = self.control_bounds();
         let mut violation: f64 = 0.0;
+        let nu = self.nu();
         let zero_x = DVector::zeros(nx);
-        let zero_u = DVector::zeros(self.nu());
-        let get = |v: &[DVector<f64>], k: usize, z: &DVector<f64>| {
-            v.get(k).cloned().unwrap_or_else(|| z.clone())
-        };
+        fn get(v: &[DVector<f64>], k: usize, n: usize) -> Option<&[f64]> {
+            v.get(k).map(|x| &x.as_slice()[..n])
+        }
+        let mut gx = vec![0.0; nx];
+        let mut gu = vec![0.0; nu];
         for k in 0..horizon {
             self.calc_diff(ws, k, traj.xs[k].as_slice(), traj.us[k].as_slice(), &mut kd)?;
-            let lam_next = get(&multipliers.dynamics, k, &zero_x);
-            gaps = gaps.max((&kd.x_next - &traj.xs[k + 1]).amax());
+            let lam_next = get(&multipliers.dynamics, k, nx).unwrap_or(zero_x.as_slice());
+            for (i, x) in traj.xs[k + 1].iter().enumerate() {
+                gaps = gaps.max((kd.x_next[i] - x).abs());
+            }
             // ∂L/∂u_k = l_u + F_uᵀ λ_{k+1} + ν_u
-            let gu = &kd.lu
-                + kd.fu.transpose() * &lam_next
-                + get(&multipliers.control_bounds, k, &zero_u);
-            stationarity = stationarity.max(gu.amax());
+            for (j, g) in gu.iter_mut().enumerate() {
+                *g = kd.lu[j]
+                    + kd.fu
+                        .column(j)
+                        .iter()
+                        .zip(lam_next)
+                        .map(|(a, b)| a * b)
+                        .sum::<f64>();
+            }
+            if let Some(nu_u) = get(&multipliers.control_bounds, k, nu) {
+                gu.iter_mut().zip(nu_u).for_each(|(g, n)| *g += n);
+            }
+            stationarity = gu.iter().fold(stationarity, |s, g| s.max(g.abs()));
             if k > 0 {
                 // ∂L/∂x_k = l_x + F_xᵀ λ_{k+1} − λ_k + ν_x
-                let lam = get(&multipliers.dynamics, k - 1, &zero_x);
-                let gx = &kd.lx + kd.fx.transpose() * &lam_next - lam
-                    + get(&multipliers.state_bounds, k - 1, &zero_x);
-                stationarity = stationarity.max(gx.amax());
+                for (j, g) in gx.iter_mut().enumerate() {
+                    *g = kd.lx[j]
+                        + kd.fx
+                            .column(j)
+                            .iter()
+                            .zip(lam_next)
+                            .map(|(a, b)| a * b)
+                            .sum::<f64>();
+                }
+                if let Some(lam) = get(&multipliers.dynamics, k - 1, nx) {
+                    gx.iter_mut().zip(lam).for_each(|(g, l)| *g -= l);
+                }
+                if let Some(nu_x) = get(&multipliers.state_bounds, k - 1, nx) {
+                    gx.iter_mut().zip(nu_x).for_each(|(g, n)| *g += n);
+                }
+                stationarity = gx.iter().fold(stationarity, |s, g| s.max(g.abs()));
             }
             for i in 0..self.nu() {
                 let u = traj.us[k][i];
@@ -466,8 +497,13 @@ impl OcpProblem {
             m,
             (0..m).map(|i| multipliers.terminal.get(i).copied().unwrap_or(0.0)),
         );
-        let gx = jac.transpose() * mu - get(&multipliers.dynamics, horizon - 1, &zero_x)
-            + get(&multipliers.state_bounds, horizon - 1, &zero_x);
+        let mut gx = jac.transpose() * mu;
+        if let Some(lam) = get(&multipliers.dynamics, horizon - 1, nx) {
+            gx.iter_mut().zip(lam).for_each(|(g, l)| *g -= l);
+        }
+        if let Some(nu_x) = get(&multipliers.state_bounds, horizon - 1, nx) {
+            gx.iter_mut().zip(nu_x).for_each(|(g, n)| *g += n);
+        }
         stationarity = stationarity.max(gx.amax());
         violation = c.iter().fold(violation, |v, ci| v.max(ci.abs()));
         Ok(KktResidual {

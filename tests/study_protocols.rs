@@ -148,10 +148,14 @@ fn beats_the_initial_weights_and_nears_the_oracle(name: &str, algorithm: Algorit
     std::fs::remove_dir_all(&dir).ok();
 }
 
-#[test]
-fn protocol_results_do_not_depend_on_the_thread_count() {
-    let dir = std::env::temp_dir().join(format!("moirl-study-threads-{}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
+/// A small simulated study in `dir` (2 subjects × 2 postures × 2 trials, seed 21): its
+/// recorded trials and each subject's arm.
+fn small_study(
+    dir: &std::path::Path,
+) -> (
+    Vec<moirl::data::Demonstration>,
+    BTreeMap<String, Arc<moirl::dynamics::Model>>,
+) {
     let config = SimulationConfig {
         subjects: 2,
         postures: default_postures().into_iter().take(2).collect(),
@@ -159,14 +163,22 @@ fn protocol_results_do_not_depend_on_the_thread_count() {
         seed: 21,
         ..SimulationConfig::default()
     };
-    simulate(&config, &dir, &SimulateOptions::default(), &mut |_, _| {}).unwrap();
-    let dataset = Dataset::load(&dir).unwrap();
+    simulate(&config, dir, &SimulateOptions::default(), &mut |_, _| {}).unwrap();
+    let dataset = Dataset::load(dir).unwrap();
     let demos = dataset.demonstrations().unwrap();
-    let models: BTreeMap<String, Arc<moirl::dynamics::Model>> = dataset
+    let models = dataset
         .subjects
         .iter()
         .map(|s| (s.id.clone(), Arc::new(s.model().unwrap())))
         .collect();
+    (demos, models)
+}
+
+#[test]
+fn protocol_results_do_not_depend_on_the_thread_count() {
+    let dir = std::env::temp_dir().join(format!("moirl-study-threads-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    let (demos, models) = small_study(&dir);
     let solver = solver_by_name("ddp").unwrap();
     let settings = StudySettings {
         n_windows: Some(4),
@@ -210,21 +222,7 @@ fn a_cancelled_run_drops_the_interrupted_fit_and_skips_the_rest() {
     use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
     let dir = std::env::temp_dir().join(format!("moirl-study-cancel-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
-    let config = SimulationConfig {
-        subjects: 2,
-        postures: default_postures().into_iter().take(2).collect(),
-        trials: 2,
-        seed: 21,
-        ..SimulationConfig::default()
-    };
-    simulate(&config, &dir, &SimulateOptions::default(), &mut |_, _| {}).unwrap();
-    let dataset = Dataset::load(&dir).unwrap();
-    let demos = dataset.demonstrations().unwrap();
-    let models: BTreeMap<String, Arc<moirl::dynamics::Model>> = dataset
-        .subjects
-        .iter()
-        .map(|s| (s.id.clone(), Arc::new(s.model().unwrap())))
-        .collect();
+    let (demos, models) = small_study(&dir);
     struct Counting {
         inner: Box<dyn OcpSolver>,
         solves: AtomicUsize,

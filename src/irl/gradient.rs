@@ -793,6 +793,27 @@ impl GradientIrl {
         (w, current, stop)
     }
 
+    /// A stage from `w0`: its cold prediction (recorded as the initial entry; an error when a
+    /// solve does not converge) then [`GradientIrl::minimise`] on `merit + prior` at the fit's
+    /// current N_w, at most `max_iterations` iterations.
+    fn stage_from(
+        &self,
+        fit: &mut Fit,
+        w0: DVector<f64>,
+        prior: &Prior,
+        max_iterations: usize,
+        record: &mut Record,
+    ) -> Result<(DVector<f64>, Predictions, StopReason), IrlError> {
+        let Some(first) = fit.predict(&w0, None) else {
+            return Err(IrlError::InitialPrediction {
+                demo: fit.demos[0].id.clone(),
+                status: "a prediction of the initial weights did not converge".into(),
+            });
+        };
+        record.push(fit, first.merit, 0.0, true, IterationKind::Initial);
+        Ok(self.minimise(fit, w0, first, prior, max_iterations, record))
+    }
+
     /// The prior of strength λ toward the fixed weights `w1` (merit `m1`) in `n_windows`
     /// windows (module documentation).
     fn shrinkage_prior(&self, w1: &DVector<f64>, m1: f64, n_windows: usize, lambda: f64) -> Prior {
@@ -832,21 +853,8 @@ impl GradientIrl {
     > {
         let set = &self.settings;
         fit.n_windows = 1;
-        let Some(first) = fit.predict(&w1, None) else {
-            return Err(IrlError::InitialPrediction {
-                demo: fit.demos[0].id.clone(),
-                status: "a prediction of the initial weights did not converge".into(),
-            });
-        };
-        record.push(fit, first.merit, 0.0, true, IterationKind::Initial);
-        let (w1, fixed, stop1) = self.minimise(
-            fit,
-            w1,
-            first,
-            &Prior::plain(0.0),
-            set.max_iterations,
-            record,
-        );
+        let (w1, fixed, stop1) =
+            self.stage_from(fit, w1, &Prior::plain(0.0), set.max_iterations, record)?;
         let m1 = fixed.merit;
         let mut out = Vec::new();
         if target > 1 && !path.is_empty() {
@@ -937,22 +945,14 @@ impl IrlAlgorithm for GradientIrl {
                     offset: 0,
                     selection: false,
                 };
-                let Some(first) = fit.predict(&w0, None) else {
-                    return Err(IrlError::InitialPrediction {
-                        demo: demonstrations[0].id.clone(),
-                        status: "a prediction of the initial weights did not converge".into(),
-                    });
-                };
-                record.push(&fit, first.merit, 0.0, true, IterationKind::Initial);
                 let prior = Prior::plain(set.smoothness);
-                let (w, _, stop) = self.minimise(
+                let (w, _, stop) = self.stage_from(
                     &mut fit,
                     w0.clone(),
-                    first,
                     &prior,
                     set.max_iterations,
                     &mut record,
-                );
+                )?;
                 return Ok(IrlResult {
                     schedule: schedule_of(&w, target),
                     initial_schedule: schedule_of(&w0, target),
@@ -1094,21 +1094,13 @@ impl GradientIrl {
             names: names.to_vec(),
             solves: 0,
         };
-        let Some(first) = fit.predict(&w_start, None) else {
-            return Err(IrlError::InitialPrediction {
-                demo: demonstrations[0].id.clone(),
-                status: "a prediction of the initial weights did not converge".into(),
-            });
-        };
-        record.push(&fit, first.merit, 0.0, true, IterationKind::Initial);
-        let (w1, fixed, stop1) = self.minimise(
+        let (w1, fixed, stop1) = self.stage_from(
             &mut fit,
             w_start.clone(),
-            first,
             &Prior::plain(0.0),
             set.max_iterations,
             record,
-        );
+        )?;
         let m1 = fixed.merit;
         let score = |fit: &mut Fit,
                      record: &mut Record,

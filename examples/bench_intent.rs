@@ -14,6 +14,9 @@
 //! (`truth/profile.json`), `--rest` (the simulated reaches end at rest). Methods as in
 //! `moirl infer --weights` (leave-one-out: the prior and `promp` from the subject's other
 //! trials, `promp_all` from every other trial). The true target is read only to score.
+//! `moirl` and `moirl_prior` complete the reach by the default replanned continuation from the
+//! last observed sample ([`moirl::intent::doc::Completion::Replan`]); the `·fit` rows score the
+//! same estimates' own DOC solution from the onset ([`moirl::intent::doc::Completion::Fit`]).
 //! Streaming: one update per sample from K = 3 to 80 % of every `--stream-trials` trial; the
 //! first estimate (a full search) is timed apart.
 
@@ -32,9 +35,11 @@ use std::time::Instant;
 
 type Error = Box<dyn std::error::Error + Send + Sync>;
 
-const METHODS: [&str; 6] = [
+const METHODS: [&str; 8] = [
     "moirl",
     "moirl_prior",
+    "moirl·fit",
+    "moirl_prior·fit",
     "prior_mean",
     "min_jerk",
     "promp",
@@ -176,14 +181,34 @@ fn bench(
         for (fi, &f) in FRACTIONS.iter().enumerate().filter(|_| do_scores) {
             let k = Observation::samples_at_fraction(f, full.len())?;
             let obs = full.prefix(k);
-            for m in METHODS {
+            for m in METHODS.into_iter().filter(|m| !m.ends_with("·fit")) {
                 let p: Option<Prediction> = match m {
                     "moirl" | "moirl_prior" => {
                         let pr = (m == "moirl_prior").then(|| prior.clone());
-                        DocInference::new(template()?, solver.as_ref(), settings(pr))?
+                        let e = DocInference::new(template()?, solver.as_ref(), settings(pr))?
                             .estimate(&obs)
-                            .ok()
-                            .map(|e| e.prediction)
+                            .ok();
+                        // the same estimate with the fit's own completion (Completion::Fit)
+                        let fit_rmse = e.as_ref().map_or(f64::NAN, |e| {
+                            let nv = d.q[0].len();
+                            let q: Vec<Vec<f64>> = e
+                                .trajectory
+                                .xs
+                                .iter()
+                                .map(|x| x.as_slice()[..nv].to_vec())
+                                .collect();
+                            remainder_rmse_deg(&q, &full.q, k)
+                        });
+                        let te = e
+                            .as_ref()
+                            .map_or(f64::NAN, |e| 100.0 * (e.prediction.target - d.target).abs());
+                        let fit_name = if m == "moirl" {
+                            "moirl·fit"
+                        } else {
+                            "moirl_prior·fit"
+                        };
+                        scores.push((fit_name, fi, te, fit_rmse));
+                        e.map(|e| e.prediction)
                     }
                     "prior_mean" => Some(Prediction {
                         target: prior.target_mean,

@@ -283,3 +283,114 @@ fn promp_conditioned_on_the_start_predicts_the_end() {
     assert!((est.horizon as i64 - 31).abs() <= 2, "{}", est.horizon);
     assert!(ProMp::learn(&demos[..1], 12, 1e-6, 1e-6).is_err());
 }
+
+/// A three-window schedule (so that the continuation's per-knot weights must come from the
+/// right windows of the full horizon).
+fn windowed_problem(horizon: usize, target: f64) -> OcpProblem {
+    let rows = vec![
+        WEIGHTS.to_vec(),
+        vec![0.2, 1.0e-3, 3.0],
+        vec![2.0, 5.0e-5, 0.5],
+    ];
+    let mut p = arm_problem(&Q0, &FEATURES, &rows, horizon, true);
+    p.target.values[0] = target;
+    p
+}
+
+#[test]
+fn the_replanned_completion_is_the_fits_tail_on_it_and_starts_at_the_observed_state_off_it() {
+    use moirl::intent::doc::Completion;
+    use moirl::intent::frame_coordinate;
+    let solver = solver_by_name("ddp").unwrap();
+    let (horizon, target) = (36, 0.58);
+    let p = windowed_problem(horizon, target);
+    let sol = solver.solve(&p, None, &mut |_| {});
+    assert_eq!(sol.status, SolveStatus::Converged);
+    let full = Observation {
+        dt: 0.01,
+        q: sol.trajectory.xs.iter().map(|x| vec![x[0], x[1]]).collect(),
+        v: sol.trajectory.xs.iter().map(|x| vec![x[2], x[3]]).collect(),
+    };
+    let with = |completion| IntentSettings {
+        completion,
+        ..settings()
+    };
+    let estimate = |obs: &Observation, completion| {
+        DocInference::new(
+            windowed_problem(horizon, 0.7),
+            solver.as_ref(),
+            with(completion),
+        )
+        .unwrap()
+        .estimate(obs)
+        .unwrap()
+    };
+    // on the DOC's own reach the continuation from knot K−1 is the fit's tail (Bellman)
+    let obs = full.prefix(horizon / 2 + 1);
+    let k = obs.len() - 1;
+    let fit = estimate(&obs, Completion::Fit);
+    let replan = estimate(&obs, Completion::Replan);
+    assert_eq!(fit.prediction.horizon, replan.prediction.horizon);
+    assert_eq!(replan.prediction.q.len(), replan.prediction.horizon + 1);
+    assert_eq!(replan.solves, fit.solves + 1, "one more solve");
+    let gap = fit
+        .prediction
+        .q
+        .iter()
+        .zip(&replan.prediction.q)
+        .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+        .fold(0.0, f64::max);
+    println!("continuation vs fit's tail: {gap:.1e} rad");
+    // observed: 1.7e-7 rad (the solves' stationarity tolerance)
+    assert!(
+        gap < 1e-5,
+        "continuation differs from the fit's tail by {gap} rad"
+    );
+    // off the fit (the shoulder 1.5° off over the observed part): the continuation starts at
+    // the last observed state and still ends at the estimated target, at rest
+    let mut off = obs.clone();
+    for q in off.q.iter_mut().skip(1) {
+        q[0] += 1.5f64.to_radians();
+    }
+    let fit = estimate(&off, Completion::Fit);
+    let replan = estimate(&off, Completion::Replan);
+    let pr = &replan.prediction;
+    assert_eq!(pr.q[k], off.q[k]);
+    assert_eq!(pr.v[k], off.v[k]);
+    let start_gap = (fit.prediction.q[k][0] - off.q[k][0]).abs();
+    assert!(
+        start_gap > 1e-3,
+        "the fit passes the offset sample ({start_gap} rad)"
+    );
+    let model = p.dynamics.model();
+    let end = frame_coordinate(
+        model,
+        p.target.frame_id,
+        p.target.axes[0],
+        &pr.q[pr.horizon],
+    );
+    assert!(
+        (end - pr.target).abs() < 1e-6,
+        "ends at {end}, target {}",
+        pr.target
+    );
+    assert!(
+        pr.v[pr.horizon].iter().all(|v| v.abs() < 1e-6),
+        "{:?}",
+        pr.v[pr.horizon]
+    );
+    // and it is closer to the (offset) recording's remainder just after the cut than the fit's
+    let shifted: Vec<Vec<f64>> = full
+        .q
+        .iter()
+        .map(|q| vec![q[0] + 1.5f64.to_radians(), q[1]])
+        .collect();
+    let near =
+        |q: &[Vec<f64>]| moirl::intent::remainder_rmse_deg(&q[..k + 4], &shifted[..k + 4], k);
+    assert!(
+        near(&pr.q) < near(&fit.prediction.q),
+        "replan {} vs fit {} deg",
+        near(&pr.q),
+        near(&fit.prediction.q)
+    );
+}

@@ -227,6 +227,7 @@ pub fn run(args: DemoArgs) -> CliResult {
         ],
         rest: args.rest,
         solver: args.solver.clone(),
+        completion: moirl::intent::doc::Completion::Replan,
         out: args.out.join("intent"),
         max_trials: Some(INTENT_TRIALS),
         figure_trials: 3,

@@ -23,7 +23,7 @@ use super::CliResult;
 use clap::Args;
 use moirl::cost::WeightSchedule;
 use moirl::data::Demonstration;
-use moirl::intent::doc::{DocInference, IntentPrior, IntentSettings};
+use moirl::intent::doc::{Completion, DocInference, IntentPrior, IntentSettings};
 use moirl::intent::promp::ProMp;
 use moirl::intent::{frame_coordinate, min_jerk, remainder_rmse_deg, Observation, Prediction};
 use moirl::ocp::{solver_by_name, OcpSolver};
@@ -67,6 +67,10 @@ pub struct InferArgs {
     /// ddp or sqp.
     #[arg(long, default_value = "ddp")]
     pub(crate) solver: String,
+    /// The DOC methods' completion: `replan` (the optimal continuation from the last observed
+    /// sample) or `fit` (the fitted reach from the onset).
+    #[arg(long, default_value = "replan", value_parser = parse_completion)]
+    pub(crate) completion: Completion,
     /// Output folder: intent.csv, intent.md, figures/. It must not exist, be empty or hold an
     /// earlier inference (see --force).
     #[arg(long)]
@@ -84,6 +88,15 @@ pub struct InferArgs {
     /// No report.html in --out (the demo writes the run's own page instead).
     #[arg(skip)]
     pub(crate) no_report: bool,
+}
+
+/// `--completion`: `replan` or `fit`.
+fn parse_completion(s: &str) -> Result<Completion, String> {
+    match s {
+        "replan" => Ok(Completion::Replan),
+        "fit" => Ok(Completion::Fit),
+        _ => Err(format!("'{s}': expected replan or fit")),
+    }
 }
 
 /// The file that marks an output folder of `moirl infer`.
@@ -477,6 +490,7 @@ fn infer_trial(
                         target_range: (-10.0, 10.0),
                         horizon_range: (3, t_max),
                         prior,
+                        completion: args.completion,
                         ..IntentSettings::default()
                     };
                     let mut inf =
@@ -684,11 +698,16 @@ fn summary(rows: &[Row], methods: &[&'static str], args: &InferArgs) -> String {
     let mut s = format!(
         "# Intent inference\n\nDataset {}, {source}{}, {} trials. Medians over the trials; a failed estimate is counted in `failed` and left out of the medians. \
          `moirl`: the DOC-based least-squares fit (no prior); `moirl_prior`: its MAP estimate with the prior over target and duration from the subject's training trials; \
+         their completion: {}; \
          `prior_mean`: that prior's mean alone (no completion); `min_jerk`: minimum-jerk hand path; `promp`: ProMP of the subject's training trials; \
          `promp_all`: ProMP of every training trial (all subjects). The true target is read only to score.\n\n",
         args.dataset.display(),
         if args.rest { ", rest at T" } else { "" },
-        trials.len()
+        trials.len(),
+        match args.completion {
+            Completion::Replan => "the optimal continuation from the last observed sample",
+            Completion::Fit => "the fitted reach from the onset",
+        }
     );
     s.push_str("| method | fraction | target error (cm) | end-time error (s) | remainder RMSE (deg) | latency (ms) | failed |\n|---|---|---|---|---|---|---|\n");
     let cell = |m: &str, f: f64| -> (f64, f64) {

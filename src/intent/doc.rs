@@ -33,6 +33,11 @@
 //! is the (a, T) of least J; its uncertainty `σ̂_a = 1/√H` (the Laplace approximation of the
 //! posterior over `a` at the chosen T).
 //!
+//! The completion is the optimal continuation from the last observed sample
+//! ([`Completion::Replan`], the default): the same cost, target and end condition over knots
+//! K−1…T̂ started at the observed `(q_{K−1}, v_{K−1})`, one more solve per estimate; or the fit's
+//! own knots K…T̂ ([`Completion::Fit`]).
+//!
 //! [`DocInference::posterior`] weighs a discrete set of candidate targets by
 //! `P(c) ∝ exp(−min_T J(c, T))`, normalised (the same likelihood and prior).
 //!
@@ -45,6 +50,7 @@
 //! [`IntentSettings::stream_refresh`] further solves re-solve the stalest other fits.
 
 use super::{reach_along, resample, IntentError, Observation, Prediction};
+use crate::cost::WeightSchedule;
 use crate::ocp::sensitivity::{Parameter, SensitivitySettings, SolutionSensitivity};
 use crate::ocp::{OcpProblem, OcpSolver, SolveStatus, Trajectory};
 use nalgebra::DVector;
@@ -150,6 +156,29 @@ pub struct IntentSettings {
     /// Floor of the misfit per residual entry (rad²), so that a noiseless fit gives finite
     /// numbers: `ln S` is taken of `max(S, m·floor)`. Default 1e-10.
     pub variance_floor: f64,
+    /// How the predicted completion (knots K…T) is made from the estimate. Default
+    /// [`Completion::Replan`].
+    #[serde(default)]
+    pub completion: Completion,
+}
+
+/// How the completion of an estimate is predicted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Completion {
+    /// The DOC solution at the estimate (target â, horizon T̂) from the start posture, knots
+    /// K…T̂ of it: the reach the cost predicts from the onset.
+    Fit,
+    /// The optimal continuation from where the arm is: the DOC over knots K−1…T̂ (T̂ − K + 1
+    /// running knots) started at the last observed sample `(q_{K−1}, v_{K−1})` with the fit's
+    /// previous torque `p_{K−1}`, the weights of the estimate's schedule at those knots (one
+    /// window per knot, `w_j = W[⌊(K−1+j)·N_w/T̂⌋]`), the same target and end condition. By
+    /// Bellman's principle it is the fit's own tail when the observation lies on the fit; it
+    /// differs by starting from the observed state (as a conditioned ProMP does). Falls back to
+    /// [`Completion::Fit`] when that solve does not converge (e.g. an observed state outside
+    /// the model's bounds).
+    #[default]
+    Replan,
 }
 
 impl Default for IntentSettings {
@@ -168,6 +197,7 @@ impl Default for IntentSettings {
             stream_window: 2,
             stream_refresh: 0,
             variance_floor: 1e-10,
+            completion: Completion::Replan,
         }
     }
 }
@@ -613,12 +643,64 @@ impl<'a> DocInference<'a> {
         }
     }
 
+    /// The optimal continuation of `fit` from the last observed sample ([`Completion::Replan`]):
+    /// the states at knots K−1…T̂ (the first is the observed one), or None when the solve fails.
+    fn replan(
+        &mut self,
+        fit: &Fit,
+        obs: &Observation,
+        solves: &mut usize,
+    ) -> Option<Vec<DVector<f64>>> {
+        let nv = self.problem.q0.len();
+        let k = obs.len().checked_sub(1)?;
+        let t = fit.horizon;
+        if k == 0 || k >= t || fit.trajectory.xs.len() != t + 1 {
+            return None;
+        }
+        let full = self.problem.weights.clone();
+        let windows = (0..t - k)
+            .map(|j| full.windows[full.window_of(k + j, t)].clone())
+            .collect();
+        let saved = (
+            std::mem::replace(
+                &mut self.problem.weights,
+                WeightSchedule {
+                    features: full.features.clone(),
+                    windows,
+                },
+            ),
+            std::mem::replace(&mut self.problem.q0, obs.q[k].clone()),
+            std::mem::replace(&mut self.problem.v0, obs.v[k].clone()),
+            std::mem::replace(
+                &mut self.problem.u_init,
+                fit.trajectory.xs[k].as_slice()[2 * nv..3 * nv].to_vec(),
+            ),
+        );
+        self.problem.horizon = t - k;
+        self.problem.target.values[0] = fit.target;
+        let mut warm = Trajectory {
+            xs: fit.trajectory.xs[k..].to_vec(),
+            us: fit.trajectory.us[k..].to_vec(),
+        };
+        warm.xs[0] = DVector::from_vec(self.problem.initial_state());
+        *solves += 1;
+        let sol = self.solver.solve(&self.problem, Some(&warm), &mut |_| {});
+        (
+            self.problem.weights,
+            self.problem.q0,
+            self.problem.v0,
+            self.problem.u_init,
+        ) = saved;
+        self.problem.horizon = t;
+        (sol.status == SolveStatus::Converged).then_some(sol.trajectory.xs)
+    }
+
     fn finish(
-        &self,
+        &mut self,
         fit: Fit,
         obs: &Observation,
         range: (usize, usize),
-        solves: usize,
+        mut solves: usize,
     ) -> IntentEstimate {
         let nv = self.problem.q0.len();
         let m = 2 * nv * (obs.len() - 1);
@@ -640,18 +722,35 @@ impl<'a> DocInference<'a> {
         } else {
             IntentStatus::MaxIterations
         };
-        let xs = &fit.trajectory.xs;
+        let mut q: Vec<Vec<f64>> = fit
+            .trajectory
+            .xs
+            .iter()
+            .map(|x| x.as_slice()[..nv].to_vec())
+            .collect();
+        let mut v: Vec<Vec<f64>> = fit
+            .trajectory
+            .xs
+            .iter()
+            .map(|x| x.as_slice()[nv..2 * nv].to_vec())
+            .collect();
+        if self.settings.completion == Completion::Replan {
+            if let Some(tail) = self.replan(&fit, obs, &mut solves) {
+                let k = obs.len() - 1;
+                q.truncate(k);
+                v.truncate(k);
+                q.extend(tail.iter().map(|x| x.as_slice()[..nv].to_vec()));
+                v.extend(tail.iter().map(|x| x.as_slice()[nv..2 * nv].to_vec()));
+            }
+        }
         IntentEstimate {
             prediction: Prediction {
                 target: fit.target,
                 target_sigma: sigma,
                 horizon: fit.horizon,
                 end_time_s: fit.horizon as f64 * obs.dt,
-                q: xs.iter().map(|x| x.as_slice()[..nv].to_vec()).collect(),
-                v: xs
-                    .iter()
-                    .map(|x| x.as_slice()[nv..2 * nv].to_vec())
-                    .collect(),
+                q,
+                v,
             },
             misfit: fit.misfit,
             objective: fit.objective,

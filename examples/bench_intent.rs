@@ -17,6 +17,7 @@
 //! `moirl` and `moirl_prior` complete the reach by the default replanned continuation from the
 //! last observed sample ([`moirl::intent::doc::Completion::Replan`]); the `·fit` rows score the
 //! same estimates' own DOC solution from the onset ([`moirl::intent::doc::Completion::Fit`]).
+//! `--correlation-time S` sets τ_c of the DOC methods' likelihood (default 0.1 s).
 //! Streaming: one update per sample from K = 3 to 80 % of every `--stream-trials` trial; the
 //! first estimate (a full search) is timed apart.
 
@@ -112,14 +113,21 @@ fn angles(demos: &[&Demonstration]) -> Vec<Vec<Vec<f64>>> {
         .collect()
 }
 
+/// What every dataset's benchmark shares: trials scored, trials streamed, τ_c (s).
+struct Options {
+    max_trials: usize,
+    stream_trials: usize,
+    correlation_time: f64,
+}
+
 fn bench(
     label: &str,
     data: &Path,
     schedule: &Path,
     rest: bool,
-    max_trials: usize,
-    stream_trials: usize,
+    options: &Options,
 ) -> Result<(), Error> {
+    let (max_trials, stream_trials) = (options.max_trials, options.stream_trials);
     let dataset = Dataset::load(data).map_err(|e| e.to_string())?;
     let demos = dataset.demonstrations().map_err(|e| e.to_string())?;
     let schedule = WeightSchedule::from_file(schedule).map_err(|e| e.to_string())?;
@@ -171,6 +179,7 @@ fn bench(
             target_range: (-10.0, 10.0),
             horizon_range: (3, t_max),
             prior,
+            correlation_time: options.correlation_time,
             ..IntentSettings::default()
         };
         let template = || {
@@ -323,13 +332,20 @@ fn bench(
 
 fn main() -> Result<(), Error> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let max_trials: usize = flag(&args, "--max-trials", 60)?;
-    let stream_trials: usize = flag(&args, "--stream-trials", 6)?;
+    let options = Options {
+        max_trials: flag(&args, "--max-trials", 60)?,
+        stream_trials: flag(&args, "--stream-trials", 6)?,
+        correlation_time: flag(
+            &args,
+            "--correlation-time",
+            IntentSettings::default().correlation_time,
+        )?,
+    };
     if let Some(i) = args.iter().position(|a| a == "--dataset") {
         let data = PathBuf::from(args.get(i + 1).ok_or("--dataset needs a folder")?);
         let schedule: PathBuf = flag(&args, "--schedule", data.join("truth/profile.json"))?;
         let rest = !args.iter().any(|a| a == "--free-end");
-        return bench("dataset", &data, &schedule, rest, max_trials, stream_trials);
+        return bench("dataset", &data, &schedule, rest, &options);
     }
     let base = Path::new("moirl-out/bench_intent");
     for (label, config) in [
@@ -343,14 +359,7 @@ fn main() -> Result<(), Error> {
             ..config
         };
         let dir = simulated(&base.join(label), config)?;
-        bench(
-            label,
-            &dir,
-            &dir.join("truth/profile.json"),
-            true,
-            max_trials,
-            stream_trials,
-        )?;
+        bench(label, &dir, &dir.join("truth/profile.json"), true, &options)?;
     }
     Ok(())
 }

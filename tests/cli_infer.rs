@@ -111,9 +111,54 @@ fn infer_scores_three_methods_and_refuses_bad_input() {
     assert!(std::fs::read_to_string(dir.join("intent.md"))
         .unwrap()
         .contains("| moirl | 0.5 |"));
+    // the DOC methods' completion starts at the last observed sample (--completion replan, the
+    // default); the fitted reach from the onset (--completion fit) passes near it, not through it
+    let demos = moirl::data::Dataset::load(&data)
+        .unwrap()
+        .demonstrations()
+        .unwrap();
+    let gap_at_cut = |method: &str| -> f64 {
+        let text = std::fs::read_to_string(dir.join("completions.csv")).unwrap();
+        let mut worst = 0.0f64;
+        for line in text.lines().skip(1) {
+            let c: Vec<&str> = line.split(',').collect();
+            let (observed, knot): (usize, usize) = (c[5].parse().unwrap(), c[6].parse().unwrap());
+            if c[4] != method || knot + 1 != observed {
+                continue;
+            }
+            let d = demos
+                .iter()
+                .find(|d| d.subject == c[0] && d.posture == c[1] && d.trial.to_string() == c[2])
+                .unwrap();
+            for (j, x) in c[8..].iter().enumerate() {
+                worst = worst.max((x.parse::<f64>().unwrap() - d.q[knot][j]).abs());
+            }
+        }
+        worst
+    };
+    for m in ["moirl", "moirl_prior"] {
+        // written with 6 decimals
+        assert!(gap_at_cut(m) < 1e-6, "{m}: {}", gap_at_cut(m));
+    }
+    let out = run(&[
+        "--fractions",
+        "0.5",
+        "--completion",
+        "fit",
+        "--methods",
+        "moirl",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(gap_at_cut("moirl") > 1e-4, "{}", gap_at_cut("moirl"));
     for (extra, want) in [
         (&["--fractions", "1.2"][..], "not in (0, 1)"),
         (&["--methods", "oracle"][..], "not one of"),
+        (&["--completion", "sideways"][..], "expected replan or fit"),
+        (&["--correlation-time=-1"][..], "not a non-negative time"),
     ] {
         let out = run(extra);
         assert!(!out.status.success());

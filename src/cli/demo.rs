@@ -228,6 +228,7 @@ pub fn run(args: DemoArgs) -> CliResult {
         rest: args.rest,
         solver: args.solver.clone(),
         completion: moirl::intent::doc::Completion::Replan,
+        correlation_time: moirl::intent::doc::IntentSettings::default().correlation_time,
         out: args.out.join("intent"),
         max_trials: Some(INTENT_TRIALS),
         figure_trials: 3,

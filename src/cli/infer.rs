@@ -71,6 +71,10 @@ pub struct InferArgs {
     /// sample) or `fit` (the fitted reach from the onset).
     #[arg(long, default_value = "replan", value_parser = parse_completion)]
     pub(crate) completion: Completion,
+    /// τ_c (s), the DOC methods' residual correlation time: the observed part counts as
+    /// nv·max(1, span/τ_c) independent residuals (`intent::doc` module doc).
+    #[arg(long, default_value_t = IntentSettings::default().correlation_time)]
+    pub(crate) correlation_time: f64,
     /// Output folder: intent.csv, intent.md, figures/. It must not exist, be empty or hold an
     /// earlier inference (see --force).
     #[arg(long)]
@@ -155,6 +159,13 @@ pub fn run(args: InferArgs) -> CliResult {
 pub(crate) fn execute(args: &InferArgs) -> Result<String, Box<dyn std::error::Error>> {
     for &f in &args.fractions {
         Observation::samples_at_fraction(f, 3).map_err(|e| format!("--fractions: {e}"))?;
+    }
+    if !(args.correlation_time.is_finite() && args.correlation_time >= 0.0) {
+        return Err(format!(
+            "--correlation-time: {} s is not a non-negative time",
+            args.correlation_time
+        )
+        .into());
     }
     let mut methods: Vec<&'static str> = Vec::new();
     for m in &args.methods {
@@ -491,6 +502,7 @@ fn infer_trial(
                         horizon_range: (3, t_max),
                         prior,
                         completion: args.completion,
+                        correlation_time: args.correlation_time,
                         ..IntentSettings::default()
                     };
                     let mut inf =

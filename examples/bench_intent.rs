@@ -17,7 +17,7 @@
 //! `moirl` and `moirl_prior` complete the reach by the default replanned continuation from the
 //! last observed sample ([`moirl::intent::doc::Completion::Replan`]); the `·fit` rows score the
 //! same estimates' own DOC solution from the onset ([`moirl::intent::doc::Completion::Fit`]).
-//! `--correlation-time S` sets τ_c of the DOC methods' likelihood (default 0.1 s).
+//! `--correlation-time S` sets τ_c of the DOC methods' likelihood (default: `IntentSettings`', 0.2 s).
 //! Streaming: one update per sample from K = 3 to 80 % of every `--stream-trials` trial; the
 //! first estimate (a full search) is timed apart.
 

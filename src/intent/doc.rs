@@ -137,7 +137,13 @@ pub struct IntentSettings {
     /// τ (s): velocities enter the misfit as `τ·v` (rad). Default 0.1 s.
     pub velocity_scale: f64,
     /// τ_c (s): the residual's correlation time, which sets the effective number of
-    /// independent residual entries `m_e` (module doc); 0 counts every entry. Default 0.1 s.
+    /// independent residual entries `m_e` (module doc); 0 counts every entry. Default 0.2 s:
+    /// the time scale of the angle drift of recorded reaches (a spline through knots every
+    /// ≈ 0.2 s in `shared/devset` and the realistic simulator); the arm's mismatch is
+    /// correlated longer still. Without a prior it does not move the estimate (only σ̂); with
+    /// one it weighs the observed part against the prior (`moirl infer --correlation-time`:
+    /// 0.1 → 0.2 s moved the realistic set's remainder RMSE at 0.8 from 0.35° to 0.29° and left
+    /// the devset's within ±0.06° and ±0.05 cm).
     pub correlation_time: f64,
     /// Optional prior over target and horizon (module doc); None: the least-squares fit.
     pub prior: Option<IntentPrior>,
@@ -189,7 +195,7 @@ impl Default for IntentSettings {
             coarse_stride: 4,
             coarse_iterations: 3,
             velocity_scale: 0.1,
-            correlation_time: 0.1,
+            correlation_time: 0.2,
             prior: None,
             max_iterations: 10,
             step_tolerance: 1e-6,

@@ -572,3 +572,274 @@ fn joint_files_of_n_joints_are_read_and_checked_against_the_model() {
     std::fs::remove_dir_all(&data).ok();
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A UR5 study with a `[simulate]` table: the base of the `[simulate]` mistakes.
+const UR5_SIMULATE: &str = r#"
+[model]
+urdf = "robots/ur5_robot.urdf"
+frame = "tool0"
+[task]
+axes = ["x", "y", "z"]
+rest = true
+[[features]]
+type = "joint_acceleration"
+[[features]]
+type = "torque"
+[simulate]
+seed = 3
+trials = 2
+dt = 0.02
+duration = [0.5, 0.6]
+[[simulate.conditions]]
+id = "C1"
+q0 = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
+target = [0.35, 0.25, 0.35]
+[[simulate.conditions]]
+id = "C2"
+q0 = [0.5, -1.0, 1.2, -1.6, -1.57, 0.0]
+target = [0.30, 0.35, 0.45]
+[[simulate.conditions]]
+id = "C3"
+q0 = [-0.4, -1.4, 1.6, -1.8, -1.57, 0.3]
+target = [0.40, 0.00, 0.50]
+"#;
+
+#[test]
+fn the_simulate_table_is_read_and_every_mistake_names_its_key() {
+    let c = parse(UR5_SIMULATE).unwrap();
+    let sim = c.task_simulation().unwrap();
+    assert_eq!((sim.seed, sim.trials, sim.dt), (3, 2, 0.02));
+    assert_eq!(sim.duration, [0.5, 0.6]);
+    assert_eq!(sim.conditions.len(), 3);
+    assert_eq!(sim.conditions[2].q0[5], 0.3);
+    assert_eq!(sim.axes, vec![0, 1, 2]);
+    assert!(sim.rest && sim.profile.is_none());
+    let swap = |from: &str, to: &str| {
+        assert!(UR5_SIMULATE.contains(from), "{from}");
+        UR5_SIMULATE.replacen(from, to, 1)
+    };
+    let cases: Vec<(String, &[&str])> = vec![
+        (
+            swap(
+                "q0 = [-0.4, -1.4, 1.6, -1.8, -1.57, 0.3]",
+                "q0 = [-0.4, -1.4, 1.6]",
+            ),
+            &["simulate.conditions[2].q0", "wrong length", "6 joints"],
+        ),
+        (
+            swap("target = [0.40, 0.00, 0.50]", "target = [0.40, 0.00]"),
+            &["simulate.conditions[2].target", "2 value", "x, y, z"],
+        ),
+        (
+            swap("duration = [0.5, 0.6]", "duration = [-0.5, 0.6]"),
+            &["simulate.duration", "positive"],
+        ),
+        (
+            swap("duration = [0.5, 0.6]", "duration = [0.6, 0.5]"),
+            &["simulate.duration", "lo ≤ hi"],
+        ),
+        (
+            swap("duration = [0.5, 0.6]", "duration = [0.5]"),
+            &["simulate.duration", "[lo, hi]"],
+        ),
+        (
+            swap("duration = [0.5, 0.6]", "duration = [0.02, 0.04]"),
+            &["simulate.duration", "knots"],
+        ),
+        (
+            swap("seed = 3", "seeds = 3"),
+            &["simulate", "unknown field", "seeds"],
+        ),
+        (
+            swap("trials = 2", "trials = 0"),
+            &["simulate.trials", "1…999"],
+        ),
+        (swap("dt = 0.02", "dt = 0.5"), &["simulate.dt"]),
+        (
+            swap("id = \"C2\"", "id = \"C1\""),
+            &["simulate.conditions[1].id", "duplicate"],
+        ),
+        (
+            swap("id = \"C2\"", "id = \"C 2\""),
+            &["simulate.conditions[1].id", "names files"],
+        ),
+        (
+            swap("id = \"C2\"", "id = \"C2\"\nspeed = 2"),
+            &["simulate.conditions[1]", "unknown field", "speed"],
+        ),
+        (
+            swap("target = [0.35, 0.25, 0.35]\n", ""),
+            &["simulate.conditions[0]", "target"],
+        ),
+        (
+            swap("q0 = [0.0, -1.2,", "q0 = [9.0, -1.2,"),
+            &["simulate.conditions[0].q0", "limits"],
+        ),
+        (
+            swap("target = [0.40, 0.00, 0.50]", "target = [0.40, nan, 0.50]"),
+            &["simulate.conditions[2].target", "finite"],
+        ),
+        (
+            swap("[simulate]\n", "[simulate]\nnoise_deg = -1.0\n"),
+            &["simulate.noise_deg"],
+        ),
+        (
+            swap("[simulate]\n", "[simulate]\ntrial_weight_sigma = inf\n"),
+            &["simulate.trial_weight_sigma"],
+        ),
+        (
+            swap("[simulate]\n", "[simulate]\nsolver = \"ipopt\"\n"),
+            &["simulate.solver", "ipopt"],
+        ),
+        (
+            swap("[simulate]\n", "[simulate]\nprofile = \"nope.json\"\n"),
+            &["simulate.profile", "nope.json"],
+        ),
+        (
+            swap(
+                "[simulate]\n",
+                "[simulate]\nprofile = \"examples/ur5_reach/profile.json\"\n",
+            ),
+            &["simulate.profile", "hand_velocity"],
+        ),
+        (
+            UR5_SIMULATE
+                .split("[[simulate.conditions]]")
+                .next()
+                .unwrap()
+                .to_string(),
+            &["simulate.conditions", "at least one"],
+        ),
+    ];
+    for (text, needles) in &cases {
+        let err = parse(text).expect_err(text);
+        assert!(err.starts_with("study.toml"), "{text}: {err}");
+        for n in *needles {
+            assert!(err.contains(n), "'{n}' not in: {err}");
+        }
+    }
+    // the human arm's study has no [simulate]
+    let err = parse("[simulate]\nseed = 1\n").unwrap_err();
+    assert!(
+        err.contains("simulate") && err.contains("model.urdf"),
+        "{err}"
+    );
+}
+
+#[test]
+fn simulate_study_makes_a_dataset_with_the_default_profile_that_learn_reads() {
+    let dir = temp("simulate-default-profile");
+    std::fs::create_dir_all(&dir).unwrap();
+    let study = dir.join("study.toml");
+    let urdf = root().join("robots/ur5_robot.urdf");
+    let text = UR5_SIMULATE
+        .replace("robots/ur5_robot.urdf", s(&urdf))
+        .replace("trials = 2", "trials = 1");
+    std::fs::write(&study, &text).unwrap();
+    let data = dir.join("data");
+    ok(&[
+        "simulate",
+        "--study",
+        s(&study),
+        "--out",
+        s(&data),
+        "--quiet",
+    ]);
+    // the default profile: the study's features as columns, 4 windows, positive weights
+    let profile = json(&data.join("truth/profile.json"));
+    assert_eq!(
+        profile["features"],
+        serde_json::json!(["joint_acceleration", "torque"])
+    );
+    let windows = profile["windows"].as_array().unwrap();
+    assert_eq!(windows.len(), 4);
+    for row in windows {
+        for w in row.as_array().unwrap() {
+            assert!(w.as_f64().unwrap() > 0.0, "{profile}");
+        }
+    }
+    // the first feature weighs most at the ends, the second mid-movement
+    let w = |s: usize, i: usize| windows[s][i].as_f64().unwrap();
+    assert!(w(0, 0) > w(1, 0) && w(3, 0) > w(2, 0));
+    assert!(w(1, 1) > w(0, 1) && w(2, 1) > w(3, 1));
+    let index = json(&data.join("truth/index.json"));
+    assert_eq!(index["trials"].as_array().unwrap().len(), 3);
+    let traj = json(&data.join(index["trials"][0]["trajectory"].as_str().unwrap()));
+    let q_t = traj["q"].as_array().unwrap().last().unwrap().clone();
+    assert_eq!(q_t.as_array().unwrap().len(), 6);
+    for (p, t) in traj["terminal_position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip([0.35, 0.25, 0.35])
+    {
+        assert!((p.as_f64().unwrap() - t).abs() < 1e-6, "{traj}");
+    }
+    // the same seed twice: the same files; the existing folder is refused without --force
+    let again = dir.join("again");
+    ok(&[
+        "simulate",
+        "--study",
+        s(&study),
+        "--out",
+        s(&again),
+        "--quiet",
+    ]);
+    for f in ["R1/C2_01.csv", "truth/profile.json", "manifest.toml"] {
+        assert_eq!(
+            std::fs::read(data.join(f)).unwrap(),
+            std::fs::read(again.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    let err = refused(&[
+        "simulate",
+        "--study",
+        s(&study),
+        "--out",
+        s(&data),
+        "--quiet",
+    ]);
+    assert!(err.contains("--force"), "{err}");
+    // flags of the Berret protocol do not apply to a study's simulation
+    let err = refused(&[
+        "simulate",
+        "--study",
+        s(&study),
+        "--out",
+        s(&dir.join("x")),
+        "--subjects",
+        "3",
+    ]);
+    assert!(
+        err.contains("--subjects") && err.contains("--study"),
+        "{err}"
+    );
+    let err = refused(&[
+        "simulate",
+        "--study",
+        s(&study),
+        "--out",
+        s(&dir.join("x")),
+        "--trials",
+        "0",
+    ]);
+    assert!(err.contains("--trials"), "{err}");
+    // `validate --study` and `evaluate --study` read it with no further flags
+    ok(&["validate", s(&data), "--study", s(&study)]);
+    ok(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&data.join("truth/profile.json")),
+        "--study",
+        s(&study),
+        "--out",
+        s(&dir.join("eval")),
+        "--quiet",
+    ]);
+    let rows = std::fs::read_to_string(dir.join("eval/rmse.csv")).unwrap();
+    assert_eq!(rows.lines().count(), 4, "{rows}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -13,8 +13,10 @@ use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::{Args, ValueEnum};
 use moirl::data::simulate::{
-    default_postures, simulate, DriftModel, OutputFormat, Preset, SimulateOptions, SimulationConfig,
+    default_postures, simulate, simulate_task, DriftModel, OutputFormat, Preset, SimulateOptions,
+    SimulationConfig,
 };
+use moirl::study::StudyConfig;
 use std::path::PathBuf;
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -51,6 +53,15 @@ pub struct SimulateArgs {
     /// Output folder; it must not exist or be empty (see --force). Written whole or not at all.
     #[arg(long, required_unless_present = "print_config")]
     out: Option<PathBuf>,
+    /// A study file with a [simulate] table: a dataset of the study's own model, task and
+    /// features (conditions, trials, durations, true profile from the file; --seed, --trials
+    /// and --solver override it). The Berret-protocol options below do not apply.
+    #[arg(long, conflicts_with_all = [
+        "preset", "config", "subjects", "postures", "format", "windows", "energy_epsilon",
+        "length_sigma", "mass_sigma", "gyration_sigma", "trial_sigma", "subject_sigma", "drift",
+        "print_config",
+    ])]
+    study: Option<PathBuf>,
     /// The starting configuration [default: default]; `--config` and the flags override it.
     #[arg(long, value_enum)]
     preset: Option<PresetArg>,
@@ -191,6 +202,9 @@ fn config_of(args: &SimulateArgs) -> Result<SimulationConfig, Box<dyn std::error
 
 /// Runs `moirl simulate`.
 pub fn run(args: SimulateArgs) -> super::CliResult {
+    if let Some(study) = &args.study {
+        return run_study(&args, study);
+    }
     let config = config_of(&args)?;
     if args.print_config {
         print!("{}", config.to_toml_string());
@@ -212,6 +226,50 @@ pub fn run(args: SimulateArgs) -> super::CliResult {
     };
     let summary = simulate(&config, &out, &options, &mut progress)?;
     bar.finish();
+    report(&summary, &args)
+}
+
+/// `moirl simulate --study FILE`: the study's `[simulate]` table
+/// ([`StudyConfig::task_simulation`]) with `--seed`, `--trials` and `--solver` over it, made by
+/// [`simulate_task`].
+fn run_study(args: &SimulateArgs, study: &std::path::Path) -> CliResult {
+    let config = StudyConfig::from_file(study)?;
+    let mut sim = config.task_simulation()?;
+    if let Some(seed) = args.seed {
+        sim.seed = seed;
+    }
+    if let Some(n) = args.trials {
+        sim.trials = n;
+    }
+    if let Some(solver) = &args.solver {
+        sim.solver = solver.clone();
+    }
+    sim.validate().map_err(|e| match e {
+        moirl::data::DataError::Invalid { field, reason, .. } => {
+            format!("--{field}: {reason}")
+        }
+        other => other.to_string(),
+    })?;
+    let out = args.out.clone().ok_or("--out is required")?;
+    let options = SimulateOptions {
+        jobs: args.control.jobs.unwrap_or(0),
+        overwrite: args.force,
+    };
+    let bar = Progress::new("simulate", sim.conditions.len() * sim.trials, &args.control);
+    let mut seen = 0;
+    let mut progress = |done: usize, _total: usize| {
+        while seen < done {
+            seen += 1;
+            bar.inc("");
+        }
+    };
+    let summary = simulate_task(&sim, &out, &options, &mut progress)?;
+    bar.finish();
+    report(&summary, args)
+}
+
+/// The failed trials on stderr, the summary on stdout (unless `--quiet`).
+fn report(summary: &moirl::data::SimulationSummary, args: &SimulateArgs) -> CliResult {
     for f in &summary.failed {
         eprintln!(
             "warning: {}/{}/{} left out after {} solves: {}",
@@ -219,9 +277,9 @@ pub fn run(args: SimulateArgs) -> super::CliResult {
         );
     }
     if !args.control.quiet {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        println!("{}", serde_json::to_string_pretty(summary)?);
     }
-    finish(&summary)
+    finish(summary)
 }
 
 /// Success, with a note on stderr when trials were left out.

@@ -141,9 +141,11 @@ use crate::ocp::{
     SOLVER_NAMES,
 };
 mod realism;
+pub mod task;
 pub use realism::{
     natural_cubic_spline, MismatchFactors, ModelMismatch, Preset, TrueArm, MAX_MISMATCH_SIGMA,
 };
+pub use task::{default_task_profile, simulate_task, TaskCondition, TaskSimulation};
 
 use crate::cost::features::Energy;
 use crate::dynamics::parse_urdf;
@@ -916,6 +918,32 @@ pub struct SimulationSummary {
     pub seconds_per_trial: f64,
 }
 
+impl SimulationSummary {
+    /// A summary of nothing done yet: `subjects` subjects, `requested` trials asked for, the
+    /// `features`' shares at zero.
+    fn empty(out: &Path, subjects: usize, requested: usize, features: &[String]) -> Self {
+        SimulationSummary {
+            out: out.to_path_buf(),
+            subjects,
+            subject_redraws: 0,
+            trials_requested: requested,
+            trials_written: 0,
+            solves: 0,
+            accepted_by: BTreeMap::new(),
+            fallback_trials: 0,
+            redrawn_trials: 0,
+            noise_redrawn_trials: 0,
+            failed: Vec::new(),
+            max_terminal_error: 0.0,
+            max_terminal_speed: 0.0,
+            features: features.to_vec(),
+            mean_shares: vec![0.0; features.len()],
+            seconds: 0.0,
+            seconds_per_trial: 0.0,
+        }
+    }
+}
+
 /// A subject's ground truth (`truth/index.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TruthSubject {
@@ -1043,6 +1071,26 @@ pub fn read_truth_index(dir: &Path) -> Result<TruthIndex, DataError> {
 /// Reads a truth trajectory file.
 pub fn read_truth_trajectory(path: &Path) -> Result<TruthTrajectory, DataError> {
     read_json(path)
+}
+
+/// The written trials of a simulated dataset's `truth/index.json`, of either kind (the
+/// reaching study's [`TruthIndex`] or a study task's [`task::TaskTruthIndex`]).
+pub fn read_truth_trials(dir: &Path) -> Result<Vec<TruthTrial>, DataError> {
+    #[derive(Deserialize)]
+    struct Trials {
+        trials: Vec<TruthTrial>,
+    }
+    read_json::<Trials>(&dir.join(TRUTH_DIR).join(TRUTH_INDEX_FILE)).map(|t| t.trials)
+}
+
+/// The per-window feature totals `Φ_si` (N_w × n_f) of a truth trajectory file of either kind
+/// ([`TruthTrajectory`], [`task::TaskTrajectory`]).
+pub fn read_feature_totals(path: &Path) -> Result<Vec<Vec<f64>>, DataError> {
+    #[derive(Deserialize)]
+    struct Totals {
+        feature_totals: Vec<Vec<f64>>,
+    }
+    read_json::<Totals>(path).map(|t| t.feature_totals)
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, DataError> {
@@ -1349,6 +1397,86 @@ fn check_solution(
     Ok((err, speed))
 }
 
+/// An accepted solve of [`solve_drawing_durations`].
+struct Accepted {
+    problem: OcpProblem,
+    solution: OcpSolution,
+    /// Index of the accepting solver.
+    solver: usize,
+    /// True when the first solver failed and the other one was accepted.
+    fallback: bool,
+    /// Duration draws made.
+    draws: usize,
+    terminal_error: f64,
+    terminal_speed: f64,
+    /// Solver calls made.
+    solves: usize,
+}
+
+/// The solve of one trial: at most `max_draws` durations drawn by `duration` (s), each made
+/// into `T = max(round(duration / dt), min_knots)` knots and a problem by `build`, each problem
+/// tried with the solver named `primary` and then the other one; the first solution `check`
+/// accepts (returning its terminal error and speed) is kept. On failure: the solver calls made
+/// and why the last draw failed.
+#[allow(clippy::too_many_arguments)]
+fn solve_drawing_durations(
+    solvers: &[Box<dyn OcpSolver>],
+    primary: &str,
+    max_draws: usize,
+    mut duration: impl FnMut() -> f64,
+    dt: f64,
+    min_knots: usize,
+    build: impl Fn(usize) -> Result<OcpProblem, String>,
+    check: impl Fn(&OcpProblem, &OcpSolution) -> Result<(f64, f64), String>,
+) -> Result<Accepted, (usize, String)> {
+    let first = solvers
+        .iter()
+        .position(|x| x.name() == primary)
+        .unwrap_or(0);
+    let order: Vec<usize> = std::iter::once(first)
+        .chain((0..solvers.len()).filter(|&i| i != first))
+        .collect();
+    let mut solves = 0;
+    let mut reason = String::from("no duration drawn");
+    for draw in 0..max_draws {
+        let horizon = ((duration() / dt).round() as usize).max(min_knots);
+        let problem = match build(horizon) {
+            Ok(p) => p,
+            Err(e) => {
+                reason = format!("problem: {e}");
+                continue;
+            }
+        };
+        let mut failures = Vec::new();
+        for (attempt, &si) in order.iter().enumerate() {
+            let solver = &solvers[si];
+            solves += 1;
+            let solution = solver.solve(&problem, None, &mut |_| {});
+            match check(&problem, &solution) {
+                Ok((terminal_error, terminal_speed)) => {
+                    return Ok(Accepted {
+                        problem,
+                        solution,
+                        solver: si,
+                        fallback: attempt > 0,
+                        draws: draw + 1,
+                        terminal_error,
+                        terminal_speed,
+                        solves,
+                    })
+                }
+                Err(e) => failures.push(format!("{}: {e}", solver.name())),
+            }
+        }
+        reason = format!(
+            "on a {:.2} s movement (T = {horizon}), {}",
+            horizon as f64 * dt,
+            failures.join("; ")
+        );
+    }
+    Err((solves, reason))
+}
+
 fn trial_file(subject: &str, posture: &str, trial: u32, width: usize) -> String {
     format!("{subject}/{posture}_{trial:0width$}")
 }
@@ -1380,62 +1508,47 @@ fn run_trial(shared: &Shared, s: usize, p: usize, t: usize) -> Outcome {
     };
 
     let mut drng = stream_rng(config.seed, Stream::Duration, &[s, p, t]);
-    let primary = shared
-        .solvers
-        .iter()
-        .position(|x| x.name() == config.solver)
-        .unwrap_or(0);
-    let order = [primary, 1 - primary];
-    let mut solves = 0;
-    let mut reason = String::new();
     let [lo, hi] = config.duration_range;
-    let mut accepted = None;
-    'draws: for draw in 0..config.max_duration_draws {
-        let duration = uniform(&mut drng, lo, hi);
-        let horizon = ((duration / config.dt).round() as usize).max(config.n_windows);
-        let problem = match build_problem(
-            &subject.model,
-            config.dt,
-            posture.q0,
-            subject.truth.target,
-            &weights,
-            horizon,
-            config.energy_epsilon,
-        ) {
-            Ok(p) => p,
-            Err(e) => {
-                reason = format!("problem: {e}");
-                continue;
-            }
-        };
-        let mut failures = Vec::new();
-        for (attempt, &si) in order.iter().enumerate() {
-            let solver = &shared.solvers[si];
-            solves += 1;
-            let solution = solver.solve(&problem, None, &mut |_| {});
-            match check_solution(&subject.model, &problem, &solution) {
-                Ok((err, speed)) => {
-                    accepted = Some((problem, solution, si, attempt > 0, draw + 1, err, speed));
-                    break 'draws;
-                }
-                Err(e) => failures.push(format!("{}: {e}", solver.name())),
-            }
+    let attempt = solve_drawing_durations(
+        &shared.solvers,
+        &config.solver,
+        config.max_duration_draws,
+        || uniform(&mut drng, lo, hi),
+        config.dt,
+        config.n_windows,
+        |horizon| {
+            build_problem(
+                &subject.model,
+                config.dt,
+                posture.q0,
+                subject.truth.target,
+                &weights,
+                horizon,
+                config.energy_epsilon,
+            )
+        },
+        |problem, solution| check_solution(&subject.model, problem, solution),
+    );
+    let Accepted {
+        problem,
+        solution,
+        solver: si,
+        fallback,
+        draws,
+        terminal_error,
+        terminal_speed,
+        solves,
+    } = match attempt {
+        Ok(a) => a,
+        Err((solves, reason)) => {
+            return Outcome::Failed(FailedTrial {
+                subject: id.clone(),
+                posture: posture.label.clone(),
+                trial,
+                solves,
+                reason,
+            })
         }
-        reason = format!(
-            "on a {:.2} s movement (T = {horizon}), {}",
-            horizon as f64 * config.dt,
-            failures.join("; ")
-        );
-    }
-    let Some((problem, solution, si, fallback, draws, terminal_error, terminal_speed)) = accepted
-    else {
-        return Outcome::Failed(FailedTrial {
-            subject: id.clone(),
-            posture: posture.label.clone(),
-            trial,
-            solves,
-            reason,
-        });
     };
 
     // The noiseless trajectory.
@@ -1771,6 +1884,21 @@ pub fn simulate(
 ) -> Result<SimulationSummary, DataError> {
     let start = Instant::now();
     config.validate()?;
+    write_whole(out, options, start, |tmp| {
+        generate(config, tmp, options, progress)
+    })
+}
+
+/// Builds a dataset with `build` in a temporary folder beside `out` and renames it to `out`
+/// when complete (`out` must not exist or be empty unless `options.overwrite`; an existing
+/// folder is moved aside and removed only once the new one is in place). The summary's `out`
+/// and wall times are set from `start`.
+fn write_whole(
+    out: &Path,
+    options: &SimulateOptions,
+    start: Instant,
+    build: impl FnOnce(&Path) -> Result<SimulationSummary, DataError>,
+) -> Result<SimulationSummary, DataError> {
     let out_file = out.display().to_string();
     if out.exists() {
         if !out.is_dir() {
@@ -1811,7 +1939,7 @@ pub fn simulate(
     let tmp = parent.join(format!(".{name}.tmp-{}-{stamp}", std::process::id()));
     std::fs::create_dir(&tmp).map_err(|e| DataError::write(tmp.display().to_string(), e))?;
 
-    let result = generate(config, &tmp, options, progress);
+    let result = build(&tmp);
     let mut summary = match result {
         Ok(s) => s,
         Err(e) => {
@@ -1845,6 +1973,103 @@ pub fn simulate(
     summary.seconds = start.elapsed().as_secs_f64();
     summary.seconds_per_trial = summary.seconds / summary.trials_requested.max(1) as f64;
     Ok(summary)
+}
+
+/// Runs `run(i)` for every job `i < n` on `threads` worker threads (0: one per CPU), calling
+/// `progress(done, n)` on the calling thread after each job; a job that panics becomes
+/// `panicked(i, message)`. The outcomes in job order (independent of the thread count).
+fn run_parallel<O: Send>(
+    n: usize,
+    threads: usize,
+    progress: &mut dyn FnMut(usize, usize),
+    run: impl Fn(usize) -> O + Sync,
+    panicked: impl Fn(usize, String) -> O + Sync,
+) -> Result<Vec<O>, DataError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| config_error("jobs", e.to_string()))?;
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
+    std::thread::scope(|scope| {
+        let (run, panicked, pool) = (&run, &panicked, &pool);
+        let worker = scope.spawn(move || {
+            pool.install(|| {
+                (0..n)
+                    .into_par_iter()
+                    .map_with(tx, |tx, i| {
+                        let outcome =
+                            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(i)))
+                                .unwrap_or_else(|panic| {
+                                    let what = panic
+                                        .downcast_ref::<&str>()
+                                        .map(|s| s.to_string())
+                                        .or_else(|| panic.downcast_ref::<String>().cloned())
+                                        .unwrap_or_else(|| "unknown panic".into());
+                                    panicked(i, what)
+                                });
+                        let _ = tx.send(());
+                        outcome
+                    })
+                    .collect::<Vec<_>>()
+            })
+        });
+        let mut done = 0;
+        for () in rx.iter() {
+            done += 1;
+            progress(done, n);
+        }
+        worker.join()
+    })
+    .map_err(|_| config_error("simulate", "a worker thread failed"))
+}
+
+/// Folds the trial outcomes (in job order) into `summary` (counts, largest terminal errors,
+/// mean cost shares, failures): the summary and the written trials. An I/O error of a trial is
+/// returned; it is an error too when no trial was simulated.
+fn gather(
+    outcomes: Vec<Outcome>,
+    mut summary: SimulationSummary,
+) -> Result<(SimulationSummary, Vec<TruthTrial>), DataError> {
+    let mut trials = Vec::new();
+    let mut failed = Vec::new();
+    for outcome in outcomes {
+        match outcome {
+            Outcome::Io(e) => return Err(e),
+            Outcome::Failed(f) => {
+                summary.solves += f.solves;
+                failed.push(f);
+            }
+            Outcome::Done(d) => {
+                summary.solves += d.truth.solves;
+                *summary
+                    .accepted_by
+                    .entry(d.truth.solver.clone())
+                    .or_insert(0) += 1;
+                summary.fallback_trials += d.fallback as usize;
+                summary.redrawn_trials += (d.truth.duration_draws > 1) as usize;
+                summary.noise_redrawn_trials += (d.truth.noise_redraws > 0) as usize;
+                summary.max_terminal_error = summary.max_terminal_error.max(d.terminal_error);
+                summary.max_terminal_speed = summary.max_terminal_speed.max(d.terminal_speed);
+                for (m, s) in summary.mean_shares.iter_mut().zip(&d.shares) {
+                    *m += s;
+                }
+                trials.push(d.truth);
+            }
+        }
+    }
+    summary.trials_written = trials.len();
+    if trials.is_empty() {
+        let first = failed.first().map(|f| f.reason.clone()).unwrap_or_default();
+        return Err(config_error(
+            "simulate",
+            format!("no trial could be simulated (first failure: {first})"),
+        ));
+    }
+    for m in summary.mean_shares.iter_mut() {
+        *m /= trials.len() as f64;
+    }
+    summary.failed = failed;
+    Ok((summary, trials))
 }
 
 /// Draws the subjects, runs the trials and writes everything into `dir`.
@@ -1890,111 +2115,35 @@ fn generate(
         })
         .collect();
     let total = jobs.len();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(options.jobs)
-        .build()
-        .map_err(|e| config_error("jobs", e.to_string()))?;
-    let (tx, rx) = std::sync::mpsc::channel::<()>();
-    let outcomes: Vec<Outcome> = std::thread::scope(|scope| {
-        let shared = &shared;
-        let jobs = &jobs;
-        let pool = &pool;
-        let worker = scope.spawn(move || {
-            pool.install(|| {
-                jobs.par_iter()
-                    .map_with(tx, |tx, &(s, p, t)| {
-                        let outcome =
-                            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                                run_trial(shared, s, p, t)
-                            }))
-                            .unwrap_or_else(|panic| {
-                                let what = panic
-                                    .downcast_ref::<&str>()
-                                    .map(|s| s.to_string())
-                                    .or_else(|| panic.downcast_ref::<String>().cloned())
-                                    .unwrap_or_else(|| "unknown panic".into());
-                                Outcome::Failed(FailedTrial {
-                                    subject: shared.subjects[s].truth.id.clone(),
-                                    posture: shared.config.postures[p].label.clone(),
-                                    trial: (t + 1) as u32,
-                                    solves: 0,
-                                    reason: format!("internal error: {what}"),
-                                })
-                            });
-                        let _ = tx.send(());
-                        outcome
-                    })
-                    .collect::<Vec<_>>()
+    let outcomes = run_parallel(
+        total,
+        options.jobs,
+        progress,
+        |i| {
+            let (s, p, t) = jobs[i];
+            run_trial(&shared, s, p, t)
+        },
+        |i, what| {
+            let (s, p, t) = jobs[i];
+            Outcome::Failed(FailedTrial {
+                subject: shared.subjects[s].truth.id.clone(),
+                posture: shared.config.postures[p].label.clone(),
+                trial: (t + 1) as u32,
+                solves: 0,
+                reason: format!("internal error: {what}"),
             })
-        });
-        let mut done = 0;
-        for () in rx.iter() {
-            done += 1;
-            progress(done, total);
-        }
-        worker.join()
-    })
-    .map_err(|_| config_error("simulate", "a worker thread failed"))?;
+        },
+    )?;
 
     // Gather, in job order.
-    let mut trials = Vec::new();
-    let mut failed = Vec::new();
-    let mut summary = SimulationSummary {
-        out: dir.to_path_buf(),
-        subjects: config.subjects,
-        subject_redraws: shared.subjects.iter().map(|s| s.truth.redraws).sum(),
-        trials_requested: total,
-        trials_written: 0,
-        solves: 0,
-        accepted_by: BTreeMap::new(),
-        fallback_trials: 0,
-        redrawn_trials: 0,
-        noise_redrawn_trials: 0,
-        failed: Vec::new(),
-        max_terminal_error: 0.0,
-        max_terminal_speed: 0.0,
-        features: features.clone(),
-        mean_shares: vec![0.0; features.len()],
-        seconds: 0.0,
-        seconds_per_trial: 0.0,
-    };
-    for outcome in outcomes {
-        match outcome {
-            Outcome::Io(e) => return Err(e),
-            Outcome::Failed(f) => {
-                summary.solves += f.solves;
-                failed.push(f);
-            }
-            Outcome::Done(d) => {
-                summary.solves += d.truth.solves;
-                *summary
-                    .accepted_by
-                    .entry(d.truth.solver.clone())
-                    .or_insert(0) += 1;
-                summary.fallback_trials += d.fallback as usize;
-                summary.redrawn_trials += (d.truth.duration_draws > 1) as usize;
-                summary.noise_redrawn_trials += (d.truth.noise_redraws > 0) as usize;
-                summary.max_terminal_error = summary.max_terminal_error.max(d.terminal_error);
-                summary.max_terminal_speed = summary.max_terminal_speed.max(d.terminal_speed);
-                for (m, s) in summary.mean_shares.iter_mut().zip(&d.shares) {
-                    *m += s;
-                }
-                trials.push(d.truth);
-            }
-        }
-    }
-    summary.trials_written = trials.len();
-    if trials.is_empty() {
-        let first = failed.first().map(|f| f.reason.clone()).unwrap_or_default();
-        return Err(config_error(
-            "simulate",
-            format!("no trial could be simulated (first failure: {first})"),
-        ));
-    }
-    for m in summary.mean_shares.iter_mut() {
-        *m /= trials.len() as f64;
-    }
-    summary.failed = failed.clone();
+    let (summary, trials) = gather(
+        outcomes,
+        SimulationSummary {
+            subject_redraws: shared.subjects.iter().map(|s| s.truth.redraws).sum(),
+            ..SimulationSummary::empty(dir, config.subjects, total, &features)
+        },
+    )?;
+    let failed = summary.failed.clone();
 
     // Manifests.
     let subject_entries: Vec<SubjectEntry> = shared

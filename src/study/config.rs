@@ -25,7 +25,23 @@
 //! variant = "robust"          # MO-IRL only: robust | literal
 //! smoothness = 0.0            # MO-IRL only: λ ≥ 0
 //! all_samples = false         # MO-IRL only
+//! [simulate]                  # URDF studies: what `moirl simulate --study` makes
+//! seed = 1
+//! trials = 4                  # per condition
+//! dt = 0.02                   # s
+//! duration = [0.8, 1.2]       # s, T = round(d / dt), d ~ U(lo, hi)
+//! profile = "profile.json"    # optional true schedule (default: built for the features)
+//! trial_weight_sigma = 0.0
+//! noise_deg = 0.1             # on the recorded angles
+//! velocity_noise_deg_s = 0.5  # on the recorded velocities
+//! solver = "sqp"              # tried first
+//! [[simulate.conditions]]
+//! id = "C1"
+//! q0 = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]   # the model's n joints (rad)
+//! target = [0.25, 0.15, 0.30]               # one value per task axis (m)
 //! ```
+//!
+//! ([`crate::data::simulate::task`] describes the simulation.)
 //!
 //! Under a URDF, the dataset's joint CSV trials hold the model's n joints (`time,q1…qn[,v1…vn]`).
 //!
@@ -35,7 +51,9 @@
 //! different run; the rest (`rest`, `n_windows`, solver, algorithm) lands in the run's settings
 //! as the command-line flags do. A command-line flag overrides the study file's value.
 
-use crate::cost::FeatureSet;
+use crate::cost::{FeatureSet, WeightSchedule};
+use crate::data::simulate::{TaskCondition, TaskSimulation};
+use crate::data::DataError;
 use crate::dynamics::{load_urdf, Model};
 use crate::ocp::{axis_name, parse_axes};
 use serde::{Deserialize, Serialize};
@@ -179,6 +197,35 @@ pub struct StudyConfig {
     pub solver: Option<String>,
     /// `[algorithm]`.
     pub algorithm: AlgorithmChoice,
+    /// `[simulate]`: what `moirl simulate --study` makes (URDF studies only).
+    pub simulate: Option<StudySimulate>,
+}
+
+/// A study file's `[simulate]` table, checked ([`StudyConfig::task_simulation`] makes the
+/// simulation of it). Unset keys take [`TaskSimulation::new`]'s defaults.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct StudySimulate {
+    /// `seed`: of every random draw.
+    pub seed: Option<u64>,
+    /// `trials`: per condition.
+    pub trials: Option<usize>,
+    /// `duration = [lo, hi]` (s): the movement duration `~ U(lo, hi)`.
+    pub duration: Option<[f64; 2]>,
+    /// `dt` (s): knot spacing and sampling interval.
+    pub dt: Option<f64>,
+    /// `profile`: the true schedule read from the file named (relative to the study file);
+    /// None: [`crate::data::simulate::default_task_profile`] over `[weights] n_windows` (default 4) windows.
+    pub profile: Option<WeightSchedule>,
+    /// `trial_weight_sigma`: σ of the per-trial log-normal factor of every weight.
+    pub trial_weight_sigma: Option<f64>,
+    /// `noise_deg`: σ of the white noise on the recorded angles (°).
+    pub noise_deg: Option<f64>,
+    /// `velocity_noise_deg_s`: σ of the white noise on the recorded velocities (°/s).
+    pub velocity_noise_deg_s: Option<f64>,
+    /// `solver`: the solver tried first (the other is the fallback).
+    pub solver: Option<String>,
+    /// `[[simulate.conditions]]`: start posture and target of each condition.
+    pub conditions: Vec<TaskCondition>,
 }
 
 #[derive(Deserialize)]
@@ -190,6 +237,22 @@ struct StudyFile {
     weights: Option<WeightsFile>,
     solver: Option<SolverFile>,
     algorithm: Option<AlgorithmFile>,
+    simulate: Option<toml::Value>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SimulateFile {
+    seed: Option<u64>,
+    trials: Option<usize>,
+    duration: Option<Vec<f64>>,
+    dt: Option<f64>,
+    profile: Option<String>,
+    trial_weight_sigma: Option<f64>,
+    noise_deg: Option<f64>,
+    velocity_noise_deg_s: Option<f64>,
+    solver: Option<String>,
+    conditions: Option<Vec<toml::Value>>,
 }
 
 #[derive(Deserialize)]
@@ -410,14 +473,77 @@ impl StudyConfig {
                 all_samples: a.all_samples,
             };
         }
-        Ok(Self {
+        let mut config = Self {
             file: None,
             task,
             rest,
             n_windows,
             solver,
             algorithm,
-        })
+            simulate: None,
+        };
+        if let Some(table) = raw.simulate {
+            config.simulate = Some(parse_simulate(table, file, dir)?);
+            // every key checked against the model and the task now, not when simulating
+            config.task_simulation_in(file)?;
+        }
+        Ok(config)
+    }
+
+    /// The simulation of the study's `[simulate]` table (`moirl simulate --study`), checked
+    /// ([`TaskSimulation::validate`]); errors name the study file and the key
+    /// (`study.toml: simulate.conditions[2].q0: wrong length: …`).
+    pub fn task_simulation(&self) -> Result<TaskSimulation, String> {
+        let file = self
+            .file
+            .as_ref()
+            .map_or("<study>".to_string(), |f| f.display().to_string());
+        self.task_simulation_in(&file)
+    }
+
+    fn task_simulation_in(&self, file: &str) -> Result<TaskSimulation, String> {
+        let key = |key: &str, reason: String| format!("{file}: {key}: {reason}");
+        let Some(s) = &self.simulate else {
+            return Err(key(
+                "simulate",
+                "the study file has no [simulate] table (seed, trials, duration, [[simulate.conditions]] with id, q0, target)".into(),
+            ));
+        };
+        let StudyModel::Urdf { path, .. } = &self.task.model else {
+            return Err(key(
+                "simulate",
+                "a [simulate] table needs model.urdf: the human arm's datasets are made by `moirl simulate` without --study".into(),
+            ));
+        };
+        let model = load_urdf(path).map_err(|e| key("model.urdf", e.to_string()))?;
+        let mut sim = TaskSimulation::new(
+            std::sync::Arc::new(model),
+            path.clone(),
+            self.task.frame.clone(),
+            self.task.axes.clone(),
+            self.rest,
+            self.task.features.clone(),
+        );
+        if let Some(n) = self.n_windows {
+            sim.n_windows = n;
+        }
+        sim.seed = s.seed.unwrap_or(sim.seed);
+        sim.trials = s.trials.unwrap_or(sim.trials);
+        sim.duration = s.duration.unwrap_or(sim.duration);
+        sim.dt = s.dt.unwrap_or(sim.dt);
+        sim.profile = s.profile.clone();
+        sim.trial_weight_sigma = s.trial_weight_sigma.unwrap_or(sim.trial_weight_sigma);
+        sim.noise_deg = s.noise_deg.unwrap_or(sim.noise_deg);
+        sim.velocity_noise_deg_s = s.velocity_noise_deg_s.unwrap_or(sim.velocity_noise_deg_s);
+        if let Some(name) = &s.solver {
+            sim.solver = name.clone();
+        }
+        sim.conditions = s.conditions.clone();
+        sim.validate().map_err(|e| match e {
+            DataError::Invalid { field, reason, .. } => key(&format!("simulate.{field}"), reason),
+            other => format!("{file}: simulate: {other}"),
+        })?;
+        Ok(sim)
     }
 
     /// `"study.toml: "` or `""`: the prefix of errors about the study's content.
@@ -427,4 +553,63 @@ impl StudyConfig {
             .map(|f| format!("{}: ", f.display()))
             .unwrap_or_default()
     }
+}
+
+/// Parses the `[simulate]` table (every key optional but the conditions'; unknown keys
+/// refused); `profile` is read relative to `dir` and must name the study's features. Errors
+/// name the file and the key.
+fn parse_simulate(table: toml::Value, file: &str, dir: &Path) -> Result<StudySimulate, String> {
+    let key = |key: &str, reason: String| format!("{file}: {key}: {reason}");
+    let raw: SimulateFile = table
+        .try_into()
+        .map_err(|e: toml::de::Error| key("simulate", e.message().trim().to_string()))?;
+    let duration = match raw.duration {
+        None => None,
+        Some(d) if d.len() == 2 => Some([d[0], d[1]]),
+        Some(d) => {
+            return Err(key(
+                "simulate.duration",
+                format!("{} value(s): give [lo, hi] in s", d.len()),
+            ))
+        }
+    };
+    let profile = match raw.profile {
+        None => None,
+        Some(name) => {
+            let full = dir.join(&name);
+            let schedule = WeightSchedule::from_file(&full).map_err(|e| {
+                key(
+                    "simulate.profile",
+                    format!("'{name}' (relative to the study file's folder): {e}"),
+                )
+            })?;
+            Some(schedule)
+        }
+    };
+    let conditions = raw
+        .conditions
+        .unwrap_or_default()
+        .into_iter()
+        .enumerate()
+        .map(|(i, v)| {
+            v.try_into().map_err(|e: toml::de::Error| {
+                key(
+                    &format!("simulate.conditions[{i}]"),
+                    e.message().trim().to_string(),
+                )
+            })
+        })
+        .collect::<Result<Vec<TaskCondition>, _>>()?;
+    Ok(StudySimulate {
+        seed: raw.seed,
+        trials: raw.trials,
+        duration,
+        dt: raw.dt,
+        profile,
+        trial_weight_sigma: raw.trial_weight_sigma,
+        noise_deg: raw.noise_deg,
+        velocity_noise_deg_s: raw.velocity_noise_deg_s,
+        solver: raw.solver,
+        conditions,
+    })
 }

@@ -270,23 +270,23 @@ fn average_profile(title: String, samples: &[ProfileSample]) -> Option<ProfilePa
 /// profile panels per posture averaged over subjects and trials, scaled as the learned ones;
 /// None when the dataset has no ground truth.
 fn truth_panels(dataset: &Path) -> Result<Option<Vec<ProfilePanel>>, String> {
-    use crate::data::simulate::{read_truth_index, read_truth_trajectory};
+    use crate::data::simulate::{read_feature_totals, read_truth_trials};
     if !dataset.join("truth").join("index.json").is_file() {
         return Ok(None);
     }
-    let index = read_truth_index(dataset).map_err(|e| e.to_string())?;
+    let trials = read_truth_trials(dataset).map_err(|e| e.to_string())?;
     // per posture: each trial's schedule and its per-window feature totals
     type Trial = (crate::cost::WeightSchedule, Vec<Vec<f64>>);
     let mut by_posture: BTreeMap<String, Vec<Trial>> = BTreeMap::new();
-    for t in &index.trials {
+    for t in &trials {
         let schedule = crate::cost::WeightSchedule::from_file(dataset.join(&t.weights))
             .map_err(|e| e.to_string())?;
-        let trajectory =
-            read_truth_trajectory(&dataset.join(&t.trajectory)).map_err(|e| e.to_string())?;
+        let totals =
+            read_feature_totals(&dataset.join(&t.trajectory)).map_err(|e| e.to_string())?;
         by_posture
             .entry(t.posture.clone())
             .or_default()
-            .push((schedule, trajectory.feature_totals));
+            .push((schedule, totals));
     }
     let panels = by_posture
         .into_iter()

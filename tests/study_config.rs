@@ -133,6 +133,36 @@ fn every_mistake_names_the_file_and_key() {
             "[solver]\nname = \"ipopt\"",
             &["solver.name", "ipopt", "ddp"],
         ),
+        (
+            "[solver]\nname = \"ddp\"\nmax_iterations = 0",
+            &["solver.max_iterations", "at least 1"],
+        ),
+        (
+            "[solver]\nname = \"ddp\"\nmax_iterations = \"many\"",
+            &["solver.max_iterations", "ddp"],
+        ),
+        (
+            "[solver]\nname = \"ddp\"\nqp_tolerance = 1e-6",
+            &["solver.qp_tolerance", "unknown field", "ddp"],
+        ),
+        (
+            "[solver]\nname = \"sqp\"\narmijo = 2.0",
+            &["solver.armijo", "between 0 and 1"],
+        ),
+        (
+            "[solver]\nname = \"sqp\"\nqp_tolerance = 1e-2",
+            &["solver.qp_tolerance", "qp_tolerance_loose"],
+        ),
+        (
+            "[solver]\nname = \"ddp\"\nregularization_min = 1e-3",
+            &["solver.regularization_initial", "regularization_min"],
+        ),
+        (
+            "[solver]\nname = \"ddp\"\nstationarity_tolerance = -1e-8",
+            &["solver.stationarity_tolerance", "> 0"],
+        ),
+        ("[solver]\nmax_iterations = 3", &["solver.name", "missing"]),
+        ("[solver]\nname = 3", &["solver.name"]),
         ("[algorithm]\nname = \"ppo\"", &["algorithm.name", "ppo"]),
         (
             "[algorithm]\nname = \"bilevel\"\nvariant = \"robust\"",
@@ -842,4 +872,136 @@ fn simulate_study_makes_a_dataset_with_the_default_profile_that_learn_reads() {
     let rows = std::fs::read_to_string(dir.join("eval/rmse.csv")).unwrap();
     assert_eq!(rows.lines().count(), 4, "{rows}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `[solver]` settings beyond the name: read into the solver's settings, applied by `learn`
+/// and `evaluate`, recorded in `run.json` (`solver_settings`) and `evaluation.json`; a changed
+/// setting is another run; a `--solver` naming the other solver takes none of them.
+#[test]
+fn solver_settings_of_the_study_are_used_and_recorded() {
+    let c = parse("[solver]\nname = \"sqp\"\nmax_iterations = 40\narmijo = 1e-3\n").unwrap();
+    assert_eq!(c.solver.as_deref(), Some("sqp"));
+    match c.solver_choice("sqp").unwrap() {
+        moirl::ocp::SolverChoice::Sqp(s) => {
+            assert_eq!((s.max_iterations, s.armijo), (40, 1e-3));
+            assert_eq!(s.qp_max_iterations, 100, "the others at their defaults");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(c.solver_choice("ddp").unwrap().is_default());
+    // only the name: the defaults, which a run does not record
+    assert!(parse("[solver]\nname = \"ddp\"\n")
+        .unwrap()
+        .solver_choice("ddp")
+        .unwrap()
+        .is_default());
+
+    let data = tiny_dataset("solver-settings");
+    let dir = temp("solver-settings-study");
+    std::fs::create_dir_all(&dir).unwrap();
+    let study = dir.join("study.toml");
+    let text = "[[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"torque\"\n[weights]\nn_windows = 2\n[solver]\nname = \"ddp\"\nmax_iterations = 300\nregularization_initial = 1e-8\n";
+    std::fs::write(&study, text).unwrap();
+    let run = dir.join("run");
+    let learn = |study: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "learn",
+            "--dataset",
+            s(&data),
+            "--protocol",
+            "sipi",
+            "--study",
+            s(study),
+            "--out",
+            s(&run),
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        args.iter().map(|a| a.to_string()).collect::<Vec<_>>()
+    };
+    let args = learn(&study, &[]);
+    ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let manifest = json(&run.join("run.json"));
+    assert_eq!(manifest["solver"], "ddp");
+    assert_eq!(manifest["solver_settings"]["name"], "ddp");
+    assert_eq!(manifest["solver_settings"]["max_iterations"], 300);
+    assert_eq!(manifest["solver_settings"]["regularization_initial"], 1e-8);
+    // the same study again resumes (nothing to do); a changed setting is another run
+    ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let changed = dir.join("changed.toml");
+    std::fs::write(
+        &changed,
+        text.replace("max_iterations = 300", "max_iterations = 250"),
+    )
+    .unwrap();
+    let args = learn(&changed, &[]);
+    let err = refused(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(
+        err.contains("solver_settings") && err.contains("--force"),
+        "{err}"
+    );
+    // `evaluate` records the settings it solved with
+    let eval = dir.join("eval");
+    ok(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&run.join("weights.json")),
+        "--fit",
+        "sipi",
+        "--study",
+        s(&study),
+        "--out",
+        s(&eval),
+        "--quiet",
+    ]);
+    let description = json(&eval.join("evaluation.json"));
+    assert_eq!(description["solver_settings"]["max_iterations"], 300);
+    // a one-iteration limit is applied: every prediction stops short (NaN rows, a warning)
+    let strict = dir.join("strict.toml");
+    std::fs::write(
+        &strict,
+        text.replace("max_iterations = 300", "max_iterations = 1"),
+    )
+    .unwrap();
+    let out = moirl(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&run.join("weights.json")),
+        "--fit",
+        "sipi",
+        "--study",
+        s(&strict),
+        "--out",
+        s(&dir.join("strict-eval")),
+        "--quiet",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("did not converge"), "{stderr}");
+    // --solver sqp takes none of the study's DDP settings: nothing recorded
+    let eval2 = dir.join("eval-sqp");
+    ok(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&run.join("weights.json")),
+        "--fit",
+        "sipi",
+        "--study",
+        s(&study),
+        "--solver",
+        "sqp",
+        "--out",
+        s(&eval2),
+        "--quiet",
+    ]);
+    let description = json(&eval2.join("evaluation.json"));
+    assert_eq!(description["solver"], "sqp");
+    assert!(description["solver_settings"].is_null(), "{description}");
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::remove_dir_all(&data).ok();
 }

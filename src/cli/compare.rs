@@ -14,7 +14,6 @@ use super::progress::{Progress, RunControl};
 use super::CliResult;
 use clap::Args;
 use moirl::irl::IrlIteration;
-use moirl::ocp::solver_by_name;
 use moirl::output::write_atomically;
 use moirl::study::{
     self, compare_report, AlgorithmRun, CaseResult, FitCase, Protocol, RunObserver, StudyConfig,
@@ -120,7 +119,10 @@ pub fn run(args: CompareArgs) -> CliResult {
         .clone()
         .or_else(|| study.solver.clone())
         .unwrap_or_else(|| "ddp".into());
-    let solver = solver_by_name(&solver_name).map_err(|e| format!("--solver: {e}"))?;
+    let choice = study
+        .solver_choice(&solver_name)
+        .map_err(|e| format!("--solver: {e}"))?;
+    let solver = choice.solver();
     let (demos, models) = load_for(&args.dataset, &study)?;
     let base = StudySettings {
         n_windows: args.windows.or(study.n_windows),
@@ -149,6 +151,7 @@ pub fn run(args: CompareArgs) -> CliResult {
         "dataset_digest": study::results::dataset_digest(&demos),
         "protocol": protocol.name(),
         "solver": solver_name,
+        "solver_settings": (!choice.is_default()).then_some(&choice),
         "windows": base.n_windows,
         "rest": base.rest,
         "task": (!study.task.is_default()).then_some(&study.task),

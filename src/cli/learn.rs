@@ -16,7 +16,6 @@ use moirl::dynamics::Model;
 use moirl::irl::{
     BilevelSettings, GradientIrlSettings, IrlIteration, MoIrlSettings, PartitionSamples,
 };
-use moirl::ocp::solver_by_name;
 use moirl::output::write_atomically;
 use moirl::study::{
     self, Algorithm, CaseResult, FitCase, LoadedRun, Protocol, Recordings, RunDir, RunManifest,
@@ -331,7 +330,11 @@ impl RunObserver for CaseWriter<'_> {
 /// result, writes the tables and figures.
 /// Returns the run when it is complete (failed fits included: see [`failed_fits`]).
 pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn std::error::Error>> {
-    let solver = solver_by_name(request.solver).map_err(|e| format!("--solver: {e}"))?;
+    let choice = request
+        .study
+        .solver_choice(request.solver)
+        .map_err(|e| format!("--solver: {e}"))?;
+    let solver = choice.solver();
     if request.discard && request.shard.count() > 1 {
         return Err(format!(
             "--force with --shard {}: discarding would delete the results of the other shards that share the folder; clear {} once before starting the shards",
@@ -382,6 +385,7 @@ pub fn run_study(request: &StudyRequest) -> Result<Option<LoadedRun>, Box<dyn st
         dataset: request.dataset.display().to_string(),
         dataset_digest: study::results::dataset_digest(&demos),
         solver: request.solver.to_string(),
+        solver_settings: (!choice.is_default()).then_some(choice),
         protocols,
         settings: settings.clone(),
         trials: demos.iter().map(|d| d.id()).collect(),
@@ -834,7 +838,10 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         .clone()
         .or_else(|| study.solver.clone())
         .unwrap_or_else(|| "ddp".into());
-    let solver = solver_by_name(&solver_name).map_err(|e| format!("--solver: {e}"))?;
+    let choice = study
+        .solver_choice(&solver_name)
+        .map_err(|e| format!("--solver: {e}"))?;
+    let solver = choice.solver();
     let rest = args.rest || study.rest;
     let (demos, models) = load_for(&args.dataset, &study)?;
     let progress = Progress::new("trials", demos.len(), &args.control);
@@ -865,6 +872,7 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         "fit": fit,
         "schedule": schedule,
         "solver": solver_name,
+        "solver_settings": (!choice.is_default()).then_some(&choice),
         "rest": rest,
         "task": (!study.task.is_default()).then_some(&study.task),
         "trials": demos.iter().map(|d| d.id()).collect::<Vec<_>>(),

@@ -19,7 +19,7 @@ pub use problem::{
     axis_index, axis_name, parse_axes, Bounds, OcpProblem, TargetValue, TerminalConstraint,
 };
 pub use profile::SolveProfile;
-pub use registry::{solver_by_name, SOLVER_NAMES};
+pub use registry::{solver_by_name, SolverChoice, SOLVER_NAMES};
 
 use nalgebra::DVector;
 

@@ -20,6 +20,7 @@
 //! n_windows = 10              # default ⌊min T_d / 2⌋ per fit
 //! [solver]
 //! name = "ddp"                # or "sqp"
+//! max_iterations = 200        # any field of ocp::DdpSettings (ocp::SqpSettings for sqp)
 //! [algorithm]
 //! name = "moirl"              # moirl | bilevel | gradient
 //! variant = "robust"          # MO-IRL only: robust | literal
@@ -49,13 +50,14 @@
 //! The part of the study that decides results — model, frame, axes, features — is
 //! [`StudyTask`], recorded in a run's `run.json` (`settings.task`), so a changed study is a
 //! different run; the rest (`rest`, `n_windows`, solver, algorithm) lands in the run's settings
-//! as the command-line flags do. A command-line flag overrides the study file's value.
+//! as the command-line flags do (the solver's settings, when not its defaults, in `run.json`'s
+//! `solver_settings`, so a changed setting is another run too). A command-line flag overrides the study file's value.
 
 use crate::cost::{FeatureSet, WeightSchedule};
 use crate::data::simulate::{TaskCondition, TaskSimulation};
 use crate::data::DataError;
 use crate::dynamics::{load_urdf, Model};
-use crate::ocp::{axis_name, parse_axes};
+use crate::ocp::{axis_name, parse_axes, SolverChoice};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -195,6 +197,8 @@ pub struct StudyConfig {
     pub n_windows: Option<usize>,
     /// `[solver] name`.
     pub solver: Option<String>,
+    /// `[solver]`: the named solver with the table's settings (the others at their defaults).
+    pub solver_settings: Option<SolverChoice>,
     /// `[algorithm]`.
     pub algorithm: AlgorithmChoice,
     /// `[simulate]`: what `moirl simulate --study` makes (URDF studies only).
@@ -235,7 +239,7 @@ struct StudyFile {
     task: Option<TaskFile>,
     features: Option<toml::Value>,
     weights: Option<WeightsFile>,
-    solver: Option<SolverFile>,
+    solver: Option<toml::Table>,
     algorithm: Option<AlgorithmFile>,
     simulate: Option<toml::Value>,
 }
@@ -274,12 +278,6 @@ struct TaskFile {
 #[serde(deny_unknown_fields)]
 struct WeightsFile {
     n_windows: Option<usize>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct SolverFile {
-    name: String,
 }
 
 #[derive(Deserialize)]
@@ -420,13 +418,14 @@ impl StudyConfig {
             Some(0) => return Err(key("weights.n_windows", "at least one window".into())),
             n => n,
         };
-        let solver = match raw.solver {
-            Some(s) => {
-                crate::ocp::solver_by_name(&s.name).map_err(|r| key("solver.name", r))?;
-                Some(s.name)
-            }
+        let solver_settings = match raw.solver {
+            Some(table) => Some(
+                SolverChoice::from_table(&table)
+                    .map_err(|(k, r)| key(&format!("solver.{k}"), r))?,
+            ),
             None => None,
         };
+        let solver = solver_settings.as_ref().map(|s| s.name().to_string());
         let mut algorithm = AlgorithmChoice::default();
         if let Some(a) = raw.algorithm {
             if let Some(name) = &a.name {
@@ -479,6 +478,7 @@ impl StudyConfig {
             rest,
             n_windows,
             solver,
+            solver_settings,
             algorithm,
             simulate: None,
         };
@@ -488,6 +488,16 @@ impl StudyConfig {
             config.task_simulation_in(file)?;
         }
         Ok(config)
+    }
+
+    /// The solver called `name` with the study's `[solver]` settings when that table names
+    /// the same solver, else with its defaults (a `--solver` flag naming another solver than
+    /// the study's takes none of its settings). The error lists the names.
+    pub fn solver_choice(&self, name: &str) -> Result<SolverChoice, String> {
+        match &self.solver_settings {
+            Some(s) if s.name() == name => Ok(s.clone()),
+            _ => SolverChoice::named(name),
+        }
     }
 
     /// The simulation of the study's `[simulate]` table (`moirl simulate --study`), checked

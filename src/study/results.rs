@@ -41,6 +41,11 @@ pub struct RunManifest {
     pub dataset_digest: String,
     /// Solver name (`ddp`, `sqp`).
     pub solver: String,
+    /// The solver's settings when they are not its defaults (a study file's `[solver]`
+    /// table); a changed setting is another run. Absent: the defaults (and runs written before
+    /// the settings were recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solver_settings: Option<crate::ocp::SolverChoice>,
     /// The protocols of the run, in order.
     pub protocols: Vec<Protocol>,
     /// The settings of every fit.
@@ -79,6 +84,9 @@ impl RunManifest {
         }
         if self.solver != other.solver {
             return Err(differs("solver"));
+        }
+        if self.solver_settings != other.solver_settings {
+            return Err(differs("solver_settings"));
         }
         if self.protocols != other.protocols {
             return Err(differs("protocols"));

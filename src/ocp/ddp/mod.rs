@@ -185,6 +185,78 @@ impl Default for DdpSettings {
     }
 }
 
+impl DdpSettings {
+    /// Checks every field: `max_iterations ≥ 1`; tolerances, penalties, regularisations,
+    /// `armijo` and `min_step` finite and > 0; `regularization_min ≤ regularization_initial ≤
+    /// regularization_max` and `penalty_* ≤ penalty_max`; factors > 1; `violation_decrease`,
+    /// `inner_tolerance_decrease` and `armijo` in (0, 1); `min_step ≤ 1`. Returns `(field,
+    /// reason)` on failure.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let fail = |f: &str, r: String| Err((f.to_string(), r));
+        if self.max_iterations == 0 {
+            return fail("max_iterations", "at least 1".into());
+        }
+        for (f, v) in [
+            ("stationarity_tolerance", self.stationarity_tolerance),
+            ("constraint_tolerance", self.constraint_tolerance),
+            ("dynamics_tolerance", self.dynamics_tolerance),
+            ("penalty_equality", self.penalty_equality),
+            ("penalty_bound", self.penalty_bound),
+            ("penalty_max", self.penalty_max),
+            ("inner_tolerance", self.inner_tolerance),
+            ("regularization_initial", self.regularization_initial),
+            ("regularization_min", self.regularization_min),
+            ("regularization_max", self.regularization_max),
+            ("armijo", self.armijo),
+            ("min_step", self.min_step),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return fail(f, format!("{v} must be finite and > 0"));
+            }
+        }
+        for (f, v) in [
+            ("penalty_increase", self.penalty_increase),
+            ("regularization_factor", self.regularization_factor),
+        ] {
+            if !(v.is_finite() && v > 1.0) {
+                return fail(f, format!("{v} must be a finite factor > 1"));
+            }
+        }
+        for (f, v) in [
+            ("violation_decrease", self.violation_decrease),
+            ("inner_tolerance_decrease", self.inner_tolerance_decrease),
+            ("armijo", self.armijo),
+        ] {
+            if !(v > 0.0 && v < 1.0) {
+                return fail(f, format!("{v} must lie strictly between 0 and 1"));
+            }
+        }
+        if self.min_step > 1.0 {
+            return fail("min_step", format!("{} must be at most 1", self.min_step));
+        }
+        if !(self.regularization_min <= self.regularization_initial
+            && self.regularization_initial <= self.regularization_max)
+        {
+            return fail(
+                "regularization_initial",
+                format!(
+                    "{} must lie in [regularization_min, regularization_max] = [{}, {}]",
+                    self.regularization_initial, self.regularization_min, self.regularization_max
+                ),
+            );
+        }
+        for (f, v) in [
+            ("penalty_equality", self.penalty_equality),
+            ("penalty_bound", self.penalty_bound),
+        ] {
+            if v > self.penalty_max {
+                return fail(f, format!("{v} exceeds penalty_max = {}", self.penalty_max));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Constrained DDP solver (name `ddp`): FDDP with Gauss–Newton curvature, an exact
 /// multiplier step on the terminal equalities and an augmented Lagrangian with active-set
 /// refinement on the bounds. See the [module documentation](self) for the recursion, the

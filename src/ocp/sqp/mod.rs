@@ -208,6 +208,111 @@ impl Default for SqpSettings {
     }
 }
 
+impl SqpSettings {
+    /// Checks every field: iteration limits ≥ 1; tolerances, steps, shifts, augmentations,
+    /// penalties, `screening_margin` and relaxations finite and > 0 (`exact_curvature_below`
+    /// any number but NaN); `regularization_initial ≤ regularization_max`,
+    /// `augmentation_initial ≤ augmentation_max`, `initial_penalty ≤ max_penalty`,
+    /// `qp_tolerance ≤ qp_tolerance_loose`; growth factors > 1; `eigenvalue_floor`, `armijo`,
+    /// `backtracking` in (0, 1); `min_step`, `min_relaxation` and `infeasible_relaxation` ≤ 1.
+    /// Returns `(field, reason)` on failure.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let fail = |f: &str, r: String| Err((f.to_string(), r));
+        for (f, n) in [
+            ("max_iterations", self.max_iterations),
+            ("qp_max_iterations", self.qp_max_iterations as usize),
+            ("infeasible_iterations", self.infeasible_iterations),
+        ] {
+            if n == 0 {
+                return fail(f, "at least 1".into());
+            }
+        }
+        if self.exact_curvature_below.is_nan() {
+            return fail("exact_curvature_below", "NaN".into());
+        }
+        for (f, v) in [
+            ("stationarity_tolerance", self.stationarity_tolerance),
+            ("feasibility_tolerance", self.feasibility_tolerance),
+            ("complementarity_tolerance", self.complementarity_tolerance),
+            ("finite_difference_step", self.finite_difference_step),
+            ("exact_regularization_max", self.exact_regularization_max),
+            ("regularization_initial", self.regularization_initial),
+            ("regularization_max", self.regularization_max),
+            ("augmentation_initial", self.augmentation_initial),
+            ("augmentation_max", self.augmentation_max),
+            ("initial_penalty", self.initial_penalty),
+            ("max_penalty", self.max_penalty),
+            ("min_step", self.min_step),
+            ("qp_tolerance", self.qp_tolerance),
+            ("qp_tolerance_loose", self.qp_tolerance_loose),
+            ("screening_margin", self.screening_margin),
+            ("min_relaxation", self.min_relaxation),
+            ("infeasible_relaxation", self.infeasible_relaxation),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return fail(f, format!("{v} must be finite and > 0"));
+            }
+        }
+        for (f, v) in [
+            ("regularization_factor", self.regularization_factor),
+            ("augmentation_factor", self.augmentation_factor),
+        ] {
+            if !(v.is_finite() && v > 1.0) {
+                return fail(f, format!("{v} must be a finite factor > 1"));
+            }
+        }
+        for (f, v) in [
+            ("eigenvalue_floor", self.eigenvalue_floor),
+            ("armijo", self.armijo),
+            ("backtracking", self.backtracking),
+        ] {
+            if !(v > 0.0 && v < 1.0) {
+                return fail(f, format!("{v} must lie strictly between 0 and 1"));
+            }
+        }
+        for (f, v) in [
+            ("min_step", self.min_step),
+            ("min_relaxation", self.min_relaxation),
+            ("infeasible_relaxation", self.infeasible_relaxation),
+        ] {
+            if v > 1.0 {
+                return fail(f, format!("{v} must be at most 1"));
+            }
+        }
+        for (f, lo, hi, other) in [
+            (
+                "regularization_initial",
+                self.regularization_initial,
+                self.regularization_max,
+                "regularization_max",
+            ),
+            (
+                "augmentation_initial",
+                self.augmentation_initial,
+                self.augmentation_max,
+                "augmentation_max",
+            ),
+            (
+                "initial_penalty",
+                self.initial_penalty,
+                self.max_penalty,
+                "max_penalty",
+            ),
+            (
+                "qp_tolerance",
+                self.qp_tolerance,
+                self.qp_tolerance_loose,
+                "qp_tolerance_loose",
+            ),
+        ] {
+            if lo > hi {
+                return fail(f, format!("{lo} exceeds {other} = {hi}"));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// SQP solver of [`OcpProblem`]s whose QP subproblems Clarabel solves (see the module doc for
 /// the QP, the merit function and the stopping test).
 #[derive(Clone, Debug, Default)]

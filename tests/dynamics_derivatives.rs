@@ -9,16 +9,24 @@ use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use std::sync::Arc;
 
-const ROBOTS: [&str; 4] = [
+const ROBOTS: [&str; 5] = [
     "arm2dof.urdf",
     "ur5_robot.urdf",
     "double_pendulum.urdf",
     "tree_test.urdf",
+    "panda_arm.urdf",
 ];
 const H: f64 = 1e-6;
 
+/// A test robot of `tests/data/robots/`, else one of the crate's `robots/`.
 fn model(name: &str) -> Model {
-    load_urdf(data_path(&format!("robots/{name}"))).unwrap()
+    let test = data_path(&format!("robots/{name}"));
+    let path = if test.is_file() {
+        test
+    } else {
+        std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("robots/{name}"))
+    };
+    load_urdf(path).unwrap()
 }
 
 fn random_state(model: &Model, rng: &mut StdRng) -> (Vec<f64>, Vec<f64>, Vec<f64>) {

@@ -210,7 +210,7 @@ fn panda_reaches_are_simulated_and_learned_back_with_sipi() {
     let rows = |csv: String, prefix: &str| -> Vec<String> {
         csv.lines()
             .filter(|l| l.starts_with(prefix))
-            .map(|l| l.splitn(2, ',').nth(1).unwrap().to_string())
+            .map(|l| l.split_once(',').unwrap().1.to_string())
             .collect()
     };
     let evaluated = rows(

@@ -2,7 +2,9 @@
 //! position fixed on x, y and z at the last of 100 knots (dt = 0.01 s), at rest, under the
 //! reaching study's seven features (hand_velocity on `tool0`) with four weight windows. Five
 //! reaches between different postures and 3-D points, each solved cold (default initial guess)
-//! 5 times; the median time per solve is printed. Target: DDP ≤ 50 ms per 100-knot solve.
+//! 5 times; the median time per solve is printed, wall and on-CPU (the thread's time on a CPU,
+//! from Linux's `/proc/thread-self/schedstat`: on a shared machine the wall time grows with the
+//! load, the on-CPU time much less). Target: DDP ≤ 50 ms per 100-knot solve.
 //!
 //! Run: `cargo run --release --example bench_ur5`
 
@@ -42,37 +44,54 @@ fn problem(q0: &[f64; 6], target: &[f64; 3]) -> OcpProblem {
         .unwrap_or_else(|e| panic!("{e}"))
 }
 
+/// The calling thread's time on a CPU (s), the first field of `/proc/thread-self/schedstat`
+/// (ns); NaN where that file does not exist.
+fn thread_cpu_seconds() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|t| t.split_whitespace().next()?.parse::<f64>().ok())
+        .map_or(f64::NAN, |ns| ns * 1e-9)
+}
+
 fn main() {
     println!(
-        "{:<44} | {:>6} {:>8} | {:>6} {:>8}",
-        "reach (q0 → tool0 point)", "DDP it", "DDP ms", "SQP it", "SQP ms"
+        "{:<44} | {:>6} {:>8} {:>8} | {:>6} {:>8} {:>8}",
+        "reach (q0 → tool0 point)", "DDP it", "wall ms", "CPU ms", "SQP it", "wall ms", "CPU ms"
     );
     let mut ddp_times = Vec::new();
+    let mut ddp_cpu = Vec::new();
     for (q0, target) in &REACHES {
         let p = problem(q0, target);
         let mut cells = Vec::new();
         for name in ["ddp", "sqp"] {
             let solver = solver_by_name(name).unwrap();
             let mut times = Vec::new();
+            let mut cpu = Vec::new();
             let mut last = None;
             for _ in 0..5 {
-                let start = Instant::now();
+                let (start, start_cpu) = (Instant::now(), thread_cpu_seconds());
                 let sol = solver.solve(&p, None, &mut |_| {});
                 times.push(start.elapsed().as_secs_f64() * 1e3);
+                cpu.push((thread_cpu_seconds() - start_cpu) * 1e3);
                 last = Some(sol);
             }
             times.sort_by(f64::total_cmp);
+            cpu.sort_by(f64::total_cmp);
             let sol = last.unwrap();
-            let median = times[times.len() / 2];
+            let (median, median_cpu) = (times[times.len() / 2], cpu[cpu.len() / 2]);
             if name == "ddp" {
                 ddp_times.push(median);
+                ddp_cpu.push(median_cpu);
             }
             let status = if sol.status == SolveStatus::Converged {
                 String::new()
             } else {
                 format!(" ({:?})", sol.status)
             };
-            cells.push(format!("{:>6} {:>8.1}{status}", sol.iterations, median));
+            cells.push(format!(
+                "{:>6} {:>8.1} {:>8.1}{status}",
+                sol.iterations, median, median_cpu
+            ));
         }
         println!(
             "{:<44} | {} | {}",
@@ -82,9 +101,12 @@ fn main() {
         );
     }
     ddp_times.sort_by(f64::total_cmp);
+    ddp_cpu.sort_by(f64::total_cmp);
     println!(
-        "DDP, 100 knots, 6 joints: median {:.1} ms, worst {:.1} ms per solve (target ≤ 50 ms)",
+        "DDP, 100 knots, 6 joints: median {:.1} ms, worst {:.1} ms per solve wall; median {:.1} ms, worst {:.1} ms on-CPU (target ≤ 50 ms)",
         ddp_times[ddp_times.len() / 2],
-        ddp_times[ddp_times.len() - 1]
+        ddp_times[ddp_times.len() - 1],
+        ddp_cpu[ddp_cpu.len() / 2],
+        ddp_cpu[ddp_cpu.len() - 1]
     );
 }

@@ -1,5 +1,8 @@
 //! Berret-protocol synthetic datasets with a known ground truth (`moirl simulate`).
 //!
+//! (A study's own model, task and features — `moirl simulate --study FILE` — are simulated by
+//! [`task`], with the same solving, parallel and writing machinery.)
+//!
 //! The protocol of Berret et al. (2011), as used by the reaching study: seated subjects point
 //! with shoulder and elbow flexion only, from five start postures P1–P5, at a vertical bar whose
 //! horizontal distance from the shoulder is 85 % of the arm length, 20 trials per posture.

@@ -133,6 +133,36 @@ fn every_mistake_names_the_file_and_key() {
             "[solver]\nname = \"ipopt\"",
             &["solver.name", "ipopt", "ddp"],
         ),
+        (
+            "[solver]\nname = \"ddp\"\nmax_iterations = 0",
+            &["solver.max_iterations", "at least 1"],
+        ),
+        (
+            "[solver]\nname = \"ddp\"\nmax_iterations = \"many\"",
+            &["solver.max_iterations", "ddp"],
+        ),
+        (
+            "[solver]\nname = \"ddp\"\nqp_tolerance = 1e-6",
+            &["solver.qp_tolerance", "unknown field", "ddp"],
+        ),
+        (
+            "[solver]\nname = \"sqp\"\narmijo = 2.0",
+            &["solver.armijo", "between 0 and 1"],
+        ),
+        (
+            "[solver]\nname = \"sqp\"\nqp_tolerance = 1e-2",
+            &["solver.qp_tolerance", "qp_tolerance_loose"],
+        ),
+        (
+            "[solver]\nname = \"ddp\"\nregularization_min = 1e-3",
+            &["solver.regularization_initial", "regularization_min"],
+        ),
+        (
+            "[solver]\nname = \"ddp\"\nstationarity_tolerance = -1e-8",
+            &["solver.stationarity_tolerance", "> 0"],
+        ),
+        ("[solver]\nmax_iterations = 3", &["solver.name", "missing"]),
+        ("[solver]\nname = 3", &["solver.name"]),
         ("[algorithm]\nname = \"ppo\"", &["algorithm.name", "ppo"]),
         (
             "[algorithm]\nname = \"bilevel\"\nvariant = \"robust\"",
@@ -571,4 +601,407 @@ fn joint_files_of_n_joints_are_read_and_checked_against_the_model() {
     );
     std::fs::remove_dir_all(&data).ok();
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A UR5 study with a `[simulate]` table: the base of the `[simulate]` mistakes.
+const UR5_SIMULATE: &str = r#"
+[model]
+urdf = "robots/ur5_robot.urdf"
+frame = "tool0"
+[task]
+axes = ["x", "y", "z"]
+rest = true
+[[features]]
+type = "joint_acceleration"
+[[features]]
+type = "torque"
+[simulate]
+seed = 3
+trials = 2
+dt = 0.02
+duration = [0.5, 0.6]
+[[simulate.conditions]]
+id = "C1"
+q0 = [0.0, -1.2, 1.4, -1.8, -1.57, 0.0]
+target = [0.35, 0.25, 0.35]
+[[simulate.conditions]]
+id = "C2"
+q0 = [0.5, -1.0, 1.2, -1.6, -1.57, 0.0]
+target = [0.30, 0.35, 0.45]
+[[simulate.conditions]]
+id = "C3"
+q0 = [-0.4, -1.4, 1.6, -1.8, -1.57, 0.3]
+target = [0.40, 0.00, 0.50]
+"#;
+
+#[test]
+fn the_simulate_table_is_read_and_every_mistake_names_its_key() {
+    let c = parse(UR5_SIMULATE).unwrap();
+    let sim = c.task_simulation().unwrap();
+    assert_eq!((sim.seed, sim.trials, sim.dt), (3, 2, 0.02));
+    assert_eq!(sim.duration, [0.5, 0.6]);
+    assert_eq!(sim.conditions.len(), 3);
+    assert_eq!(sim.conditions[2].q0[5], 0.3);
+    assert_eq!(sim.axes, vec![0, 1, 2]);
+    assert!(sim.rest && sim.profile.is_none());
+    let swap = |from: &str, to: &str| {
+        assert!(UR5_SIMULATE.contains(from), "{from}");
+        UR5_SIMULATE.replacen(from, to, 1)
+    };
+    let cases: Vec<(String, &[&str])> = vec![
+        (
+            swap(
+                "q0 = [-0.4, -1.4, 1.6, -1.8, -1.57, 0.3]",
+                "q0 = [-0.4, -1.4, 1.6]",
+            ),
+            &["simulate.conditions[2].q0", "wrong length", "6 joints"],
+        ),
+        (
+            swap("target = [0.40, 0.00, 0.50]", "target = [0.40, 0.00]"),
+            &["simulate.conditions[2].target", "2 value", "x, y, z"],
+        ),
+        (
+            swap("duration = [0.5, 0.6]", "duration = [-0.5, 0.6]"),
+            &["simulate.duration", "positive"],
+        ),
+        (
+            swap("duration = [0.5, 0.6]", "duration = [0.6, 0.5]"),
+            &["simulate.duration", "lo ≤ hi"],
+        ),
+        (
+            swap("duration = [0.5, 0.6]", "duration = [0.5]"),
+            &["simulate.duration", "[lo, hi]"],
+        ),
+        (
+            swap("duration = [0.5, 0.6]", "duration = [0.02, 0.04]"),
+            &["simulate.duration", "knots"],
+        ),
+        (
+            swap("seed = 3", "seeds = 3"),
+            &["simulate", "unknown field", "seeds"],
+        ),
+        (
+            swap("trials = 2", "trials = 0"),
+            &["simulate.trials", "1…999"],
+        ),
+        (swap("dt = 0.02", "dt = 0.5"), &["simulate.dt"]),
+        (
+            swap("id = \"C2\"", "id = \"C1\""),
+            &["simulate.conditions[1].id", "duplicate"],
+        ),
+        (
+            swap("id = \"C2\"", "id = \"C 2\""),
+            &["simulate.conditions[1].id", "names files"],
+        ),
+        (
+            swap("id = \"C2\"", "id = \"C2\"\nspeed = 2"),
+            &["simulate.conditions[1]", "unknown field", "speed"],
+        ),
+        (
+            swap("target = [0.35, 0.25, 0.35]\n", ""),
+            &["simulate.conditions[0]", "target"],
+        ),
+        (
+            swap("q0 = [0.0, -1.2,", "q0 = [9.0, -1.2,"),
+            &["simulate.conditions[0].q0", "limits"],
+        ),
+        (
+            swap("target = [0.40, 0.00, 0.50]", "target = [0.40, nan, 0.50]"),
+            &["simulate.conditions[2].target", "finite"],
+        ),
+        (
+            swap("[simulate]\n", "[simulate]\nnoise_deg = -1.0\n"),
+            &["simulate.noise_deg"],
+        ),
+        (
+            swap("[simulate]\n", "[simulate]\ntrial_weight_sigma = inf\n"),
+            &["simulate.trial_weight_sigma"],
+        ),
+        (
+            swap("[simulate]\n", "[simulate]\nsolver = \"ipopt\"\n"),
+            &["simulate.solver", "ipopt"],
+        ),
+        (
+            swap("[simulate]\n", "[simulate]\nprofile = \"nope.json\"\n"),
+            &["simulate.profile", "nope.json"],
+        ),
+        (
+            swap(
+                "[simulate]\n",
+                "[simulate]\nprofile = \"examples/ur5_reach/profile.json\"\n",
+            ),
+            &["simulate.profile", "hand_velocity"],
+        ),
+        (
+            UR5_SIMULATE
+                .split("[[simulate.conditions]]")
+                .next()
+                .unwrap()
+                .to_string(),
+            &["simulate.conditions", "at least one"],
+        ),
+    ];
+    for (text, needles) in &cases {
+        let err = parse(text).expect_err(text);
+        assert!(err.starts_with("study.toml"), "{text}: {err}");
+        for n in *needles {
+            assert!(err.contains(n), "'{n}' not in: {err}");
+        }
+    }
+    // the human arm's study has no [simulate]
+    let err = parse("[simulate]\nseed = 1\n").unwrap_err();
+    assert!(
+        err.contains("simulate") && err.contains("model.urdf"),
+        "{err}"
+    );
+}
+
+#[test]
+fn simulate_study_makes_a_dataset_with_the_default_profile_that_learn_reads() {
+    let dir = temp("simulate-default-profile");
+    std::fs::create_dir_all(&dir).unwrap();
+    let study = dir.join("study.toml");
+    let urdf = root().join("robots/ur5_robot.urdf");
+    let text = UR5_SIMULATE
+        .replace("robots/ur5_robot.urdf", s(&urdf))
+        .replace("trials = 2", "trials = 1");
+    std::fs::write(&study, &text).unwrap();
+    let data = dir.join("data");
+    ok(&[
+        "simulate",
+        "--study",
+        s(&study),
+        "--out",
+        s(&data),
+        "--quiet",
+    ]);
+    // the default profile: the study's features as columns, 4 windows, positive weights
+    let profile = json(&data.join("truth/profile.json"));
+    assert_eq!(
+        profile["features"],
+        serde_json::json!(["joint_acceleration", "torque"])
+    );
+    let windows = profile["windows"].as_array().unwrap();
+    assert_eq!(windows.len(), 4);
+    for row in windows {
+        for w in row.as_array().unwrap() {
+            assert!(w.as_f64().unwrap() > 0.0, "{profile}");
+        }
+    }
+    // the first feature weighs most at the ends, the second mid-movement
+    let w = |s: usize, i: usize| windows[s][i].as_f64().unwrap();
+    assert!(w(0, 0) > w(1, 0) && w(3, 0) > w(2, 0));
+    assert!(w(1, 1) > w(0, 1) && w(2, 1) > w(3, 1));
+    let index = json(&data.join("truth/index.json"));
+    assert_eq!(index["trials"].as_array().unwrap().len(), 3);
+    let traj = json(&data.join(index["trials"][0]["trajectory"].as_str().unwrap()));
+    let q_t = traj["q"].as_array().unwrap().last().unwrap().clone();
+    assert_eq!(q_t.as_array().unwrap().len(), 6);
+    for (p, t) in traj["terminal_position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip([0.35, 0.25, 0.35])
+    {
+        assert!((p.as_f64().unwrap() - t).abs() < 1e-6, "{traj}");
+    }
+    // the same seed twice: the same files; the existing folder is refused without --force
+    let again = dir.join("again");
+    ok(&[
+        "simulate",
+        "--study",
+        s(&study),
+        "--out",
+        s(&again),
+        "--quiet",
+    ]);
+    for f in ["R1/C2_01.csv", "truth/profile.json", "manifest.toml"] {
+        assert_eq!(
+            std::fs::read(data.join(f)).unwrap(),
+            std::fs::read(again.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    let err = refused(&[
+        "simulate",
+        "--study",
+        s(&study),
+        "--out",
+        s(&data),
+        "--quiet",
+    ]);
+    assert!(err.contains("--force"), "{err}");
+    // flags of the Berret protocol do not apply to a study's simulation
+    let err = refused(&[
+        "simulate",
+        "--study",
+        s(&study),
+        "--out",
+        s(&dir.join("x")),
+        "--subjects",
+        "3",
+    ]);
+    assert!(
+        err.contains("--subjects") && err.contains("--study"),
+        "{err}"
+    );
+    let err = refused(&[
+        "simulate",
+        "--study",
+        s(&study),
+        "--out",
+        s(&dir.join("x")),
+        "--trials",
+        "0",
+    ]);
+    assert!(err.contains("--trials"), "{err}");
+    // `validate --study` and `evaluate --study` read it with no further flags
+    ok(&["validate", s(&data), "--study", s(&study)]);
+    ok(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&data.join("truth/profile.json")),
+        "--study",
+        s(&study),
+        "--out",
+        s(&dir.join("eval")),
+        "--quiet",
+    ]);
+    let rows = std::fs::read_to_string(dir.join("eval/rmse.csv")).unwrap();
+    assert_eq!(rows.lines().count(), 4, "{rows}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `[solver]` settings beyond the name: read into the solver's settings, applied by `learn`
+/// and `evaluate`, recorded in `run.json` (`solver_settings`) and `evaluation.json`; a changed
+/// setting is another run; a `--solver` naming the other solver takes none of them.
+#[test]
+fn solver_settings_of_the_study_are_used_and_recorded() {
+    let c = parse("[solver]\nname = \"sqp\"\nmax_iterations = 40\narmijo = 1e-3\n").unwrap();
+    assert_eq!(c.solver.as_deref(), Some("sqp"));
+    match c.solver_choice("sqp").unwrap() {
+        moirl::ocp::SolverChoice::Sqp(s) => {
+            assert_eq!((s.max_iterations, s.armijo), (40, 1e-3));
+            assert_eq!(s.qp_max_iterations, 100, "the others at their defaults");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(c.solver_choice("ddp").unwrap().is_default());
+    // only the name: the defaults, which a run does not record
+    assert!(parse("[solver]\nname = \"ddp\"\n")
+        .unwrap()
+        .solver_choice("ddp")
+        .unwrap()
+        .is_default());
+
+    let data = tiny_dataset("solver-settings");
+    let dir = temp("solver-settings-study");
+    std::fs::create_dir_all(&dir).unwrap();
+    let study = dir.join("study.toml");
+    let text = "[[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"torque\"\n[weights]\nn_windows = 2\n[solver]\nname = \"ddp\"\nmax_iterations = 300\nregularization_initial = 1e-8\n";
+    std::fs::write(&study, text).unwrap();
+    let run = dir.join("run");
+    let learn = |study: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "learn",
+            "--dataset",
+            s(&data),
+            "--protocol",
+            "sipi",
+            "--study",
+            s(study),
+            "--out",
+            s(&run),
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        args.iter().map(|a| a.to_string()).collect::<Vec<_>>()
+    };
+    let args = learn(&study, &[]);
+    ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let manifest = json(&run.join("run.json"));
+    assert_eq!(manifest["solver"], "ddp");
+    assert_eq!(manifest["solver_settings"]["name"], "ddp");
+    assert_eq!(manifest["solver_settings"]["max_iterations"], 300);
+    assert_eq!(manifest["solver_settings"]["regularization_initial"], 1e-8);
+    // the same study again resumes (nothing to do); a changed setting is another run
+    ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let changed = dir.join("changed.toml");
+    std::fs::write(
+        &changed,
+        text.replace("max_iterations = 300", "max_iterations = 250"),
+    )
+    .unwrap();
+    let args = learn(&changed, &[]);
+    let err = refused(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(
+        err.contains("solver_settings") && err.contains("--force"),
+        "{err}"
+    );
+    // `evaluate` records the settings it solved with
+    let eval = dir.join("eval");
+    ok(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&run.join("weights.json")),
+        "--fit",
+        "sipi",
+        "--study",
+        s(&study),
+        "--out",
+        s(&eval),
+        "--quiet",
+    ]);
+    let description = json(&eval.join("evaluation.json"));
+    assert_eq!(description["solver_settings"]["max_iterations"], 300);
+    // a one-iteration limit is applied: every prediction stops short (NaN rows, a warning)
+    let strict = dir.join("strict.toml");
+    std::fs::write(
+        &strict,
+        text.replace("max_iterations = 300", "max_iterations = 1"),
+    )
+    .unwrap();
+    let out = moirl(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&run.join("weights.json")),
+        "--fit",
+        "sipi",
+        "--study",
+        s(&strict),
+        "--out",
+        s(&dir.join("strict-eval")),
+        "--quiet",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("did not converge"), "{stderr}");
+    // --solver sqp takes none of the study's DDP settings: nothing recorded
+    let eval2 = dir.join("eval-sqp");
+    ok(&[
+        "evaluate",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&run.join("weights.json")),
+        "--fit",
+        "sipi",
+        "--study",
+        s(&study),
+        "--solver",
+        "sqp",
+        "--out",
+        s(&eval2),
+        "--quiet",
+    ]);
+    let description = json(&eval2.join("evaluation.json"));
+    assert_eq!(description["solver"], "sqp");
+    assert!(description["solver_settings"].is_null(), "{description}");
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::remove_dir_all(&data).ok();
 }

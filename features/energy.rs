@@ -1,7 +1,7 @@
 //! `energy`: φ = √((vᵀτ)² + ε), a smooth absolute mechanical power (W).
 
 use crate::cost::{Curvature, Feature, KnotContext};
-use crate::dynamics::Model;
+use crate::dynamics::{Model, Tangents};
 use crate::error::CostError;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -95,5 +95,28 @@ impl Feature for Energy {
 
     fn curvature(&self) -> Curvature {
         Curvature::PsdPart
+    }
+
+    /// Exact minus PSD part: `(s/φ) C − (|s|/2φ) [[I, σI], [σI, I]]`, i.e. `−|s|/2φ` on the v and
+    /// u diagonals and `s/2φ` on the v–u coupling diagonals.
+    fn accumulate_curvature_correction(
+        &self,
+        ctx: &KnotContext,
+        _tangents: &Tangents,
+        weight: f64,
+        hessian: &mut DMatrix<f64>,
+    ) -> bool {
+        let z = ctx.variables();
+        let s: f64 = ctx.v.iter().zip(ctx.u).map(|(v, u)| v * u).sum();
+        let phi = (s * s + self.epsilon).sqrt();
+        let (diagonal, coupling) = (-0.5 * s.abs() / phi, 0.5 * s / phi);
+        for i in 0..z.nv {
+            let (v, u) = (z.v() + i, z.u() + i);
+            hessian[(v, v)] += weight * diagonal;
+            hessian[(u, u)] += weight * diagonal;
+            hessian[(v, u)] += weight * coupling;
+            hessian[(u, v)] += weight * coupling;
+        }
+        true
     }
 }

@@ -3,6 +3,7 @@
 
 use crate::cost::{Curvature, Feature, KnotContext};
 use crate::dynamics::spatial::{Force, Motion};
+use crate::dynamics::Tangents;
 use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
 
@@ -87,6 +88,35 @@ impl Feature for Geodesic {
 
     fn curvature(&self) -> Curvature {
         Curvature::GaussNewton
+    }
+
+    /// The second-order term of `∇²φ = 2 Σ_i (J_iᵀ I_i J_i + (I_i v_i)·∇²v_i)`: entry (a, b) is
+    /// `2 Σ_i (I_i v_i)·∂J_i[:, a]/∂z_b`, the twist Jacobians' derivatives along each q and v
+    /// direction b from the dual-number tangents.
+    fn accumulate_curvature_correction(
+        &self,
+        ctx: &KnotContext,
+        tangents: &Tangents,
+        weight: f64,
+        hessian: &mut DMatrix<f64>,
+    ) -> bool {
+        let n = ctx.model.nv();
+        let d = ctx.data;
+        for (b, t) in tangents.data.iter().enumerate() {
+            for i in 0..n {
+                let h = d.inertia_origin[i].mul_motion(&d.v[i]);
+                for a in 0..2 * n {
+                    let ta = if a < n {
+                        t.body_twist_dq[i * n + a]
+                    } else {
+                        t.body_twist_dv[i * n + a - n]
+                    };
+                    let eps = Motion::new(ta.angular.map(|x| x.eps), ta.linear.map(|x| x.eps));
+                    hessian[(a, b)] += 2.0 * weight * eps.dot(&h);
+                }
+            }
+        }
+        true
     }
 
     fn residual(&self, ctx: &KnotContext, out: &mut Vec<f64>) {

@@ -1,7 +1,7 @@
 //! `hand_velocity`: φ = |ṗ|², ṗ = J(q) v the world-aligned velocity of a frame's origin (m/s).
 
 use crate::cost::{accumulate_gauss_newton, Curvature, Feature, KnotContext};
-use crate::dynamics::Model;
+use crate::dynamics::{Model, Tangents};
 use crate::error::CostError;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -99,6 +99,39 @@ impl Feature for HandVelocity {
 
     fn curvature(&self) -> Curvature {
         Curvature::GaussNewton
+    }
+
+    /// The second-order term of `∇²|ṗ|² = 2 JᵀJ + 2 Σ_c ṗ_c ∇²ṗ_c` over (q, v): column b is
+    /// `2 ṗᵀ ∂(∂ṗ/∂q, ∂ṗ/∂v)/∂z_b`, from the frame-velocity derivatives evaluated on the
+    /// dual-number tangents along each q and v direction b.
+    fn accumulate_curvature_correction(
+        &self,
+        ctx: &KnotContext,
+        tangents: &Tangents,
+        weight: f64,
+        hessian: &mut DMatrix<f64>,
+    ) -> bool {
+        let Some(id) = self.id(ctx.model) else {
+            return false;
+        };
+        let n = ctx.model.nv();
+        let vel = ctx.model.frame_linear_velocity(ctx.data, id);
+        let mut scratch = tangents.frame_scratch.borrow_mut();
+        let (dq, dv) = &mut *scratch;
+        for (b, t) in tangents.data.iter().enumerate() {
+            ctx.model
+                .frame_velocity_derivatives(t, id, &tangents.v[b], dq, dv);
+            for a in 0..n {
+                let (mut hq, mut hv) = (0.0, 0.0);
+                for c in 0..3 {
+                    hq += vel[c] * dq[(c, a)].eps;
+                    hv += vel[c] * dv[(c, a)].eps;
+                }
+                hessian[(a, b)] += 2.0 * weight * hq;
+                hessian[(n + a, b)] += 2.0 * weight * hv;
+            }
+        }
+        true
     }
 
     fn residual(&self, ctx: &KnotContext, out: &mut Vec<f64>) {

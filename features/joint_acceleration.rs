@@ -1,6 +1,7 @@
 //! `joint_acceleration`: φ = aᵀa with a = FD(q, v, τ) the knot's joint acceleration.
 
 use crate::cost::{accumulate_gauss_newton, Curvature, Feature, KnotContext};
+use crate::dynamics::Tangents;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
@@ -40,6 +41,26 @@ impl Feature for JointAcceleration {
 
     fn curvature(&self) -> Curvature {
         Curvature::GaussNewton
+    }
+
+    /// The second-order term of `∇²(aᵀa) = 2 JᵀJ + 2 Σ_r a_r ∇²a_r` over (q, v, u), from the
+    /// dual-number tangents of the forward dynamics.
+    fn accumulate_curvature_correction(
+        &self,
+        ctx: &KnotContext,
+        tangents: &Tangents,
+        weight: f64,
+        hessian: &mut DMatrix<f64>,
+    ) -> bool {
+        let z = ctx.variables();
+        ctx.model.add_acceleration_hessian(
+            tangents,
+            ctx.data.ddq.as_slice(),
+            2.0 * weight,
+            z.u(),
+            hessian,
+        );
+        true
     }
 
     fn residual(&self, ctx: &KnotContext, out: &mut Vec<f64>) {

@@ -7,7 +7,7 @@ use common::*;
 use moirl::cost::{
     registered_feature_names, Curvature, Feature, FeatureSet, KnotContext, WeightSchedule,
 };
-use moirl::dynamics::{load_urdf, Data, Model};
+use moirl::dynamics::{load_urdf, Data, Model, Tangents};
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
@@ -189,6 +189,39 @@ fn every_registered_feature_has_correct_derivatives() {
                 assert_eq!(back.typetag_name(), feat.typetag_name());
                 let again = with_context(&model, &z, |ctx| back.value(ctx));
                 assert_eq!(again, plain, "{tag}: round trip");
+            }
+        }
+    }
+}
+
+#[test]
+fn every_registered_feature_has_an_exact_hessian_equal_to_differences_of_its_gradient() {
+    let mut rng = StdRng::seed_from_u64(7);
+    for robot in ["arm2dof.urdf", "ur5_robot.urdf"] {
+        let model = load_urdf(data_path(&format!("robots/{robot}"))).unwrap();
+        let n = model.nv();
+        let mut tangents = Tangents::new(&model);
+        for name in registered_feature_names() {
+            let mut feat = feature(&name);
+            if robot == "arm2dof.urdf" && name == "hand_velocity" {
+                feat = serde_json::from_value(serde_json::json!({"type": name})).unwrap();
+            }
+            feat.prepare(&model).unwrap();
+            for trial in 0..4 {
+                let tag = format!("{robot} {name} #{trial}");
+                let z = random_z(&model, &mut rng);
+                assert!(model.tangents(&mut tangents, &z[..n], &z[n..2 * n], &z[2 * n..3 * n]));
+                let (_, _, mut exact) = derivatives(&model, feat.as_ref(), &z);
+                let supported = with_context(&model, &z, |ctx| {
+                    feat.accumulate_curvature_correction(ctx, &tangents, 1.0, &mut exact)
+                });
+                assert!(supported, "{tag}: built-in feature without exact Hessian");
+                assert_close_mat(
+                    &format!("{tag} exact Hessian"),
+                    &exact,
+                    &fd_hessian(&model, feat.as_ref(), &z),
+                    1e-6,
+                );
             }
         }
     }

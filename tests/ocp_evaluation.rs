@@ -79,6 +79,110 @@ fn knot_derivatives_match_finite_differences() {
     }
 }
 
+/// `(l_x + F_xᵀλ, l_u + F_uᵀλ)` at `(x, u)`.
+fn lagrangian_gradient(
+    problem: &OcpProblem,
+    k: usize,
+    x: &[f64],
+    u: &[f64],
+    lam: &DVector<f64>,
+) -> Vec<f64> {
+    let mut ws = problem.create_workspace();
+    let mut kd = KnotDerivatives::new(problem);
+    problem.calc_diff(&mut ws, k, x, u, &mut kd).unwrap();
+    let gx = &kd.lx + kd.fx.transpose() * lam;
+    let gu = &kd.lu + kd.fu.transpose() * lam;
+    gx.iter().chain(gu.iter()).copied().collect()
+}
+
+#[test]
+fn exact_lagrangian_hessians_match_differences_of_the_exact_gradient() {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    let row = first_reference("ocp_solutions.json", "rest");
+    let traj = reference_trajectory(&row);
+    let all = reference_problem(&row);
+    let owned = all.features.names();
+    let names: Vec<&str> = owned.iter().map(String::as_str).collect();
+    // every feature alone (λ = 0), then all of them with random costates
+    let mut cases: Vec<(String, OcpProblem, bool)> = names
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let w: Vec<f64> = (0..names.len())
+                .map(|j| if i == j { 1.0 } else { 0.0 })
+                .collect();
+            let problem = arm_problem(&all.q0, &names, &[w], 100, true);
+            (name.to_string(), problem, false)
+        })
+        .collect();
+    cases.push(("all features, random λ".into(), all, true));
+    for (tag, problem, with_lam) in &cases {
+        let (nx, nu) = (problem.nx(), problem.nu());
+        let mut ws = problem.create_workspace();
+        let mut kd = KnotDerivatives::new(problem);
+        let mut h = DMatrix::zeros(nx + nu, nx + nu);
+        for k in [0, 37, 99] {
+            let (x, u) = (traj.xs[k].as_slice(), traj.us[k].as_slice());
+            let lam = if *with_lam {
+                DVector::from_fn(nx, |_, _| rng.random_range(-3.0..3.0))
+            } else {
+                DVector::zeros(nx)
+            };
+            problem.calc_diff(&mut ws, k, x, u, &mut kd).unwrap();
+            assert!(problem
+                .lagrangian_hessian(&mut ws, k, x, u, lam.as_slice(), &kd, &mut h)
+                .unwrap());
+            let z: Vec<f64> = x.iter().chain(u).copied().collect();
+            let step = 1e-6;
+            let mut fd = DMatrix::zeros(nx + nu, nx + nu);
+            for j in 0..nx + nu {
+                let (mut zp, mut zm) = (z.clone(), z.clone());
+                zp[j] += step;
+                zm[j] -= step;
+                let gp = lagrangian_gradient(problem, k, &zp[..nx], &zp[nx..], &lam);
+                let gm = lagrangian_gradient(problem, k, &zm[..nx], &zm[nx..], &lam);
+                for i in 0..nx + nu {
+                    fd[(i, j)] = (gp[i] - gm[i]) / (2.0 * step);
+                }
+            }
+            let err = (&h - &fd).amax();
+            assert!(
+                err <= 1e-6 * (1.0 + fd.amax()),
+                "{tag}, knot {k}: error {err:.2e}\nexact {h}\ndifferences {fd}"
+            );
+        }
+    }
+    // the terminal μᵀc(x_T): target rows (and v_T rows, linear)
+    let problem = &cases.last().unwrap().1;
+    let (nx, m) = (problem.nx(), problem.n_terminal());
+    let mut ws = problem.create_workspace();
+    let mu: Vec<f64> = (0..m).map(|_| rng.random_range(-3.0..3.0)).collect();
+    let x = traj.xs[100].as_slice();
+    let mut h = DMatrix::zeros(nx, nx);
+    problem.terminal_hessian(&mut ws, x, &mu, &mut h);
+    let weighted_jacobian = |ws: &mut _, x: &[f64]| {
+        let (mut c, mut jac) = (vec![0.0; m], DMatrix::zeros(m, nx));
+        problem.terminal_constraint(ws, x, &mut c, Some(&mut jac));
+        jac.transpose() * DVector::from_column_slice(&mu)
+    };
+    let step = 1e-6;
+    for j in 0..nx {
+        let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
+        xp[j] += step;
+        xm[j] -= step;
+        let d = (weighted_jacobian(&mut ws, &xp) - weighted_jacobian(&mut ws, &xm)) / (2.0 * step);
+        for i in 0..nx {
+            assert!(
+                (h[(i, j)] - d[i]).abs() <= 1e-7 * (1.0 + d.amax()),
+                "terminal Hessian ({i}, {j}): {} vs {}",
+                h[(i, j)],
+                d[i]
+            );
+        }
+    }
+}
+
 #[test]
 fn reference_trajectories_are_rollouts_with_the_recorded_cost() {
     for file in ["ocp_solutions.json", "ocp_active_bounds.json"] {

@@ -19,7 +19,7 @@ pub use context::{KnotContext, KnotVariables};
 pub use feature_set::{registered_feature_names, FeatureSet, FeatureTotals};
 pub use schedule::{resample_windows, WeightSchedule};
 
-use crate::dynamics::Model;
+use crate::dynamics::{Model, Tangents};
 use crate::error::CostError;
 use nalgebra::{DMatrix, DVector};
 
@@ -69,6 +69,24 @@ pub trait Feature: Send + Sync + std::fmt::Debug {
 
     /// How the Hessian relates to the exact one.
     fn curvature(&self) -> Curvature;
+
+    /// Exact second derivatives: adds `weight · (∇²φ − H)` to `hessian` (4·nv square, z order),
+    /// `H` the curvature [`Feature::accumulate_derivatives`] adds, so that the two together are
+    /// the exact Hessian `∇²φ` (indefinite in general). `tangents` holds the derivatives of the
+    /// knot's rigid-body quantities along each q and v direction (dual numbers, see
+    /// [`Tangents`]; `ctx.data` holds their values). Returns false if the feature has no exact
+    /// second derivative; the default returns true (nothing to add) for
+    /// [`Curvature::Exact`] features and false for the others, whose Hessian callers then take
+    /// by finite differences of the gradients.
+    fn accumulate_curvature_correction(
+        &self,
+        _ctx: &KnotContext,
+        _tangents: &Tangents,
+        _weight: f64,
+        _hessian: &mut DMatrix<f64>,
+    ) -> bool {
+        self.curvature() == Curvature::Exact
+    }
 
     /// For [`Curvature::GaussNewton`] features `φ = |r|²`: writes the residual `r` into `out`
     /// (cleared first). Others leave `out` empty.

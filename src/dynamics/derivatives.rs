@@ -10,7 +10,8 @@
 use super::data::Data;
 use super::model::Model;
 use super::spatial::{Motion, Transform};
-use nalgebra::RealField;
+use nalgebra::{DMatrix, RealField};
+use num_dual::Dual64;
 
 impl Model {
     /// Forward dynamics and its exact derivatives at `(q, v, τ)`: fills `data.ddq`,
@@ -148,5 +149,121 @@ impl Model {
             k = self.joints[kk].parent;
         }
         dke
+    }
+}
+
+/// Directional derivatives of every rigid-body quantity at a knot `(q, v, τ)`, for exact second
+/// derivatives: `data[d]` is [`Data`] after [`Model::forward_dynamics_derivatives`] in dual
+/// numbers at `(q, v, τ) + ε e_d` for the directions `d = 0…n−1` (`q_d`) and `d = n…2n−1`
+/// (`v_{d−n}`). The real parts are the `f64` quantities, the `eps` parts their derivatives along
+/// `e_d`: e.g. `data[d].da_dq[(r, c)].eps = ∂²a_r/∂q_c∂z_d`. No τ directions are needed: `a` is
+/// affine in τ and nothing else depends on it, so `∂²a/∂τ² = 0` and
+/// `∂²a/∂τ_c∂z_d = ∂(M⁻¹)_{·c}/∂z_d` (from `data[d].mass_inverse`).
+#[derive(Clone, Debug)]
+pub struct Tangents {
+    /// The dual-number data per direction (2·nv entries).
+    pub data: Vec<Data<Dual64>>,
+    /// The dual velocities of each direction (`v + ε e_d` for the v directions).
+    pub v: Vec<Vec<Dual64>>,
+    q: Vec<Dual64>,
+    tau: Vec<Dual64>,
+    /// Two 3 × nv dual scratch matrices for frame-based features.
+    pub frame_scratch: std::cell::RefCell<(DMatrix<Dual64>, DMatrix<Dual64>)>,
+    /// A 6 × nv dual scratch matrix (frame Jacobians).
+    pub jacobian6: DMatrix<Dual64>,
+}
+
+impl Tangents {
+    /// Buffers for `model` (2·nv dual [`Data`]).
+    pub fn new(model: &Model) -> Self {
+        let n = model.nv();
+        let zero = Dual64::from_re(0.0);
+        Self {
+            data: (0..2 * n).map(|_| Data::new(model)).collect(),
+            v: vec![vec![zero; n]; 2 * n],
+            q: vec![zero; n],
+            tau: vec![zero; n],
+            frame_scratch: std::cell::RefCell::new((
+                DMatrix::from_element(3, n, zero),
+                DMatrix::from_element(3, n, zero),
+            )),
+            jacobian6: DMatrix::from_element(6, n, zero),
+        }
+    }
+}
+
+impl Model {
+    /// Fills `t` at `(q, v, τ)` (see [`Tangents`]). Returns false if M(q) is singular.
+    pub fn tangents(&self, t: &mut Tangents, q: &[f64], v: &[f64], tau: &[f64]) -> bool {
+        let n = self.nv();
+        for i in 0..n {
+            t.tau[i] = Dual64::from_re(tau[i]);
+        }
+        for d in 0..2 * n {
+            for i in 0..n {
+                let along = |k: usize| if k == d { 1.0 } else { 0.0 };
+                t.q[i] = Dual64::new(q[i], along(i));
+                t.v[d][i] = Dual64::new(v[i], along(n + i));
+            }
+            if !self.forward_dynamics_derivatives(&mut t.data[d], &t.q, &t.v[d], &t.tau) {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Adds `scale · ∇²(wᵀa)` to `out`, with `a = FD(q, v, τ)` and `w` (nv) fixed, the Hessian
+    /// over `(q, v, τ)` taken from the tangents `t` at the knot; the q, v and τ blocks of `out`
+    /// start at rows/columns 0, nv and `tau_offset`. Symmetric; its τ–τ block is zero.
+    pub fn add_acceleration_hessian(
+        &self,
+        t: &Tangents,
+        w: &[f64],
+        scale: f64,
+        tau_offset: usize,
+        out: &mut DMatrix<f64>,
+    ) {
+        let n = self.nv();
+        // column d ∈ (q, v) of ∇²(wᵀa): rows q_c, v_c, τ_c are Σ_r w_r ∂/∂z_d of
+        // (∂a_r/∂q_c, ∂a_r/∂v_c, M⁻¹_{rc})
+        for (d, data) in t.data.iter().enumerate() {
+            for c in 0..n {
+                let (mut hq, mut hv, mut ht) = (0.0, 0.0, 0.0);
+                for (r, wr) in w.iter().enumerate() {
+                    hq += wr * data.da_dq[(r, c)].eps;
+                    hv += wr * data.da_dv[(r, c)].eps;
+                    ht += wr * data.mass_inverse[(r, c)].eps;
+                }
+                out[(c, d)] += scale * hq;
+                out[(n + c, d)] += scale * hv;
+                out[(tau_offset + c, d)] += scale * ht;
+                // the τ rows' mirror: the (z_d, τ_c) entry
+                out[(d, tau_offset + c)] += scale * ht;
+            }
+        }
+    }
+
+    /// Adds `∇²(wᵀp(q))` (nv × nv) to `out`, `p` the world position of frame `frame`'s origin
+    /// and `w` fixed world-axis weights: column d is `Σ_r w_r ∂J_{r·}/∂q_d` with `J` the frame's
+    /// point Jacobian, differentiated by dual numbers (forward kinematics in `t.data[d]`).
+    pub fn add_frame_position_hessian(
+        &self,
+        t: &mut Tangents,
+        q: &[f64],
+        frame: usize,
+        w: &[f64; 3],
+        out: &mut DMatrix<f64>,
+    ) {
+        let n = self.nv();
+        for d in 0..n {
+            for i in 0..n {
+                t.q[i] = Dual64::new(q[i], if i == d { 1.0 } else { 0.0 });
+            }
+            self.forward_kinematics(&mut t.data[d], &t.q);
+            self.frame_jacobian(&t.data[d], frame, &mut t.jacobian6);
+            for c in 0..n {
+                out[(c, d)] += (0..3).map(|r| w[r] * t.jacobian6[(r, c)].eps).sum::<f64>();
+            }
+        }
     }
 }

@@ -7,6 +7,7 @@
 //! - classical fourth-order Runge–Kutta on `F`.
 
 use super::data::Data;
+use super::derivatives::Tangents;
 use super::model::Model;
 use super::Dynamics;
 use crate::error::{DynamicsError, ModelError};
@@ -30,6 +31,9 @@ pub enum Integrator {
 pub struct DynamicsData {
     /// Rigid-body quantities at the knot `(q, v, u)` after the last step.
     pub knot: Data<f64>,
+    /// Dual-number tangents at the knot after [`Dynamics::add_step_hessian`] (allocated by its
+    /// first call).
+    pub tangents: Option<Tangents>,
     stage: Data<f64>,
     xs: Vec<f64>,
     k: [Vec<f64>; 4],
@@ -217,6 +221,7 @@ impl RigidBodyDynamics {
                     ku,
                     dxs,
                     dus,
+                    ..
                 } = data;
                 dxs.fill_with_identity();
                 dus.fill(0.0);
@@ -307,6 +312,7 @@ impl Dynamics for RigidBodyDynamics {
         let mat = |r, c| DMatrix::zeros(r, c);
         DynamicsData {
             knot: Data::new(&self.model),
+            tangents: None,
             stage: Data::new(&self.model),
             xs: vec![0.0; nx],
             k: std::array::from_fn(|_| vec![0.0; nx]),
@@ -337,5 +343,43 @@ impl Dynamics for RigidBodyDynamics {
         fu: &mut DMatrix<f64>,
     ) -> Result<(), DynamicsError> {
         self.integrate(data, x, u, x_next, Some((fx, fu)))
+    }
+
+    /// Semi-implicit Euler: `v⁺ = v + dt·a`, `q⁺ = q + dt·v⁺ = q + dt·v + dt²·a`, so
+    /// `λᵀ∇²f = ∇²(wᵀa)` with `w = dt·λ_v + dt²·λ_q`; `a`'s Hessian from the dual-number
+    /// [`Tangents`]. RK4: `Ok(false)`.
+    fn add_step_hessian(
+        &self,
+        data: &mut DynamicsData,
+        x: &[f64],
+        u: &[f64],
+        lam: &[f64],
+        out: &mut DMatrix<f64>,
+    ) -> Result<bool, DynamicsError> {
+        if self.integrator != Integrator::SemiImplicitEuler {
+            return Ok(false);
+        }
+        let n = self.model.nv();
+        let t = data
+            .tangents
+            .get_or_insert_with(|| Tangents::new(&self.model));
+        if !self.model.tangents(t, &x[..n], &x[n..2 * n], u) {
+            return Err(DynamicsError::SingularMassMatrix);
+        }
+        let dt = self.dt;
+        // w on the stack for the common sizes
+        let (mut stack, mut heap): ([f64; 8], Vec<f64>);
+        let w: &mut [f64] = if n <= 8 {
+            stack = [0.0; 8];
+            &mut stack[..n]
+        } else {
+            heap = vec![0.0; n];
+            &mut heap[..]
+        };
+        for i in 0..n {
+            w[i] = dt * lam[n + i] + dt * dt * lam[i];
+        }
+        self.model.add_acceleration_hessian(t, w, 1.0, 2 * n, out);
+        Ok(true)
     }
 }

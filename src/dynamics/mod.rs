@@ -14,6 +14,7 @@ pub mod spatial;
 mod urdf;
 
 pub use data::Data;
+pub use derivatives::Tangents;
 pub use integrator::{DynamicsData, Integrator, RigidBodyDynamics};
 pub use model::{check_inertia, Frame, Joint, JointKind, JointLimits, Model};
 pub use urdf::{load_urdf, parse_urdf};
@@ -59,6 +60,21 @@ pub trait Dynamics: Send + Sync {
         fx: &mut DMatrix<f64>,
         fu: &mut DMatrix<f64>,
     ) -> Result<(), DynamicsError>;
+    /// Exact second derivatives of the step: adds the Hessian of `λᵀ f(x, u)` over
+    /// `(x, u) = (q, v, τ)` (3·nv square, blocks in that order) for a fixed `lam` (nx) to `out`,
+    /// and leaves in `data.tangents` the [`Tangents`] at `(q, v, τ)` for the cost features' second
+    /// derivatives. `Ok(false)`, nothing written, where the dynamics have no exact second
+    /// derivatives (the default): callers then difference the Jacobians.
+    fn add_step_hessian(
+        &self,
+        _data: &mut DynamicsData,
+        _x: &[f64],
+        _u: &[f64],
+        _lam: &[f64],
+        _out: &mut DMatrix<f64>,
+    ) -> Result<bool, DynamicsError> {
+        Ok(false)
+    }
 }
 
 impl std::fmt::Debug for dyn Dynamics {

@@ -1,5 +1,8 @@
-//! Exact Lagrangian curvature per knot by differences of the exact Lagrangian gradient, shared by
-//! the SQP solver (its exact-Hessian steps) and the solution sensitivities.
+//! Exact Lagrangian curvature per knot, shared by the SQP solver (its exact-Hessian steps) and the
+//! solution sensitivities: analytic where the features and the dynamics provide second
+//! derivatives ([`OcpProblem::lagrangian_hessian`], [`OcpProblem::terminal_hessian`]: every
+//! built-in feature, semi-implicit Euler), otherwise by differences of the exact Lagrangian
+//! gradient as follows.
 //!
 //! The Lagrangian (module doc of `evaluation`) is a sum of per-knot terms
 //! `l_k(x_k, u_k) + λ_{k+1}ᵀ F(x_k, u_k)` plus `μᵀ c(x_T)` plus terms linear in the variables, so
@@ -31,14 +34,15 @@ pub(crate) struct CurvatureScheme {
 /// Scratch buffers for the finite-difference curvature of one problem.
 pub(crate) struct Curvature {
     scheme: CurvatureScheme,
+    /// Whether the analytic Hessian is still tried (false once a knot had none: a plugin
+    /// feature without exact second derivatives, or RK4).
+    exact: bool,
     xp: Vec<f64>,
     up: Vec<f64>,
     kd: KnotDerivatives,
     g0: Vec<f64>,
     g1: Vec<f64>,
     g2: Vec<f64>,
-    c: Vec<f64>,
-    jac: DMatrix<f64>,
 }
 
 /// `g = (l_x + F_xᵀλ, l_u + F_uᵀλ)`.
@@ -61,18 +65,17 @@ impl Curvature {
 
     /// Buffers for `problem`, differencing as `scheme` says.
     pub fn new(problem: &OcpProblem, scheme: CurvatureScheme) -> Self {
-        let (nx, nu, m) = (problem.nx(), problem.nu(), problem.n_terminal());
+        let (nx, nu) = (problem.nx(), problem.nu());
         let s = nx + nu;
         Self {
             scheme,
+            exact: true,
             xp: vec![0.0; nx],
             up: vec![0.0; nu],
             kd: KnotDerivatives::new(problem),
             g0: vec![0.0; s],
             g1: vec![0.0; s],
             g2: vec![0.0; s],
-            c: vec![0.0; m],
-            jac: DMatrix::zeros(m, nx),
         }
     }
 
@@ -123,12 +126,23 @@ impl Curvature {
         let nx = x.len();
         let s = nx + u.len();
         let p = 2 * nx / 3..nx;
-        lagrangian_gradient(base, lam, &mut self.g0);
         let j0 = if k == 0 && !self.scheme.start_state {
             nx
         } else {
             0
         };
+        if self.exact {
+            if problem.lagrangian_hessian(ws, k, x, u, lam.as_slice(), base, h)? {
+                for i in 0..j0 {
+                    h.row_mut(i).fill(0.0);
+                    h.column_mut(i).fill(0.0);
+                }
+                symmetrise(h);
+                return Ok(());
+            }
+            self.exact = false;
+        }
+        lagrangian_gradient(base, lam, &mut self.g0);
         h.fill(0.0);
         for j in j0..s {
             if p.contains(&j) && !self.scheme.previous_torque {
@@ -160,47 +174,17 @@ impl Curvature {
         Ok(())
     }
 
-    /// Hessian of `μᵀc(x)` at the terminal state into `h` (nx × nx); `jac` is the constraint
-    /// Jacobian at `x`.
-    #[allow(clippy::too_many_arguments)]
+    /// Hessian of `μᵀc(x)` at the terminal state into `h` (nx × nx), analytic
+    /// ([`OcpProblem::terminal_hessian`]).
     pub fn terminal(
         &mut self,
         problem: &OcpProblem,
         ws: &mut ProblemWorkspace,
         x: &[f64],
-        jac: &DMatrix<f64>,
         mu: &[f64],
-        step: f64,
         h: &mut DMatrix<f64>,
     ) {
-        let nx = x.len();
-        let weighted = |jac: &DMatrix<f64>, i: usize| -> f64 {
-            (0..mu.len()).map(|r| jac[(r, i)] * mu[r]).sum()
-        };
-        for j in 0..nx {
-            self.g0[j] = weighted(jac, j);
-        }
-        for j in 0..nx {
-            let z0 = x[j];
-            let hj = (z0 + step * (1.0 + z0.abs())) - z0;
-            self.xp.copy_from_slice(x);
-            self.xp[j] = z0 + hj;
-            problem.terminal_constraint(ws, &self.xp, &mut self.c, Some(&mut self.jac));
-            for i in 0..nx {
-                self.g1[i] = weighted(&self.jac, i);
-            }
-            if self.scheme.central {
-                self.xp[j] = z0 - hj;
-                problem.terminal_constraint(ws, &self.xp, &mut self.c, Some(&mut self.jac));
-                for i in 0..nx {
-                    h[(i, j)] = (self.g1[i] - weighted(&self.jac, i)) / (2.0 * hj);
-                }
-            } else {
-                for i in 0..nx {
-                    h[(i, j)] = (self.g1[i] - self.g0[i]) / hj;
-                }
-            }
-        }
+        problem.terminal_hessian(ws, x, mu, h);
         symmetrise(h);
     }
 }

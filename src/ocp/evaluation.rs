@@ -14,7 +14,7 @@
 use super::problem::OcpProblem;
 use super::{KktResidual, Trajectory};
 use crate::cost::KnotContext;
-use crate::dynamics::DynamicsData;
+use crate::dynamics::{DynamicsData, Tangents};
 use crate::error::DynamicsError;
 use nalgebra::{DMatrix, DVector};
 use std::cell::RefCell;
@@ -29,6 +29,8 @@ pub struct ProblemWorkspace {
     hess: DMatrix<f64>,
     frame_scratch: RefCell<(DMatrix<f64>, DMatrix<f64>)>,
     jacobian6: DMatrix<f64>,
+    /// ∇²(λᵀf) over (q, v, τ) (3nv square), for [`OcpProblem::lagrangian_hessian`].
+    hess_dynamics: DMatrix<f64>,
 }
 
 /// Everything about running knot k at `(x_k, u_k)`: cost, its gradient and PSD Hessian
@@ -130,6 +132,7 @@ impl OcpProblem {
             hess: DMatrix::zeros(4 * n, 4 * n),
             frame_scratch: KnotContext::new_frame_scratch(n),
             jacobian6: DMatrix::zeros(6, n),
+            hess_dynamics: DMatrix::zeros(3 * n, 3 * n),
         }
     }
 
@@ -261,6 +264,120 @@ impl OcpProblem {
             luu[j * n..(j + 1) * n].copy_from_slice(&hj[2 * n..3 * n]);
         }
         Ok(())
+    }
+
+    /// Exact Lagrangian Hessian of running knot k at `(x, u)` into `h` ((nx+nu)², order
+    /// (x, u) = (q, v, p, u)): `∇²(l_k + λᵀF)` with `lam = λ_{k+1}` (nx), i.e. the features'
+    /// curvature of `base` (the [`OcpProblem::calc_diff`] at `(x, u)`) plus each feature's
+    /// [`crate::cost::Feature::accumulate_curvature_correction`] plus the dynamics' `λᵀ∇²F`
+    /// ([`crate::dynamics::Dynamics::add_step_hessian`]; the `p⁺ = u` part of F is linear).
+    /// Returns `Ok(false)`, `h` unspecified, if a feature or the dynamics have no exact second
+    /// derivatives (the caller then differences the gradients).
+    #[allow(clippy::too_many_arguments)]
+    pub fn lagrangian_hessian(
+        &self,
+        ws: &mut ProblemWorkspace,
+        k: usize,
+        x: &[f64],
+        u: &[f64],
+        lam: &[f64],
+        base: &KnotDerivatives,
+        h: &mut DMatrix<f64>,
+    ) -> Result<bool, DynamicsError> {
+        let n = self.nv();
+        let ProblemWorkspace {
+            dynamics,
+            x_next_qv,
+            hess,
+            frame_scratch,
+            hess_dynamics,
+            ..
+        } = ws;
+        hess_dynamics.fill(0.0);
+        if !self.dynamics.add_step_hessian(
+            dynamics,
+            &x[..2 * n],
+            u,
+            &lam[..2 * n],
+            hess_dynamics,
+        )? {
+            return Ok(false);
+        }
+        // the f64 knot quantities the features read
+        self.dynamics.step(dynamics, &x[..2 * n], u, x_next_qv)?;
+        let Some(tangents) = dynamics.tangents.as_ref() else {
+            return Ok(false);
+        };
+        let ctx = KnotContext {
+            model: self.dynamics.model(),
+            data: &dynamics.knot,
+            q: &x[..n],
+            v: &x[n..2 * n],
+            u,
+            u_prev: &x[2 * n..3 * n],
+            dt: self.dynamics.dt(),
+            frame_scratch,
+        };
+        hess.fill(0.0);
+        for (i, f) in self.features.features.iter().enumerate() {
+            let w = self.cost_weight(k, i);
+            if w != 0.0 && !f.accumulate_curvature_correction(&ctx, tangents, w, hess) {
+                return Ok(false);
+            }
+        }
+        // (x, u) = (q, v, p, u) index → z = (q, v, u, u_prev) index, and → (q, v, τ) of F
+        let z_of = |i: usize| match i / n {
+            0 | 1 => i,
+            2 => i + n,
+            _ => i - n,
+        };
+        let f_of = |i: usize| match i / n {
+            0 | 1 => Some(i),
+            2 => None,
+            _ => Some(i - n),
+        };
+        let nx = 3 * n;
+        for j in 0..4 * n {
+            for i in 0..4 * n {
+                let curvature = match (i < nx, j < nx) {
+                    (true, true) => base.lxx[(i, j)],
+                    (false, true) => base.lux[(i - nx, j)],
+                    (true, false) => base.lux[(j - nx, i)],
+                    (false, false) => base.luu[(i - nx, j - nx)],
+                };
+                let dynamics = match (f_of(i), f_of(j)) {
+                    (Some(a), Some(b)) => hess_dynamics[(a, b)],
+                    _ => 0.0,
+                };
+                h[(i, j)] = curvature + hess[(z_of(i), z_of(j))] + dynamics;
+            }
+        }
+        Ok(true)
+    }
+
+    /// Exact Hessian of `μᵀc(x)` at the terminal state into `h` (nx × nx): the target rows
+    /// give `∇²(Σ_r μ_r p_{axis_r}(q))` on the q block (dual-number derivatives of the frame
+    /// Jacobian), the `v_T = 0` rows are linear.
+    pub fn terminal_hessian(
+        &self,
+        ws: &mut ProblemWorkspace,
+        x: &[f64],
+        mu: &[f64],
+        h: &mut DMatrix<f64>,
+    ) {
+        let n = self.nv();
+        let model = self.dynamics.model();
+        let mut w = [0.0; 3];
+        for (&axis, m) in self.target.axes.iter().zip(mu) {
+            w[axis] += m;
+        }
+        h.fill(0.0);
+        let tangents = ws
+            .dynamics
+            .tangents
+            .get_or_insert_with(|| Tangents::new(model));
+        // the q block of h is its top-left n × n
+        model.add_frame_position_hessian(tangents, &x[..n], self.target.frame_id, &w, h);
     }
 
     /// Per-feature gradients of a running knot: column i of `out` ((nx + nu) × N_Φ, rows in the

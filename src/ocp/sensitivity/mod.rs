@@ -614,9 +614,7 @@ impl SolutionSensitivity {
             problem,
             &mut ws,
             traj.xs[t].as_slice(),
-            &cjac,
             &mu,
-            settings.hessian_step,
             &mut terminal_block,
         );
         let last: Vec<(usize, usize)> = knots[t - 1]

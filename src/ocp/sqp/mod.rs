@@ -667,9 +667,7 @@ impl<'a> Run<'a> {
                 self.problem,
                 &mut self.ws,
                 self.xs[t].as_slice(),
-                &self.c_jac,
                 &self.mu,
-                step,
                 &mut self.h_term,
             );
             for k in 0..t {

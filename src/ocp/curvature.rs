@@ -200,3 +200,83 @@ fn symmetrise(h: &mut DMatrix<f64>) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DVector;
+
+    fn problem(integrator: &str) -> OcpProblem {
+        let urdf = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/data/robots/arm2dof.urdf"
+        );
+        let features: String = [
+            "hand_velocity",
+            "energy",
+            "geodesic",
+            "joint_acceleration",
+            "torque_change",
+            "joint_velocity",
+            "torque",
+        ]
+        .iter()
+        .map(|f| format!("[[features]]\ntype = \"{f}\"\n"))
+        .collect();
+        let text = format!(
+            "robot = \"{urdf}\"\ndt = 0.01\nhorizon = 20\nq0 = [0.4, 1.6]\nintegrator = \"{integrator}\"\n\
+             [target]\nvalue = 0.6375\nrest = true\n{features}[weights]\n\
+             windows = [[0.35, 0.03, 0.42, 0.075, 0.003, 0.22, 0.0045], [0.1, 0.2, 0.3, 0.4, 0.01, 0.1, 0.01]]\n"
+        );
+        OcpProblem::from_toml_str(&text, "curvature test", std::path::Path::new(".")).unwrap()
+    }
+
+    /// The analytic blocks against the finite-difference fallback (central differences), and
+    /// the fallback taken where the dynamics have no second derivatives (RK4).
+    #[test]
+    fn analytic_blocks_equal_the_difference_fallback() {
+        let scheme = CurvatureScheme {
+            central: true,
+            start_state: true,
+            previous_torque: true,
+        };
+        for integrator in ["semi_implicit_euler", "rk4"] {
+            let p = problem(integrator);
+            let (nx, nu) = (p.nx(), p.nu());
+            let mut ws = p.create_workspace();
+            let mut kd = KnotDerivatives::new(&p);
+            let us: Vec<DVector<f64>> = (0..p.horizon)
+                .map(|k| {
+                    let s = (0.3 * k as f64).sin();
+                    DVector::from_fn(nu, |i, _| p.u_init[i] + 2.0 * s * (1.0 + i as f64))
+                })
+                .collect();
+            let xs = p.rollout(&mut ws, &us).unwrap();
+            let (mut analytic, mut fallback) =
+                (Curvature::new(&p, scheme), Curvature::new(&p, scheme));
+            fallback.exact = false;
+            let (mut h1, mut h2) = (
+                DMatrix::zeros(nx + nu, nx + nu),
+                DMatrix::zeros(nx + nu, nx + nu),
+            );
+            for k in [0, 7, 19] {
+                let lam = DVector::from_fn(nx, |i, _| ((k + 3 * i) as f64).cos());
+                let (x, u) = (xs[k].as_slice(), us[k].as_slice());
+                p.calc_diff(&mut ws, k, x, u, &mut kd).unwrap();
+                analytic
+                    .running(&p, &mut ws, k, x, u, &lam, &kd, 1e-6, &mut h1)
+                    .unwrap();
+                fallback
+                    .running(&p, &mut ws, k, x, u, &lam, &kd, 1e-6, &mut h2)
+                    .unwrap();
+                let err = (&h1 - &h2).amax();
+                assert!(
+                    err <= 1e-6 * (1.0 + h2.amax()),
+                    "{integrator}, knot {k}: error {err:.2e}\nanalytic {h1}\nfallback {h2}"
+                );
+                assert!(h1.iter().all(|v| v.is_finite()));
+            }
+            assert_eq!(analytic.exact, integrator != "rk4", "{integrator}");
+        }
+    }
+}

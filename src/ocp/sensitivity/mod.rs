@@ -16,8 +16,9 @@
 //! **reported** ([`SolutionSensitivity::weakly_active`]) and the derivative given is the one
 //! with the bound held. Inactive bounds are dropped. With `F` the free entries of `z`, `J` the
 //! Jacobian of the dynamics and terminal equalities over them and `H` the exact Hessian of the
-//! Lagrangian over them (block diagonal per knot, by differences of the exact Lagrangian
-//! gradient, see `curvature`), a parameter θ moves the solution by
+//! Lagrangian over them (block diagonal per knot; analytic, or by differences of the exact
+//! Lagrangian gradient where a feature or the integrator has no second derivatives, see
+//! `curvature`), a parameter θ moves the solution by
 //!
 //! ```text
 //! [ H  Jᵀ ] [ dz/dθ ]     [ ∂(∇_z L)/∂θ ]
@@ -76,11 +77,12 @@ pub struct SensitivitySettings {
     /// Largest dynamics gap or constraint violation of the solution. Default 1e-6.
     pub feasibility_tolerance: f64,
     /// Relative step `h_j = step·(1 + |z_j|)` of the differences of the exact Lagrangian
-    /// gradient that give the exact Hessian blocks. Default 1e-7: with central differences the
+    /// gradient that give the exact Hessian blocks where they are not analytic (a plugin
+    /// feature without second derivatives, the RK4 integrator). Default 1e-7: with central differences the
     /// round-off (≈ 1e-16/h) and the truncation error (O(h²) times third derivatives, large in
     /// the smoothed |v·τ| of `energy` at small ε) are both ≈ 1e-9 relative.
     pub hessian_step: f64,
-    /// Central differences for the Hessian blocks (default true). Forward differences cost half
+    /// Central differences for the Hessian blocks where they are differenced (default true). Forward differences cost half
     /// as much but their O(h) error (measured ≈ 1e-5 relative in the trajectory derivatives on
     /// the reference DOCs, against ≈ 1e-8 with central ones) is at the level of the tests.
     pub central_differences: bool,

@@ -10,7 +10,9 @@
 //!    `C dx_T = −σ c_T(x_T)` and `lb ≤ w + d ≤ ub` on q, v (knots 1…T) and u (knots 0…T−1);
 //!    σ = 1 unless the QP is infeasible (then σ = ½, ¼, …: Powell's relaxation).
 //!    `H_k` is the exact Lagrangian block `∇²_{(x,u)} (l_k + λ_{k+1}ᵀF)` (`H_T = ∇²(μᵀc_T)`),
-//!    by forward differences of the exact gradient (module `hessian`), once the iterate is
+//!    analytic (`ocp::curvature`: the features' second derivatives and the dynamics' `λᵀ∇²F`
+//!    by dual numbers; forward differences of the exact gradient for a plugin feature without
+//!    second derivatives or the RK4 integrator), once the iterate is
 //!    nearly feasible ([`SqpSettings::exact_curvature_below`]), else the features'
 //!    Gauss–Newton block. The exact blocks are indefinite; a backward Riccati recursion turns
 //!    them into positive semidefinite blocks that give the *same* QP solution (module
@@ -76,8 +78,8 @@ pub struct SqpSettings {
     /// Gauss–Newton only). After an exact step shortened below ¼ by the line search the
     /// iterations use Gauss–Newton until a full step. Default 0.1.
     pub exact_curvature_below: f64,
-    /// Relative forward-difference step `h_j = step · (1 + |z_j|)` of the exact curvature.
-    /// Default 1e-7.
+    /// Relative forward-difference step `h_j = step · (1 + |z_j|)` of the exact curvature where
+    /// it is not analytic (a plugin feature without second derivatives, RK4). Default 1e-7.
     pub finite_difference_step: f64,
     /// Relative eigenvalue floor of the Riccati `Q_uu` blocks: an eigenvalue below
     /// `floor · max|eig|` counts as not positive definite. Default 1e-6.

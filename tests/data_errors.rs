@@ -11,7 +11,7 @@ use moirl::data::dataset::MANIFEST_FILE;
 use moirl::data::{
     read_c3d, read_joint_csv, read_marker_csv, read_trc, write_c3d, write_joint_csv,
     write_marker_csv, write_trc, Anthropometrics, DataError, Dataset, LengthUnit, Location,
-    MarkerConfig, MarkerSamples,
+    MarkerConfig, MarkerSamples, PipelineConfig,
 };
 use std::path::{Path, PathBuf};
 
@@ -718,5 +718,79 @@ fn pipeline_errors_name_the_trial_file() {
         Location::File,
         "hand speed",
         "no movement onset",
+    );
+}
+
+/// `PipelineConfig::validate` against its documented bounds, at and just past each one:
+/// `0 < dt ≤ 0.1` s, `filter_order ≤ 12`, a finite positive `cutoff_hz` when filtering (and any
+/// cutoff without a filter, which then reads none), `0 < onset_threshold < 1`; and a bad cutoff
+/// in a manifest is reported at its line.
+#[test]
+fn pipeline_settings_are_checked_at_their_bounds() {
+    let field = |c: PipelineConfig| c.validate().map_err(|(f, _)| f).err();
+    let d = PipelineConfig::default();
+    assert_eq!(field(d.clone()), None);
+    for dt in [0.1, 1e-4] {
+        assert_eq!(field(PipelineConfig { dt, ..d.clone() }), None, "dt {dt}");
+    }
+    for dt in [0.0, -0.01, 0.1000001, f64::NAN, f64::INFINITY] {
+        let got = field(PipelineConfig { dt, ..d.clone() });
+        assert_eq!(got.as_deref(), Some("dt"), "dt {dt}");
+    }
+    assert_eq!(
+        field(PipelineConfig {
+            filter_order: 12,
+            ..d.clone()
+        }),
+        None
+    );
+    let got = field(PipelineConfig {
+        filter_order: 13,
+        ..d.clone()
+    });
+    assert_eq!(got.as_deref(), Some("filter_order"));
+    for cutoff_hz in [0.0, -6.0, f64::INFINITY, f64::NAN] {
+        let filtered = PipelineConfig {
+            cutoff_hz,
+            ..d.clone()
+        };
+        assert_eq!(
+            field(filtered).as_deref(),
+            Some("cutoff_hz"),
+            "{cutoff_hz} Hz"
+        );
+        let unfiltered = PipelineConfig {
+            cutoff_hz,
+            filter_order: 0,
+            ..d.clone()
+        };
+        assert_eq!(field(unfiltered), None, "{cutoff_hz} Hz without a filter");
+    }
+    for onset_threshold in [0.0, 1.0, -0.05, f64::NAN] {
+        let got = field(PipelineConfig {
+            onset_threshold,
+            ..d.clone()
+        });
+        assert_eq!(got.as_deref(), Some("onset_threshold"), "{onset_threshold}");
+    }
+    assert_eq!(
+        field(PipelineConfig {
+            onset_threshold: 0.999,
+            ..d.clone()
+        }),
+        None
+    );
+    // In a manifest: the line of the key.
+    let text = format!(
+        "[pipeline]\nfilter_order = 4\ncutoff_hz = -6.0\n\n{}",
+        manifest_with(LENGTHS_TOML, &trial("S01", 1, "good.csv", "joints"))
+    );
+    let e = Dataset::load(dataset("m-cutoff", &text)).unwrap_err();
+    assert_error(
+        &e,
+        MANIFEST_FILE,
+        Location::Line(3),
+        "pipeline.cutoff_hz",
+        "must be positive",
     );
 }

@@ -17,65 +17,94 @@ fn first_reference(file: &str, variant: &str) -> serde_json::Value {
         .clone()
 }
 
+/// Checks `calc_diff` at knot `k` of `(x, u)` against `calc` and its central differences
+/// (step 1e-6): cost, next state, cost gradient, dynamics Jacobians; and that the curvature
+/// blocks form a symmetric PSD matrix.
+fn check_knot_derivatives(problem: &OcpProblem, k: usize, x: &[f64], u: &[f64]) {
+    let mut ws = problem.create_workspace();
+    let (nx, nu) = (problem.nx(), problem.nu());
+    let mut kd = KnotDerivatives::new(problem);
+    problem.calc_diff(&mut ws, k, x, u, &mut kd).unwrap();
+    let mut next = vec![0.0; nx];
+    let cost = problem.calc(&mut ws, k, x, u, &mut next).unwrap();
+    assert!((cost - kd.cost).abs() < 1e-14 * (1.0 + cost));
+    assert_close("x_next", &next, kd.x_next.as_slice(), 0.0, 1e-15);
+    let h = 1e-6;
+    let mut eval = |x: &[f64], u: &[f64]| {
+        let mut n = vec![0.0; nx];
+        let c = problem.calc(&mut ws, k, x, u, &mut n).unwrap();
+        (c, n)
+    };
+    for j in 0..nx + nu {
+        let (mut xp, mut xm, mut up, mut um) = (x.to_vec(), x.to_vec(), u.to_vec(), u.to_vec());
+        if j < nx {
+            xp[j] += h;
+            xm[j] -= h;
+        } else {
+            up[j - nx] += h;
+            um[j - nx] -= h;
+        }
+        let ((cp, np), (cm, nm)) = (eval(&xp, &up), eval(&xm, &um));
+        let dc = (cp - cm) / (2.0 * h);
+        let analytic = if j < nx { kd.lx[j] } else { kd.lu[j - nx] };
+        assert!(
+            (dc - analytic).abs() <= 1e-6 * (1.0 + dc.abs()),
+            "knot {k} dl/dz[{j}]: {analytic} vs {dc}"
+        );
+        for r in 0..nx {
+            let d = (np[r] - nm[r]) / (2.0 * h);
+            let a = if j < nx {
+                kd.fx[(r, j)]
+            } else {
+                kd.fu[(r, j - nx)]
+            };
+            assert!(
+                (d - a).abs() <= 1e-6 * (1.0 + d.abs()),
+                "knot {k} dF[{r}]/dz[{j}]: {a} vs {d}"
+            );
+        }
+    }
+    // the curvature blocks are symmetric PSD as a whole
+    let mut full = DMatrix::zeros(nx + nu, nx + nu);
+    full.view_mut((0, 0), (nx, nx)).copy_from(&kd.lxx);
+    full.view_mut((nx, 0), (nu, nx)).copy_from(&kd.lux);
+    full.view_mut((0, nx), (nx, nu))
+        .copy_from(&kd.lux.transpose());
+    full.view_mut((nx, nx), (nu, nu)).copy_from(&kd.luu);
+    assert!((&full - full.transpose()).amax() < 1e-12 * (1.0 + full.amax()));
+    assert!(full.symmetric_eigenvalues().min() > -1e-9 * (1.0 + full.amax()));
+}
+
 #[test]
 fn knot_derivatives_match_finite_differences() {
     let row = first_reference("ocp_solutions.json", "free");
     let problem = reference_problem(&row);
     let traj = reference_trajectory(&row);
-    let mut ws = problem.create_workspace();
-    let (nx, nu) = (problem.nx(), problem.nu());
-    let mut kd = KnotDerivatives::new(&problem);
     for k in [0, 37, 99] {
-        let (x, u) = (traj.xs[k].as_slice(), traj.us[k].as_slice());
-        problem.calc_diff(&mut ws, k, x, u, &mut kd).unwrap();
-        let mut next = vec![0.0; nx];
-        let cost = problem.calc(&mut ws, k, x, u, &mut next).unwrap();
-        assert!((cost - kd.cost).abs() < 1e-14 * (1.0 + cost));
-        assert_close("x_next", &next, kd.x_next.as_slice(), 0.0, 1e-15);
-        let h = 1e-6;
-        let mut eval = |x: &[f64], u: &[f64]| {
-            let mut n = vec![0.0; nx];
-            let c = problem.calc(&mut ws, k, x, u, &mut n).unwrap();
-            (c, n)
-        };
-        for j in 0..nx + nu {
-            let (mut xp, mut xm, mut up, mut um) = (x.to_vec(), x.to_vec(), u.to_vec(), u.to_vec());
-            if j < nx {
-                xp[j] += h;
-                xm[j] -= h;
-            } else {
-                up[j - nx] += h;
-                um[j - nx] -= h;
-            }
-            let ((cp, np), (cm, nm)) = (eval(&xp, &up), eval(&xm, &um));
-            let dc = (cp - cm) / (2.0 * h);
-            let analytic = if j < nx { kd.lx[j] } else { kd.lu[j - nx] };
-            assert!(
-                (dc - analytic).abs() <= 1e-6 * (1.0 + dc.abs()),
-                "knot {k} dl/dz[{j}]: {analytic} vs {dc}"
-            );
-            for r in 0..nx {
-                let d = (np[r] - nm[r]) / (2.0 * h);
-                let a = if j < nx {
-                    kd.fx[(r, j)]
-                } else {
-                    kd.fu[(r, j - nx)]
-                };
-                assert!(
-                    (d - a).abs() <= 1e-6 * (1.0 + d.abs()),
-                    "knot {k} dF[{r}]/dz[{j}]: {a} vs {d}"
-                );
-            }
-        }
-        // the curvature blocks are symmetric PSD as a whole
-        let mut full = DMatrix::zeros(nx + nu, nx + nu);
-        full.view_mut((0, 0), (nx, nx)).copy_from(&kd.lxx);
-        full.view_mut((nx, 0), (nu, nx)).copy_from(&kd.lux);
-        full.view_mut((0, nx), (nx, nu))
-            .copy_from(&kd.lux.transpose());
-        full.view_mut((nx, nx), (nu, nu)).copy_from(&kd.luu);
-        assert!((&full - full.transpose()).amax() < 1e-12 * (1.0 + full.amax()));
-        assert!(full.symmetric_eigenvalues().min() > -1e-9 * (1.0 + full.amax()));
+        check_knot_derivatives(&problem, k, traj.xs[k].as_slice(), traj.us[k].as_slice());
+    }
+}
+
+/// The same on the 6-joint UR5 (every buffer sized by n_v = 6, not the arm's 2), at a state and
+/// control off any optimum: x = (q, v, τ) of the augmented problem, u = τ̇.
+#[test]
+fn knot_derivatives_of_a_six_joint_robot_match_finite_differences() {
+    let text = format!(
+        "robot = \"{}/robots/ur5_robot.urdf\"\nframe = \"tool0\"\ndt = 0.02\nhorizon = 10\n\
+         q0 = [0.1, -1.2, 1.4, -0.9, -1.5, 0.2]\n\
+         [target]\naxes = [\"x\", \"y\", \"z\"]\nvalue = [0.4, 0.1, 0.3]\nrest = true\n\
+         [[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"torque\"\n\
+         [[features]]\ntype = \"energy\"\n[[features]]\ntype = \"hand_velocity\"\nframe = \"tool0\"\n\
+         [weights]\nwindows = [[1.0, 2e-3, 1e-2, 0.2], [0.1, 2e-3, 1e-2, 2.0]]\n",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let problem = OcpProblem::from_toml_str(&text, "ur5 problem", std::path::Path::new("."))
+        .unwrap_or_else(|e| panic!("{e}\n{text}"));
+    assert_eq!((problem.nv(), problem.nx(), problem.nu()), (6, 18, 6));
+    let x: Vec<f64> = (0..18).map(|i| 0.3 * ((i as f64) * 0.7).sin()).collect();
+    let u: Vec<f64> = (0..6).map(|i| 0.5 * ((i as f64) * 1.3).cos()).collect();
+    for k in [0, 7] {
+        check_knot_derivatives(&problem, k, &x, &u);
     }
 }
 

@@ -95,6 +95,33 @@ fn beats_the_initial_weights_and_nears_the_oracle(name: &str, algorithm: Algorit
             .unwrap();
         let w = WeightSchedule::from_file(dir.join(&t.weights)).unwrap();
         let fit = result.fits.iter().find(|f| f.case.id == e.fit).unwrap();
+        // the row's own RMSE, recomputed here from the learned schedule's prediction (the same
+        // DOC and solver, hence the same trajectory): per joint j,
+        // √(Σ_{k=0…T_d} (q_kj − q̂_kj)² / (T_d + 1)), in degrees; no per-joint list for 2 joints
+        let p = study::trial_problem(
+            d,
+            models[&d.subject].clone(),
+            fit.schedule.clone().unwrap(),
+            true,
+        )
+        .unwrap();
+        let sol = solver.solve(&p, None, &mut |_| {});
+        assert_eq!(sol.trajectory.xs.len(), d.q.len());
+        for (j, got) in [e.rmse_q1_deg, e.rmse_q2_deg].into_iter().enumerate() {
+            let ss: f64 =
+                d.q.iter()
+                    .zip(&sol.trajectory.xs)
+                    .map(|(q, x)| (q[j] - x[j]).powi(2))
+                    .sum();
+            let want = (ss / d.q.len() as f64).sqrt() * 180.0 / std::f64::consts::PI;
+            assert!(
+                (got - want).abs() <= 1e-9 * want.max(1e-3),
+                "{} q{}: {got} vs {want}",
+                e.fit,
+                j + 1
+            );
+        }
+        assert!(e.rmse_joints_deg.is_empty());
         for (schedule, sum) in [
             (w, &mut oracle),
             (fit.initial_schedule.clone().unwrap(), &mut initial),

@@ -996,6 +996,75 @@ mod tests {
         assert_eq!(MoIrlSettings::literal().stages(37), vec![37]);
     }
 
+    /// After an accepted fallback step the kept Jacobian is the Broyden update of the one the
+    /// step used: at the accepted weights, it satisfies the secant condition
+    /// `J₊ δ = r(w₊) − r(w)` for the step's log-weight change `δ = ln(w₊ / w)`, which the
+    /// step's own (fresh, forward-difference) Jacobian does not.
+    #[test]
+    fn an_accepted_fallback_step_keeps_the_broyden_updated_jacobian() {
+        let problem = || {
+            let text = format!(
+                "robot = \"{}/tests/data/robots/arm2dof.urdf\"\ndt = 0.01\nhorizon = 40\n\
+                 q0 = [0.2, 0.4]\n[target]\nvalue = 0.6375\nrest = true\n\
+                 [[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"torque\"\n\
+                 [weights]\nwindows = [[1.0, 0.5]]\n",
+                env!("CARGO_MANIFEST_DIR")
+            );
+            crate::ocp::OcpProblem::from_toml_str(&text, "test problem", std::path::Path::new("."))
+                .unwrap()
+        };
+        let solver = crate::ocp::solver_by_name("ddp").unwrap();
+        // the demonstration: the DOC's optimum under the weights (1, 0.5), its (q, v)
+        let truth = solver.solve(&problem(), None, &mut |_| {});
+        assert_eq!(truth.status, crate::ocp::SolveStatus::Converged);
+        let demo = Demonstration {
+            id: "truth".into(),
+            states: truth
+                .trajectory
+                .xs
+                .iter()
+                .map(|x| x.rows(0, 4).into_owned())
+                .collect(),
+        };
+        let mut p = problem();
+        let mut fit = Fit {
+            demos: vec![&demo],
+            problems: vec![&mut p],
+            solver: solver.as_ref(),
+            scale: vec![1.0, 1.0],
+            n_windows: 1,
+            names: vec!["joint_acceleration".into(), "torque".into()],
+            solves: 0,
+            jacobian: None,
+            damping: 1e-3,
+        };
+        let settings = MoIrlSettings::robust();
+        assert_eq!(settings.fallback, Fallback::FiniteDifference);
+        let w = DVector::from_vec(vec![1.0, 0.02]);
+        let current = fit.predict(&w, None).unwrap();
+        let (accepted, pred) = fit.fallback_step(&w, &current, &settings).unwrap();
+        assert!(pred.merit < current.merit);
+        let (kept, at) = fit.jacobian.clone().unwrap();
+        assert_eq!(at, accepted);
+        // no weight is below the floor (1 % of the mean): the step is from w itself
+        let used = fit
+            .trajectory_jacobian(&w, &w, &current, &settings)
+            .unwrap();
+        let delta = accepted.zip_map(&w, |a, b| (a / b).ln());
+        let dr = fit.residuals(&pred.trajectories) - fit.residuals(&current.trajectories);
+        let secant = (&kept * &delta - &dr).norm();
+        assert!(
+            secant <= 1e-9 * dr.norm(),
+            "secant residual {secant} of {}",
+            dr.norm()
+        );
+        let before = (&used * &delta - &dr).norm();
+        assert!(
+            before > 1e-6 * dr.norm(),
+            "the fresh Jacobian is already secant: {before}"
+        );
+    }
+
     #[test]
     fn missing_fields_read_as_the_literal_variant() {
         let s: MoIrlSettings = serde_json::from_str(r#"{"beta": 1e-9}"#).unwrap();

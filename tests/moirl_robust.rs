@@ -111,6 +111,17 @@ fn robust_fit_goes_on_where_the_literal_fit_stalls() {
             assert!(p[1].merit < p[0].merit, "{p:?}");
         }
     }
+    // refining to a multiple of the windows keeps every knot's weight: a later stage starts
+    // from the previous stage's last predictions re-measured in its windows, without an OCP
+    // solve (the counts are cumulative)
+    let mut refined = 0;
+    for p in robust.history.windows(2) {
+        if p[1].kind == IterationKind::Initial && p[1].n_windows > p[0].n_windows {
+            refined += 1;
+            assert_eq!(p[1].ocp_solves, p[0].ocp_solves, "{p:?}");
+        }
+    }
+    assert_eq!(refined, 2, "two refinements, 1 → 2 → 4");
     // the fallback took over at least once where the MO-IRL step was rejected
     assert!(robust
         .history

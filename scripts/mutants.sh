@@ -9,7 +9,7 @@
 # TEST: test targets to run per mutant: `lib` (the unit tests in src/), or the name of an
 #       integration test (`--test NAME`, e.g. schedule features); default: the whole suite
 #       (library, binary and every integration test), slow on a small machine. Pick the targets
-#       that exercise PATH (the README's testing section lists those used per module).
+#       that exercise PATH (the README's "Mutation testing" lists those used per module).
 # Environment:
 #   MUTANTS_SAMPLE=K   test a seeded uniform random sample of K of PATH's mutants (without
 #                      replacement) and print the estimated caught rate of the whole module with
@@ -23,19 +23,23 @@
 #                      tree and of target/, not incremental from one run to the next).
 #   MUTANTS_ARGS       more cargo-mutants options, e.g. "--baseline skip" (no unmutated run).
 #
-# Set-up (chosen by measurement, see the README's testing section): the tree (without target/
-# and .git) is copied to target/mutants-tree/ (the files that changed since the last run) and
-# mutated in place there, so the working tree is never modified and the incremental build of the previous mutant
-# or run is reused; builds use the `mutants` profile of Cargo.toml (release code generation,
-# incremental, no debug info, 256 codegen units) in the shared target/ directory, so the
-# dependencies are built once. A mutant then costs an incremental rebuild of the moirl crate
-# and of the chosen test targets plus their run; measured on the 2-core machine shared by four
-# builders (load 4–6): see the README.
+# Set-up (chosen by measurement, see the README's "Mutation testing"): the tree (without
+# target/ and .git) is copied to target/mutants-tree/ (only the files that changed since the
+# last run) and mutated in place there, so the working tree is never modified and each mutant
+# is an incremental rebuild of the one before; builds use the `mutants` profile of Cargo.toml
+# (release code generation, incremental, no debug info, 256 codegen units) in the shared
+# target/ directory, so the dependencies are built once (≈ 10 min). Measured on the 2-core
+# machine shared by four builders: 13 s–3.5 min to build a viable mutant (by the module, the
+# targets — `lib` compiles the crate twice — and the load), plus its tests' run (under 15 s,
+# but 40 s–3 min for src/study/'s targets); 3–7 s for an unviable one.
 #
-# Needs `cargo install cargo-mutants` (crates.io) and python3 (for the sample). The outcomes go
-# to target/mutants/<PATH with / → _>/mutants.out/ (caught.txt, missed.txt, timeout.txt,
-# unviable.txt, outcomes.json, log/). Prints the counts and the missed mutants; exits 0 whatever
-# they are.
+# Needs `cargo install cargo-mutants` (crates.io) and python3 (for MUTANTS_SAMPLE and
+# MUTANTS_RE, which the script applies to the listed names itself: cargo-mutants 27.1 applies
+# no regex to its "delete field" mutants). The outcomes go to
+# target/mutants/<PATH with / → _>[.sample<K>.seed<S>][.<TAG>]/ (chosen.txt, the chosen names;
+# mutants.out/ with caught.txt, missed.txt, timeout.txt, unviable.txt, outcomes.json, log/).
+# Prints the counts (of the chosen mutants only) and the missed mutants; exits 0 whatever they
+# are.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD

@@ -686,6 +686,15 @@ fn the_simulate_table_is_read_and_every_mistake_names_its_key() {
         ),
         (swap("dt = 0.02", "dt = 0.5"), &["simulate.dt"]),
         (
+            swap("trials = 2", "trials = \"two\""),
+            &["simulate.trials", "invalid type"],
+        ),
+        (
+            swap("q0 = [0.0, -1.2,", "q0 = [0.0, \"x\","),
+            &["simulate.conditions[0].q0", "invalid type"],
+        ),
+        (swap("dt = 0.02", "dt = 1e-9"), &["simulate.dt", "knots"]),
+        (
             swap("id = \"C2\"", "id = \"C1\""),
             &["simulate.conditions[1].id", "duplicate"],
         ),

@@ -47,7 +47,8 @@
 //! and Jacobian by the new knot (the tangent already covers it), one linearised Gauss–Newton
 //! step per horizon ranks them, and only the best one is re-solved (warm-started) and its
 //! tangent recomputed; a new horizon is solved when the best sits on the window's edge, and
-//! [`IntentSettings::stream_refresh`] further solves re-solve the stalest other fits.
+//! [`IntentSettings::stream_refresh`] further solves re-solve the stalest other fits. With
+//! [`Completion::Replan`] every update also solves the continuation (one more solve).
 
 use super::{reach_along, resample, IntentError, Observation, Prediction};
 use crate::cost::WeightSchedule;
@@ -163,7 +164,7 @@ pub struct IntentSettings {
     /// numbers: `ln S` is taken of `max(S, m·floor)`. Default 1e-10.
     pub variance_floor: f64,
     /// How the predicted completion (knots K…T) is made from the estimate. Default
-    /// [`Completion::Replan`].
+    /// [`Completion::Replan`] (one more solve per estimate and per streaming update).
     #[serde(default)]
     pub completion: Completion,
 }
@@ -690,7 +691,12 @@ impl<'a> DocInference<'a> {
         };
         warm.xs[0] = DVector::from_vec(self.problem.initial_state());
         *solves += 1;
-        let sol = self.solver.solve(&self.problem, Some(&warm), &mut |_| {});
+        let mut sol = self.solver.solve(&self.problem, Some(&warm), &mut |_| {});
+        if sol.status != SolveStatus::Converged {
+            // a poor warm start must not lose the continuation: once more from the default guess
+            *solves += 1;
+            sol = self.solver.solve(&self.problem, None, &mut |_| {});
+        }
         (
             self.problem.weights,
             self.problem.q0,

@@ -565,14 +565,30 @@ impl StudyConfig {
     }
 }
 
+/// The key a deserialisation error of table `prefix` is about (`prefix.trials` from toml's
+/// "in `trials`" line; `prefix` itself when the error names none) and its bare message.
+fn keyed(prefix: &str, e: &toml::de::Error) -> (String, String) {
+    let text = e.to_string();
+    let path = text
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("in `")?.strip_suffix('`'))
+        .next_back();
+    let key = match path {
+        Some(p) if !p.is_empty() => format!("{prefix}.{p}"),
+        _ => prefix.to_string(),
+    };
+    (key, e.message().trim().to_string())
+}
+
 /// Parses the `[simulate]` table (every key optional but the conditions'; unknown keys
 /// refused); `profile` is read relative to `dir` and must name the study's features. Errors
 /// name the file and the key.
 fn parse_simulate(table: toml::Value, file: &str, dir: &Path) -> Result<StudySimulate, String> {
     let key = |key: &str, reason: String| format!("{file}: {key}: {reason}");
-    let raw: SimulateFile = table
-        .try_into()
-        .map_err(|e: toml::de::Error| key("simulate", e.message().trim().to_string()))?;
+    let raw: SimulateFile = table.try_into().map_err(|e: toml::de::Error| {
+        let (k, reason) = keyed("simulate", &e);
+        key(&k, reason)
+    })?;
     let duration = match raw.duration {
         None => None,
         Some(d) if d.len() == 2 => Some([d[0], d[1]]),
@@ -603,10 +619,8 @@ fn parse_simulate(table: toml::Value, file: &str, dir: &Path) -> Result<StudySim
         .enumerate()
         .map(|(i, v)| {
             v.try_into().map_err(|e: toml::de::Error| {
-                key(
-                    &format!("simulate.conditions[{i}]"),
-                    e.message().trim().to_string(),
-                )
+                let (k, reason) = keyed(&format!("simulate.conditions[{i}]"), &e);
+                key(&k, reason)
             })
         })
         .collect::<Result<Vec<TaskCondition>, _>>()?;

@@ -59,6 +59,10 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
+/// Most knots of one simulated movement (duration / dt), so that a mistyped `dt` is an error,
+/// not an allocation of millions of knots.
+pub const MAX_KNOTS: usize = 10_000;
+
 /// Smallest distance (m, largest over the task's axes) between a condition's start position
 /// of the frame and its target: a reach must have something to do.
 pub const MIN_TASK_DISTANCE: f64 = 0.01;
@@ -211,6 +215,16 @@ impl TaskSimulation {
                 "duration",
                 format!(
                     "the shortest movement, {lo} s, has fewer knots of {} s than the profile's {n_w} windows (and at least 2)",
+                    self.dt
+                ),
+            ));
+        }
+        let longest = (hi / self.dt).round();
+        if longest > MAX_KNOTS as f64 {
+            return Err(config_error(
+                "dt",
+                format!(
+                    "{} s makes the longest movement, {hi} s, {longest} knots: at most {MAX_KNOTS} per movement",
                     self.dt
                 ),
             ));

@@ -23,6 +23,8 @@
 //!   demonstrations, `gradient_unregularised` without the prior)
 //! - `--variants rest,free` (default both)
 //! - `--protocols sdpd,sdpi,sipi` (default all three)
+//! - `--calibration end_posture|off` (default end_posture: every fit's arms scaled to its
+//!   training demonstrations' end postures, the oracle's to every trial's; `study::calibration`)
 //!
 //! A full run (both datasets, both variants, gradient and MO-IRL) takes about an hour on two
 //! cores; `--algorithms gradient --variants rest` about ten minutes.
@@ -32,7 +34,7 @@ use moirl::data::Dataset;
 use moirl::irl::{GradientIrlSettings, MoIrlSettings, Selection};
 use moirl::ocp::solver_by_name;
 use moirl::plot::{box_figure, BoxSeries};
-use moirl::study::{self, Algorithm, CaseResult, Protocol, StudySettings, TruthRow};
+use moirl::study::{self, Algorithm, Calibration, CaseResult, Protocol, StudySettings, TruthRow};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -111,6 +113,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(|p| p.parse())
         .collect::<Result<_, _>>()?;
     let solver = solver_by_name("ddp")?;
+    let calibration: Calibration = list(&args, "--calibration", "end_posture")[0]
+        .parse()
+        .map_err(|e| format!("--calibration: {e}"))?;
+    let mut per_subject = String::from(
+        "| dataset | DOC | algorithm | protocol | per subject |\n|---|---|---|---|---|\n",
+    );
     let mut report = String::from(
         "| dataset | DOC | algorithm | protocol | held-out RMSE | / oracle | / baseline | in-sample RMSE | profile r (lowest) | solves per fit | baseline / it | solves in all | baseline / it | time per fit (s) | subjects above baseline |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
@@ -133,6 +141,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let base = StudySettings {
                 rest,
                 truth: Some(truth.clone()),
+                calibration,
                 ..StudySettings::default()
             };
             let fixed_cases: Vec<_> = [Protocol::Oracle, Protocol::Baseline]
@@ -241,6 +250,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     print!("{line}");
                     report.push_str(&line);
                 }
+                for r in rows.iter().filter(|r| {
+                    protocols.contains(&r.protocol)
+                        || (alg == &algorithms[0]
+                            && matches!(r.protocol, Protocol::Baseline | Protocol::Oracle))
+                }) {
+                    let label = if protocols.contains(&r.protocol) {
+                        alg.as_str()
+                    } else {
+                        ""
+                    };
+                    let cells: Vec<String> = r
+                        .per_subject
+                        .iter()
+                        .map(|(s, v)| format!("{s} {}", cell(*v)))
+                        .collect();
+                    per_subject.push_str(&format!(
+                        "| {name} | {variant} | {label} | {} | {} |\n",
+                        r.protocol.name(),
+                        cells.join(", ")
+                    ));
+                }
                 boxes.push(BoxSeries {
                     name: alg.clone(),
                     values: protocols.iter().map(|&p| held(&all, p)).collect(),
@@ -255,6 +285,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             )?;
         }
     }
+    print!("\nHeld-out RMSE per subject (deg):\n{per_subject}");
+    report.push_str("\nHeld-out RMSE per subject (deg):\n\n");
+    report.push_str(&per_subject);
     std::fs::write(out.join("report.md"), &report)?;
     println!("\nwritten: {}", out.join("report.md").display());
     Ok(())

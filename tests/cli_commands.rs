@@ -381,6 +381,10 @@ fn learn_with_bilevel_sqp_and_rest_records_and_uses_them() {
     assert_eq!(run["settings"]["rest"], true);
     // the default algorithm: gradient IRL with the validated shrinkage
     assert!(run["settings"]["algorithm"]["gradient"]["shrinkage"]["validated"].is_array());
+    // and the arm calibrated from the fit's training demonstrations, reported in summary.md
+    assert_eq!(run["settings"]["calibration"], "end_posture");
+    let summary = read(&sqp.join("summary.md"));
+    assert!(summary.contains("## Arm calibration"), "{summary}");
     let weights = json(&sqp.join("weights.json"));
     let fit = &weights.as_array().unwrap()[0];
     assert!(fit["error"].is_null(), "{fit}");
@@ -408,6 +412,9 @@ fn learn_with_bilevel_sqp_and_rest_records_and_uses_them() {
         .next()
         .unwrap();
     let case = json(&case);
+    // the simulated arm is the manifest's: a factor within 1 % of 1
+    let k = case["outcome"]["arm_scales"]["S01"].as_f64().unwrap();
+    assert!((k - 1.0).abs() < 0.01, "{k}");
     let predictions = case["predictions"].as_array().unwrap();
     assert_eq!(predictions.len(), 4);
     for p in predictions {
@@ -453,6 +460,15 @@ fn learn_with_bilevel_sqp_and_rest_records_and_uses_them() {
     )
     .into_owned();
     assert!(e.contains("--solver") && e.contains("newton"), "{e}");
+    let e = String::from_utf8_lossy(
+        &learn(
+            &temp("bad-calibration"),
+            &["--protocol", "sdpd", "--calibration", "tape"],
+        )
+        .stderr,
+    )
+    .into_owned();
+    assert!(e.contains("--calibration") && e.contains("tape"), "{e}");
     for dir in [&single, &bilevel, &sqp] {
         std::fs::remove_dir_all(dir).ok();
     }

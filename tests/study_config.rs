@@ -26,6 +26,17 @@ fn no_study_file_is_the_reaching_study() {
     );
     // an empty file is the defaults too
     assert_eq!(parse("").unwrap(), StudyConfig::default());
+    // the calibration key, and the defaults the commands take from it
+    use moirl::study::Calibration;
+    assert_eq!(d.calibration, None);
+    let off = parse("[model]\ncalibration = \"off\"").unwrap();
+    assert_eq!(off.calibration, Some(Calibration::Off));
+    assert_eq!(
+        parse("[model]\ncalibration = \"end_posture\"")
+            .unwrap()
+            .calibration,
+        Some(Calibration::EndPosture)
+    );
 }
 
 #[test]
@@ -105,6 +116,14 @@ fn every_mistake_names_the_file_and_key() {
             &["model.urdf", "not both"],
         ),
         ("[model]\nhuman_arm = false", &["model.human_arm"]),
+        (
+            "[model]\ncalibration = \"tape\"",
+            &["study.toml", "model.calibration", "tape", "end_posture"],
+        ),
+        (
+            "[model]\nurdf = \"robots/ur5_robot.urdf\"\nframe = \"tool0\"\ncalibration = \"end_posture\"",
+            &["model.calibration", "URDF"],
+        ),
         (
             "[model]\nurdf = \"robots/ur5_robot.urdf\"",
             &["model.frame", "hand", "tool0"],

@@ -96,11 +96,15 @@ fn beats_the_initial_weights_and_nears_the_oracle(name: &str, algorithm: Algorit
         let w = WeightSchedule::from_file(dir.join(&t.weights)).unwrap();
         let fit = result.fits.iter().find(|f| f.case.id == e.fit).unwrap();
         // the row's own RMSE, recomputed here from the learned schedule's prediction (the same
-        // DOC and solver, hence the same trajectory): per joint j,
-        // √(Σ_{k=0…T_d} (q_kj − q̂_kj)² / (T_d + 1)), in degrees; no per-joint list for 2 joints
+        // DOC — on the subject's arm scaled by the fit's calibration factor, which the
+        // simulation's exact arm puts within 1 % of 1 — and solver, hence the same trajectory):
+        // per joint j, √(Σ_{k=0…T_d} (q_kj − q̂_kj)² / (T_d + 1)), in degrees; no per-joint
+        // list for 2 joints
+        let k = fit.arm_scales[&d.subject];
+        assert!((k - 1.0).abs() < 0.01, "{k}");
         let p = study::trial_problem(
             d,
-            models[&d.subject].clone(),
+            Arc::new(models[&d.subject].scaled(k).unwrap()),
             fit.schedule.clone().unwrap(),
             true,
         )

@@ -131,6 +131,7 @@ fn fit(
         history,
         ocp_solves,
         time_s,
+        arm_scales: Default::default(),
     }
 }
 

@@ -328,6 +328,7 @@ def learn(
     baseline: bool = False,
     variant: Optional[Literal["robust", "literal"]] = None,
     smoothness: Optional[float] = None,
+    calibration: Optional[Literal["end_posture", "off"]] = None,
     force: bool = False,
     quiet: bool = False,
     verbose: bool = False,
@@ -341,7 +342,9 @@ def learn(
     (gradient IRL with validated shrinkage toward the fixed-weight fit — the default the project
     settled on; ``"moirl"`` is MO-IRL, ``"bilevel"`` the derivative-free baseline). ``solver``:
     the study file's, else ``"ddp"``. ``rest``: v_T = 0 in every DOC. ``windows``: N_w (default
-    ⌊min T_d/2⌋). ``jobs``: worker threads (default one per CPU; results do not depend on it).
+    ⌊min T_d/2⌋). ``calibration``: ``"end_posture"`` (the default for the human arm: each fit
+    scales every subject's arm so that its training demonstrations end on the target) or
+    ``"off"``. ``jobs``: worker threads (default one per CPU; results do not depend on it).
     Progress goes to stderr as on the command line (``quiet`` silences it; ``verbose``: a line
     per IRL iteration). Failed fits are results (NaN rows) and raise a ``RuntimeWarning``.
 

@@ -341,7 +341,7 @@ fn protocol_names(protocol: &Bound<'_, PyAny>) -> PyResult<Vec<String>> {
 /// stubs). The GIL is released; Ctrl-C stops the run cleanly (KeyboardInterrupt; the fits
 /// finished so far stay in `out`, and the same call resumes).
 #[pyfunction]
-#[pyo3(signature = (dataset, protocol = None, *, out, rest = false, algorithm = None, solver = None, jobs = None, study = None, windows = None, seed = 1, baseline = false, variant = None, smoothness = None, force = false, quiet = false, verbose = false))]
+#[pyo3(signature = (dataset, protocol = None, *, out, rest = false, algorithm = None, solver = None, jobs = None, study = None, windows = None, seed = 1, baseline = false, variant = None, smoothness = None, calibration = None, force = false, quiet = false, verbose = false))]
 #[allow(clippy::too_many_arguments)]
 pub fn learn(
     py: Python<'_>,
@@ -358,6 +358,7 @@ pub fn learn(
     baseline: bool,
     variant: Option<String>,
     smoothness: Option<f64>,
+    calibration: Option<String>,
     force: bool,
     quiet: bool,
     verbose: bool,
@@ -385,6 +386,7 @@ pub fn learn(
         all_samples: false,
         variant,
         smoothness,
+        calibration,
         seed,
         shard: None,
         force,

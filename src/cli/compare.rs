@@ -129,6 +129,7 @@ pub fn run(args: CompareArgs) -> CliResult {
         rest: study.rest,
         seed: args.seed,
         task: study.task.clone(),
+        calibration: super::learn::calibration_choice(None, &study)?,
         ..Default::default()
     };
     let cases = study::plan(protocol, &demos, &base);

@@ -197,6 +197,7 @@ pub fn run(args: DemoArgs) -> CliResult {
             seed: args.seed,
             rest: args.rest || study.rest,
             n_windows: study.n_windows,
+            calibration: super::learn::calibration_choice(None, &study)?,
             ..StudySettings::default()
         },
         study,

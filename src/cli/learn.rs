@@ -74,6 +74,11 @@ pub struct LearnArgs {
     /// IRL (default 0; gradient IRL's validated prior has its own smoothness term).
     #[arg(long)]
     pub smoothness: Option<f64>,
+    /// end_posture (the default: each fit scales every subject's arm by the factor that puts
+    /// its training demonstrations' end postures on the target) or off (the manifest's segment
+    /// lengths as they are); default: the study file's `[model] calibration`, else end_posture.
+    #[arg(long)]
+    pub calibration: Option<String>,
     /// Seed of the random choice of training demonstrations.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -115,6 +120,11 @@ pub struct EvaluateArgs {
     /// Require v_T = 0 in every DOC.
     #[arg(long)]
     rest: bool,
+    /// end_posture (the default: every subject's arm scaled by the factor that puts all its
+    /// recordings' end postures on the target, as the oracle of `moirl learn`) or off; default:
+    /// the study file's `[model] calibration`, else end_posture.
+    #[arg(long)]
+    calibration: Option<String>,
     /// Write into a non-empty --out that is not an evaluation (a run of `moirl learn` in it is
     /// discarded first: its run files, tables and figures, nothing else).
     #[arg(long)]
@@ -129,6 +139,33 @@ pub const EVALUATION_FILE: &str = "evaluation.json";
 /// Largest distance (m) between a subject's target and the median final fingertip x of its
 /// recorded reaches before `load` warns that they disagree.
 pub const END_POINT_TOLERANCE: f64 = 0.05;
+
+/// The arm calibration of a study command: `--calibration` (`flag`), else the study file's
+/// `[model] calibration`, else [`study::Calibration::EndPosture`] for the human arm and
+/// [`study::Calibration::Off`] for a URDF model (which is never scaled; asking for it is an
+/// error).
+pub fn calibration_choice(
+    flag: Option<&str>,
+    study: &StudyConfig,
+) -> Result<study::Calibration, String> {
+    let urdf = !matches!(study.task.model, study::StudyModel::HumanArm);
+    match flag {
+        Some(name) => {
+            let c: study::Calibration = name.parse().map_err(|e| format!("--calibration: {e}"))?;
+            if urdf && c != study::Calibration::Off {
+                return Err(format!(
+                    "--calibration {name}: the study's model is a URDF, used as it is; only the human arm built from the manifest is calibrated"
+                ));
+            }
+            Ok(c)
+        }
+        None => Ok(study.calibration.unwrap_or(if urdf {
+            study::Calibration::Off
+        } else {
+            study::Calibration::EndPosture
+        })),
+    }
+}
 
 /// The arm model of each subject, by subject id.
 pub type SubjectModels = BTreeMap<String, Arc<Model>>;
@@ -704,6 +741,7 @@ pub fn learn(
         n_windows: args.windows.or(study.n_windows),
         rest: args.rest || study.rest,
         seed: args.seed,
+        calibration: calibration_choice(args.calibration.as_deref(), &study)?,
         ..Default::default()
     };
     let solver = args
@@ -845,12 +883,14 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
     let rest = args.rest || study.rest;
     let (demos, models) = load_for(&args.dataset, &study)?;
     let progress = Progress::new("trials", demos.len(), &args.control);
-    let (errors, predictions) = study::evaluate_schedule(
+    let calibration = calibration_choice(args.calibration.as_deref(), &study)?;
+    let (errors, predictions, arm_scales) = study::evaluate_schedule(
         &schedule,
         &demos,
         &models,
         rest,
         &study.task,
+        calibration,
         solver.as_ref(),
         &|e: &TrialError| {
             progress.inc(&format!(
@@ -858,7 +898,7 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
                 e.subject, e.posture, e.trial, e.rmse_q1_deg, e.rmse_q2_deg
             ))
         },
-    );
+    )?;
     progress.finish();
     if args.force && args.out.join(study::results::RUN_FILE).is_file() {
         study::results::discard_run(&args.out)?;
@@ -874,6 +914,8 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         "solver": solver_name,
         "solver_settings": (!choice.is_default()).then_some(&choice),
         "rest": rest,
+        "calibration": calibration,
+        "arm_scales": arm_scales,
         "task": (!study.task.is_default()).then_some(&study.task),
         "trials": demos.iter().map(|d| d.id()).collect::<Vec<_>>(),
     });

@@ -186,6 +186,49 @@ impl Model {
         })
     }
 
+    /// The same body with every length multiplied by `k` about the root joint and the masses
+    /// kept: the placements of the non-root joints and of the frames attached to bodies ×k, the
+    /// centres of mass ×k, the rotational inertias about them ×k² (the inertia of a segment of
+    /// fixed mass and radius-of-gyration ratio, as Dumas et al. 2007 build it, scales with its
+    /// length squared). The root joints keep their placement in the world, so for revolute
+    /// joints every body-fixed point `p(q)` becomes `s + k (p(q) − s)` with `s` the root joint's
+    /// origin. Errors for `k` not finite and > 0 and for a prismatic joint (its coordinate is a
+    /// length the scaling would not reach).
+    pub fn scaled(&self, k: f64) -> Result<Model, ModelError> {
+        if !(k.is_finite() && k > 0.0) {
+            return Err(ModelError::invalid(
+                &self.name,
+                "scale",
+                format!("{k} is not a finite length factor > 0"),
+            ));
+        }
+        if let Some(j) = self
+            .joints
+            .iter()
+            .find(|j| matches!(j.kind, JointKind::Prismatic { .. }))
+        {
+            return Err(ModelError::invalid(
+                &j.name,
+                "type",
+                "a prismatic joint: the model cannot be scaled uniformly",
+            ));
+        }
+        let mut scaled = self.clone();
+        for joint in &mut scaled.joints {
+            if joint.parent.is_some() {
+                joint.placement.translation *= k;
+            }
+            joint.inertia.com *= k;
+            joint.inertia.inertia_com *= k * k;
+        }
+        for frame in &mut scaled.frames {
+            if frame.parent.is_some() {
+                frame.placement.translation *= k;
+            }
+        }
+        Ok(scaled)
+    }
+
     /// Number of configuration coordinates (= number of movable joints).
     pub fn nq(&self) -> usize {
         self.joints.len()

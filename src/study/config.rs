@@ -10,6 +10,8 @@
 //! human_arm = true            # each subject's arm from the manifest (the default), or
 //! # urdf = "robot.urdf"       # one URDF for every subject (relative to the study file)
 //! frame = "hand"              # the task's end-effector frame (default "hand")
+//! calibration = "end_posture" # human arm only: scale each arm to the recorded end postures (the
+//!                             # default; "off": the manifest's lengths as they are)
 //! [task]
 //! axes = ["x"]                # world coordinates of `frame` fixed at knot T (non-empty subset of x, y, z)
 //! rest = false                # also v_T = 0 (`--rest` turns it on as well)
@@ -203,6 +205,8 @@ pub struct StudyConfig {
     pub algorithm: AlgorithmChoice,
     /// `[simulate]`: what `moirl simulate --study` makes (URDF studies only).
     pub simulate: Option<StudySimulate>,
+    /// `[model] calibration` (None: the command's default, [`super::Calibration::EndPosture`]).
+    pub calibration: Option<super::Calibration>,
 }
 
 /// A study file's `[simulate]` table, checked ([`StudyConfig::task_simulation`] makes the
@@ -265,6 +269,7 @@ struct ModelFile {
     urdf: Option<String>,
     human_arm: Option<bool>,
     frame: Option<String>,
+    calibration: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -338,6 +343,7 @@ impl StudyConfig {
             urdf: None,
             human_arm: None,
             frame: None,
+            calibration: None,
         });
         let mut urdf_model = None;
         match (&model.urdf, model.human_arm) {
@@ -379,6 +385,20 @@ impl StudyConfig {
             }
             task.frame = frame;
         }
+        let calibration = match model.calibration {
+            None => None,
+            Some(name) => {
+                let c: super::Calibration =
+                    name.parse().map_err(|r| key("model.calibration", r))?;
+                if c != super::Calibration::Off && urdf_model.is_some() {
+                    return Err(key(
+                        "model.calibration",
+                        format!("'{name}' scales the human-arm model built from the manifest; a URDF model is used as it is"),
+                    ));
+                }
+                Some(c)
+            }
+        };
         let mut rest = false;
         if let Some(t) = raw.task {
             if let Some(names) = t.axes {
@@ -481,6 +501,7 @@ impl StudyConfig {
             solver_settings,
             algorithm,
             simulate: None,
+            calibration,
         };
         if let Some(table) = raw.simulate {
             config.simulate = Some(parse_simulate(table, file, dir)?);

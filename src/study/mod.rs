@@ -25,17 +25,19 @@
 //! The random choices come from one seed, drawn before any fit runs; fits run in parallel
 //! (rayon) and their results do not depend on the thread count.
 
+pub mod calibration;
 pub mod config;
 pub mod export;
 mod figures;
 mod report;
 pub mod results;
 
+pub use calibration::{calibrated_models, end_posture_scale, Calibration};
 pub use config::{AlgorithmChoice, StudyConfig, StudyModel, StudyTask};
 pub use figures::write_figures;
 pub use report::{
-    compare_report, history_json, profile_correlation, rmse_csv, run_summary, summary_markdown,
-    truth_markdown, truth_rows, weights_json, write_tables, TruthRow,
+    calibration_markdown, compare_report, history_json, profile_correlation, rmse_csv, run_summary,
+    summary_markdown, truth_markdown, truth_rows, weights_json, write_tables, TruthRow,
 };
 pub use results::{load_run, merge, LoadedRun, Recordings, RunDir, RunManifest, Shard};
 
@@ -160,6 +162,11 @@ pub struct StudySettings {
     /// study's by default (then left out of `run.json`).
     #[serde(default, skip_serializing_if = "StudyTask::is_default")]
     pub task: StudyTask,
+    /// How each subject's arm is fitted to its recordings before the DOCs are built
+    /// ([`calibration`]); default [`Calibration::EndPosture`] (from each fit's training
+    /// demonstrations). A run file without it ran uncalibrated ([`Calibration::Off`]).
+    #[serde(default)]
+    pub calibration: Calibration,
 }
 
 impl Default for StudySettings {
@@ -172,6 +179,7 @@ impl Default for StudySettings {
             sdpd_demonstrations: 3,
             truth: None,
             task: StudyTask::default(),
+            calibration: Calibration::EndPosture,
         }
     }
 }
@@ -461,6 +469,10 @@ pub struct FitOutcome {
     pub ocp_solves: usize,
     /// Wall time of the fit (s).
     pub time_s: f64,
+    /// The length factor each subject's arm was calibrated by ([`calibration`]; empty when
+    /// uncalibrated).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub arm_scales: BTreeMap<String, f64>,
 }
 
 /// The error of one trial's prediction under a fit.
@@ -836,6 +848,8 @@ pub fn fit_case(
         _ => (settings.algorithm.clone(), settings.n_windows),
     };
     let train: Vec<&Recorded> = case.training.iter().map(|&i| &demos[i]).collect();
+    // the arms are calibrated from the training demonstrations only
+    let calibrated = calibrated_models(models, &train, &settings.task, settings.calibration);
     let n_w =
         n_windows.unwrap_or_else(|| (train.iter().map(|d| d.t_d()).min().unwrap_or(2) / 2).max(1));
     let names = settings.task.feature_names();
@@ -865,6 +879,7 @@ pub fn fit_case(
             history: Vec::new(),
             ocp_solves: 0,
             time_s: start.elapsed().as_secs_f64(),
+            arm_scales: BTreeMap::new(),
         },
         errors: case
             .covered
@@ -875,6 +890,11 @@ pub fn fit_case(
         window_shares: Vec::new(),
         feature_totals: Vec::new(),
     };
+    let (models, arm_scales) = match calibrated {
+        Ok(m) => m,
+        Err(e) => return failed(e),
+    };
+    let models = &models;
     let model_of = |d: &Recorded| models.get(&d.subject).cloned();
     let mut problems = Vec::with_capacity(train.len());
     for d in &train {
@@ -908,6 +928,7 @@ pub fn fit_case(
             history: result.history,
             ocp_solves: result.ocp_solves,
             time_s,
+            arm_scales,
         },
         errors,
         predictions,
@@ -926,25 +947,34 @@ fn oracle_case(
     solver: &dyn OcpSolver,
     start: std::time::Instant,
 ) -> CaseResult {
-    let Some(truth) = settings.truth.clone() else {
-        return CaseResult {
-            outcome: FitOutcome {
-                case: case.clone(),
-                schedule: None,
-                initial_schedule: None,
-                error: Some("the oracle needs the dataset's truth/profile.json".into()),
-                history: Vec::new(),
-                ocp_solves: 0,
-                time_s: 0.0,
-            },
-            errors: Vec::new(),
-            predictions: Vec::new(),
-            window_shares: Vec::new(),
-            feature_totals: Vec::new(),
-        };
+    let failed = |error: String| CaseResult {
+        outcome: FitOutcome {
+            case: case.clone(),
+            schedule: None,
+            initial_schedule: None,
+            error: Some(error),
+            history: Vec::new(),
+            ocp_solves: 0,
+            time_s: 0.0,
+            arm_scales: BTreeMap::new(),
+        },
+        errors: Vec::new(),
+        predictions: Vec::new(),
+        window_shares: Vec::new(),
+        feature_totals: Vec::new(),
     };
+    let Some(truth) = settings.truth.clone() else {
+        return failed("the oracle needs the dataset's truth/profile.json".into());
+    };
+    // the oracle learns nothing: its arms are calibrated from every trial it predicts
+    let covered: Vec<&Recorded> = case.covered.iter().map(|&i| &demos[i]).collect();
+    let (models, arm_scales) =
+        match calibrated_models(models, &covered, &settings.task, settings.calibration) {
+            Ok(m) => m,
+            Err(e) => return failed(e),
+        };
     let (errors, predictions, window_shares, feature_totals) =
-        predict_covered(case, demos, models, settings, solver, &truth);
+        predict_covered(case, demos, &models, settings, solver, &truth);
     CaseResult {
         outcome: FitOutcome {
             case: case.clone(),
@@ -954,6 +984,7 @@ fn oracle_case(
             history: Vec::new(),
             ocp_solves: 0,
             time_s: start.elapsed().as_secs_f64(),
+            arm_scales,
         },
         errors,
         predictions,
@@ -1083,17 +1114,24 @@ impl CostShares {
 
 /// Predicts every demonstration with one fixed schedule (no fitting): `moirl evaluate`.
 /// Returns one error row per demonstration (NaN when its prediction failed) and the converged
-/// predictions, both in dataset order. Each trial's DOC is [`task_problem`] under `task`.
-/// `progress` sees each trial's row as it is computed (from the worker threads).
+/// predictions, both in dataset order, and the arms' calibration factors. Each trial's DOC is
+/// [`task_problem`] under `task`, on its subject's arm calibrated from every trial of the
+/// subject (`calibration`: nothing is learned, as for the oracle). `progress` sees each
+/// trial's row as it is computed (from the worker threads). An error when a calibration fails.
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
 pub fn evaluate_schedule(
     schedule: &WeightSchedule,
     demos: &[Recorded],
     models: &BTreeMap<String, Arc<Model>>,
     rest: bool,
     task: &StudyTask,
+    calibration: Calibration,
     solver: &dyn OcpSolver,
     progress: &(dyn Fn(&TrialError) + Sync),
-) -> (Vec<TrialError>, Vec<TrialPrediction>) {
+) -> Result<(Vec<TrialError>, Vec<TrialPrediction>, BTreeMap<String, f64>), String> {
+    let all: Vec<&Recorded> = demos.iter().collect();
+    let (models, scales) = calibrated_models(models, &all, task, calibration)?;
+    let models = &models;
     let rows: Vec<(TrialError, Option<TrialPrediction>)> = demos
         .par_iter()
         .map(|d| {
@@ -1135,5 +1173,5 @@ pub fn evaluate_schedule(
         errors.push(e);
         predictions.extend(p);
     }
-    (errors, predictions)
+    Ok((errors, predictions, scales))
 }

@@ -159,6 +159,36 @@ pub fn summary_markdown(fits: &[FitOutcome], errors: &[TrialError]) -> String {
             list.len()
         ));
     }
+    out.push_str(&calibration_markdown(fits));
+    out
+}
+
+/// The arm calibration of a run's fits (`study::calibration`) as a Markdown section: per
+/// subject, the fits that calibrated its arm and the length factor's mean, lowest and highest
+/// over them. Empty when no fit calibrated an arm.
+pub fn calibration_markdown(fits: &[FitOutcome]) -> String {
+    let mut by: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    for f in fits {
+        for (subject, k) in &f.arm_scales {
+            by.entry(subject).or_default().push(*k);
+        }
+    }
+    if by.is_empty() {
+        return String::new();
+    }
+    let mut out = String::from(
+        "\n## Arm calibration\n\nEach fit scaled the subject's arm (segment lengths ×k, masses kept) so that its training demonstrations end on the target; the oracle's from every trial.\n\n| subject | fits | mean k | lowest | highest |\n|---|---|---|---|---|\n",
+    );
+    for (subject, ks) in by {
+        let n = ks.len() as f64;
+        let lo = ks.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = ks.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        out.push_str(&format!(
+            "| {subject} | {} | {:.4} | {lo:.4} | {hi:.4} |\n",
+            ks.len(),
+            ks.iter().sum::<f64>() / n
+        ));
+    }
     out
 }
 
@@ -620,6 +650,7 @@ mod tests {
                 history: vec![],
                 ocp_solves: 10,
                 time_s: 1.0,
+                arm_scales: Default::default(),
             },
             errors: rows
                 .iter()
@@ -688,5 +719,19 @@ mod tests {
         // per subject: S1 sdpi 3.00 above the baseline's 2.50, S2 below
         assert!(md.contains("| S1 | 1.50 | 3.00* | 2.50 |"), "{md}");
         assert!(md.contains("| S2 | 1.00 | 1.00 | 2.00 |"), "{md}");
+    }
+
+    #[test]
+    fn calibration_section_lists_each_subjects_factors_over_fits() {
+        let mut a = case(Protocol::Sdpd, "sdpd/S1/P1", &[]).outcome;
+        let mut b = case(Protocol::Sdpd, "sdpd/S1/P2", &[]).outcome;
+        let c = case(Protocol::Sdpi, "sdpi/S2", &[]).outcome;
+        assert_eq!(calibration_markdown(&[a.clone(), c.clone()]), "");
+        a.arm_scales.insert("S1".into(), 1.02);
+        b.arm_scales.insert("S1".into(), 1.04);
+        b.arm_scales.insert("S2".into(), 0.97);
+        let md = calibration_markdown(&[a, b, c]);
+        assert!(md.contains("| S1 | 2 | 1.0300 | 1.0200 | 1.0400 |"), "{md}");
+        assert!(md.contains("| S2 | 1 | 0.9700 | 0.9700 | 0.9700 |"), "{md}");
     }
 }

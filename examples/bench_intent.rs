@@ -18,6 +18,8 @@
 //! last observed sample ([`moirl::intent::doc::Completion::Replan`]); the `·fit` rows score the
 //! same estimates' own DOC solution from the onset ([`moirl::intent::doc::Completion::Fit`]).
 //! `--correlation-time S` sets τ_c of the DOC methods' likelihood (default: `IntentSettings`', 0.2 s).
+//! `--calibration end_posture|off`: the subject's arm scaled to its other trials' end postures
+//! (the default, as `moirl infer`) or the manifest's.
 //! Streaming: one update per sample from K = 3 to 80 % of every `--stream-trials` trial; the
 //! first estimate (a full search) is timed apart.
 
@@ -28,6 +30,7 @@ use moirl::intent::doc::{DocInference, IntentPrior, IntentSettings, StreamingEst
 use moirl::intent::promp::ProMp;
 use moirl::intent::{frame_coordinate, min_jerk, remainder_rmse_deg, Observation, Prediction};
 use moirl::ocp::solver_by_name;
+use moirl::study::{end_posture_scale, Calibration, StudyTask};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -118,6 +121,7 @@ struct Options {
     max_trials: usize,
     stream_trials: usize,
     correlation_time: f64,
+    calibration: Calibration,
 }
 
 fn bench(
@@ -144,14 +148,22 @@ fn bench(
     let one = |i: usize, do_scores: bool, do_stream: bool| -> Result<TrialResult, Error> {
         let solver = solver_by_name("ddp").map_err(|e| e.to_string())?;
         let d = &demos[i];
-        let model = models[&d.subject].clone();
-        let frame = model.frame_id("hand").map_err(|e| e.to_string())?;
         let others: Vec<&Demonstration> = demos
             .iter()
             .enumerate()
             .filter(|(j, o)| *j != i && o.subject == d.subject)
             .map(|(_, o)| o)
             .collect();
+        // the arm calibrated from the subject's other trials, as `moirl infer` does
+        let model = match options.calibration {
+            Calibration::EndPosture => {
+                let uncalibrated = &models[&d.subject];
+                let k = end_posture_scale(uncalibrated, &others, &StudyTask::default())?;
+                Arc::new(uncalibrated.scaled(k).map_err(|e| e.to_string())?)
+            }
+            Calibration::Off => models[&d.subject].clone(),
+        };
+        let frame = model.frame_id("hand").map_err(|e| e.to_string())?;
         let everyone: Vec<&Demonstration> = demos
             .iter()
             .enumerate()
@@ -340,6 +352,7 @@ fn main() -> Result<(), Error> {
             "--correlation-time",
             IntentSettings::default().correlation_time,
         )?,
+        calibration: flag(&args, "--calibration", Calibration::EndPosture)?,
     };
     if let Some(i) = args.iter().position(|a| a == "--dataset") {
         let data = PathBuf::from(args.get(i + 1).ok_or("--dataset needs a folder")?);

@@ -184,3 +184,108 @@ fn infer_scores_three_methods_and_refuses_bad_input() {
         "mine"
     );
 }
+
+/// The subject's arm is calibrated from its training trials (`--calibration end_posture`, the
+/// default): on a dataset whose manifest understates every segment by 5 %, the prior's mean
+/// end point (forward kinematics of the training trials' last samples) is on the bar with it
+/// and about 3 cm short of it with `--calibration off`.
+#[test]
+fn infer_calibrates_the_arm_from_the_training_trials() {
+    let data = temp("short-arm");
+    let out = moirl(&[
+        "simulate",
+        "--out",
+        s(&data),
+        "--subjects",
+        "1",
+        "--postures",
+        "1",
+        "--trials",
+        "3",
+        "--seed",
+        "5",
+        "--format",
+        "joints",
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let manifest = data.join("manifest.toml");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    let shorter: Vec<String> = text
+        .lines()
+        .map(|l| match l.split_once(" = ") {
+            Some((key @ ("upper_arm" | "forearm" | "hand"), v)) => {
+                format!("{key} = {}", 0.95 * v.parse::<f64>().unwrap())
+            }
+            _ => l.to_string(),
+        })
+        .collect();
+    assert_eq!(
+        shorter
+            .iter()
+            .zip(text.lines())
+            .filter(|(a, b)| a != b)
+            .count(),
+        3,
+        "three lengths scaled"
+    );
+    std::fs::write(&manifest, shorter.join("\n")).unwrap();
+    let profile = data.join("truth/profile.json");
+    let error = |calibration: &str| -> Vec<f64> {
+        let dir = temp(&format!("short-arm-{calibration}"));
+        let out = moirl(&[
+            "infer",
+            "--dataset",
+            s(&data),
+            "--weights",
+            s(&profile),
+            "--rest",
+            "--out",
+            s(&dir),
+            "--methods",
+            "prior_mean",
+            "--fractions",
+            "0.5",
+            "--calibration",
+            calibration,
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let csv = std::fs::read_to_string(dir.join("intent.csv")).unwrap();
+        csv.lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(7).unwrap().parse().unwrap())
+            .collect()
+    };
+    let (on, off) = (error("end_posture"), error("off"));
+    // observed: 2e-6–1e-5 m calibrated, 3.3–3.5 cm off
+    eprintln!("prior_mean target error (m): calibrated {on:?}, off {off:?}");
+    assert_eq!(on.len(), 3);
+    assert!(on.iter().all(|e| e.abs() < 0.003), "{on:?}");
+    assert!(off.iter().all(|e| e.abs() > 0.015), "{off:?}");
+    let dir = temp("short-arm-bad");
+    let out = moirl(&[
+        "infer",
+        "--dataset",
+        s(&data),
+        "--weights",
+        s(&profile),
+        "--out",
+        s(&dir),
+        "--calibration",
+        "tape",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--calibration") && err.contains("tape"),
+        "{err}"
+    );
+}

@@ -228,6 +228,7 @@ pub fn run(args: DemoArgs) -> CliResult {
         ],
         rest: args.rest,
         solver: args.solver.clone(),
+        calibration: run.manifest.settings.calibration,
         completion: moirl::intent::doc::Completion::Replan,
         correlation_time: moirl::intent::doc::IntentSettings::default().correlation_time,
         out: args.out.join("intent"),

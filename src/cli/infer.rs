@@ -17,7 +17,9 @@
 //!
 //! The training trials: with `--run`, those of the protocol's fits (of the trial's subject for
 //! `moirl_prior`, `prior_mean` and `promp`); with `--weights`, every other trial of the dataset
-//! (leave-one-out; of the same subject likewise).
+//! (leave-one-out; of the same subject likewise). The subject's arm is calibrated from its
+//! training trials (`--calibration end_posture`, the default: `moirl::study::calibration`),
+//! as `moirl learn` calibrates a fit's.
 
 use super::CliResult;
 use clap::Args;
@@ -67,6 +69,11 @@ pub struct InferArgs {
     /// ddp or sqp.
     #[arg(long, default_value = "ddp")]
     pub(crate) solver: String,
+    /// end_posture (the default: the subject's arm scaled by the factor that puts its
+    /// training trials' end postures on their targets, `study::calibration`; the inferred
+    /// trial's own target is never read) or off (the manifest's segment lengths).
+    #[arg(long, default_value = "end_posture", value_parser = parse_calibration)]
+    pub(crate) calibration: study::Calibration,
     /// The DOC methods' completion: `replan` (the optimal continuation from the last observed
     /// sample) or `fit` (the fitted reach from the onset).
     #[arg(long, default_value = "replan", value_parser = parse_completion)]
@@ -92,6 +99,11 @@ pub struct InferArgs {
     /// No report.html in --out (the demo writes the run's own page instead).
     #[arg(skip)]
     pub(crate) no_report: bool,
+}
+
+/// `--calibration`: `end_posture` or `off`.
+fn parse_calibration(s: &str) -> Result<study::Calibration, String> {
+    s.parse()
 }
 
 /// `--completion`: `replan` or `fit`.
@@ -453,6 +465,21 @@ fn infer_trial(
     let Some(model) = models.get(&d.subject).cloned() else {
         fail_all(&mut rows, "no model for the subject".into());
         return (rows, completions);
+    };
+    // the arm calibrated from the training trials (their targets are known; this trial's is not)
+    let model = if args.calibration == study::Calibration::EndPosture && !job.training.is_empty() {
+        let training: Vec<&Demonstration> = job.training.iter().map(|&j| &demos[j]).collect();
+        match study::end_posture_scale(&model, &training, &study::StudyTask::default())
+            .and_then(|k| model.scaled(k).map_err(|e| e.to_string()))
+        {
+            Ok(m) => std::sync::Arc::new(m),
+            Err(e) => {
+                fail_all(&mut rows, e);
+                return (rows, completions);
+            }
+        }
+    } else {
+        model
     };
     let frame = match model.frame_id("hand") {
         Ok(f) => f,

@@ -18,8 +18,9 @@
 //! last observed sample ([`moirl::intent::doc::Completion::Replan`]); the `·fit` rows score the
 //! same estimates' own DOC solution from the onset ([`moirl::intent::doc::Completion::Fit`]).
 //! `--correlation-time S` sets τ_c of the DOC methods' likelihood (default: `IntentSettings`', 0.2 s).
-//! `--calibration end_posture|off`: the subject's arm scaled to its other trials' end postures
-//! (the default, as `moirl infer`) or the manifest's.
+//! `--calibration off|end_posture`: the manifest's arm (the default, as `moirl infer`) or the
+//! subject's arm scaled to its other trials' end postures (which reads their targets: with one
+//! bar per subject, the inferred trial's own).
 //! Streaming: one update per sample from K = 3 to 80 % of every `--stream-trials` trial; the
 //! first estimate (a full search) is timed apart.
 
@@ -154,7 +155,7 @@ fn bench(
             .filter(|(j, o)| *j != i && o.subject == d.subject)
             .map(|(_, o)| o)
             .collect();
-        // the arm calibrated from the subject's other trials, as `moirl infer` does
+        // the arm calibrated from the subject's other trials with --calibration end_posture
         let model = match options.calibration {
             Calibration::EndPosture => {
                 let uncalibrated = &models[&d.subject];
@@ -352,7 +353,7 @@ fn main() -> Result<(), Error> {
             "--correlation-time",
             IntentSettings::default().correlation_time,
         )?,
-        calibration: flag(&args, "--calibration", Calibration::EndPosture)?,
+        calibration: flag(&args, "--calibration", Calibration::Off)?,
     };
     if let Some(i) = args.iter().position(|a| a == "--dataset") {
         let data = PathBuf::from(args.get(i + 1).ok_or("--dataset needs a folder")?);

@@ -185,10 +185,11 @@ fn infer_scores_three_methods_and_refuses_bad_input() {
     );
 }
 
-/// The subject's arm is calibrated from its training trials (`--calibration end_posture`, the
-/// default): on a dataset whose manifest understates every segment by 5 %, the prior's mean
-/// end point (forward kinematics of the training trials' last samples) is on the bar with it
-/// and about 3 cm short of it with `--calibration off`.
+/// `--calibration end_posture` scales the subject's arm to its training trials: on a dataset
+/// whose manifest understates every segment by 5 %, the prior's mean end point (forward
+/// kinematics of the training trials' last samples) is on the bar with it and about 3 cm short
+/// of it with `--calibration off` — the default, as the calibration reads the training trials'
+/// targets, here the inferred trial's own.
 #[test]
 fn infer_calibrates_the_arm_from_the_training_trials() {
     let data = temp("short-arm");
@@ -237,7 +238,7 @@ fn infer_calibrates_the_arm_from_the_training_trials() {
     let profile = data.join("truth/profile.json");
     let error = |calibration: &str| -> Vec<f64> {
         let dir = temp(&format!("short-arm-{calibration}"));
-        let out = moirl(&[
+        let mut args = vec![
             "infer",
             "--dataset",
             s(&data),
@@ -250,9 +251,11 @@ fn infer_calibrates_the_arm_from_the_training_trials() {
             "prior_mean",
             "--fractions",
             "0.5",
-            "--calibration",
-            calibration,
-        ]);
+        ];
+        if !calibration.is_empty() {
+            args.extend(["--calibration", calibration]);
+        }
+        let out = moirl(&args);
         assert!(
             out.status.success(),
             "{}",
@@ -270,6 +273,7 @@ fn infer_calibrates_the_arm_from_the_training_trials() {
     assert_eq!(on.len(), 3);
     assert!(on.iter().all(|e| e.abs() < 0.003), "{on:?}");
     assert!(off.iter().all(|e| e.abs() > 0.015), "{off:?}");
+    assert_eq!(error(""), off, "off by default");
     let dir = temp("short-arm-bad");
     let out = moirl(&[
         "infer",

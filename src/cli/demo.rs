@@ -228,7 +228,8 @@ pub fn run(args: DemoArgs) -> CliResult {
         ],
         rest: args.rest,
         solver: args.solver.clone(),
-        calibration: run.manifest.settings.calibration,
+        // the training trials' targets are the inferred ones' (one bar per subject)
+        calibration: moirl::study::Calibration::Off,
         completion: moirl::intent::doc::Completion::Replan,
         correlation_time: moirl::intent::doc::IntentSettings::default().correlation_time,
         out: args.out.join("intent"),

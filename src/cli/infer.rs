@@ -17,9 +17,10 @@
 //!
 //! The training trials: with `--run`, those of the protocol's fits (of the trial's subject for
 //! `moirl_prior`, `prior_mean` and `promp`); with `--weights`, every other trial of the dataset
-//! (leave-one-out; of the same subject likewise). The subject's arm is calibrated from its
-//! training trials (`--calibration end_posture`, the default: `moirl::study::calibration`),
-//! as `moirl learn` calibrates a fit's.
+//! (leave-one-out; of the same subject likewise). `--calibration end_posture` scales the
+//! subject's arm to its training trials (`moirl::study::calibration`) as `moirl learn` does a
+//! fit's; it is off by default because it reads the training trials' targets, which on a
+//! one-bar-per-subject dataset are the inferred trial's own.
 
 use super::CliResult;
 use clap::Args;
@@ -69,10 +70,12 @@ pub struct InferArgs {
     /// ddp or sqp.
     #[arg(long, default_value = "ddp")]
     pub(crate) solver: String,
-    /// end_posture (the default: the subject's arm scaled by the factor that puts its
-    /// training trials' end postures on their targets, `study::calibration`; the inferred
-    /// trial's own target is never read) or off (the manifest's segment lengths).
-    #[arg(long, default_value = "end_posture", value_parser = parse_calibration)]
+    /// off (the default: the manifest's segment lengths) or end_posture (the subject's arm
+    /// scaled by the factor that puts its training trials' end postures on their targets,
+    /// `study::calibration`). The calibration reads the training trials' targets: where a
+    /// subject reaches one target in every trial that is the answer inference is asked for
+    /// (the prior's mean lands on it), so it is not the default here.
+    #[arg(long, default_value = "off", value_parser = parse_calibration)]
     pub(crate) calibration: study::Calibration,
     /// The DOC methods' completion: `replan` (the optimal continuation from the last observed
     /// sample) or `fit` (the fitted reach from the onset).

@@ -20,7 +20,8 @@
 //! - `--algorithms gradient,moirl,literal` (default `gradient,moirl`; `literal` is the study's
 //!   MO-IRL, `moirl` the robust default variant, `gradient` the gradient IRL default,
 //!   `gradient_loo` it with λ chosen by approximate leave-one-out instead of held-out
-//!   demonstrations, `gradient_unregularised` without the prior)
+//!   demonstrations, `gradient_unregularised` without the prior, `gradient_lambda_X` with the
+//!   prior's strength fixed at λ = X instead of validated)
 //! - `--variants rest,free` (default both)
 //! - `--protocols sdpd,sdpi,sipi` (default all three)
 //! - `--calibration end_posture|off` (default end_posture: every fit's arms scaled to its
@@ -31,7 +32,7 @@
 
 use moirl::data::simulate::{simulate, SimulateOptions, SimulationConfig};
 use moirl::data::Dataset;
-use moirl::irl::{GradientIrlSettings, MoIrlSettings, Selection};
+use moirl::irl::{GradientIrlSettings, MoIrlSettings, Selection, Shrinkage};
 use moirl::ocp::solver_by_name;
 use moirl::plot::{box_figure, BoxSeries};
 use moirl::study::{self, Algorithm, Calibration, CaseResult, Protocol, StudySettings, TruthRow};
@@ -58,6 +59,15 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
             ..GradientIrlSettings::default()
         }),
         "moirl" => Algorithm::Moirl(MoIrlSettings::robust()),
+        fixed if fixed.starts_with("gradient_lambda_") => {
+            let lambda: f64 = fixed["gradient_lambda_".len()..]
+                .parse()
+                .map_err(|e| format!("--algorithms {fixed}: {e}"))?;
+            Algorithm::Gradient(GradientIrlSettings {
+                shrinkage: Shrinkage::Fixed(lambda),
+                ..GradientIrlSettings::default()
+            })
+        }
         "literal" => Algorithm::Moirl(MoIrlSettings::literal()),
         other => return Err(format!("--algorithms: unknown '{other}'")),
     })

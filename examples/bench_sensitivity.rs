@@ -4,7 +4,11 @@
 //! gradient of the IRL merit with respect to every parameter. Target: all N_w × 7 weight
 //! sensitivities of a 100-knot arm DOC in less time than one solve.
 //!
-//! Run: `cargo run --release --example bench_sensitivity`
+//! Run: `cargo run --release --example bench_sensitivity [-- --case TEXT --repeats N
+//! --setup-only]`. For instruction counts (repeatable on a loaded machine), `--setup-only` runs
+//! one solve and N set-ups per case and prints nothing but the labels:
+//! `valgrind --tool=callgrind --toggle-collect='*SolutionSensitivity*new*'
+//! target/release/examples/bench_sensitivity --setup-only --repeats 1 --case 'free [1.5'`.
 
 #[path = "common/reference.rs"]
 mod reference;
@@ -31,6 +35,15 @@ fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let args: Vec<String> = std::env::args().collect();
+    let arg = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1).cloned())
+    };
+    let repeats: usize = arg("--repeats").map_or(5, |r| r.parse().expect("--repeats N"));
+    let case_filter = arg("--case");
+    let setup_only = args.iter().any(|a| a == "--setup-only");
     let settings = SensitivitySettings::default();
     let solver = solver_by_name("ddp").unwrap();
     println!(
@@ -40,16 +53,26 @@ fn main() {
     let mut ratios = Vec::new();
     for file in ["ocp_solutions.json", "ocp_active_bounds.json"] {
         for (label, row) in reference_rows(root, file) {
+            if case_filter.as_ref().is_some_and(|c| !label.contains(c.as_str())) {
+                continue;
+            }
             let problem = problem_of(&row, root);
             let sol = solver.solve(&problem, None, &mut |_| {});
             if sol.status != SolveStatus::Converged {
                 println!("{label:<30} | not converged");
                 continue;
             }
-            let solve_ms = median_ms(5, || {
+            if setup_only {
+                for _ in 0..repeats {
+                    SolutionSensitivity::new(&problem, &sol, &settings).unwrap();
+                }
+                println!("{label}");
+                continue;
+            }
+            let solve_ms = median_ms(repeats, || {
                 solver.solve(&problem, None, &mut |_| {});
             });
-            let setup_ms = median_ms(5, || {
+            let setup_ms = median_ms(repeats, || {
                 SolutionSensitivity::new(&problem, &sol, &settings).unwrap();
             });
             let sens = SolutionSensitivity::new(&problem, &sol, &settings).unwrap();
@@ -58,7 +81,7 @@ fn main() {
                 .into_iter()
                 .filter(|p| matches!(p, Parameter::Weight { .. }))
                 .collect();
-            let forward_ms = median_ms(5, || {
+            let forward_ms = median_ms(repeats, || {
                 for &p in &weights {
                     sens.tangent(p).unwrap();
                 }
@@ -69,7 +92,7 @@ fn main() {
                 .iter()
                 .map(|x| x.rows(0, 2 * problem.nv()).into_owned())
                 .collect();
-            let adjoint_ms = median_ms(5, || {
+            let adjoint_ms = median_ms(repeats, || {
                 sens.gradient(&dm, &[]).unwrap();
             });
             // every weight's trajectory derivative, set-up included, against one solve
@@ -82,6 +105,9 @@ fn main() {
                 sens.kkt_order(),
             );
         }
+    }
+    if ratios.is_empty() {
+        return;
     }
     ratios.sort_by(f64::total_cmp);
     println!(

@@ -100,17 +100,22 @@ impl BandedLu {
                 }
             }
             let pivot = self.a[self.index(c, c)];
+            // row c's columns c+1…last_col, and the rows below it, as slices (row r's column j
+            // is at r·width + j + kl − r): the update is a contiguous axpy per row
+            let m = last_col - c;
+            let w = self.width;
+            let (upper, lower) = self.a.split_at_mut((c + 1) * w);
+            let row_c = &upper[c * w + kl + 1..c * w + kl + 1 + m];
             for r in c + 1..=last_row {
-                let irc = self.index(r, c);
-                let l = self.a[irc] / pivot;
-                self.a[irc] = l;
+                let start = (r - c - 1) * w + c + kl - r;
+                let row_r = &mut lower[start..start + m + 1];
+                let l = row_r[0] / pivot;
+                row_r[0] = l;
                 if l == 0.0 {
                     continue;
                 }
-                let (row_c, row_r) = (c * self.width, r * self.width);
-                for j in c + 1..=last_col {
-                    let u = self.a[row_c + j + kl - c];
-                    self.a[row_r + j + kl - r] -= l * u;
+                for (x, u) in row_r[1..].iter_mut().zip(row_c) {
+                    *x -= l * u;
                 }
             }
         }
@@ -136,10 +141,12 @@ impl BandedLu {
         }
         for i in (0..n).rev() {
             let row = i * self.width;
-            let mut s = b[i];
-            for j in i + 1..=(i + ku + kl).min(n - 1) {
-                s -= self.a[row + j + kl - i] * b[j];
-            }
+            let last = (i + ku + kl).min(n - 1);
+            let u = &self.a[row + kl + 1..row + kl + 1 + (last - i)];
+            let s = u
+                .iter()
+                .zip(&b[i + 1..=last])
+                .fold(b[i], |s, (a, x)| s - a * x);
             b[i] = s / self.a[row + kl];
         }
     }

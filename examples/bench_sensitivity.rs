@@ -53,7 +53,10 @@ fn main() {
     let mut ratios = Vec::new();
     for file in ["ocp_solutions.json", "ocp_active_bounds.json"] {
         for (label, row) in reference_rows(root, file) {
-            if case_filter.as_ref().is_some_and(|c| !label.contains(c.as_str())) {
+            if case_filter
+                .as_ref()
+                .is_some_and(|c| !label.contains(c.as_str()))
+            {
                 continue;
             }
             let problem = problem_of(&row, root);

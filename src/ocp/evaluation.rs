@@ -383,26 +383,23 @@ impl OcpProblem {
     /// Per-feature gradients of a running knot: column i of `out` ((nx + nu) × N_Φ, rows in the
     /// order (x, u)) is `dt · ∇φ_i(x, u)`, the derivative of the knot's gradient with respect to
     /// the raw weight `W[window(k), i]` (the cost is `dt Σ_i W φ_i`, linear in the weights).
-    pub(crate) fn feature_gradients(
+    /// Call it right after [`OcpProblem::calc_diff`] at the same `(x, u)` with the same
+    /// workspace: it reads the knot's dynamics quantities and derivatives `calc_diff` left there.
+    pub(crate) fn feature_gradients_after_calc_diff(
         &self,
         ws: &mut ProblemWorkspace,
         x: &[f64],
         u: &[f64],
         out: &mut DMatrix<f64>,
-    ) -> Result<(), DynamicsError> {
+    ) {
         let n = self.nv();
         let ProblemWorkspace {
             dynamics,
-            x_next_qv,
-            fx_qv,
-            fu_qv,
             grad,
             hess,
             frame_scratch,
             ..
         } = ws;
-        self.dynamics
-            .step_derivatives(dynamics, &x[..2 * n], u, x_next_qv, fx_qv, fu_qv)?;
         let ctx = KnotContext {
             model: self.dynamics.model(),
             data: &dynamics.knot,
@@ -423,7 +420,6 @@ impl OcpProblem {
                 out[(row, i)] += grad[a];
             }
         }
-        Ok(())
     }
 
     /// Terminal equalities `c(x_T)` into `c` (length [`OcpProblem::n_terminal`]) and, if asked,

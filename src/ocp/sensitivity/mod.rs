@@ -299,14 +299,15 @@ impl SolutionSensitivity {
         }
         let mut ws = problem.create_workspace();
         let mut kds: Vec<KnotDerivatives> = (0..t).map(|_| KnotDerivatives::new(problem)).collect();
+        // per-feature gradients (the weights' right-hand sides) from the same knot evaluation
+        let nf = problem.features.features.len();
+        let mut feature_gradients = Vec::with_capacity(t);
         for k in 0..t {
-            problem.calc_diff(
-                &mut ws,
-                k,
-                traj.xs[k].as_slice(),
-                traj.us[k].as_slice(),
-                &mut kds[k],
-            )?;
+            let (x, u) = (traj.xs[k].as_slice(), traj.us[k].as_slice());
+            problem.calc_diff(&mut ws, k, x, u, &mut kds[k])?;
+            let mut g = DMatrix::zeros(nx + nu, nf);
+            problem.feature_gradients_after_calc_diff(&mut ws, x, u, &mut g);
+            feature_gradients.push(g);
         }
         // feasibility
         let x0 = problem.initial_state();
@@ -535,23 +536,10 @@ impl SolutionSensitivity {
             }
         }
 
-        // per-feature gradients: the weights' right-hand sides, and which knots need the
-        // previous-torque columns of the Hessian differenced
-        let nf = problem.features.features.len();
-        let mut feature_gradients = Vec::with_capacity(t);
-        for k in 0..t {
-            let mut g = DMatrix::zeros(nx + nu, nf);
-            problem.feature_gradients(
-                &mut ws,
-                traj.xs[k].as_slice(),
-                traj.us[k].as_slice(),
-                &mut g,
-            )?;
-            feature_gradients.push(g);
-        }
-        // The p columns come exactly from the features' curvature unless a feature whose
-        // curvature is not exact depends on the previous torque at that knot (none of the
-        // built-in ones: only torque_change, exact, does).
+        // Which knots need the previous-torque columns of the Hessian differenced: the p columns
+        // come exactly from the features' curvature unless a feature whose curvature is not
+        // exact depends on the previous torque at that knot (none of the built-in ones: only
+        // torque_change, exact, does).
         let inexact: Vec<usize> = problem
             .features
             .features

@@ -5,7 +5,7 @@
 
 use super::data::Data;
 use super::model::Model;
-use super::spatial::{axis_angle, Motion, Transform};
+use super::spatial::{axis_angle, mat_mat, mat_vec, Motion, Transform};
 use nalgebra::{RealField, Vector3};
 
 impl Model {
@@ -22,13 +22,13 @@ impl Model {
         let s = &data.motion_subspace[i];
         if data.revolute[i] {
             Transform::new(
-                place.rotation * axis_angle(&s.angular, qi),
+                mat_mat(&place.rotation, &axis_angle(&s.angular, qi)),
                 place.translation,
             )
         } else {
             Transform::new(
                 place.rotation,
-                place.rotation * (s.linear * qi) + place.translation,
+                mat_vec(&place.rotation, &(s.linear * qi)) + place.translation,
             )
         }
     }
@@ -254,11 +254,34 @@ impl Model {
         v: &[T],
         tau: &[T],
     ) -> bool {
-        self.forward_kinematics(data, q);
-        self.crba_pass(data);
-        if !self.invert_mass_matrix(data) {
+        if !self.forward_dynamics_position(data, q) {
             return false;
         }
+        self.forward_dynamics_velocity(data, v, tau);
+        true
+    }
+
+    /// The part of [`Model::forward_dynamics`] that depends on `q` alone: forward kinematics,
+    /// `M(q)`, its factor and inverse (`parent_m_body`, `world_m_body`, `composite`,
+    /// `mass_matrix`, `mass_cholesky`, `mass_inverse`). Returns false if M is singular.
+    pub(crate) fn forward_dynamics_position<T: RealField + Copy>(
+        &self,
+        data: &mut Data<T>,
+        q: &[T],
+    ) -> bool {
+        self.forward_kinematics(data, q);
+        self.crba_pass(data);
+        self.invert_mass_matrix(data)
+    }
+
+    /// The rest of [`Model::forward_dynamics`] after [`Model::forward_dynamics_position`] at
+    /// the same `q`: `b(q, v)`, `a = M⁻¹(τ − b)` and the RNEA body quantities at `(q, v, a)`.
+    pub(crate) fn forward_dynamics_velocity<T: RealField + Copy>(
+        &self,
+        data: &mut Data<T>,
+        v: &[T],
+        tau: &[T],
+    ) {
         self.nonlinear_effects_pass(data, v);
         let n = self.nv();
         for i in 0..n {
@@ -275,6 +298,5 @@ impl Model {
         let ddq = std::mem::replace(&mut data.ddq, nalgebra::DVector::zeros(0));
         self.rnea_add_acceleration(data, ddq.as_slice());
         data.ddq = ddq;
-        true
     }
 }

@@ -9,7 +9,7 @@
 
 use super::data::Data;
 use super::model::Model;
-use super::spatial::{Motion, Transform};
+use super::spatial::{Motion, OriginInertia, Transform};
 use nalgebra::{DMatrix, RealField};
 use num_dual::Dual64;
 
@@ -28,6 +28,25 @@ impl Model {
         if !self.forward_dynamics(data, q, v, tau) {
             return false;
         }
+        self.forward_dynamics_derivatives_tail(data, v);
+        true
+    }
+
+    /// [`Model::forward_dynamics_derivatives`] after [`Model::forward_dynamics_position`] at
+    /// the same `q` (its q-only quantities already in `data`).
+    fn forward_dynamics_derivatives_at_position<T: RealField + Copy>(
+        &self,
+        data: &mut Data<T>,
+        v: &[T],
+        tau: &[T],
+    ) {
+        self.forward_dynamics_velocity(data, v, tau);
+        self.forward_dynamics_derivatives_tail(data, v);
+    }
+
+    /// The derivatives part of [`Model::forward_dynamics_derivatives`], after the forward
+    /// dynamics at `(q, v, τ)`.
+    fn forward_dynamics_derivatives_tail<T: RealField + Copy>(&self, data: &mut Data<T>, v: &[T]) {
         self.inverse_dynamics_tangents(data, v);
         // ∂a/∂(q, v) = −M⁻¹ ∂ID/∂(q, v); plain loops beat a general GEMM at these sizes.
         let n = self.nv();
@@ -43,7 +62,6 @@ impl Model {
                 data.da_dv[(r, c)] = -sv;
             }
         }
-        true
     }
 
     /// Inverse dynamics at `(q, v, a)` and its derivatives `∂ID/∂q`, `∂ID/∂v` (into
@@ -159,10 +177,16 @@ impl Model {
 /// `e_d`: e.g. `data[d].da_dq[(r, c)].eps = ∂²a_r/∂q_c∂z_d`. No τ directions are needed: `a` is
 /// affine in τ and nothing else depends on it, so `∂²a/∂τ² = 0` and
 /// `∂²a/∂τ_c∂z_d = ∂(M⁻¹)_{·c}/∂z_d` (from `data[d].mass_inverse`).
+///
+/// Along a v direction the quantities of q alone (kinematics, `M(q)`, its factor and inverse)
+/// have zero derivative: [`Model::tangents`] computes them once in `f64` and copies them into
+/// the n v-direction data (with `eps = 0`) instead of n dual passes of them.
 #[derive(Clone, Debug)]
 pub struct Tangents {
     /// The dual-number data per direction (2·nv entries).
     pub data: Vec<Data<Dual64>>,
+    /// The q-only quantities at the knot, in `f64`.
+    position: Data<f64>,
     /// The dual velocities of each direction (`v + ε e_d` for the v directions).
     pub v: Vec<Vec<Dual64>>,
     q: Vec<Dual64>,
@@ -180,6 +204,7 @@ impl Tangents {
         let zero = Dual64::from_re(0.0);
         Self {
             data: (0..2 * n).map(|_| Data::new(model)).collect(),
+            position: Data::new(model),
             v: vec![vec![zero; n]; 2 * n],
             q: vec![zero; n],
             tau: vec![zero; n],
@@ -201,13 +226,51 @@ impl Model {
         }
         for d in 0..2 * n {
             for i in 0..n {
-                let along = |k: usize| if k == d { 1.0 } else { 0.0 };
-                t.q[i] = Dual64::new(q[i], along(i));
-                t.v[d][i] = Dual64::new(v[i], along(n + i));
+                t.v[d][i] = Dual64::new(v[i], if n + i == d { 1.0 } else { 0.0 });
+            }
+        }
+        for d in 0..n {
+            for i in 0..n {
+                t.q[i] = Dual64::new(q[i], if i == d { 1.0 } else { 0.0 });
             }
             if !self.forward_dynamics_derivatives(&mut t.data[d], &t.q, &t.v[d], &t.tau) {
                 return false;
             }
+        }
+        // v directions: q is real, the q-only part from one f64 pass
+        if !self.forward_dynamics_position(&mut t.position, q) {
+            return false;
+        }
+        let real = |x: f64| Dual64::from_re(x);
+        let pos = &t.position;
+        for d in n..2 * n {
+            let data = &mut t.data[d];
+            for i in 0..n {
+                let (pm, wm, c) = (
+                    &pos.parent_m_body[i],
+                    &pos.world_m_body[i],
+                    &pos.composite[i],
+                );
+                data.parent_m_body[i] =
+                    Transform::new(pm.rotation.map(real), pm.translation.map(real));
+                data.world_m_body[i] =
+                    Transform::new(wm.rotation.map(real), wm.translation.map(real));
+                data.composite[i] = OriginInertia {
+                    mass: real(c.mass),
+                    first_moment: c.first_moment.map(real),
+                    inertia_origin: c.inertia_origin.map(real),
+                };
+            }
+            for (dst, src) in [
+                (&mut data.mass_matrix, &pos.mass_matrix),
+                (&mut data.mass_cholesky, &pos.mass_cholesky),
+                (&mut data.mass_inverse, &pos.mass_inverse),
+            ] {
+                for (a, b) in dst.iter_mut().zip(src.iter()) {
+                    *a = real(*b);
+                }
+            }
+            self.forward_dynamics_derivatives_at_position(data, &t.v[d], &t.tau);
         }
         true
     }
@@ -263,6 +326,107 @@ impl Model {
             self.frame_jacobian(&t.data[d], frame, &mut t.jacobian6);
             for c in 0..n {
                 out[(c, d)] += (0..3).map(|r| w[r] * t.jacobian6[(r, c)].eps).sum::<f64>();
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::load_urdf;
+
+    /// The v-direction tangents, with their q-only part copied from one `f64` pass, equal full
+    /// dual-number passes of [`Model::forward_dynamics_derivatives`] to round-off (values and
+    /// derivatives, 1e-13 relative), on the 2-DOF arm, the UR5 and a branching tree.
+    #[test]
+    fn v_directions_equal_full_dual_passes() {
+        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/robots/");
+        for file in ["arm2dof.urdf", "ur5_robot.urdf", "tree_test.urdf"] {
+            let model = load_urdf(format!("{root}{file}")).unwrap();
+            let n = model.nv();
+            let z = |i: usize, s: f64| -> Vec<f64> {
+                (0..n)
+                    .map(|k| s * (0.3 + 0.7 * (i + k) as f64).sin())
+                    .collect()
+            };
+            let (q, v, tau) = (z(0, 1.2), z(1, 0.8), z(2, 3.0));
+            let mut t = Tangents::new(&model);
+            assert!(model.tangents(&mut t, &q, &v, &tau));
+            // equal to round-off: the dual numbers divide by multiplying with the reciprocal,
+            // so their real parts are not the f64 quotients to the last bit
+            let close = |x: f64, y: f64| (x - y).abs() <= 1e-13 * (1.0 + y.abs());
+            let same = |a: &[Dual64], b: &[Dual64]| {
+                a.len() == b.len()
+                    && a.iter()
+                        .zip(b)
+                        .all(|(x, y)| close(x.re, y.re) && close(x.eps, y.eps))
+            };
+            let motions = |m: &[Motion<Dual64>]| -> Vec<Dual64> {
+                m.iter()
+                    .flat_map(|m| m.angular.iter().chain(m.linear.iter()).copied())
+                    .collect()
+            };
+            let transforms = |m: &[Transform<Dual64>]| -> Vec<Dual64> {
+                m.iter()
+                    .flat_map(|m| m.rotation.iter().chain(m.translation.iter()).copied())
+                    .collect()
+            };
+            let qd: Vec<Dual64> = q.iter().map(|&x| Dual64::from_re(x)).collect();
+            let td: Vec<Dual64> = tau.iter().map(|&x| Dual64::from_re(x)).collect();
+            for d in n..2 * n {
+                let vd: Vec<Dual64> = (0..n)
+                    .map(|i| Dual64::new(v[i], if n + i == d { 1.0 } else { 0.0 }))
+                    .collect();
+                let mut full = Data::new(&model);
+                assert!(model.forward_dynamics_derivatives(&mut full, &qd, &vd, &td));
+                let a = &t.data[d];
+                for (what, x, y) in [
+                    ("da_dq", a.da_dq.as_slice(), full.da_dq.as_slice()),
+                    ("da_dv", a.da_dv.as_slice(), full.da_dv.as_slice()),
+                    (
+                        "mass_inverse",
+                        a.mass_inverse.as_slice(),
+                        full.mass_inverse.as_slice(),
+                    ),
+                    (
+                        "mass_matrix",
+                        a.mass_matrix.as_slice(),
+                        full.mass_matrix.as_slice(),
+                    ),
+                    ("ddq", a.ddq.as_slice(), full.ddq.as_slice()),
+                    ("nle", a.nle.as_slice(), full.nle.as_slice()),
+                    ("tau", a.tau.as_slice(), full.tau.as_slice()),
+                    ("did_dq", a.did_dq.as_slice(), full.did_dq.as_slice()),
+                    (
+                        "dkinetic_dq",
+                        a.dkinetic_dq.as_slice(),
+                        full.dkinetic_dq.as_slice(),
+                    ),
+                ] {
+                    assert!(same(x, y), "{file}, direction {d}: {what}\n{x:?}\n{y:?}");
+                }
+                for (what, x, y) in [
+                    ("v", motions(&a.v), motions(&full.v)),
+                    ("a", motions(&a.a), motions(&full.a)),
+                    (
+                        "body_twist_dq",
+                        motions(&a.body_twist_dq),
+                        motions(&full.body_twist_dq),
+                    ),
+                    (
+                        "body_twist_dv",
+                        motions(&a.body_twist_dv),
+                        motions(&full.body_twist_dv),
+                    ),
+                    (
+                        "world_m_body",
+                        transforms(&a.world_m_body),
+                        transforms(&full.world_m_body),
+                    ),
+                ] {
+                    assert!(same(&x, &y), "{file}, direction {d}: {what}");
+                }
             }
         }
     }

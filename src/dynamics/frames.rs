@@ -8,7 +8,7 @@
 
 use super::data::Data;
 use super::model::Model;
-use super::spatial::{cast3, Transform};
+use super::spatial::{cast3, mat_vec, Transform};
 use nalgebra::{DMatrix, RealField, Vector3};
 
 impl Model {
@@ -42,7 +42,10 @@ impl Model {
             Some(b) => {
                 let vb = &data.v[b];
                 let p = cast3(&f.placement.translation);
-                data.world_m_body[b].rotation * (vb.linear + vb.angular.cross(&p))
+                mat_vec(
+                    &data.world_m_body[b].rotation,
+                    &(vb.linear + vb.angular.cross(&p)),
+                )
             }
             None => Vector3::zeros(),
         }
@@ -84,10 +87,10 @@ impl Model {
         let omj = &data.world_m_body[j];
         let s = &data.motion_subspace[j];
         if data.revolute[j] {
-            let z = omj.rotation * s.angular;
+            let z = mat_vec(&omj.rotation, &s.angular);
             (z, z.cross(&(p - omj.translation)))
         } else {
-            let z = omj.rotation * s.linear;
+            let z = mat_vec(&omj.rotation, &s.linear);
             (z, z)
         }
     }
@@ -115,7 +118,7 @@ impl Model {
         let mut k = self.frames[frame].parent;
         while let Some(m) = k {
             let (z, jm) = self.world_axis_and_point_column(data, m, &p);
-            let omega_m = data.world_m_body[m].rotation * data.v[m].angular;
+            let omega_m = mat_vec(&data.world_m_body[m].rotation, &data.v[m].angular);
             let mut col = omega_m.cross(&jm);
             if data.revolute[m] {
                 col += z.cross(&below);

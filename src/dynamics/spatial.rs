@@ -30,6 +30,35 @@ pub fn cast33<T: RealField + Copy>(m: &Matrix3<f64>) -> Matrix3<T> {
     m.map(scalar)
 }
 
+/// `m x` written out, summed in the order of nalgebra's product (`(m_i0 x_0 + m_i1 x_1) +
+/// m_i2 x_2`, so the same bits in `f64`) but without the unit factors nalgebra's generic
+/// product multiplies by (`1·m_ij·x_j + 1·y`), which dual numbers cannot skip.
+#[inline(always)]
+pub fn mat_vec<T: RealField + Copy>(m: &Matrix3<T>, x: &Vector3<T>) -> Vector3<T> {
+    Vector3::new(
+        m[(0, 0)] * x[0] + m[(0, 1)] * x[1] + m[(0, 2)] * x[2],
+        m[(1, 0)] * x[0] + m[(1, 1)] * x[1] + m[(1, 2)] * x[2],
+        m[(2, 0)] * x[0] + m[(2, 1)] * x[1] + m[(2, 2)] * x[2],
+    )
+}
+
+/// `mᵀ x` written out (as [`mat_vec`] of the transpose, without forming it).
+#[inline(always)]
+pub fn mat_t_vec<T: RealField + Copy>(m: &Matrix3<T>, x: &Vector3<T>) -> Vector3<T> {
+    Vector3::new(
+        m[(0, 0)] * x[0] + m[(1, 0)] * x[1] + m[(2, 0)] * x[2],
+        m[(0, 1)] * x[0] + m[(1, 1)] * x[1] + m[(2, 1)] * x[2],
+        m[(0, 2)] * x[0] + m[(1, 2)] * x[1] + m[(2, 2)] * x[2],
+    )
+}
+
+/// `a b` column by column with [`mat_vec`].
+#[inline(always)]
+pub fn mat_mat<T: RealField + Copy>(a: &Matrix3<T>, b: &Matrix3<T>) -> Matrix3<T> {
+    let c = |j: usize| mat_vec(a, &Vector3::new(b[(0, j)], b[(1, j)], b[(2, j)]));
+    Matrix3::from_columns(&[c(0), c(1), c(2)])
+}
+
 /// A spatial motion vector (twist) `(ω, v)` expressed in some frame at its origin.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Motion<T: RealField + Copy> {
@@ -193,8 +222,8 @@ impl<T: RealField + Copy> Transform<T> {
     #[inline]
     pub fn compose(&self, other: &Transform<T>) -> Transform<T> {
         Transform {
-            rotation: self.rotation * other.rotation,
-            translation: self.rotation * other.translation + self.translation,
+            rotation: mat_mat(&self.rotation, &other.rotation),
+            translation: mat_vec(&self.rotation, &other.translation) + self.translation,
         }
     }
 
@@ -211,35 +240,37 @@ impl<T: RealField + Copy> Transform<T> {
     /// Maps a point from b's to a's coordinates: `R x + p`.
     #[inline]
     pub fn transform_point(&self, x: &Vector3<T>) -> Vector3<T> {
-        self.rotation * x + self.translation
+        mat_vec(&self.rotation, x) + self.translation
     }
 
     /// Expresses a twist given in b in frame a: `(R ω, R v + p × R ω)`.
     #[inline]
     pub fn act_motion(&self, m: &Motion<T>) -> Motion<T> {
-        let w = self.rotation * m.angular;
+        let w = mat_vec(&self.rotation, &m.angular);
         Motion {
             angular: w,
-            linear: self.rotation * m.linear + self.translation.cross(&w),
+            linear: mat_vec(&self.rotation, &m.linear) + self.translation.cross(&w),
         }
     }
 
     /// Expresses a twist given in a in frame b: `(Rᵀ ω, Rᵀ (v − p × ω))`.
     #[inline]
     pub fn act_inv_motion(&self, m: &Motion<T>) -> Motion<T> {
-        let rt = self.rotation.transpose();
         Motion {
-            angular: rt * m.angular,
-            linear: rt * (m.linear - self.translation.cross(&m.angular)),
+            angular: mat_t_vec(&self.rotation, &m.angular),
+            linear: mat_t_vec(
+                &self.rotation,
+                &(m.linear - self.translation.cross(&m.angular)),
+            ),
         }
     }
 
     /// Expresses a wrench given in b in frame a: `(R n + p × R f, R f)`.
     #[inline]
     pub fn act_force(&self, f: &Force<T>) -> Force<T> {
-        let lin = self.rotation * f.linear;
+        let lin = mat_vec(&self.rotation, &f.linear);
         Force {
-            angular: self.rotation * f.angular + self.translation.cross(&lin),
+            angular: mat_vec(&self.rotation, &f.angular) + self.translation.cross(&lin),
             linear: lin,
         }
     }
@@ -308,7 +339,7 @@ impl<T: RealField + Copy> SpatialInertia<T> {
     pub fn mul_motion(&self, m: &Motion<T>) -> Force<T> {
         let lin = (m.linear - self.com.cross(&m.angular)) * self.mass;
         Force {
-            angular: self.inertia_com * m.angular + self.com.cross(&lin),
+            angular: mat_vec(&self.inertia_com, &m.angular) + self.com.cross(&lin),
             linear: lin,
         }
     }
@@ -391,7 +422,7 @@ impl<T: RealField + Copy> OriginInertia<T> {
     #[inline]
     pub fn mul_motion(&self, m: &Motion<T>) -> Force<T> {
         Force {
-            angular: self.inertia_origin * m.angular + self.first_moment.cross(&m.linear),
+            angular: mat_vec(&self.inertia_origin, &m.angular) + self.first_moment.cross(&m.linear),
             linear: m.linear * self.mass - self.first_moment.cross(&m.angular),
         }
     }
@@ -402,18 +433,44 @@ impl<T: RealField + Copy> OriginInertia<T> {
     pub fn add_transformed_to(&self, a_m_b: &Transform<T>, acc: &mut OriginInertia<T>) {
         let r = &a_m_b.rotation;
         let p = &a_m_b.translation;
-        let rh = r * self.first_moment;
+        let rh = mat_vec(r, &self.first_moment);
         let (sp, srh) = (skew(p), skew(&rh));
         acc.mass += self.mass;
         acc.first_moment += rh + p * self.mass;
-        acc.inertia_origin +=
-            r * self.inertia_origin * r.transpose() - (srh * sp + sp * srh + sp * sp * self.mass);
+        acc.inertia_origin += mat_mat(&mat_mat(r, &self.inertia_origin), &r.transpose())
+            - (mat_mat(&srh, &sp) + mat_mat(&sp, &srh) + mat_mat(&sp, &sp) * self.mass);
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The written-out products are nalgebra's to the bit in `f64` (so replacing them changed no
+    /// result), on random matrices and vectors over several magnitudes.
+    #[test]
+    fn written_out_products_equal_nalgebra_bitwise() {
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (seed >> 11) as f64 / (1u64 << 53) as f64;
+            (2.0 * u - 1.0) * 10f64.powi(((seed >> 3) % 7) as i32 - 3)
+        };
+        for _ in 0..2000 {
+            let a = Matrix3::from_fn(|_, _| next());
+            let b = Matrix3::from_fn(|_, _| next());
+            let x = Vector3::from_fn(|_, _| next());
+            let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(mat_vec(&a, &x).as_slice()), bits((a * x).as_slice()));
+            assert_eq!(
+                bits(mat_t_vec(&a, &x).as_slice()),
+                bits((a.transpose() * x).as_slice())
+            );
+            assert_eq!(bits(mat_mat(&a, &b).as_slice()), bits((a * b).as_slice()));
+        }
+    }
 
     #[test]
     fn act_and_act_inv_are_inverse() {

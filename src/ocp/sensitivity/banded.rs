@@ -14,6 +14,12 @@ pub(crate) struct BandedLu {
     width: usize,
     a: Vec<f64>,
     pivots: Vec<usize>,
+    /// The multipliers of L by column (`kl` per column, row c+1+i at c·kl + i): the forward
+    /// substitution reads them contiguously.
+    lower: Vec<f64>,
+    /// Per row of U, one past its last non-zero column: the back substitution stops there
+    /// (the zeros beyond change no sum).
+    upper_end: Vec<usize>,
     factorised: bool,
 }
 
@@ -37,6 +43,8 @@ impl BandedLu {
             width,
             a: vec![0.0; n * width],
             pivots: vec![0; n],
+            lower: vec![0.0; n * kl],
+            upper_end: vec![0; n],
             factorised: false,
         }
     }
@@ -111,6 +119,7 @@ impl BandedLu {
                 let row_r = &mut lower[start..start + m + 1];
                 let l = row_r[0] / pivot;
                 row_r[0] = l;
+                self.lower[c * kl + r - c - 1] = l;
                 if l == 0.0 {
                     continue;
                 }
@@ -119,6 +128,11 @@ impl BandedLu {
                 }
             }
         }
+        for i in 0..n {
+            let row = &self.a
+                [i * self.width + kl..i * self.width + kl + 1 + ((i + ku + kl).min(n - 1) - i)];
+            self.upper_end[i] = i + 1 + row.iter().rposition(|&v| v != 0.0).unwrap_or(0);
+        }
         self.factorised = true;
         Ok(())
     }
@@ -126,7 +140,7 @@ impl BandedLu {
     /// Solves `A x = b` in place (after [`BandedLu::factorise`]).
     pub fn solve(&self, b: &mut [f64]) {
         assert!(self.factorised && b.len() == self.n);
-        let (n, kl, ku) = (self.n, self.kl, self.ku);
+        let (n, kl) = (self.n, self.kl);
         for c in 0..n {
             let p = self.pivots[c];
             if p != c {
@@ -134,18 +148,20 @@ impl BandedLu {
             }
             let bc = b[c];
             if bc != 0.0 {
-                for r in c + 1..=(c + kl).min(n - 1) {
-                    b[r] -= self.a[self.index(r, c)] * bc;
+                let last = (c + kl).min(n - 1);
+                let l = &self.lower[c * kl..c * kl + (last - c)];
+                for (br, l) in b[c + 1..=last].iter_mut().zip(l) {
+                    *br -= l * bc;
                 }
             }
         }
         for i in (0..n).rev() {
             let row = i * self.width;
-            let last = (i + ku + kl).min(n - 1);
-            let u = &self.a[row + kl + 1..row + kl + 1 + (last - i)];
+            let end = self.upper_end[i];
+            let u = &self.a[row + kl + 1..row + kl + (end - i)];
             let s = u
                 .iter()
-                .zip(&b[i + 1..=last])
+                .zip(&b[i + 1..end])
                 .fold(b[i], |s, (a, x)| s - a * x);
             b[i] = s / self.a[row + kl];
         }
@@ -198,6 +214,49 @@ mod tests {
             let want = a.clone().lu().solve(&b).unwrap();
             let err = (DVector::from_vec(x) - &want).amax();
             assert!(err < 1e-9 * (1.0 + want.amax()), "n={n}: {err}");
+        }
+    }
+
+    /// The substitutions over the whole band, reading L in place (the solve before the
+    /// contiguous multipliers and the trimmed rows of U).
+    fn solve_full_band(lu: &BandedLu, b: &mut [f64]) {
+        let (n, kl, ku) = (lu.n, lu.kl, lu.ku);
+        for c in 0..n {
+            b.swap(c, lu.pivots[c]);
+            let bc = b[c];
+            for r in c + 1..=(c + kl).min(n - 1) {
+                b[r] -= lu.a[lu.index(r, c)] * bc;
+            }
+        }
+        for i in (0..n).rev() {
+            let mut s = b[i];
+            for j in i + 1..=(i + ku + kl).min(n - 1) {
+                s -= lu.a[lu.index(i, j)] * b[j];
+            }
+            b[i] = s / lu.a[lu.index(i, i)];
+        }
+    }
+
+    /// Skipping the zeros of U and reading L by column changes no bit of the solution.
+    #[test]
+    fn solve_equals_the_full_band_substitutions_bitwise() {
+        for (n, kl, ku) in [(7, 2, 3), (40, 5, 5), (33, 1, 4), (25, 6, 2), (60, 3, 3)] {
+            let a = banded_matrix(n, kl, ku, 3 * n as u64 + 1);
+            let mut lu = BandedLu::zeros(n, kl, ku);
+            for i in 0..n {
+                for j in 0..n {
+                    if a[(i, j)] != 0.0 {
+                        lu.add(i, j, a[(i, j)]);
+                    }
+                }
+            }
+            lu.factorise(1e-14).unwrap();
+            let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.61).cos()).collect();
+            let (mut x, mut y) = (b.clone(), b);
+            lu.solve(&mut x);
+            solve_full_band(&lu, &mut y);
+            let bits = |v: &[f64]| v.iter().map(|e| e.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&x), bits(&y), "n={n}, kl={kl}, ku={ku}");
         }
     }
 

@@ -607,6 +607,12 @@ fn a_target_that_no_reach_comes_near_is_a_warning() {
         table.contains("2 trials: 2 usable, 0 refused, 2 with an end point"),
         "{table}"
     );
+    // the end-posture length factor the calibration would apply: refused, the target is wrong
+    let row = table
+        .lines()
+        .find(|l| l.starts_with("| S01 | 2 |"))
+        .unwrap();
+    assert!(row.contains("outside [0.8, 1.25]"), "{table}");
     // a flat trial: its row says why, and the command fails
     let flat: String = std::iter::once("time,q1,q2\n".to_string())
         .chain((0..200).map(|i| format!("{},0.2,0.5\n", i as f64 * 0.01)))

@@ -25,7 +25,8 @@ pub struct ValidateArgs {
 }
 
 /// Runs `moirl validate`: the per-trial table on stdout, the subjects' lengths and their
-/// sources above it.
+/// sources above it, and (human arm) each subject's end-posture length factor below it — the
+/// factor `moirl learn` calibrates the arm by, here from every usable trial.
 pub fn run(args: ValidateArgs) -> CliResult {
     let config = StudyConfig::load(args.study.as_deref())?;
     let needs = match config.task.model {
@@ -69,6 +70,7 @@ pub fn run(args: ValidateArgs) -> CliResult {
     ));
     let mut failed = 0;
     let mut warned = 0;
+    let mut processed: Vec<moirl::data::Demonstration> = Vec::new();
     for t in &dataset.trials {
         let subject = &dataset.subjects[t.subject];
         let file = t.path.display().to_string();
@@ -96,6 +98,7 @@ pub fn run(args: ValidateArgs) -> CliResult {
                     d.movement.peak_speed,
                     d.target
                 ));
+                processed.push(d);
             }
             Err(e) => {
                 failed += 1;
@@ -112,6 +115,23 @@ pub fn run(args: ValidateArgs) -> CliResult {
         dataset.trials.len(),
         dataset.trials.len() - failed
     ));
+    // the length factor `learn` would calibrate each arm by, from every usable trial
+    if matches!(config.task.model, StudyModel::HumanArm) {
+        out.push_str("\n| subject | usable trials | end-posture length factor k (study::calibration) |\n|---|---|---|\n");
+        for s in &dataset.subjects {
+            let own: Vec<&moirl::data::Demonstration> =
+                processed.iter().filter(|d| d.subject == s.id).collect();
+            let k = match s.model() {
+                Ok(model) if !own.is_empty() => {
+                    moirl::study::end_posture_scale(&model, &own, &config.task)
+                        .map_or_else(|e| e.replace('|', "/"), |k| format!("{k:.4}"))
+                }
+                Ok(_) => "– (no usable trial)".to_string(),
+                Err(e) => e.to_string().replace('|', "/"),
+            };
+            out.push_str(&format!("| {} | {} | {k} |\n", s.id, own.len()));
+        }
+    }
     // the study's own checks: joints against its model, targets against its task's axes
     let study_check = match args.study.as_ref() {
         Some(file) => match super::learn::load_for(&args.dataset, &config) {

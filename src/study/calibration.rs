@@ -14,7 +14,7 @@
 //!
 //! over the constrained axes only, with `p_d` the frame's position at recording d's last
 //! sample under the manifest's arm and `t_d` its target ([`super::trial_target`]). On the
-//! development set (`shared/devset`) it gives 1.005, 1.030, 0.972, 1.003 for subjects whose
+//! development set (`shared/devset`) it gives 1.004, 1.029, 0.971, 1.002 for subjects whose
 //! true length factors are 1, 1.03, 0.97, 1.
 //!
 //! [`Calibration::EndPosture`] (the default of [`super::StudySettings`]) applies it per fit

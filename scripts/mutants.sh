@@ -7,9 +7,10 @@
 #
 # PATH: a source file or folder, e.g. src/cost/schedule.rs, features/energy.rs, src/study/.
 # TEST: test targets to run per mutant: `lib` (the unit tests in src/), or the name of an
-#       integration test (`--test NAME`, e.g. schedule features); default: the whole suite
-#       (library, binary and every integration test), slow on a small machine. Pick the targets
-#       that exercise PATH (the README's "Mutation testing" lists those used per module).
+#       integration test (`--test NAME`, e.g. schedule features); `all`: the whole suite
+#       (library, binary and every integration test), slow on a small machine. Default: the
+#       targets chosen for PATH's module (the table below, also in the README's "Mutation
+#       testing"; a file inside a listed folder takes the folder's), else the whole suite.
 # Environment:
 #   MUTANTS_SAMPLE=K   test a seeded uniform random sample of K of PATH's mutants (without
 #                      replacement) and print the estimated caught rate of the whole module with
@@ -49,6 +50,23 @@ if [ $# -lt 1 ]; then
 fi
 path=${1%/}
 shift
+if [ $# -eq 0 ]; then
+    # the targets that exercise each module (chosen by what reads it: e.g. the sensitivities
+    # read evaluation's feature gradients, the study's n-joint check a demonstration's joints)
+    case "$path" in
+    src/cost/schedule.rs) set -- lib schedule ;;
+    features | features/*) set -- features custom_feature ocp_evaluation ;;
+    src/ocp/evaluation.rs) set -- ocp_evaluation solver_ddp solver_sqp sensitivity ;;
+    src/data/pipeline.rs) set -- data_loaders data_signal data_errors study_config ;;
+    src/study | src/study/*) set -- lib study_tables study_protocols study_config irl_errors study_runs ;;
+    src/irl | src/irl/*)
+        set -- lib irl_basis irl_subproblem irl_errors moirl_fit bilevel gradient_irl moirl_robust
+        ;;
+    *) set -- all ;;
+    esac
+    echo "mutants.sh: test targets: $*" >&2
+fi
+[ "$*" = all ] && set --
 if [ ! -e "$path" ]; then
     echo "mutants.sh: $path: no such file or folder" >&2
     exit 2

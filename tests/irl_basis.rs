@@ -4,7 +4,7 @@
 
 mod common;
 use common::*;
-use moirl::irl::{fit_basis, merit, Demonstration};
+use moirl::irl::{fit_basis, merit, validation_split, Demonstration};
 use moirl::ocp::{solver_by_name, SolveStatus, Trajectory};
 use nalgebra::DVector;
 
@@ -103,4 +103,89 @@ fn fit_basis_measures_the_recorded_features_and_their_scales() {
     // a feature no demonstration shows gets the scale 1
     let basis = fit_basis(&demos[2..], &problems[2..]).unwrap();
     assert_eq!(basis.scale, [1.0, 1.0, 1.0]);
+}
+
+/// Vigna's SplitMix64 step (state `z` → output), written from its published definition; checked
+/// below against the reference outputs of seed 1234567.
+fn splitmix64(z: u64) -> u64 {
+    let mut z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+#[test]
+fn validation_split_holds_out_round_fraction_d_by_its_documented_keys() {
+    // the test's SplitMix64 against the reference stream of seed 1234567 (state advanced by γ
+    // per output)
+    let reference: [u64; 5] = [
+        6457827717110365317,
+        3203168211198807973,
+        9817491932198370423,
+        4593380528125082431,
+        16408922859458223821,
+    ];
+    for (i, want) in reference.iter().enumerate() {
+        let state = 1234567u64.wrapping_add((i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        assert_eq!(splitmix64(state), *want, "output {i}");
+    }
+    let demos = |ids: &[&str]| -> Vec<Demonstration> {
+        ids.iter()
+            .map(|id| Demonstration {
+                id: id.to_string(),
+                states: Vec::new(),
+            })
+            .collect()
+    };
+    // the documented selection: keys h_0 = mix(seed), h_{j+1} = mix(h_j ^ b_j); the k smallest
+    let expected = |ids: &[&str], k: usize, seed: u64| -> Vec<usize> {
+        let key = |id: &str| {
+            id.bytes()
+                .fold(splitmix64(seed), |h, b| splitmix64(h ^ u64::from(b)))
+        };
+        let mut order: Vec<usize> = (0..ids.len()).collect();
+        order.sort_by_key(|&i| (key(ids[i]), i));
+        let mut chosen: Vec<usize> = order.into_iter().take(k).collect();
+        chosen.sort_unstable();
+        chosen
+    };
+    let ids = [
+        "S1/P1/1", "S1/P1/2", "S1/P2/1", "S2/P1/1", "S2/P2/3", "S3/P1/1", "S3/P2/2", "S4/P1/1",
+        "S4/P2/1", "S5/P3/2",
+    ];
+    let set = demos(&ids);
+    // k = round(fraction · D), clamped to 1…D − 1 (2.5 rounds away from zero)
+    for (fraction, k) in [(0.25, 3), (0.2, 2), (0.0, 1), (0.04, 1), (1.0, 9), (0.5, 5)] {
+        for seed in [0, 1, 7, u64::MAX] {
+            let got = validation_split(&set, fraction, seed);
+            assert_eq!(
+                got,
+                expected(&ids, k, seed),
+                "fraction {fraction}, seed {seed}"
+            );
+        }
+    }
+    // the seed matters: two seeds hold out different sets here
+    assert_ne!(
+        validation_split(&set, 0.3, 1),
+        validation_split(&set, 0.3, 2)
+    );
+    // independent of the order: the same ids held out from the reversed list
+    let reversed: Vec<&str> = ids.iter().rev().copied().collect();
+    let held = |ids: &[&str], idx: Vec<usize>| -> Vec<String> {
+        let mut v: Vec<String> = idx.into_iter().map(|i| ids[i].to_string()).collect();
+        v.sort();
+        v
+    };
+    assert_eq!(
+        held(&ids, validation_split(&set, 0.3, 5)),
+        held(&reversed, validation_split(&demos(&reversed), 0.3, 5))
+    );
+    // D < 2: nothing held out; D = 2: one of the two
+    assert!(validation_split(&demos(&[]), 0.5, 1).is_empty());
+    assert!(validation_split(&demos(&["a"]), 0.5, 1).is_empty());
+    for seed in 0..4 {
+        let got = validation_split(&demos(&["a", "b"]), 0.5, seed);
+        assert_eq!(got, expected(&["a", "b"], 1, seed), "seed {seed}");
+    }
 }

@@ -113,6 +113,28 @@ fn demonstrations_that_do_not_fit_their_problems_are_refused() {
             "S1/P2/1",
             "the same features and number of windows",
         );
+        // … with the same windows but another feature (torque for hand velocity)
+        let mut other_features = [
+            problem([0.0, 0.5]),
+            arm_problem(
+                &[0.4, 1.6],
+                &["joint_acceleration", "torque_change", "torque"],
+                &[vec![1.0; 3]],
+                T,
+                false,
+            ),
+        ];
+        let e = fit_error(
+            algorithm.as_ref(),
+            &[good.clone(), demonstration("S1/P2/1", [0.4, 1.6])],
+            &mut other_features,
+        );
+        assert_demonstration_error(
+            &name,
+            &e,
+            "S1/P2/1",
+            "the same features and number of windows",
+        );
     }
     // the bilevel pivot feature must exist
     let bilevel = Bilevel {

@@ -190,6 +190,11 @@ pub fn fit_basis(
 /// The held-out demonstrations of a validation split: `round(fraction·D)` of them (at least
 /// one, at most D − 1; none when D < 2), drawn by a SplitMix64 stream of `seed` and the
 /// demonstrations' ids — so independent of their order and of the thread count. Sorted indices.
+///
+/// Exactly: with `mix(z)` the SplitMix64 output of state `z` (Vigna's `splitmix64`: `z + γ`,
+/// `γ = 0x9E3779B97F4A7C15`, then its finaliser; wrapping u64 arithmetic), each id's key is
+/// `h_n` for `h_0 = mix(seed)`, `h_{j+1} = mix(h_j XOR b_j)` over its bytes `b_0…b_{n−1}`; the
+/// demonstrations sorted by (key, index) and the first `k` taken.
 pub fn validation_split(demos: &[Demonstration], fraction: f64, seed: u64) -> Vec<usize> {
     let d = demos.len();
     if d < 2 {

@@ -1065,6 +1065,80 @@ mod tests {
         );
     }
 
+    /// The exact fallback Jacobian `∂r/∂θ` (solution sensitivities, `w̃ = base ∘ exp(θ)`) against
+    /// central differences of the residuals of re-solved predictions, with feature scales other
+    /// than 1 (so `W_j = w̃_j / c_i` is exercised) and two demonstrations (the rows of each).
+    #[test]
+    fn the_exact_jacobian_is_the_central_difference_of_the_residuals() {
+        let problem = |q0: [f64; 2]| {
+            let text = format!(
+                "robot = \"{}/tests/data/robots/arm2dof.urdf\"\ndt = 0.01\nhorizon = 30\n\
+                 q0 = {q0:?}\n[target]\nvalue = 0.6375\nrest = true\n\
+                 [[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"torque\"\n\
+                 [weights]\nwindows = [[1.0, 0.5]]\n",
+                env!("CARGO_MANIFEST_DIR")
+            );
+            crate::ocp::OcpProblem::from_toml_str(&text, "test problem", std::path::Path::new("."))
+                .unwrap()
+        };
+        let solver = crate::ocp::solver_by_name("ddp").unwrap();
+        let postures = [[0.2, 0.4], [0.0, 0.9]];
+        let demos: Vec<Demonstration> = postures
+            .iter()
+            .map(|&q0| {
+                let truth = solver.solve(&problem(q0), None, &mut |_| {});
+                assert_eq!(truth.status, crate::ocp::SolveStatus::Converged);
+                Demonstration {
+                    id: format!("{q0:?}"),
+                    states: truth
+                        .trajectory
+                        .xs
+                        .iter()
+                        .map(|x| x.rows(0, 4).into_owned())
+                        .collect(),
+                }
+            })
+            .collect();
+        let (mut p0, mut p1) = (problem(postures[0]), problem(postures[1]));
+        let mut fit = Fit {
+            demos: demos.iter().collect(),
+            problems: vec![&mut p0, &mut p1],
+            solver: solver.as_ref(),
+            scale: vec![2.0, 0.25],
+            n_windows: 1,
+            names: vec!["joint_acceleration".into(), "torque".into()],
+            solves: 0,
+            jacobian: None,
+            damping: 1e-3,
+        };
+        // away from the truth (1, 0.5) in scaled units w̃ = (2, 0.125)
+        let w = DVector::from_vec(vec![2.0, 0.04]);
+        let current = fit.predict(&w, None).unwrap();
+        let exact = fit.exact_jacobian(&w, &w, &current).unwrap();
+        // central differences: truncation ∝ h² (2e-8 at h = 1e-2, 3e-9 at 3e-3), solver noise
+        // ∝ 1/h below (5e-7 at 1e-3, 2e-6 at 1e-4)
+        let h: f64 = 3e-3;
+        let mut fd = DMatrix::zeros(exact.nrows(), exact.ncols());
+        for j in 0..2 {
+            let mut r = Vec::new();
+            for sign in [1.0f64, -1.0] {
+                let mut wj = w.clone();
+                wj[j] *= (sign * h).exp();
+                let p = fit.predict(&wj, Some(&current.trajectories)).unwrap();
+                r.push(fit.residuals(&p.trajectories));
+            }
+            fd.set_column(j, &((&r[0] - &r[1]) / (2.0 * h)));
+        }
+        assert_eq!(exact.nrows(), 2 * 31 * 4);
+        let error = (&exact - &fd).amax();
+        assert!(
+            // observed 2.8e-9 of 1.5e-3 (1.8e-6 relative)
+            error <= 2e-4 * fd.amax(),
+            "exact vs central differences: {error:e} of {:e}",
+            fd.amax()
+        );
+    }
+
     #[test]
     fn missing_fields_read_as_the_literal_variant() {
         let s: MoIrlSettings = serde_json::from_str(r#"{"beta": 1e-9}"#).unwrap();

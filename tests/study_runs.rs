@@ -105,6 +105,42 @@ fn demo_shards_merge_resume_and_plot() {
     ] {
         assert!(demo.join(table).is_file(), "{table}");
     }
+    // predictions.csv (study::export): the documented columns, one row per knot of every
+    // converged prediction, knots 0…T_d in order per (fit, trial), t = knot · dt (dt = 0.01 s),
+    // and one recorded angle per trial and knot whichever fit predicts it
+    let predictions = read(&demo.join("predictions.csv"));
+    let mut lines = predictions.lines();
+    assert_eq!(
+        lines.next(),
+        Some("protocol,fit,subject,posture,trial,held_out,knot,t_s,q1,q2,recorded_q1,recorded_q2")
+    );
+    let mut next_knot: std::collections::BTreeMap<String, usize> = Default::default();
+    let mut recorded: std::collections::BTreeMap<String, String> = Default::default();
+    let mut rows = 0;
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), 12, "{line}");
+        let knot: usize = f[6].parse().unwrap();
+        let key = format!("{}/{}/{}/{}", f[1], f[2], f[3], f[4]);
+        let want = next_knot.entry(key).or_insert(0);
+        assert_eq!(knot, *want, "{line}");
+        *want += 1;
+        let t: f64 = f[7].parse().unwrap();
+        assert!((t - knot as f64 * 0.01).abs() < 1e-9, "{line}");
+        let trial = format!("{}/{}/{}/{knot}", f[2], f[3], f[4]);
+        let angles = format!("{},{}", f[10], f[11]);
+        assert_eq!(
+            recorded.entry(trial).or_insert(angles.clone()),
+            &angles,
+            "{line}"
+        );
+        rows += 1;
+    }
+    assert!(
+        rows > 0 && next_knot.len() >= 4,
+        "{} fits × trials",
+        next_knot.len()
+    );
     // the intent inference with the SIPI schedule: its rows, figures and summary section
     let summary = read(&demo.join("summary.md"));
     assert!(summary.contains("## Intent inference"), "{summary}");

@@ -37,6 +37,10 @@ fn fails_naming(out: std::process::Output, what: &str) -> String {
 }
 
 /// The JSON embedded in a report page.
+fn json_value(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 fn page_data(html: &str) -> Value {
     let start = r#"<script type="application/json" id="moirl-data">"#;
     let a = html.find(start).expect("data element") + start.len();
@@ -289,6 +293,46 @@ fn report_of_a_run_holds_every_trial_and_the_models_kinematics() {
         "dataset_digest",
     );
 
+    // a prediction is drawn on the arm its fit calibrated: an arm scaled by 1.1 in the SIPI
+    // case file draws its upper arm 1.1 times the recorded track's
+    let case = run.join("cases").join("sipi.json");
+    let case_text = std::fs::read_to_string(&case).unwrap();
+    let mut scaled: Value = serde_json::from_str(&case_text).unwrap();
+    scaled["outcome"]["arm_scales"] = serde_json::json!({"S01": 1.1});
+    std::fs::write(&case, scaled.to_string()).unwrap();
+    ok(&moirl(&[
+        "report",
+        s(&run),
+        "--dataset",
+        s(&moved),
+        "--out",
+        s(&page),
+    ]));
+    let d = page_data(&std::fs::read_to_string(&page).unwrap());
+    let t = &d["trials"][0];
+    let upper = |track: &Value| {
+        let p: Vec<f64> = track["p"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap() * unit)
+            .collect();
+        let (a, b) = ((p[sh * 2], p[sh * 2 + 1]), (p[el * 2], p[el * 2 + 1]));
+        (b.0 - a.0).hypot(b.1 - a.1)
+    };
+    let preds = t["predictions"].as_array().unwrap();
+    let sipi = preds.iter().find(|p| p["protocol"] == "sipi").unwrap();
+    let oracle = preds.iter().find(|p| p["protocol"] == "oracle").unwrap();
+    let ratio = upper(&sipi["track"]) / upper(&t["recorded"]);
+    assert!((ratio - 1.1).abs() < 1e-3, "drawn ratio {ratio}");
+    // the oracle's own factor (from every trial, ≈ 1 on the learner's simulated arm)
+    let k = json_value(&run.join("cases").join("oracle.json"))["outcome"]["arm_scales"]["S01"]
+        .as_f64()
+        .unwrap();
+    let ratio = upper(&oracle["track"]) / upper(&t["recorded"]);
+    assert!((ratio - k).abs() < 1e-3, "oracle drawn {ratio}, k {k}");
+    std::fs::write(&case, &case_text).unwrap();
+
     // malformed run folders: the file is named
     let before = std::fs::read(&page).unwrap();
     let rec_file = run.join("recordings.json");
@@ -307,8 +351,6 @@ fn report_of_a_run_holds_every_trial_and_the_models_kinematics() {
         "a failed report leaves the page as it was"
     );
     std::fs::write(&rec_file, &text).unwrap();
-    let case = run.join("cases").join("sipi.json");
-    let case_text = std::fs::read_to_string(&case).unwrap();
     std::fs::write(&case, &case_text[..case_text.len() / 2]).unwrap();
     fails_naming(
         moirl(&["report", s(&run), "--dataset", s(&moved), "--out", s(&page)]),

@@ -193,7 +193,8 @@ impl Model {
     /// length squared). The root joints keep their placement in the world, so for revolute
     /// joints every body-fixed point `p(q)` becomes `s + k (p(q) − s)` with `s` the root joint's
     /// origin. Errors for `k` not finite and > 0 and for a prismatic joint (its coordinate is a
-    /// length the scaling would not reach).
+    /// length the scaling would not reach). A [`super::Data`] holds its model's joint
+    /// placements: make one for the scaled model.
     pub fn scaled(&self, k: f64) -> Result<Model, ModelError> {
         if !(k.is_finite() && k > 0.0) {
             return Err(ModelError::invalid(

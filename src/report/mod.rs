@@ -441,8 +441,10 @@ pub fn build(
         };
         skeleton_of.insert(s.clone(), k);
     }
-    // fits
+    // fits, and the factor each fit calibrated each subject's arm by (its predictions are drawn
+    // on that arm)
     let mut fits = Vec::new();
+    let mut fit_scales: Vec<BTreeMap<String, f64>> = Vec::new();
     let mut fit_index: BTreeMap<String, usize> = BTreeMap::new();
     for c in &run.cases {
         let o = &c.outcome;
@@ -473,6 +475,7 @@ pub fn build(
                 .collect()
         });
         fit_index.insert(o.case.id.clone(), fits.len());
+        fit_scales.push(o.arm_scales.clone());
         fits.push(FitView {
             id: o.case.id.clone(),
             protocol: o.case.protocol.name().to_string(),
@@ -556,9 +559,13 @@ pub fn build(
                 )
             })?;
             let sk = &skeletons[skeleton_of[&r.subject]];
-            let mut data = Data::<f64>::new(model);
             let kept = kept_knots(r.q.len(), stride);
-            let mut track = |q: &[Vec<f64>], what: &str| -> Result<Track, ReportError> {
+            let mut track = |q: &[Vec<f64>],
+                             what: &str,
+                             model: &crate::dynamics::Model|
+             -> Result<Track, ReportError> {
+                // a model's data holds its joint placements: one per (scaled) model
+                let mut data = Data::<f64>::new(model);
                 let mut out = Track {
                     q: Vec::with_capacity(kept.len() * model.nq()),
                     p: Vec::with_capacity(kept.len() * sk.names.len() * 3),
@@ -589,18 +596,25 @@ pub fn build(
                 }
                 Ok(out)
             };
-            let recorded = track(&r.q, &format!("trials[{t}] ({}).q", r.id))?;
+            let recorded = track(&r.q, &format!("trials[{t}] ({}).q", r.id), model)?;
             let mut preds = Vec::new();
             for (fit, e, q) in &predictions[t] {
                 let f = &fits[*fit];
                 let mean = e.mean_deg();
+                let calibrated = match fit_scales[*fit].get(&r.subject) {
+                    Some(&k) => Some(model.scaled(k).map_err(|e| {
+                        ReportError::new(&f.id, format!("arm_scales[{}]: {e}", r.subject))
+                    })?),
+                    None => None,
+                };
+                let arm = calibrated.as_ref().unwrap_or(model);
                 preds.push(PredictionTrack {
                     protocol: f.protocol.clone(),
                     fit: f.id.clone(),
                     fit_index: *fit,
                     held_out: e.held_out,
                     rmse_deg: mean.is_finite().then_some(mean),
-                    track: track(q, &format!("prediction of {} by {}", r.id, f.id))?,
+                    track: track(q, &format!("prediction of {} by {}", r.id, f.id), arm)?,
                 });
             }
             let target = study::trial_target(d, task).map_err(|e| {

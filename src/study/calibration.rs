@@ -80,7 +80,9 @@ pub fn end_posture_scale(
     demos: &[&Recorded],
     task: &StudyTask,
 ) -> Result<f64, String> {
-    let subject = demos.first().map_or("?", |d| d.subject.as_str());
+    let Some(subject) = demos.first().map(|d| d.subject.as_str()) else {
+        return Err("calibrating an arm: no recordings to calibrate it from".into());
+    };
     let fail = |reason: String| Err(format!("calibrating subject {subject}'s arm: {reason}"));
     let roots: Vec<usize> = (0..model.joints.len())
         .filter(|&j| model.joints[j].parent.is_none())
@@ -110,7 +112,10 @@ pub fn end_posture_scale(
                 model.nq()
             ));
         }
-        let target = trial_target(d, task).map_err(|e| format!("{}: {e}", d.id()))?;
+        let target = match trial_target(d, task) {
+            Ok(t) => t,
+            Err(e) => return fail(format!("{}: {e}", d.id())),
+        };
         model.forward_kinematics(&mut data, q.as_slice());
         let p = model.frame_position(&data, frame);
         for (&axis, t) in task.axes.iter().zip(&target) {

@@ -947,24 +947,44 @@ fn oracle_case(
     solver: &dyn OcpSolver,
     start: std::time::Instant,
 ) -> CaseResult {
-    let failed = |error: String| CaseResult {
-        outcome: FitOutcome {
-            case: case.clone(),
-            schedule: None,
-            initial_schedule: None,
-            error: Some(error),
-            history: Vec::new(),
-            ocp_solves: 0,
-            time_s: 0.0,
-            arm_scales: BTreeMap::new(),
-        },
-        errors: Vec::new(),
-        predictions: Vec::new(),
-        window_shares: Vec::new(),
-        feature_totals: Vec::new(),
-    };
     let Some(truth) = settings.truth.clone() else {
-        return failed("the oracle needs the dataset's truth/profile.json".into());
+        return CaseResult {
+            outcome: FitOutcome {
+                case: case.clone(),
+                schedule: None,
+                initial_schedule: None,
+                error: Some("the oracle needs the dataset's truth/profile.json".into()),
+                history: Vec::new(),
+                ocp_solves: 0,
+                time_s: 0.0,
+                arm_scales: BTreeMap::new(),
+            },
+            errors: Vec::new(),
+            predictions: Vec::new(),
+            window_shares: Vec::new(),
+            feature_totals: Vec::new(),
+        };
+    };
+    // a failed calibration still reports the covered trials, as failed predictions (NaN)
+    let failed = |error: String| {
+        let (errors, predictions, window_shares, feature_totals) =
+            predict_covered(case, demos, &BTreeMap::new(), settings, solver, &truth);
+        CaseResult {
+            outcome: FitOutcome {
+                case: case.clone(),
+                schedule: None,
+                initial_schedule: None,
+                error: Some(error),
+                history: Vec::new(),
+                ocp_solves: 0,
+                time_s: start.elapsed().as_secs_f64(),
+                arm_scales: BTreeMap::new(),
+            },
+            errors,
+            predictions,
+            window_shares,
+            feature_totals,
+        }
     };
     // the oracle learns nothing: its arms are calibrated from every trial it predicts
     let covered: Vec<&Recorded> = case.covered.iter().map(|&i| &demos[i]).collect();

@@ -165,10 +165,11 @@ pub fn summary_markdown(fits: &[FitOutcome], errors: &[TrialError]) -> String {
 
 /// The arm calibration of a run's fits (`study::calibration`) as a Markdown section: per
 /// subject, the fits that calibrated its arm and the length factor's mean, lowest and highest
-/// over them. Empty when no fit calibrated an arm.
+/// over them (the oracle's, from every trial, left out). Empty when no fit calibrated an arm.
 pub fn calibration_markdown(fits: &[FitOutcome]) -> String {
     let mut by: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
-    for f in fits {
+    // the oracle's factors (from every trial) are not a fit's
+    for f in fits.iter().filter(|f| f.case.protocol != Protocol::Oracle) {
         for (subject, k) in &f.arm_scales {
             by.entry(subject).or_default().push(*k);
         }
@@ -177,7 +178,7 @@ pub fn calibration_markdown(fits: &[FitOutcome]) -> String {
         return String::new();
     }
     let mut out = String::from(
-        "\n## Arm calibration\n\nEach fit scaled the subject's arm (segment lengths ×k, masses kept) so that its training demonstrations end on the target; the oracle's from every trial.\n\n| subject | fits | mean k | lowest | highest |\n|---|---|---|---|---|\n",
+        "\n## Arm calibration\n\nEach fit scaled the subject's arm (segment lengths ×k, masses kept) so that its training demonstrations end on the target (the oracle's, from every trial, is not counted).\n\n| subject | fits | mean k | lowest | highest |\n|---|---|---|---|---|\n",
     );
     for (subject, ks) in by {
         let n = ks.len() as f64;

@@ -234,6 +234,45 @@ fn report_of_a_run_holds_every_trial_and_the_models_kinematics() {
     assert!(
         completions.starts_with("subject,posture,trial,fraction,method,observed,knot,t_s,q1,q2\n")
     );
+    // with --calibration end_posture, infer --run takes the factor the fit learned on: the
+    // prior's mean end point (forward kinematics about the shoulder at x = 0) scales with it
+    let prior_mean = |tag: &str| -> Vec<f64> {
+        let out = temp(&format!("intent-{tag}"));
+        ok(&moirl(&[
+            "infer",
+            "--dataset",
+            s(&data),
+            "--run",
+            s(&run),
+            "--methods",
+            "prior_mean",
+            "--fractions",
+            "0.5",
+            "--calibration",
+            "end_posture",
+            "--out",
+            s(&out),
+        ]));
+        let csv = std::fs::read_to_string(out.join("intent.csv")).unwrap();
+        std::fs::remove_dir_all(&out).ok();
+        csv.lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(5).unwrap().parse().unwrap())
+            .collect()
+    };
+    let sipi_case = run.join("cases").join("sipi.json");
+    let original = std::fs::read_to_string(&sipi_case).unwrap();
+    let mut case: Value = serde_json::from_str(&original).unwrap();
+    let k = case["outcome"]["arm_scales"]["S01"].as_f64().unwrap();
+    let fitted = prior_mean("fitted");
+    case["outcome"]["arm_scales"]["S01"] = serde_json::json!(1.1 * k);
+    std::fs::write(&sipi_case, case.to_string()).unwrap();
+    let longer = prior_mean("longer");
+    std::fs::write(&sipi_case, &original).unwrap();
+    assert!(!fitted.is_empty());
+    for (a, b) in fitted.iter().zip(&longer) {
+        assert!((b / a - 1.1).abs() < 1e-4, "{a} → {b}");
+    }
     let ip = page_data(&std::fs::read_to_string(intent.join("report.html")).unwrap());
     let i = &ip["intent"];
     assert_eq!(i["methods"], serde_json::json!(["min_jerk", "promp"]));

@@ -72,7 +72,7 @@ pub struct InferArgs {
     pub(crate) solver: String,
     /// off (the default: the manifest's segment lengths) or end_posture (the subject's arm
     /// scaled by the factor that puts its training trials' end postures on their targets,
-    /// `study::calibration`). The calibration reads the training trials' targets: where a
+    /// `study::calibration`; with --run, the factor the trial's fit learned on). The calibration reads the training trials' targets: where a
     /// subject reaches one target in every trial that is the answer inference is asked for
     /// (the prior's mean lands on it), so it is not the default here.
     #[arg(long, default_value = "off", value_parser = parse_calibration)]
@@ -140,6 +140,8 @@ struct Job {
     schedule: Result<WeightSchedule, String>,
     training: Vec<usize>,
     all_training: Vec<usize>,
+    /// With `--run`: the factor the trial's fit calibrated the subject's arm by (if it did).
+    arm_scale: Option<f64>,
 }
 
 /// Predicted joint angles of one trial for its figure: (method, fraction, observed samples K,
@@ -324,6 +326,7 @@ fn plan(args: &InferArgs, demos: &[Demonstration]) -> Result<Vec<Job>, Box<dyn s
                     .filter(|&j| j != i && demos[j].subject == demos[i].subject)
                     .collect(),
                 all_training: (0..demos.len()).filter(|&j| j != i).collect(),
+                arm_scale: None,
             })
             .collect());
     }
@@ -384,6 +387,7 @@ fn plan(args: &InferArgs, demos: &[Demonstration]) -> Result<Vec<Job>, Box<dyn s
                     .filter(|&j| demos[j].subject == demos[i].subject)
                     .collect(),
                 all_training: all_training.clone(),
+                arm_scale: c.outcome.arm_scales.get(&demos[i].subject).copied(),
             });
         }
     }
@@ -398,6 +402,7 @@ impl Clone for Job {
             schedule: self.schedule.clone(),
             training: self.training.clone(),
             all_training: self.all_training.clone(),
+            arm_scale: self.arm_scale,
         }
     }
 }
@@ -471,10 +476,13 @@ fn infer_trial(
     };
     // the arm calibrated from the training trials (their targets are known; this trial's is not)
     let model = if args.calibration == study::Calibration::EndPosture && !job.training.is_empty() {
+        // a run's fit: the arm it learned on; otherwise fitted to the training trials
         let training: Vec<&Demonstration> = job.training.iter().map(|&j| &demos[j]).collect();
-        match study::end_posture_scale(&model, &training, &study::StudyTask::default())
-            .and_then(|k| model.scaled(k).map_err(|e| e.to_string()))
-        {
+        let k = match job.arm_scale {
+            Some(k) => Ok(k),
+            None => study::end_posture_scale(&model, &training, &study::StudyTask::default()),
+        };
+        match k.and_then(|k| model.scaled(k).map_err(|e| e.to_string())) {
             Ok(m) => std::sync::Arc::new(m),
             Err(e) => {
                 fail_all(&mut rows, e);

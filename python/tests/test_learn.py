@@ -84,6 +84,9 @@ def test_learn_refuses_bad_arguments(dataset, tmp_path):
 
 def test_ctrl_c_stops_a_long_run_cleanly(dataset, tmp_path):
     out = tmp_path / "interrupted"
+    # Ctrl-C as a terminal delivers it: a shell's background job inherits SIGINT ignored, and
+    # Python then keeps it ignored
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))
     start = time.monotonic()
     timer.start()
@@ -93,6 +96,7 @@ def test_ctrl_c_stops_a_long_run_cleanly(dataset, tmp_path):
             moirl.learn(dataset, "sdpd,sdpi,sipi,baseline", out=out, jobs=1, quiet=True)
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, previous)
     elapsed = time.monotonic() - start
     assert elapsed < 8.0, f"the run took {elapsed:.1f} s to stop"
     # the run folder is a resumable run without tables

@@ -475,6 +475,23 @@ pub struct FitOutcome {
     pub arm_scales: BTreeMap<String, f64>,
 }
 
+impl FitOutcome {
+    /// A fit of `case` that failed with `error` after `time_s` seconds: no schedule, no
+    /// history, no OCP solves, no calibration.
+    pub fn failed(case: &FitCase, error: String, time_s: f64) -> Self {
+        Self {
+            case: case.clone(),
+            schedule: None,
+            initial_schedule: None,
+            error: Some(error),
+            history: Vec::new(),
+            ocp_solves: 0,
+            time_s,
+            arm_scales: BTreeMap::new(),
+        }
+    }
+}
+
 /// The error of one trial's prediction under a fit.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct TrialError {
@@ -871,16 +888,7 @@ pub fn fit_case(
     };
     // A failed fit still reports its covered trials, as failed predictions (NaN).
     let failed = |error: String| CaseResult {
-        outcome: FitOutcome {
-            case: case.clone(),
-            schedule: None,
-            initial_schedule: None,
-            error: Some(error),
-            history: Vec::new(),
-            ocp_solves: 0,
-            time_s: start.elapsed().as_secs_f64(),
-            arm_scales: BTreeMap::new(),
-        },
+        outcome: FitOutcome::failed(case, error, start.elapsed().as_secs_f64()),
         errors: case
             .covered
             .iter()
@@ -949,16 +957,11 @@ fn oracle_case(
 ) -> CaseResult {
     let Some(truth) = settings.truth.clone() else {
         return CaseResult {
-            outcome: FitOutcome {
-                case: case.clone(),
-                schedule: None,
-                initial_schedule: None,
-                error: Some("the oracle needs the dataset's truth/profile.json".into()),
-                history: Vec::new(),
-                ocp_solves: 0,
-                time_s: 0.0,
-                arm_scales: BTreeMap::new(),
-            },
+            outcome: FitOutcome::failed(
+                case,
+                "the oracle needs the dataset's truth/profile.json".into(),
+                0.0,
+            ),
             errors: Vec::new(),
             predictions: Vec::new(),
             window_shares: Vec::new(),
@@ -970,16 +973,7 @@ fn oracle_case(
         let (errors, predictions, window_shares, feature_totals) =
             predict_covered(case, demos, &BTreeMap::new(), settings, solver, &truth);
         CaseResult {
-            outcome: FitOutcome {
-                case: case.clone(),
-                schedule: None,
-                initial_schedule: None,
-                error: Some(error),
-                history: Vec::new(),
-                ocp_solves: 0,
-                time_s: start.elapsed().as_secs_f64(),
-                arm_scales: BTreeMap::new(),
-            },
+            outcome: FitOutcome::failed(case, error, start.elapsed().as_secs_f64()),
             errors,
             predictions,
             window_shares,

@@ -48,6 +48,13 @@ fn copy_run(from: &Path, to: &Path) {
     }
 }
 
+/// Whether `figures` holds the trial figure of `id` (`trial_S01_P1_1.png` for `S01/P1/1`).
+fn trial_figure_named(figures: &Path, id: &str) -> bool {
+    figures
+        .join(format!("trial_{}.png", id.replace('/', "_")))
+        .is_file()
+}
+
 fn temp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("moirl-runs-{}-{name}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
@@ -179,6 +186,58 @@ fn demo_shards_merge_resume_and_plot() {
         })
         .count();
     assert_eq!(trial_figures, 1);
+    // The trial figure draws the chosen trial's recording and, per protocol, that protocol's
+    // prediction of exactly that trial (not another trial of the same subject, posture or
+    // number). The figure written is the chosen trial's; then, for each trial in turn (the
+    // recordings narrowed to it, so it is the one shown), every trace equals, to the bit, its
+    // recorded angles or a stored prediction of that subject/posture/trial in degrees, and
+    // none equals a prediction of another trial.
+    let run = moirl::study::load_run(&demo).unwrap();
+    let (shown, _) = moirl::study::trial_figure(&run).expect("a trial figure");
+    assert!(trial_figure_named(&figures, &shown), "{shown}");
+    let degrees = |q: &[Vec<f64>]| -> Vec<[f64; 2]> {
+        q.iter()
+            .map(|q| [q[0].to_degrees(), q[1].to_degrees()])
+            .collect()
+    };
+    let predictions: Vec<(String, Vec<[f64; 2]>)> = run
+        .cases
+        .iter()
+        .flat_map(|c| &c.predictions)
+        .map(|p| {
+            (
+                format!("{}/{}/{}", p.subject, p.posture, p.trial),
+                degrees(&p.q),
+            )
+        })
+        .collect();
+    assert_eq!(run.recordings.trials.len(), 4);
+    for rec in &run.recordings.trials {
+        let mut narrowed = run.clone();
+        narrowed.recordings.trials = vec![rec.clone()];
+        let (id, traces) = moirl::study::trial_figure(&narrowed).expect("a trial figure");
+        assert_eq!(id, rec.id);
+        assert_eq!(traces[0].name, "recorded");
+        assert_eq!(traces[0].q_deg, degrees(&rec.q));
+        // sdpd, sdpi, sipi, the baseline and the oracle each predict every trial of this tiny
+        // dataset
+        let names: Vec<&String> = traces.iter().map(|t| &t.name).collect();
+        assert_eq!(traces.len(), 6, "{names:?}");
+        for trace in &traces[1..] {
+            let mine = predictions
+                .iter()
+                .any(|(of, q)| *of == rec.id && *q == trace.q_deg);
+            let others = predictions
+                .iter()
+                .any(|(of, q)| *of != rec.id && *q == trace.q_deg);
+            assert!(
+                mine && !others,
+                "{}: not {}'s prediction",
+                trace.name,
+                rec.id
+            );
+        }
+    }
     let rmse = read(&demo.join("rmse.csv"));
     // 2 postures × 2 trials: sdpd 4 rows, sdpi 4, sipi 4, baseline 4, and the oracle's 4 (the
     // simulated dataset has a ground truth)

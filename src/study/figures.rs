@@ -112,7 +112,7 @@ pub fn write_figures(dir: &Path, run: &LoadedRun) -> Result<Vec<PathBuf>, PlotEr
             &series,
         )?);
     }
-    if let Some((trial, traces)) = trial_traces(run, &protocols) {
+    if let Some((trial, traces)) = trial_figure(run) {
         let stem = format!("trial_{}", trial.replace('/', "_"));
         written.extend(plot::joint_figure(
             &dir.join(stem),
@@ -367,6 +367,24 @@ fn rmse_groups(run: &LoadedRun, protocols: &[Protocol], key: Key) -> (Vec<String
 /// The recorded trial that the most protocols hold out (the first such, in dataset order),
 /// with every protocol's prediction of it; a prediction of a trial the fit learned from is
 /// labelled so.
+/// The trial the trial figure shows and its traces (degrees, q1 and q2): the trial with the
+/// most protocols predicting it held out (then with the most predictions), its recording first,
+/// then one trace per protocol of the run but the fixed-weight one (in the run's order: the
+/// learning protocols, the baseline, the oracle) that predicts that trial, each the protocol's
+/// prediction of exactly that `subject/posture/trial` — the first fit covering it — named
+/// `sdpd (moirl)`, or `… (trained on it)` when the fit trained on it.
+/// `None` when no trial has a prediction.
+pub fn trial_figure(run: &LoadedRun) -> Option<(String, Vec<JointTrace>)> {
+    let protocols: Vec<Protocol> = run
+        .manifest
+        .protocols
+        .iter()
+        .copied()
+        .filter(|p| *p != Protocol::Fixed)
+        .collect();
+    trial_traces(run, &protocols)
+}
+
 fn trial_traces(run: &LoadedRun, protocols: &[Protocol]) -> Option<(String, Vec<JointTrace>)> {
     let mut best: Option<(usize, usize, String, Vec<JointTrace>)> = None;
     for rec in &run.recordings.trials {

@@ -34,7 +34,7 @@ pub mod results;
 
 pub use calibration::{calibrated_models, end_posture_scale, Calibration};
 pub use config::{AlgorithmChoice, StudyConfig, StudyModel, StudyTask};
-pub use figures::write_figures;
+pub use figures::{trial_figure, write_figures};
 pub use report::{
     calibration_markdown, compare_report, history_json, profile_correlation, rmse_csv, run_summary,
     summary_markdown, truth_markdown, truth_rows, weights_json, write_tables, TruthRow,

@@ -76,6 +76,10 @@ fn compare_writes_every_algorithms_predictions_and_keeps_to_its_own_folder() {
         "--quiet",
     ];
     ok(&compare);
+    // the arm calibration is learn's default, and recorded
+    let described: serde_json::Value =
+        serde_json::from_str(&read(&out.join("comparison.json"))).unwrap();
+    assert_eq!(described["calibration"], "end_posture", "{described}");
 
     let csv = read(&out.join("predictions.csv"));
     let mut lines = csv.lines();
@@ -144,7 +148,26 @@ fn compare_writes_every_algorithms_predictions_and_keeps_to_its_own_folder() {
     let left: Vec<_> = std::fs::read_dir(&foreign).unwrap().collect();
     assert_eq!(left.len(), 1);
     assert_eq!(read(&foreign.join("notes.txt")), "mine");
-    for d in [&data, &out, &foreign] {
+
+    // --calibration: off is recorded; a bad name is refused, naming the flag, nothing written
+    let uncalibrated = temp("uncalibrated");
+    let mut args = compare.to_vec();
+    args[8] = s(&uncalibrated);
+    args.extend(["--calibration", "off"]);
+    ok(&args);
+    let described: serde_json::Value =
+        serde_json::from_str(&read(&uncalibrated.join("comparison.json"))).unwrap();
+    assert_eq!(described["calibration"], "off", "{described}");
+    let bad = temp("bad-calibration");
+    let mut args = compare.to_vec();
+    args[8] = s(&bad);
+    args.extend(["--calibration", "segments"]);
+    let refused = moirl(&args);
+    assert!(!refused.status.success());
+    let e = String::from_utf8_lossy(&refused.stderr);
+    assert!(e.contains("--calibration") && e.contains("segments"), "{e}");
+    assert!(!bad.join("comparison.json").exists());
+    for d in [&data, &out, &foreign, &uncalibrated, &bad] {
         std::fs::remove_dir_all(d).ok();
     }
 }

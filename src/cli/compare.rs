@@ -49,6 +49,12 @@ pub struct CompareArgs {
     /// Number of weight windows N_w of MO-IRL (default ⌊min T_d / 2⌋; bilevel uses 1).
     #[arg(long)]
     windows: Option<usize>,
+    /// end_posture (each fit scales every subject's arm by the factor that puts its training
+    /// demonstrations' end postures on the target) or off (the manifest's segment lengths as
+    /// they are); default: the study file's `[model] calibration`, else end_posture (as
+    /// `learn`).
+    #[arg(long)]
+    calibration: Option<String>,
     /// Seed of the random choice of training demonstrations.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -129,7 +135,7 @@ pub fn run(args: CompareArgs) -> CliResult {
         rest: study.rest,
         seed: args.seed,
         task: study.task.clone(),
-        calibration: super::learn::calibration_choice(None, &study)?,
+        calibration: super::learn::calibration_choice(args.calibration.as_deref(), &study)?,
         ..Default::default()
     };
     let cases = study::plan(protocol, &demos, &base);
@@ -157,6 +163,7 @@ pub fn run(args: CompareArgs) -> CliResult {
         "rest": base.rest,
         "task": (!study.task.is_default()).then_some(&study.task),
         "seed": args.seed,
+        "calibration": base.calibration,
         "algorithms": runs.iter().map(|r| r.name).collect::<Vec<_>>(),
     });
     // first: it marks the folder as a comparison's

@@ -1338,6 +1338,99 @@ mod tests {
     /// Newton step from the full fit is the exact leave-one-out fit, so the approximate
     /// leave-one-out score must equal the exact one (with the prior's reference fixed, and
     /// with it moved per left-out demonstration).
+    /// The data merit's gradient that the fit steps with (`Σ_d 2 J_dᵀ r_d`, the residuals
+    /// weighted by `1/√(D T_d)`) is the gradient of the merit the fit reports (the mean over the
+    /// demonstrations of `Σ_k ‖x*_k − x_k‖² / T_d`, `demonstration::merit`): against central
+    /// differences of re-solved predictions, with two demonstrations of different horizons
+    /// (30 and 40 knots, so each one's weight matters), two windows and feature scales other
+    /// than 1.
+    #[test]
+    fn the_merit_gradient_is_the_central_difference_of_the_reported_merit() {
+        let problem = |q0: [f64; 2], horizon: usize| {
+            let text = format!(
+                "robot = \"{}/tests/data/robots/arm2dof.urdf\"\ndt = 0.01\nhorizon = {horizon}\n\
+                 q0 = {q0:?}\n[target]\nvalue = 0.6375\nrest = true\n\
+                 [[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"torque\"\n\
+                 [weights]\nwindows = [[1.0, 0.5], [1.0, 0.5]]\n",
+                env!("CARGO_MANIFEST_DIR")
+            );
+            crate::ocp::OcpProblem::from_toml_str(&text, "test problem", std::path::Path::new("."))
+                .unwrap()
+        };
+        let solver = crate::ocp::solver_by_name("ddp").unwrap();
+        let setups = [([0.2, 0.4], 30), ([0.1, 0.7], 40)];
+        // each demonstration: the optimum under (1, 0.5) in both windows, bent by a smooth
+        // offset so that the residuals do not vanish
+        let demos: Vec<Demonstration> = setups
+            .iter()
+            .enumerate()
+            .map(|(d, &(q0, horizon))| {
+                let truth = solver.solve(&problem(q0, horizon), None, &mut |_| {});
+                assert_eq!(truth.status, crate::ocp::SolveStatus::Converged);
+                let n = truth.trajectory.xs.len() as f64;
+                Demonstration {
+                    id: format!("demo{d}"),
+                    states: truth
+                        .trajectory
+                        .xs
+                        .iter()
+                        .enumerate()
+                        .map(|(k, x)| {
+                            let bend = 0.02 * (std::f64::consts::PI * k as f64 / n).sin();
+                            let mut s = x.rows(0, 4).into_owned();
+                            s[0] += bend;
+                            s[1] -= 0.5 * bend;
+                            s
+                        })
+                        .collect(),
+                }
+            })
+            .collect();
+        let mut problems: Vec<OcpProblem> = setups.iter().map(|&(q, h)| problem(q, h)).collect();
+        let mut fit = Fit {
+            demos: demos.iter().collect(),
+            problems: problems.iter_mut().collect(),
+            solver: solver.as_ref(),
+            scale: vec![2.0, 0.25],
+            n_windows: 2,
+            names: vec!["joint_acceleration".into(), "torque".into()],
+            solves: 0,
+        };
+        let settings = SensitivitySettings::default();
+        let w = DVector::from_vec(vec![1.6, 0.2, 2.4, 0.1]);
+        let at = fit.predict(&w, None).unwrap();
+        let by_hand: f64 = demos
+            .iter()
+            .zip(&at.solutions)
+            .map(|(d, s)| merit(d, &s.trajectory))
+            .sum::<f64>()
+            / 2.0;
+        assert!(
+            (at.merit - by_hand).abs() <= 1e-15 * by_hand,
+            "{} against {by_hand}",
+            at.merit
+        );
+        let (g, gn, skipped) = fit.derivatives(&at, &settings);
+        assert_eq!(skipped, 0);
+        assert!(gn.is_square() && gn.nrows() == 4);
+        for j in 0..4 {
+            let h = 1e-4 * w[j];
+            let (mut up, mut down) = (w.clone(), w.clone());
+            up[j] += h;
+            down[j] -= h;
+            let mp = fit.predict(&up, Some(&at.solutions)).unwrap().merit;
+            let mm = fit.predict(&down, Some(&at.solutions)).unwrap().merit;
+            let fd = (mp - mm) / (2.0 * h);
+            // observed: 5e-7 … 1.2e-4 of the largest entry (the last: h = 1e-5, where the
+            // solves' tolerance shows); a wrong residual weight scales entries by T_d^±2
+            assert!(
+                (g[j] - fd).abs() <= 2e-3 * g.amax(),
+                "∂M/∂w̃_{j}: {} against {fd} (gradient {g})",
+                g[j]
+            );
+        }
+    }
+
     #[test]
     fn approximate_leave_one_out_is_exact_for_linear_residuals() {
         let (n, rows, demos) = (4, 6, 4);

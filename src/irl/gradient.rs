@@ -1338,14 +1338,11 @@ mod tests {
     /// Newton step from the full fit is the exact leave-one-out fit, so the approximate
     /// leave-one-out score must equal the exact one (with the prior's reference fixed, and
     /// with it moved per left-out demonstration).
-    /// The data merit's gradient that the fit steps with (`Σ_d 2 J_dᵀ r_d`, the residuals
-    /// weighted by `1/√(D T_d)`) is the gradient of the merit the fit reports (the mean over the
-    /// demonstrations of `Σ_k ‖x*_k − x_k‖² / T_d`, `demonstration::merit`): against central
-    /// differences of re-solved predictions, with two demonstrations of different horizons
-    /// (30 and 40 knots, so each one's weight matters), two windows and feature scales other
-    /// than 1.
-    #[test]
-    fn the_merit_gradient_is_the_central_difference_of_the_reported_merit() {
+    /// Two demonstrations of the 2-joint arm (joint acceleration and torque, two windows) of
+    /// different horizons (30 and 40 knots): each the DDP optimum under (1, 0.5) in both
+    /// windows, bent by a smooth offset so that the residuals do not vanish; with their
+    /// problems and the solver.
+    fn bent_demonstrations() -> (Vec<Demonstration>, Vec<OcpProblem>, Box<dyn OcpSolver>) {
         let problem = |q0: [f64; 2], horizon: usize| {
             let text = format!(
                 "robot = \"{}/tests/data/robots/arm2dof.urdf\"\ndt = 0.01\nhorizon = {horizon}\n\
@@ -1386,7 +1383,19 @@ mod tests {
                 }
             })
             .collect();
-        let mut problems: Vec<OcpProblem> = setups.iter().map(|&(q, h)| problem(q, h)).collect();
+        let problems = setups.iter().map(|&(q, h)| problem(q, h)).collect();
+        (demos, problems, solver)
+    }
+
+    /// The data merit's gradient that the fit steps with (`Σ_d 2 J_dᵀ r_d`, the residuals
+    /// weighted by `1/√(D T_d)`) is the gradient of the merit the fit reports (the mean over the
+    /// demonstrations of `Σ_k ‖x*_k − x_k‖² / T_d`, `demonstration::merit`): against central
+    /// differences of re-solved predictions, with two demonstrations of different horizons
+    /// (30 and 40 knots, so each one's weight matters), two windows and feature scales other
+    /// than 1.
+    #[test]
+    fn the_merit_gradient_is_the_central_difference_of_the_reported_merit() {
+        let (demos, mut problems, solver) = bent_demonstrations();
         let mut fit = Fit {
             demos: demos.iter().collect(),
             problems: problems.iter_mut().collect(),
@@ -1429,6 +1438,59 @@ mod tests {
                 g[j]
             );
         }
+    }
+
+    /// With a prior much stronger than the data (ridge 1e3 toward `r`, the merit ≈ 1e-4),
+    /// `minimise` ends at the prior's reference: the minimiser of `merit + prior` on the
+    /// normalised weights tends to `r` as the prior's strength grows: the data's pull
+    /// `|∂M/∂w̃| / (2·ridge/N_w) ≈ 0.015 / 1000` leaves it 1.6e-5 from `r` (observed).
+    #[test]
+    fn minimise_follows_a_dominant_prior_to_its_reference() {
+        let (demos, mut problems, solver) = bent_demonstrations();
+        let mut fit = Fit {
+            demos: demos.iter().collect(),
+            problems: problems.iter_mut().collect(),
+            solver: solver.as_ref(),
+            scale: vec![2.0, 0.25],
+            n_windows: 2,
+            names: vec!["joint_acceleration".into(), "torque".into()],
+            solves: 0,
+        };
+        let reference = DVector::from_vec(vec![0.8, 0.2, 0.6, 0.4]);
+        let prior = Prior {
+            reference: Some(reference.clone()),
+            ridge: 1e3,
+            roughness: 0.0,
+            smoothness: 0.0,
+        };
+        let w0 = DVector::from_vec(vec![0.3, 0.7, 0.5, 0.5]);
+        let current = fit.predict(&w0, None).unwrap();
+        let irl = GradientIrl {
+            settings: GradientIrlSettings::default(),
+        };
+        let mut history = Vec::new();
+        let mut observer = |_: &IrlIteration| {};
+        let mut record = Record {
+            start: Instant::now(),
+            history: &mut history,
+            observer: &mut observer,
+            offset: 0,
+            selection: false,
+        };
+        let (w, _, stop) = irl.minimise(&mut fit, w0, current, &prior, 30, &mut record);
+        let off = (&w - &reference).amax();
+        assert!(off < 1e-4, "ended {off} from the reference ({stop:?}): {w}");
+    }
+
+    /// `paired_difference` against a hand computation: differences 1, 2, 3, their sum 6,
+    /// sample variance 1, so `√D · sd = √3`.
+    #[test]
+    fn the_paired_difference_is_the_sum_and_its_standard_error() {
+        let (sum, se) = paired_difference(&[1.0, 2.0, 4.0], &[0.0, 0.0, 1.0]);
+        assert_eq!(sum, 6.0);
+        assert!((se - 3f64.sqrt()).abs() < 1e-15, "{se}");
+        // one pair: no spread
+        assert_eq!(paired_difference(&[2.0], &[0.5]), (1.5, 0.0));
     }
 
     #[test]

@@ -236,6 +236,34 @@ fn demo_shards_merge_resume_and_plot() {
                 trace.name,
                 rec.id
             );
+            // named "… (trained on it)" exactly when the fit that made it trained on the trial
+            let fit = run
+                .cases
+                .iter()
+                .find(|c| {
+                    c.predictions.iter().any(|p| {
+                        p.subject == rec.subject
+                            && p.posture == rec.posture
+                            && p.trial == rec.trial
+                            && degrees(&p.q) == trace.q_deg
+                    })
+                })
+                .unwrap();
+            let held_out = fit
+                .errors
+                .iter()
+                .find(|e| {
+                    e.subject == rec.subject && e.posture == rec.posture && e.trial == rec.trial
+                })
+                .unwrap()
+                .held_out;
+            assert_eq!(
+                trace.name.ends_with("(trained on it)"),
+                !held_out,
+                "{} of {}",
+                trace.name,
+                rec.id
+            );
         }
     }
     let rmse = read(&demo.join("rmse.csv"));

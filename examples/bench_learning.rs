@@ -20,7 +20,9 @@
 //! - `--algorithms gradient,moirl,literal` (default `gradient,moirl`; `literal` is the study's
 //!   MO-IRL, `moirl` the robust default variant, `gradient` the gradient IRL default,
 //!   `gradient_loo` it with λ chosen by approximate leave-one-out instead of held-out
-//!   demonstrations, `gradient_unregularised` without the prior, `gradient_lambda_X` with the
+//!   demonstrations, `gradient_kfold` by 5-fold cross-validation (leave-one-out for SDPD and
+//!   SDPI: their fits have 3 and 5 demonstrations), `gradient_kfold_1se` that with the
+//!   one-standard-error rule, `gradient_unregularised` without the prior, `gradient_lambda_X` with the
 //!   prior's strength fixed at λ = X instead of validated)
 //! - `--variants rest,free` (default both)
 //! - `--protocols sdpd,sdpi,sipi` (default all three)
@@ -56,6 +58,20 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
         "gradient_unregularised" => Algorithm::Gradient(GradientIrlSettings::unregularised()),
         "gradient_loo" => Algorithm::Gradient(GradientIrlSettings {
             selection: Selection::ApproximateLeaveOneOut,
+            ..GradientIrlSettings::default()
+        }),
+        "gradient_kfold" => Algorithm::Gradient(GradientIrlSettings {
+            selection: Selection::KFold {
+                folds: 5,
+                one_standard_error: false,
+            },
+            ..GradientIrlSettings::default()
+        }),
+        "gradient_kfold_1se" => Algorithm::Gradient(GradientIrlSettings {
+            selection: Selection::KFold {
+                folds: 5,
+                one_standard_error: true,
+            },
             ..GradientIrlSettings::default()
         }),
         "moirl" => Algorithm::Moirl(MoIrlSettings::robust()),

@@ -287,6 +287,80 @@ fn the_default_keeps_a_fixed_truth_fixed_on_noisy_data() {
 }
 
 #[test]
+fn k_fold_selection_keeps_a_fixed_truth_fixed_and_takes_the_lowest_mean() {
+    let solver = solver_by_name("ddp").unwrap();
+    let truth = [[0.353, 0.0332, 0.422, 0.0751, 0.00307, 0.221, 0.00449]];
+    let demos = noisy_demonstrations(solver.as_ref(), &truth, 0.3f64.to_radians());
+    let fit = |settings: GradientIrlSettings| {
+        let mut problems: Vec<OcpProblem> = FOUR_POSTURES
+            .iter()
+            .map(|q0| problem(*q0, &[[1.0; 7]; 6]))
+            .collect();
+        GradientIrl { settings }
+            .fit(&demos, &mut problems, solver.as_ref(), &mut |_| {})
+            .unwrap()
+    };
+    let free = fit(GradientIrlSettings::unregularised());
+    let vf = variation_across_windows(&free.schedule.windows);
+    for one_standard_error in [false, true] {
+        let kfold = fit(GradientIrlSettings {
+            selection: Selection::KFold {
+                folds: 5,
+                one_standard_error,
+            },
+            ..GradientIrlSettings::default()
+        });
+        let vk = variation_across_windows(&kfold.schedule.windows);
+        // the mean out-of-fold merits: the fixed fit (1 window, λ recorded as 0) and the three
+        // candidates, in that order, after every fold (4 demonstrations, 5 folds asked: 4 used)
+        let means: Vec<(usize, f64, f64)> = kfold
+            .history
+            .iter()
+            .filter(|h| h.kind == IterationKind::Validation)
+            .map(|h| (h.n_windows, h.step, h.merit))
+            .collect();
+        eprintln!(
+            "k-fold (1se {one_standard_error}): variation {vk:.3} (unregularised {vf:.3}), {} windows, {} solves; means (N_w, λ, merit) {means:?}",
+            kfold.schedule.windows.len(),
+            kfold.ocp_solves
+        );
+        assert_eq!(
+            means.iter().map(|m| m.1).collect::<Vec<_>>(),
+            vec![0.0, 1.0, 0.1, 0.01]
+        );
+        assert_eq!(means[0].0, 1);
+        assert!(means.iter().all(|m| m.2.is_finite() && m.2 > 0.0));
+        // the entries of the fits on every demonstration frame the selection's
+        assert!(!kfold.history[0].selection);
+        assert!(!kfold.history.last().unwrap().selection);
+        assert!(kfold.history.iter().filter(|h| h.selection).count() > 4 * 4);
+        // the ocp solves are counted across the folds: non-decreasing over the history
+        for pair in kfold.history.windows(2) {
+            assert!(pair[1].ocp_solves >= pair[0].ocp_solves);
+        }
+        assert_eq!(
+            kfold
+                .history
+                .last()
+                .unwrap()
+                .ocp_solves
+                .max(kfold.ocp_solves),
+            kfold.ocp_solves
+        );
+        if !one_standard_error {
+            // the lowest mean (the strongest prior within VALIDATION_TIE of it) was taken:
+            // the fixed fit gives one window, a λ the problems' six
+            let lowest = means.iter().map(|m| m.2).fold(f64::INFINITY, f64::min);
+            let chosen = means.iter().position(|m| m.2 <= lowest * 1.02).unwrap();
+            let windows = if chosen == 0 { 1 } else { 6 };
+            assert_eq!(kfold.schedule.windows.len(), windows, "{means:?}");
+        }
+        // the noise has no time structure: the profile stays (nearly) constant
+        assert!(vk < 0.25 * vf, "k-fold {vk} vs unregularised {vf}");
+    }
+}
+
+#[test]
 fn the_default_learns_a_time_varying_truth() {
     let solver = solver_by_name("ddp").unwrap();
     let demos = noisy_demonstrations(solver.as_ref(), &TRUE_WEIGHTS, 0.0);

@@ -4,7 +4,7 @@
 
 mod common;
 use common::*;
-use moirl::irl::{fit_basis, merit, validation_split, Demonstration};
+use moirl::irl::{fit_basis, merit, validation_folds, validation_split, Demonstration};
 use moirl::ocp::{solver_by_name, SolveStatus, Trajectory};
 use nalgebra::DVector;
 
@@ -188,4 +188,84 @@ fn validation_split_holds_out_round_fraction_d_by_its_documented_keys() {
         let got = validation_split(&demos(&["a", "b"]), 0.5, seed);
         assert_eq!(got, expected(&["a", "b"], 1, seed), "seed {seed}");
     }
+}
+
+#[test]
+fn validation_folds_partition_the_demonstrations_by_their_documented_keys() {
+    let demos = |ids: &[&str]| -> Vec<Demonstration> {
+        ids.iter()
+            .map(|id| Demonstration {
+                id: id.to_string(),
+                states: Vec::new(),
+            })
+            .collect()
+    };
+    // the documented folds: the (key, index) order of validation_split's keys cut into K
+    // contiguous blocks at ⌊f·D/K⌋
+    let expected = |ids: &[&str], k: usize, seed: u64| -> Vec<Vec<usize>> {
+        let key = |id: &str| {
+            id.bytes()
+                .fold(splitmix64(seed), |h, b| splitmix64(h ^ u64::from(b)))
+        };
+        let mut order: Vec<usize> = (0..ids.len()).collect();
+        order.sort_by_key(|&i| (key(ids[i]), i));
+        let d = ids.len();
+        (0..k)
+            .map(|f| {
+                let mut fold = order[f * d / k..(f + 1) * d / k].to_vec();
+                fold.sort_unstable();
+                fold
+            })
+            .collect()
+    };
+    let ids = [
+        "S1/P1/1", "S1/P1/2", "S1/P2/1", "S2/P1/1", "S2/P2/3", "S3/P1/1", "S3/P2/2", "S4/P1/1",
+        "S4/P2/1", "S5/P3/2",
+    ];
+    let set = demos(&ids);
+    for (folds, k) in [(2, 2), (3, 3), (4, 4), (5, 5), (10, 10), (25, 10)] {
+        for seed in [0, 1, 7, u64::MAX] {
+            let got = validation_folds(&set, folds, seed);
+            assert_eq!(got, expected(&ids, k, seed), "folds {folds}, seed {seed}");
+            // a partition: every demonstration in exactly one fold, none empty, sizes ⌊D/K⌋
+            // or ⌈D/K⌉
+            let mut all: Vec<usize> = got.iter().flatten().copied().collect();
+            all.sort_unstable();
+            assert_eq!(all, (0..ids.len()).collect::<Vec<_>>());
+            for fold in &got {
+                assert!(fold.len() == ids.len() / k || fold.len() == ids.len().div_ceil(k));
+            }
+        }
+    }
+    // fold 0 is what validation_split holds out when round(f·D) = ⌊D/K⌋ (D = 10, K = 5, f = 0.2)
+    for seed in [0, 3, 9] {
+        assert_eq!(
+            validation_folds(&set, 5, seed)[0],
+            validation_split(&set, 0.2, seed)
+        );
+    }
+    // K = D is leave-one-out
+    assert!(validation_folds(&set, 10, 1).iter().all(|f| f.len() == 1));
+    // the seed matters; the order of the demonstrations does not
+    assert_ne!(validation_folds(&set, 3, 1), validation_folds(&set, 3, 2));
+    let reversed: Vec<&str> = ids.iter().rev().copied().collect();
+    let named = |ids: &[&str], folds: Vec<Vec<usize>>| -> Vec<Vec<String>> {
+        folds
+            .into_iter()
+            .map(|f| {
+                let mut v: Vec<String> = f.into_iter().map(|i| ids[i].to_string()).collect();
+                v.sort();
+                v
+            })
+            .collect()
+    };
+    assert_eq!(
+        named(&ids, validation_folds(&set, 4, 5)),
+        named(&reversed, validation_folds(&demos(&reversed), 4, 5))
+    );
+    // fewer than two demonstrations or folds: no folds
+    assert!(validation_folds(&demos(&[]), 4, 1).is_empty());
+    assert!(validation_folds(&demos(&["a"]), 4, 1).is_empty());
+    assert!(validation_folds(&set, 1, 1).is_empty());
+    assert_eq!(validation_folds(&demos(&["a", "b"]), 4, 1).len(), 2);
 }

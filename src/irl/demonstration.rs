@@ -201,6 +201,39 @@ pub fn validation_split(demos: &[Demonstration], fraction: f64, seed: u64) -> Ve
         return Vec::new();
     }
     let k = ((fraction * d as f64).round() as usize).clamp(1, d - 1);
+    let mut chosen: Vec<usize> = key_order(demos, seed).into_iter().take(k).collect();
+    chosen.sort_unstable();
+    chosen
+}
+
+/// The folds of a K-fold cross-validation: `K = min(folds, D)` disjoint sets of demonstration
+/// indices that together hold every demonstration once (none when D < 2 or `folds` < 2).
+/// With the demonstrations in [`validation_split`]'s order — sorted by (key of the id under
+/// `seed`, index) — fold `f` (f = 0…K−1) holds the positions `⌊f·D/K⌋ … ⌊(f+1)·D/K⌋ − 1` of
+/// that order (contiguous blocks; sizes ⌊D/K⌋ or ⌈D/K⌉, the larger last). So the folds are a
+/// function of the ids and the seed only (not of the order of the demonstrations nor of the
+/// thread count), fold 0 is the first ⌊D/K⌋ demonstrations of that order — what
+/// `validation_split(demos, f, seed)` holds out when `round(f·D) = ⌊D/K⌋`, e.g. f = 1/K with
+/// K dividing D —, and K = D is leave-one-out. Each fold's indices sorted.
+pub fn validation_folds(demos: &[Demonstration], folds: usize, seed: u64) -> Vec<Vec<usize>> {
+    let d = demos.len();
+    if d < 2 || folds < 2 {
+        return Vec::new();
+    }
+    let k = folds.min(d);
+    let order = key_order(demos, seed);
+    (0..k)
+        .map(|f| {
+            let mut fold = order[f * d / k..(f + 1) * d / k].to_vec();
+            fold.sort_unstable();
+            fold
+        })
+        .collect()
+}
+
+/// The demonstrations' indices sorted by (key of the id under `seed`, index): the keys of
+/// [`validation_split`]'s documentation.
+fn key_order(demos: &[Demonstration], seed: u64) -> Vec<usize> {
     let mix = |mut z: u64| {
         z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -208,9 +241,7 @@ pub fn validation_split(demos: &[Demonstration], fraction: f64, seed: u64) -> Ve
         z ^ (z >> 31)
     };
     let key = |id: &str| id.bytes().fold(mix(seed), |h, b| mix(h ^ u64::from(b)));
-    let mut order: Vec<usize> = (0..d).collect();
+    let mut order: Vec<usize> = (0..demos.len()).collect();
     order.sort_by_key(|&i| (key(&demos[i].id), i));
-    let mut chosen: Vec<usize> = order.into_iter().take(k).collect();
-    chosen.sort_unstable();
-    chosen
+    order
 }

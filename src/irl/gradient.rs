@@ -39,7 +39,7 @@
 //!    much as the whole merit of the fixed fit.
 //!
 //! λ is chosen among the candidates and λ = ∞ (the fixed fit itself) by how well each predicts
-//! demonstrations it did not see ([`Shrinkage::Validated`]), in one of two ways
+//! demonstrations it did not see ([`Shrinkage::Validated`]), in one of three ways
 //! ([`Selection`]):
 //! - **Held out** (the default, [`Selection::HeldOut`]): a seeded share of the demonstrations
 //!   ([`super::validation_split`]) is held out, stages 1–2 run on the others along the
@@ -65,6 +65,22 @@
 //!   protocol rows) it needs 2 % more to 23 % fewer OCP solves per fit than the held-out
 //!   selection (median −13 %) for held-out RMSEs higher by 0.035° on average (up to 0.12°;
 //!   higher in 8 rows, equal in 3, lower in 1), so it is not the default.
+//! - **K-fold** ([`Selection::KFold`]): the single held-out share of a few demonstrations
+//!   (SDPI's five: one) makes the held-out choice noisy; K-fold scores every demonstration.
+//!   The fixed fit on every demonstration first (its entries are the fit's, not selection
+//!   entries); then for each of the `min(K, D)` folds of [`super::validation_folds`] (seeded by
+//!   [`GradientIrlSettings::validation_seed`]) stages 1–2 run on the other demonstrations
+//!   along the path as in the held-out selection — the fixed stage warm-started from the fixed
+//!   fit of every demonstration (it converges in a few iterations to the fold's own fixed fit),
+//!   each λ from the previous one's fold weights, never from weights fitted to the fold's own
+//!   demonstrations — and every candidate predicts the fold cold. Each demonstration d so gets
+//!   one out-of-fold merit `m_{c,d}` per candidate c; the candidate with the lowest mean
+//!   `(1/D) Σ_d m_{c,d}` wins (the strongest prior within [`super::moirl::VALIDATION_TIE`] of
+//!   it), or with `one_standard_error` the strongest within one paired standard error of it
+//!   (as above). Stage 2 then runs on every demonstration with that λ (at most
+//!   [`GradientIrlSettings::max_iterations`]) from the fixed fit, or from the mean of the
+//!   folds' weights of that λ when that is lower in objective. About K times the held-out
+//!   selection's solves.
 //!
 //! With one demonstration no demonstration can be left out and the largest candidate is used.
 //! [`Shrinkage::Fixed`] sets λ; [`Shrinkage::Off`] is the single unregularised stage at the
@@ -73,7 +89,9 @@
 //! The optional [`GradientIrlSettings::smoothness`] ρ adds `ρ Σ_s ‖w̃_{s+1} − w̃_s‖²` in every
 //! variant. With one window (N_w = 1) this is an exact-gradient bilevel baseline.
 
-use super::demonstration::{fit_basis, merit, validation_split, Demonstration, FitBasis};
+use super::demonstration::{
+    fit_basis, merit, validation_folds, validation_split, Demonstration, FitBasis,
+};
 use super::moirl::{InitialWeights, VALIDATION_TIE};
 use super::{IrlAlgorithm, IrlIteration, IrlResult, IterationKind, StopReason};
 use crate::cost::WeightSchedule;
@@ -153,6 +171,22 @@ pub enum Selection {
     /// leave-one-demonstration-out merit (one Newton step of the fit without demonstration d
     /// from the fit with it; no extra solve).
     ApproximateLeaveOneOut,
+    /// K-fold cross-validation: the fixed fit on every demonstration, then for each of the
+    /// folds of [`super::validation_folds`] (`folds`, [`GradientIrlSettings::validation_seed`])
+    /// stages 1–2 on the other demonstrations (the fixed stage from the fixed fit of every
+    /// demonstration) and every candidate predicting the fold cold; each demonstration is so
+    /// predicted once per candidate, by a fit that did not see it. The candidate with the lowest
+    /// mean of these out-of-fold merits over the D demonstrations wins (the strongest prior
+    /// within [`super::moirl::VALIDATION_TIE`] of it), or, with `one_standard_error`, the
+    /// strongest prior within one paired standard error of it; then stage 2 on every
+    /// demonstration with that λ (module documentation).
+    KFold {
+        /// The number of folds K ≥ 2 (`min(K, D)` are used: K ≥ D is leave-one-out).
+        folds: usize,
+        /// Choose by the one-standard-error rule instead of the lowest mean (default false).
+        #[serde(default)]
+        one_standard_error: bool,
+    },
 }
 
 impl Default for GradientIrlSettings {
@@ -247,6 +281,11 @@ impl GradientIrlSettings {
                         format!("λ = {} is not finite and ≥ 0", candidates[i]),
                     );
                 }
+            }
+        }
+        if let Selection::KFold { folds, .. } = self.selection {
+            if folds < 2 {
+                return bad("selection", format!("{folds} folds: at least 2"));
             }
         }
         if !(self.validation_fraction > 0.0 && self.validation_fraction < 1.0) {
@@ -670,6 +709,34 @@ fn one_standard_error(candidates: &[Option<&[f64]>]) -> Option<usize> {
     })
 }
 
+/// The K-fold choice among candidates (in order of preference: the fixed fit, λ = ∞, then
+/// descending λ) from `scores[c][d]`, demonstration d's out-of-fold merit under candidate c
+/// (∞ where its fold's fit or prediction failed): the first candidate whose mean over the
+/// demonstrations is at most `(1 + VALIDATION_TIE)` times the lowest mean, or with
+/// `one_standard_error` the [`one_standard_error`] rule on the scores (a candidate with an
+/// infinite score unscored). 0 (the fixed fit) when no candidate has a finite mean.
+fn choose_by_folds(scores: &[Vec<f64>], one_standard_error_rule: bool) -> usize {
+    if one_standard_error_rule {
+        let candidates: Vec<Option<&[f64]>> = scores
+            .iter()
+            .map(|s| s.iter().all(|m| m.is_finite()).then_some(s.as_slice()))
+            .collect();
+        return one_standard_error(&candidates).unwrap_or(0);
+    }
+    let means: Vec<f64> = scores
+        .iter()
+        .map(|s| s.iter().sum::<f64>() / s.len().max(1) as f64)
+        .collect();
+    let lowest = means.iter().copied().fold(f64::INFINITY, f64::min);
+    if !lowest.is_finite() {
+        return 0;
+    }
+    means
+        .iter()
+        .position(|&m| m <= lowest * (1.0 + VALIDATION_TIE))
+        .unwrap_or(0)
+}
+
 /// What [`GradientIrl::validate`] found.
 struct Validation {
     /// The chosen λ (None: the fixed fit).
@@ -972,6 +1039,30 @@ impl IrlAlgorithm for GradientIrl {
                     None
                 } else if held.is_empty() {
                     Some(path[0])
+                } else if let Selection::KFold {
+                    folds,
+                    one_standard_error,
+                } = set.selection
+                {
+                    return self.fit_by_folds(
+                        demonstrations,
+                        problems,
+                        solver,
+                        &validation_folds(demonstrations, folds, set.validation_seed),
+                        &path,
+                        target,
+                        &scale,
+                        &names,
+                        initial(1),
+                        one_standard_error,
+                        &mut Record {
+                            start,
+                            history: &mut history,
+                            observer: &mut *observer,
+                            offset: 0,
+                            selection: false,
+                        },
+                    );
                 } else if set.selection == Selection::ApproximateLeaveOneOut {
                     return self.fit_by_loo(
                         demonstrations,
@@ -1199,6 +1290,186 @@ impl GradientIrl {
             initial_schedule: schedule_of(names, scale, &w_start, 1),
             history: std::mem::take(record.history),
             ocp_solves: fit.solves,
+            stop,
+        })
+    }
+
+    /// [`Shrinkage::Validated`] with [`Selection::KFold`]: the fixed fit on every demonstration
+    /// from `w_start` (its entries first, not selection entries); then per fold of `folds`
+    /// (a partition of the demonstrations) the stages on the other demonstrations along `path`
+    /// (descending λ; the fixed stage from the fixed fit of every demonstration, each λ from
+    /// the previous one's weights, at most `path_iterations` each), each candidate — the fixed
+    /// fit (λ = ∞) and each λ — predicting the fold's demonstrations cold (a fold whose fit
+    /// fails scores ∞ for every candidate); [`choose_by_folds`] picks from the
+    /// per-demonstration out-of-fold merits; the chosen λ's stage 2 runs on every demonstration
+    /// (at most `max_iterations`) from the fixed fit, or from the mean of the folds' weights of
+    /// that λ when that is lower in objective (one prediction). The mean out-of-fold merit of
+    /// each candidate is recorded as an [`IterationKind::Validation`] entry (`step`: λ, 0 for
+    /// ∞; accepted: lowest so far); every fold fit's entries are selection entries.
+    #[allow(clippy::too_many_arguments)]
+    fn fit_by_folds(
+        &self,
+        demonstrations: &[Demonstration],
+        problems: &mut [OcpProblem],
+        solver: &dyn OcpSolver,
+        folds: &[Vec<usize>],
+        path: &[f64],
+        target: usize,
+        scale: &[f64],
+        names: &[String],
+        w_start: DVector<f64>,
+        one_standard_error: bool,
+        record: &mut Record,
+    ) -> Result<IrlResult, IrlError> {
+        let set = &self.settings;
+        let nf = scale.len();
+        let d_all = demonstrations.len();
+        fn fit_on<'a>(
+            demos: Vec<&'a Demonstration>,
+            problems: Vec<&'a mut OcpProblem>,
+            n_windows: usize,
+            solver: &'a dyn OcpSolver,
+            scale: &[f64],
+            names: &[String],
+        ) -> Fit<'a> {
+            Fit {
+                demos,
+                problems,
+                solver,
+                scale: scale.to_vec(),
+                n_windows,
+                names: names.to_vec(),
+                solves: 0,
+            }
+        }
+        // the fixed fit of every demonstration
+        record.offset = 0;
+        record.selection = false;
+        let mut fit = fit_on(
+            demonstrations.iter().collect(),
+            problems.iter_mut().collect(),
+            1,
+            solver,
+            scale,
+            names,
+        );
+        let (w1, fixed, stop1) = self.stage_from(
+            &mut fit,
+            w_start.clone(),
+            &Prior::plain(0.0),
+            set.max_iterations,
+            record,
+        )?;
+        let mut solves = fit.solves;
+        drop(fit);
+        let m1 = fixed.merit;
+        // scores[c][d]: demonstration d's merit under candidate c (∞, then path) of its fold
+        let n_candidates = 1 + path.len();
+        let mut scores = vec![vec![f64::INFINITY; d_all]; n_candidates];
+        // per λ: the sum of the folds' weights and how many folds reached it
+        let mut weight_sums: Vec<(DVector<f64>, usize)> = path
+            .iter()
+            .map(|_| (DVector::zeros(target * nf), 0))
+            .collect();
+        record.selection = true;
+        for fold in folds {
+            let mut train = (Vec::new(), Vec::new());
+            let mut held = (Vec::new(), Vec::new(), Vec::new());
+            for (i, (d, p)) in demonstrations.iter().zip(problems.iter_mut()).enumerate() {
+                if fold.contains(&i) {
+                    held.0.push(d);
+                    held.1.push(p);
+                    held.2.push(i);
+                } else {
+                    train.0.push(d);
+                    train.1.push(p);
+                }
+            }
+            let mut fit = fit_on(train.0, train.1, 1, solver, scale, names);
+            record.offset = solves;
+            let stages = self.stages(
+                &mut fit,
+                w1.clone(),
+                target,
+                path,
+                set.path_iterations,
+                None,
+                record,
+            );
+            solves += fit.solves;
+            let Ok((w1f, _, _, ends)) = stages else {
+                continue;
+            };
+            let mut check = fit_on(held.0, held.1, 1, solver, scale, names);
+            let candidates =
+                std::iter::once((1, &w1f)).chain(ends.iter().map(|(_, w, _)| (target, w)));
+            for (c, (n_w, w)) in candidates.enumerate() {
+                check.n_windows = n_w;
+                if let Some(p) = check.predict(w, None) {
+                    for (k, &i) in held.2.iter().enumerate() {
+                        scores[c][i] = merit(check.demos[k], &p.solutions[k].trajectory);
+                    }
+                }
+            }
+            solves += check.solves;
+            for (sum, (_, w, _)) in weight_sums.iter_mut().zip(&ends) {
+                sum.0 += w;
+                sum.1 += 1;
+            }
+        }
+        let chosen = choose_by_folds(&scores, one_standard_error);
+        // the mean out-of-fold merits as validation entries
+        {
+            let mut fit = fit_on(Vec::new(), Vec::new(), 1, solver, scale, names);
+            record.offset = solves;
+            let mut lowest = f64::INFINITY;
+            for (c, s) in scores.iter().enumerate() {
+                let mean = s.iter().sum::<f64>() / d_all as f64;
+                let lambda = if c == 0 { 0.0 } else { path[c - 1] };
+                fit.n_windows = if c == 0 { 1 } else { target };
+                record.push(&fit, mean, lambda, mean < lowest, IterationKind::Validation);
+                lowest = lowest.min(mean);
+            }
+        }
+        record.selection = false;
+        record.offset = solves;
+        let (schedule, stop, more) = match chosen.checked_sub(1) {
+            None => (schedule_of(names, scale, &w1, 1), stop1, 0),
+            Some(i) => {
+                let lambda = path[i];
+                let mut fit = fit_on(
+                    demonstrations.iter().collect(),
+                    problems.iter_mut().collect(),
+                    target,
+                    solver,
+                    scale,
+                    names,
+                );
+                let prior = self.shrinkage_prior(&w1, m1, target, lambda);
+                let mut w = spread(&w1, target);
+                let mut current = fixed;
+                let (sum, n) = &weight_sums[i];
+                if *n > 0 {
+                    let mut hint = sum / *n as f64;
+                    normalise(&mut hint, target);
+                    if let Some(pred) = fit.predict(&hint, Some(&current.solutions)) {
+                        // the fixed weights sit at the prior's reference: objective m1
+                        if pred.merit + prior.terms(&hint, nf).0 < m1 {
+                            w = hint;
+                            current = pred;
+                        }
+                    }
+                }
+                let (wf, _, stop) =
+                    self.minimise(&mut fit, w, current, &prior, set.max_iterations, record);
+                (fit.schedule(&wf), stop, fit.solves)
+            }
+        };
+        Ok(IrlResult {
+            schedule,
+            initial_schedule: schedule_of(names, scale, &w_start, 1),
+            history: std::mem::take(record.history),
+            ocp_solves: solves + more,
             stop,
         })
     }
@@ -1440,6 +1711,89 @@ mod tests {
             Some(1)
         );
         assert_eq!(one_standard_error(&[None, None]), None);
+    }
+
+    #[test]
+    fn k_fold_chooses_the_lowest_mean_out_of_fold_merit() {
+        // candidates: ∞, λ = 1, 0.1, 0.01; five demonstrations each held out once
+        let scores = vec![
+            vec![1.0, 1.2, 0.9, 1.1, 1.3], // mean 1.10
+            vec![0.9, 1.0, 0.8, 1.0, 1.1], // mean 0.96
+            vec![0.7, 1.1, 0.6, 0.9, 1.0], // mean 0.86: the lowest
+            vec![0.5, 1.6, 0.5, 1.0, 1.2], // mean 0.96
+        ];
+        assert_eq!(choose_by_folds(&scores, false), 2);
+        // not the candidate with the most per-demonstration wins (λ = 0.01 has the lowest on
+        // three of five) nor the lowest on one fold: the mean over the demonstrations
+        let mut skewed = scores.clone();
+        skewed[3] = vec![0.5, 2.0, 0.5, 0.5, 0.9]; // mean 0.88
+        assert_eq!(choose_by_folds(&skewed, false), 2);
+        skewed[3][1] = 1.5; // mean 0.78: now the lowest, by more than the tie
+        assert_eq!(choose_by_folds(&skewed, false), 3);
+        // within VALIDATION_TIE of the lowest the stronger prior wins
+        let mut tie = scores.clone();
+        tie[1] = vec![0.7, 1.1, 0.6, 0.9, 1.01]; // mean 0.862 ≤ 0.86·1.02
+        assert_eq!(choose_by_folds(&tie, false), 1);
+        // a failed fold (∞) rules a candidate out; all failed: the fixed fit
+        let mut failed = scores.clone();
+        failed[2][4] = f64::INFINITY;
+        assert_eq!(choose_by_folds(&failed, false), 1);
+        let none = vec![vec![f64::INFINITY; 5]; 4];
+        assert_eq!(choose_by_folds(&none, false), 0);
+        // the one-standard-error rule: λ = 1 is 0.5 above the lowest total, its paired
+        // differences (0.2, −0.1, 0.2, 0.1, 0.1) give √5·sd = 0.27 < 0.5: out, and so is the
+        // fixed fit (1.2 against 0.2); λ = 0.1 wins as with the lowest mean
+        assert_eq!(choose_by_folds(&scores, true), 2);
+        // with noisy differences the strongest prior within one standard error wins: the
+        // fixed fit is 0.3 above in total, √5·sd of (0.5, −0.4, 0.3, −0.3, 0.2) = 0.87
+        let noisy = vec![vec![0.9, 1.1, 0.6, 0.9, 1.0], vec![0.4, 1.5, 0.3, 1.2, 0.8]];
+        assert_eq!(choose_by_folds(&noisy, false), 1);
+        assert_eq!(choose_by_folds(&noisy, true), 0);
+    }
+
+    #[test]
+    fn k_fold_selection_reads_and_writes_and_old_settings_still_read() {
+        let s: GradientIrlSettings = serde_json::from_value(serde_json::json!({
+            "shrinkage": {"validated": [1.0, 0.1, 0.01]},
+            "selection": {"k_fold": {"folds": 5}},
+        }))
+        .unwrap();
+        assert_eq!(
+            s.selection,
+            Selection::KFold {
+                folds: 5,
+                one_standard_error: false
+            }
+        );
+        let written = serde_json::to_value(&s).unwrap();
+        assert_eq!(
+            written["selection"],
+            serde_json::json!({"k_fold": {"folds": 5, "one_standard_error": false}})
+        );
+        let back: GradientIrlSettings = serde_json::from_value(written).unwrap();
+        assert_eq!(back, s);
+        // the settings written before K-fold existed
+        for (text, selection) in [
+            (r#"{"selection": "held_out"}"#, Selection::HeldOut),
+            (
+                r#"{"selection": "approximate_leave_one_out"}"#,
+                Selection::ApproximateLeaveOneOut,
+            ),
+            ("{}", Selection::HeldOut),
+        ] {
+            let s: GradientIrlSettings = serde_json::from_str(text).unwrap();
+            assert_eq!(s.selection, selection, "{text}");
+        }
+        // fewer than two folds are refused
+        let one = GradientIrlSettings {
+            selection: Selection::KFold {
+                folds: 1,
+                one_standard_error: false,
+            },
+            ..GradientIrlSettings::default()
+        };
+        let e = one.check().unwrap_err().to_string();
+        assert!(e.contains("selection:"), "{e}");
     }
 
     #[test]

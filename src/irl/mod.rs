@@ -12,7 +12,9 @@ pub mod moirl;
 pub mod subproblem;
 
 pub use bilevel::{Bilevel, BilevelObjective, BilevelSettings};
-pub use demonstration::{fit_basis, merit, validation_split, Demonstration, FitBasis};
+pub use demonstration::{
+    fit_basis, merit, validation_folds, validation_split, Demonstration, FitBasis,
+};
 pub use gradient::{GradientIrl, GradientIrlSettings, Selection, Shrinkage};
 pub use moirl::{
     Fallback, InitialWeights, MoIrl, MoIrlSettings, PartitionSamples, Refinement, WindowChoice,

@@ -330,9 +330,13 @@ fn k_fold_selection_keeps_a_fixed_truth_fixed_and_takes_the_lowest_mean() {
         );
         assert_eq!(means[0].0, 1);
         assert!(means.iter().all(|m| m.2.is_finite() && m.2 > 0.0));
-        // the entries of the fits on every demonstration frame the selection's
+        // the fixed fit on every demonstration comes first; a chosen λ's fit on every
+        // demonstration last (the fixed fit chosen: the mean merits are the last entries)
         assert!(!kfold.history[0].selection);
-        assert!(!kfold.history.last().unwrap().selection);
+        assert_eq!(
+            kfold.history.last().unwrap().selection,
+            kfold.schedule.windows.len() == 1
+        );
         assert!(kfold.history.iter().filter(|h| h.selection).count() > 4 * 4);
         // the ocp solves are counted across the folds: non-decreasing over the history
         for pair in kfold.history.windows(2) {

@@ -20,8 +20,9 @@
 //! - `--algorithms gradient,moirl,literal` (default `gradient,moirl`; `literal` is the study's
 //!   MO-IRL, `moirl` the robust default variant, `gradient` the gradient IRL default,
 //!   `gradient_loo` it with λ chosen by approximate leave-one-out instead of held-out
-//!   demonstrations, `gradient_kfold` by 5-fold cross-validation (leave-one-out for SDPD and
-//!   SDPI: their fits have 3 and 5 demonstrations), `gradient_kfold_1se` that with the
+//!   demonstrations, `gradient_kfold` by 5-fold cross-validation, its folds scored until 5
+//!   demonstrations are held out (leave-one-out for SDPD and SDPI, whose fits have 3 and 5
+//!   demonstrations; 2 folds of 4 for SIPI's 20), `gradient_kfold_1se` that with the
 //!   one-standard-error rule, `gradient_unregularised` without the prior, `gradient_lambda_X` with the
 //!   prior's strength fixed at λ = X instead of validated)
 //! - `--variants rest,free` (default both)
@@ -64,6 +65,7 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
             selection: Selection::KFold {
                 folds: 5,
                 one_standard_error: false,
+                min_held: 5,
             },
             ..GradientIrlSettings::default()
         }),
@@ -71,6 +73,7 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
             selection: Selection::KFold {
                 folds: 5,
                 one_standard_error: true,
+                min_held: 5,
             },
             ..GradientIrlSettings::default()
         }),

@@ -302,11 +302,13 @@ fn k_fold_selection_keeps_a_fixed_truth_fixed_and_takes_the_lowest_mean() {
     };
     let free = fit(GradientIrlSettings::unregularised());
     let vf = variation_across_windows(&free.schedule.windows);
+    let mut every_fold = 0;
     for one_standard_error in [false, true] {
         let kfold = fit(GradientIrlSettings {
             selection: Selection::KFold {
                 folds: 5,
                 one_standard_error,
+                min_held: 0,
             },
             ..GradientIrlSettings::default()
         });
@@ -361,7 +363,33 @@ fn k_fold_selection_keeps_a_fixed_truth_fixed_and_takes_the_lowest_mean() {
         }
         // the noise has no time structure: the profile stays (nearly) constant
         assert!(vk < 0.25 * vf, "k-fold {vk} vs unregularised {vf}");
+        every_fold = kfold.ocp_solves;
     }
+    // min_held = 2: two of the four leave-one-out folds scored, far fewer solves (the fixed
+    // fit of every demonstration and the final fit are the same)
+    let partial = fit(GradientIrlSettings {
+        selection: Selection::KFold {
+            folds: 5,
+            one_standard_error: false,
+            min_held: 2,
+        },
+        ..GradientIrlSettings::default()
+    });
+    let entries = partial
+        .history
+        .iter()
+        .filter(|h| h.kind == IterationKind::Validation)
+        .count();
+    eprintln!(
+        "k-fold, 2 of 4 folds: {} solves (every fold {every_fold})",
+        partial.ocp_solves
+    );
+    assert_eq!(entries, 4);
+    assert!(
+        partial.ocp_solves < every_fold * 3 / 4,
+        "{} vs {every_fold}",
+        partial.ocp_solves
+    );
 }
 
 #[test]

@@ -77,10 +77,12 @@
 //!   one out-of-fold merit `m_{c,d}` per candidate c; the candidate with the lowest mean
 //!   `(1/D) Σ_d m_{c,d}` wins (the strongest prior within [`super::moirl::VALIDATION_TIE`] of
 //!   it), or with `one_standard_error` the strongest within one paired standard error of it
-//!   (as above). Stage 2 then runs on every demonstration with that λ (at most
+//!   (as above). With `min_held` > 0 the folds are scored in order only until that many
+//!   demonstrations were held out (SIPI's 20 demonstrations in folds of 4 with `min_held` 5:
+//!   two folds; SDPD's 3 and SDPI's 5: every fold). Stage 2 then runs on every demonstration with that λ (at most
 //!   [`GradientIrlSettings::max_iterations`]) from the fixed fit, or from the mean of the
-//!   folds' weights of that λ when that is lower in objective. About K times the held-out
-//!   selection's solves.
+//!   folds' weights of that λ when that is lower in objective. About as many solves as the
+//!   held-out selection times the number of folds scored.
 //!
 //! With one demonstration no demonstration can be left out and the largest candidate is used.
 //! [`Shrinkage::Fixed`] sets λ; [`Shrinkage::Off`] is the single unregularised stage at the
@@ -186,6 +188,11 @@ pub enum Selection {
         /// Choose by the one-standard-error rule instead of the lowest mean (default false).
         #[serde(default)]
         one_standard_error: bool,
+        /// Score the folds in order only until at least this many demonstrations have been
+        /// held out (0, the default: every fold). With D large a few folds hold out enough;
+        /// with D small every fold is scored.
+        #[serde(default)]
+        min_held: usize,
     },
 }
 
@@ -1042,6 +1049,7 @@ impl IrlAlgorithm for GradientIrl {
                 } else if let Selection::KFold {
                     folds,
                     one_standard_error,
+                    min_held,
                 } = set.selection
                 {
                     return self.fit_by_folds(
@@ -1055,6 +1063,7 @@ impl IrlAlgorithm for GradientIrl {
                         &names,
                         initial(1),
                         one_standard_error,
+                        min_held,
                         &mut Record {
                             start,
                             history: &mut history,
@@ -1296,7 +1305,8 @@ impl GradientIrl {
 
     /// [`Shrinkage::Validated`] with [`Selection::KFold`]: the fixed fit on every demonstration
     /// from `w_start` (its entries first, not selection entries); then per fold of `folds`
-    /// (a partition of the demonstrations) the stages on the other demonstrations along `path`
+    /// (a partition of the demonstrations; in order, only until `min_held` demonstrations were
+    /// held out when `min_held` > 0) the stages on the other demonstrations along `path`
     /// (descending λ; the fixed stage from the fixed fit of every demonstration, each λ from
     /// the previous one's weights, at most `path_iterations` each), each candidate — the fixed
     /// fit (λ = ∞) and each λ — predicting the fold's demonstrations cold (a fold whose fit
@@ -1319,6 +1329,7 @@ impl GradientIrl {
         names: &[String],
         w_start: DVector<f64>,
         one_standard_error: bool,
+        min_held: usize,
         record: &mut Record,
     ) -> Result<IrlResult, IrlError> {
         let set = &self.settings;
@@ -1372,7 +1383,13 @@ impl GradientIrl {
             .map(|_| (DVector::zeros(target * nf), 0))
             .collect();
         record.selection = true;
+        // the demonstrations of the folds scored so far
+        let mut scored: Vec<usize> = Vec::new();
         for fold in folds {
+            if min_held > 0 && scored.len() >= min_held {
+                break;
+            }
+            scored.extend(fold);
             let mut train = (Vec::new(), Vec::new());
             let mut held = (Vec::new(), Vec::new(), Vec::new());
             for (i, (d, p)) in demonstrations.iter().zip(problems.iter_mut()).enumerate() {
@@ -1417,6 +1434,11 @@ impl GradientIrl {
                 sum.1 += 1;
             }
         }
+        scored.sort_unstable();
+        let scores: Vec<Vec<f64>> = scores
+            .iter()
+            .map(|s| scored.iter().map(|&i| s[i]).collect())
+            .collect();
         let chosen = choose_by_folds(&scores, one_standard_error);
         // the mean out-of-fold merits as validation entries
         {
@@ -1424,7 +1446,7 @@ impl GradientIrl {
             record.offset = solves;
             let mut lowest = f64::INFINITY;
             for (c, s) in scores.iter().enumerate() {
-                let mean = s.iter().sum::<f64>() / d_all as f64;
+                let mean = s.iter().sum::<f64>() / s.len().max(1) as f64;
                 let lambda = if c == 0 { 0.0 } else { path[c - 1] };
                 fit.n_windows = if c == 0 { 1 } else { target };
                 record.push(&fit, mean, lambda, mean < lowest, IterationKind::Validation);
@@ -1762,13 +1784,14 @@ mod tests {
             s.selection,
             Selection::KFold {
                 folds: 5,
-                one_standard_error: false
+                one_standard_error: false,
+                min_held: 0,
             }
         );
         let written = serde_json::to_value(&s).unwrap();
         assert_eq!(
             written["selection"],
-            serde_json::json!({"k_fold": {"folds": 5, "one_standard_error": false}})
+            serde_json::json!({"k_fold": {"folds": 5, "one_standard_error": false, "min_held": 0}})
         );
         let back: GradientIrlSettings = serde_json::from_value(written).unwrap();
         assert_eq!(back, s);
@@ -1789,6 +1812,7 @@ mod tests {
             selection: Selection::KFold {
                 folds: 1,
                 one_standard_error: false,
+                min_held: 0,
             },
             ..GradientIrlSettings::default()
         };

@@ -75,14 +75,19 @@
 //!   each λ from the previous one's fold weights, never from weights fitted to the fold's own
 //!   demonstrations — and every candidate predicts the fold cold. Each demonstration d so gets
 //!   one out-of-fold merit `m_{c,d}` per candidate c; the candidate with the lowest mean
-//!   `(1/D) Σ_d m_{c,d}` wins (the strongest prior within [`super::moirl::VALIDATION_TIE`] of
+//!   `(1/D) Σ_d m_{c,d}` (over the scored demonstrations) wins (the strongest prior within [`super::moirl::VALIDATION_TIE`] of
 //!   it), or with `one_standard_error` the strongest within one paired standard error of it
 //!   (as above). With `min_held` > 0 the folds are scored in order only until that many
-//!   demonstrations were held out (SIPI's 20 demonstrations in folds of 4 with `min_held` 5:
-//!   two folds; SDPD's 3 and SDPI's 5: every fold). Stage 2 then runs on every demonstration with that λ (at most
+//!   demonstrations were held out, and the means are over those (SIPI's 20 demonstrations
+//!   in folds of 4 with `min_held` 5: two folds; SDPD's 3 and SDPI's 5: every fold). Stage 2
+//!   then runs on every demonstration with that λ (at most
 //!   [`GradientIrlSettings::max_iterations`]) from the fixed fit, or from the mean of the
 //!   folds' weights of that λ when that is lower in objective. About as many solves as the
-//!   held-out selection times the number of folds scored.
+//!   held-out selection times the number of folds scored. On the learning benchmark (5
+//!   folds, `min_held` 5; 12 protocol rows) it lowers the held-out RMSE on the realistic set
+//!   (SDPI 0.75° → 0.68°) but not on the development set (sum of its six rows 9.16° against
+//!   9.09°) in 1.6–3.5× the solves, so it is not the default (README, "Choosing the learning
+//!   algorithm").
 //!
 //! With one demonstration no demonstration can be left out and the largest candidate is used.
 //! [`Shrinkage::Fixed`] sets λ; [`Shrinkage::Off`] is the single unregularised stage at the

@@ -75,19 +75,29 @@ impl Feature for Energy {
             gradient[z.v() + i] += weight * d1 * ctx.u[i];
             gradient[z.u() + i] += weight * d1 * ctx.v[i];
         }
-        // g = (0, u, v, 0): rank-one term over the (v, u) blocks
-        let g = |k: usize| if k < n { ctx.u[k] } else { ctx.v[k - n] };
-        for a in 0..2 * n {
-            for b in 0..2 * n {
-                let mut h = d2 * g(a) * g(b);
-                if a % n == b % n {
-                    h += if (a < n) == (b < n) {
-                        half
-                    } else {
-                        half * sigma
-                    };
+        // g = (0, u, v, 0): rank-one term over the (v, u) blocks; entry (a, b) of the 2n × 2n
+        // (v, u) block, a = block_a·n + i, b = block_b·n + j, gets the PSD diagonal terms
+        // where i = j (half within a block, half·σ across)
+        let g = |block: usize, i: usize| if block == 0 { ctx.u[i] } else { ctx.v[i] };
+        let ld = hessian.nrows();
+        let h = hessian.as_mut_slice();
+        for block_b in 0..2 {
+            for j in 0..n {
+                let gb = g(block_b, j);
+                let col = &mut h[(z.v() + block_b * n + j) * ld + z.v()..][..2 * n];
+                for block_a in 0..2 {
+                    for i in 0..n {
+                        let mut e = d2 * g(block_a, i) * gb;
+                        if i == j {
+                            e += if block_a == block_b {
+                                half
+                            } else {
+                                half * sigma
+                            };
+                        }
+                        col[block_a * n + i] += weight * e;
+                    }
                 }
-                hessian[(z.v() + a, z.v() + b)] += weight * h;
             }
         }
         phi

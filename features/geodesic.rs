@@ -71,15 +71,43 @@ impl Feature for Geodesic {
                 d.body_twist_dv[i * n + a - n]
             }
         };
+        // v_i depends on q_j, v_j only for j an ancestor of i or i itself (j ≤ i < the end of
+        // j's subtree); the other twist Jacobians are exact zeros, whose terms (±0) would leave
+        // the sums unchanged — they start at +0 and a sum of finite floats is never −0 — so they
+        // are skipped: per body, the directions that move it are gathered first.
+        const MAX_DIRECTIONS: usize = 16;
+        let ld = hessian.nrows();
+        let (g, hs) = (gradient.as_mut_slice(), hessian.as_mut_slice());
+        let mut dirs = [(0usize, Motion::zero()); MAX_DIRECTIONS];
         for i in 0..n {
             let body = &d.inertia_origin[i];
             let h = body.mul_motion(&d.v[i]);
+            let mut count = 0;
             for a in 0..2 * n {
-                let ta = twist(i, a);
-                gradient[a] += 2.0 * weight * ta.dot(&h);
+                let j = if a < n { a } else { a - n };
+                if j <= i && i < ctx.model.subtree_end[j] {
+                    if count == MAX_DIRECTIONS {
+                        // (more than 8 ancestors) every direction, zeros included
+                        count = 0;
+                        break;
+                    }
+                    dirs[count] = (a, twist(i, a));
+                    count += 1;
+                }
+            }
+            let dense: Vec<(usize, Motion<f64>)>;
+            let dirs = if count > 0 {
+                &dirs[..count]
+            } else {
+                dense = (0..2 * n).map(|a| (a, twist(i, a))).collect();
+                &dense[..]
+            };
+            for &(a, ta) in dirs {
+                g[a] += 2.0 * weight * ta.dot(&h);
                 let ia = body.mul_motion(&ta);
-                for b in 0..2 * n {
-                    hessian[(b, a)] += 2.0 * weight * twist(i, b).dot(&ia);
+                let col = &mut hs[a * ld..a * ld + 2 * n];
+                for &(b, tb) in dirs {
+                    col[b] += 2.0 * weight * tb.dot(&ia);
                 }
             }
         }

@@ -495,3 +495,123 @@ fn toml_configuration_loads_and_errors_name_the_field() {
         .to_string()
         .contains("epsilon"));
 }
+
+/// Bit patterns of a matrix's entries (for bit-for-bit comparisons).
+fn bits(m: &[f64]) -> Vec<u64> {
+    m.iter().map(|x| x.to_bits()).collect()
+}
+
+/// Issue 19: `geodesic` skips the twist Jacobians that are structurally zero (directions of
+/// joints that are neither the body's nor its ancestors'). Its gradient and Hessian are the
+/// dense sum over every body and direction pair (the former loop, written out here) to the
+/// bit, starting from zero buffers and from buffers holding other features' sums, on a chain
+/// (the arm, the UR5) and a branching tree.
+#[test]
+fn geodesic_sparse_accumulation_equals_the_dense_sum_bitwise() {
+    let mut rng = StdRng::seed_from_u64(19);
+    let geodesic = feature("geodesic");
+    for robot in ["arm2dof.urdf", "ur5_robot.urdf", "tree_test.urdf"] {
+        let model = load_urdf(data_path(&format!("robots/{robot}"))).unwrap();
+        let n = model.nv();
+        for trial in 0..4 {
+            let z = random_z(&model, &mut rng);
+            let m = z.len();
+            // trial 0, 1: zero start; 2, 3: a start as left by the features before
+            let (g0, h0) = if trial < 2 {
+                (DVector::zeros(m), DMatrix::zeros(m, m))
+            } else {
+                let g = DVector::from_fn(m, |_, _| rng.random_range(-3.0..3.0));
+                let a = DMatrix::from_fn(m, m, |_, _| rng.random_range(-1.0..1.0));
+                (g, &a * a.transpose())
+            };
+            let weight = 0.37 + trial as f64;
+            let (got_g, got_h, want_g, want_h) = with_context(&model, &z, |ctx| {
+                let (mut g, mut h) = (g0.clone(), h0.clone());
+                geodesic.accumulate_derivatives(ctx, weight, &mut g, &mut h);
+                let (mut wg, mut wh) = (g0.clone(), h0.clone());
+                let d = ctx.data;
+                let twist = |i: usize, a: usize| {
+                    if a < n {
+                        d.body_twist_dq[i * n + a]
+                    } else {
+                        d.body_twist_dv[i * n + a - n]
+                    }
+                };
+                for i in 0..n {
+                    let body = &d.inertia_origin[i];
+                    let hm = body.mul_motion(&d.v[i]);
+                    for a in 0..2 * n {
+                        let ta = twist(i, a);
+                        wg[a] += 2.0 * weight * ta.dot(&hm);
+                        let ia = body.mul_motion(&ta);
+                        for b in 0..2 * n {
+                            wh[(b, a)] += 2.0 * weight * twist(i, b).dot(&ia);
+                        }
+                    }
+                }
+                (g, h, wg, wh)
+            });
+            let tag = format!("{robot} #{trial}");
+            assert_eq!(
+                bits(got_g.as_slice()),
+                bits(want_g.as_slice()),
+                "{tag}: gradient"
+            );
+            assert_eq!(
+                bits(got_h.as_slice()),
+                bits(want_h.as_slice()),
+                "{tag}: Hessian"
+            );
+        }
+    }
+}
+
+/// Issue 19: `energy` fills its (v, u) Hessian block by blocks through a slice; equal to the
+/// former loop over the 2n × 2n entries with `a % n == b % n` (written out here) to the bit.
+#[test]
+fn energy_block_accumulation_equals_the_former_loop_bitwise() {
+    let mut rng = StdRng::seed_from_u64(23);
+    let energy = feature("energy");
+    let epsilon = 1e-2;
+    for robot in ["arm2dof.urdf", "ur5_robot.urdf"] {
+        let model = load_urdf(data_path(&format!("robots/{robot}"))).unwrap();
+        let n = model.nv();
+        for trial in 0..4 {
+            let z = random_z(&model, &mut rng);
+            let m = z.len();
+            let h0 = DMatrix::from_fn(m, m, |_, _| rng.random_range(-1.0..1.0));
+            let weight = 0.7 + trial as f64;
+            let got = with_context(&model, &z, |ctx| {
+                let (mut g, mut h) = (DVector::zeros(m), h0.clone());
+                energy.accumulate_derivatives(ctx, weight, &mut g, &mut h);
+                h
+            });
+            let (v, u) = (&z[n..2 * n], &z[2 * n..3 * n]);
+            let s: f64 = v.iter().zip(u).map(|(v, u)| v * u).sum();
+            let phi = (s * s + epsilon).sqrt();
+            let d2 = epsilon / (phi * phi * phi);
+            let half = 0.5 * s.abs() / phi;
+            let sigma = s.signum();
+            let g = |k: usize| if k < n { u[k] } else { v[k - n] };
+            let mut want = h0.clone();
+            for a in 0..2 * n {
+                for b in 0..2 * n {
+                    let mut h = d2 * g(a) * g(b);
+                    if a % n == b % n {
+                        h += if (a < n) == (b < n) {
+                            half
+                        } else {
+                            half * sigma
+                        };
+                    }
+                    want[(n + a, n + b)] += weight * h;
+                }
+            }
+            assert_eq!(
+                bits(got.as_slice()),
+                bits(want.as_slice()),
+                "{robot} #{trial}"
+            );
+        }
+    }
+}

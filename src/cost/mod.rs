@@ -104,6 +104,26 @@ pub fn accumulate_gauss_newton(
     gradient: &mut DVector<f64>,
     hessian: &mut DMatrix<f64>,
 ) {
+    // residual lengths of the features on the arms (3: a frame's velocity; nv ∈ {1, 2, 3, 6, 7}:
+    // the joint accelerations) on a fixed-size dot product, the same sums in the same order
+    match residual.len() {
+        1 => gauss_newton_fixed::<1>(residual, blocks, weight, gradient, hessian),
+        2 => gauss_newton_fixed::<2>(residual, blocks, weight, gradient, hessian),
+        3 => gauss_newton_fixed::<3>(residual, blocks, weight, gradient, hessian),
+        6 => gauss_newton_fixed::<6>(residual, blocks, weight, gradient, hessian),
+        7 => gauss_newton_fixed::<7>(residual, blocks, weight, gradient, hessian),
+        _ => gauss_newton_dynamic(residual, blocks, weight, gradient, hessian),
+    }
+}
+
+/// [`accumulate_gauss_newton`] for any residual length.
+fn gauss_newton_dynamic(
+    residual: &[f64],
+    blocks: &[(usize, &DMatrix<f64>)],
+    weight: f64,
+    gradient: &mut DVector<f64>,
+    hessian: &mut DMatrix<f64>,
+) {
     let two_w = 2.0 * weight;
     let m = residual.len();
     let ldh = hessian.nrows();
@@ -138,6 +158,72 @@ pub fn accumulate_gauss_newton(
     }
 }
 
+/// [`gauss_newton_dynamic`] for residuals of length `M`: the columns gathered once as
+/// `&[f64; M]` (flat, block by block), so that the dot products unroll. The same products summed
+/// in the same order, each Hessian entry updated by the same `+=`s in the same order (the loops
+/// run over the blocks as in the dynamic path): bit-identical (unit test). More than
+/// `MAX_COLUMNS` columns or `MAX_BLOCKS` blocks take the dynamic path.
+fn gauss_newton_fixed<const M: usize>(
+    residual: &[f64],
+    blocks: &[(usize, &DMatrix<f64>)],
+    weight: f64,
+    gradient: &mut DVector<f64>,
+    hessian: &mut DMatrix<f64>,
+) {
+    const MAX_COLUMNS: usize = 32;
+    const MAX_BLOCKS: usize = 8;
+    let total: usize = blocks.iter().map(|b| b.1.ncols()).sum();
+    if total > MAX_COLUMNS || blocks.len() > MAX_BLOCKS || blocks.iter().any(|b| b.1.nrows() < M) {
+        return gauss_newton_dynamic(residual, blocks, weight, gradient, hessian);
+    }
+    let two_w = 2.0 * weight;
+    let r: &[f64; M] = residual.try_into().expect("residual of length M");
+    let zero = [0.0; M];
+    let mut cols: [&[f64; M]; MAX_COLUMNS] = [&zero; MAX_COLUMNS];
+    let mut index = [0usize; MAX_COLUMNS];
+    // columns of block b: start[b]..start[b + 1]
+    let mut start = [0usize; MAX_BLOCKS + 1];
+    let mut c = 0;
+    for (b, &(o, j)) in blocks.iter().enumerate() {
+        let ld = j.nrows();
+        for (jc, col) in j.as_slice().chunks_exact(ld).enumerate() {
+            cols[c] = col[..M].try_into().expect("M rows");
+            index[c] = o + jc;
+            c += 1;
+        }
+        start[b + 1] = c;
+    }
+    fn dot<const M: usize>(a: &[f64; M], b: &[f64; M]) -> f64 {
+        a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>()
+    }
+    let ldh = hessian.nrows();
+    let h = hessian.as_mut_slice();
+    let g = gradient.as_mut_slice();
+    let nb = blocks.len();
+    for ia in 0..nb {
+        for ca in start[ia]..start[ia + 1] {
+            g[index[ca]] += two_w * dot(cols[ca], r);
+        }
+        for ib in ia..nb {
+            let same = ib == ia;
+            for ca in start[ia]..start[ia + 1] {
+                let (col_a, i) = (cols[ca], index[ca]);
+                let first = if same { ca } else { start[ib] };
+                for cb in first..start[ib + 1] {
+                    let v = two_w * dot(col_a, cols[cb]);
+                    let j = index[cb];
+                    h[j * ldh + i] += v;
+                    // the dynamic path's `i != j || !same`: another column of the block, or
+                    // another block
+                    if cb != ca {
+                        h[i * ldh + j] += v;
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// For `φ = |x|²` of one block of the knot variables starting at `offset`: adds `weight·2x` to
 /// the gradient and `weight·2I` to the Hessian (exact); returns φ.
 pub fn accumulate_squared_block(
@@ -152,4 +238,39 @@ pub fn accumulate_squared_block(
         hessian[(offset + i, offset + i)] += 2.0 * weight;
     }
     x.iter().map(|x| x * x).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The fixed-size Gauss–Newton accumulation equals the dynamic one bit for bit, for every
+    /// residual length it serves, with blocks of several widths and row counts above `m`.
+    #[test]
+    fn gauss_newton_fixed_equals_dynamic_bitwise() {
+        let val = |i: usize, s: f64| (0.37 * i as f64 + s).sin() * (1.0 + 0.1 * i as f64);
+        for m in [1, 2, 3, 6, 7] {
+            let n = 7;
+            let residual: Vec<f64> = (0..m).map(|i| val(i, 0.3)).collect();
+            let a = DMatrix::from_fn(m + 1, n, |r, c| val(r * n + c, 1.1));
+            let b = DMatrix::from_fn(m, n, |r, c| val(r * n + c, 2.3));
+            let c = DMatrix::from_fn(m, 3, |r, c| val(r * 3 + c, -0.7));
+            let blocks = [(0, &a), (n, &b), (2 * n, &c)];
+            let dim = 3 * n + 3;
+            let start_g = DVector::from_fn(dim, |i, _| val(i, 0.9));
+            let start_h = DMatrix::from_fn(dim, dim, |r, c| val(r * dim + c, 0.2));
+            let (mut g1, mut h1) = (start_g.clone(), start_h.clone());
+            let (mut g2, mut h2) = (start_g.clone(), start_h.clone());
+            gauss_newton_dynamic(&residual, &blocks, 0.8, &mut g1, &mut h1);
+            accumulate_gauss_newton(&residual, &blocks, 0.8, &mut g2, &mut h2);
+            let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(g1.as_slice()),
+                bits(g2.as_slice()),
+                "m = {m}: gradient"
+            );
+            assert_eq!(bits(h1.as_slice()), bits(h2.as_slice()), "m = {m}: Hessian");
+            assert_ne!(h1, start_h, "m = {m}: the Hessian was updated");
+        }
+    }
 }

@@ -110,8 +110,8 @@ impl Model {
         dq: &mut DMatrix<T>,
         dv: &mut DMatrix<T>,
     ) {
-        dq.fill(T::zero());
-        dv.fill(T::zero());
+        dq.as_mut_slice().fill(T::zero());
+        dv.as_mut_slice().fill(T::zero());
         let p = self.frame_position(data, frame);
         // Walk from the frame's body to the root; `below` accumulates Σ_{k≻m} J_k v_k.
         let mut below = Vector3::zeros();

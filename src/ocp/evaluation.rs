@@ -210,12 +210,22 @@ impl OcpProblem {
             .step_derivatives(dynamics, &x[..2 * n], u, x_next_qv, fx_qv, fu_qv)?;
         out.x_next.as_mut_slice()[..2 * n].copy_from_slice(x_next_qv);
         out.x_next.as_mut_slice()[2 * n..].copy_from_slice(u);
-        out.fx.fill(0.0);
-        out.fu.fill(0.0);
-        out.fx.view_mut((0, 0), (2 * n, 2 * n)).copy_from(fx_qv);
-        out.fu.view_mut((0, 0), (2 * n, n)).copy_from(fu_qv);
-        for i in 0..n {
-            out.fu[(2 * n + i, i)] = 1.0;
+        // F_x = [[f_x, 0], [0, 0]] and F_u = [[f_u], [I]] (the p rows and columns), column by
+        // column through slices (nalgebra's element iterators cost ~10 instructions an entry)
+        let nx = 3 * n;
+        let (fx, fu) = (out.fx.as_mut_slice(), out.fu.as_mut_slice());
+        let (fx_src, fu_src) = (fx_qv.as_slice(), fu_qv.as_slice());
+        for j in 0..2 * n {
+            let col = &mut fx[j * nx..(j + 1) * nx];
+            col[..2 * n].copy_from_slice(&fx_src[j * 2 * n..(j + 1) * 2 * n]);
+            col[2 * n..].fill(0.0);
+        }
+        fx[2 * n * nx..].fill(0.0);
+        for j in 0..n {
+            let col = &mut fu[j * nx..(j + 1) * nx];
+            col[..2 * n].copy_from_slice(&fu_src[j * 2 * n..(j + 1) * 2 * n]);
+            col[2 * n..].fill(0.0);
+            col[2 * n + j] = 1.0;
         }
         let model = self.dynamics.model();
         let (q, v, p) = (&x[..n], &x[n..2 * n], &x[2 * n..3 * n]);
@@ -229,8 +239,8 @@ impl OcpProblem {
             dt: self.dynamics.dt(),
             frame_scratch,
         };
-        grad.fill(0.0);
-        hess.fill(0.0);
+        grad.as_mut_slice().fill(0.0);
+        hess.as_mut_slice().fill(0.0);
         let mut cost = 0.0;
         for (i, f) in self.features.features.iter().enumerate() {
             let w = self.cost_weight(k, i);
@@ -533,8 +543,37 @@ impl OcpProblem {
         traj: &Trajectory,
         multipliers: &Multipliers,
     ) -> Result<KktResidual, DynamicsError> {
+        self.kkt_residual_inner(ws, traj, multipliers, None)
+    }
+
+    /// [`OcpProblem::kkt_residual`] from knot derivatives already evaluated at `traj`:
+    /// `knots[k]` the [`OcpProblem::calc_diff`] of knot k at `(x_k, u_k)` (only `x_next`, `l_x`,
+    /// `l_u`, `F_x`, `F_u` are read), so no knot is evaluated again; the same residual to the
+    /// bit, `calc_diff` being deterministic.
+    pub fn kkt_residual_from_knots(
+        &self,
+        ws: &mut ProblemWorkspace,
+        traj: &Trajectory,
+        multipliers: &Multipliers,
+        knots: &[KnotDerivatives],
+    ) -> Result<KktResidual, DynamicsError> {
+        assert_eq!(
+            knots.len(),
+            self.horizon,
+            "one KnotDerivatives per running knot"
+        );
+        self.kkt_residual_inner(ws, traj, multipliers, Some(knots))
+    }
+
+    fn kkt_residual_inner(
+        &self,
+        ws: &mut ProblemWorkspace,
+        traj: &Trajectory,
+        multipliers: &Multipliers,
+        knots: Option<&[KnotDerivatives]>,
+    ) -> Result<KktResidual, DynamicsError> {
         let (nx, horizon) = (self.nx(), self.horizon);
-        let mut kd = KnotDerivatives::new(self);
+        let mut own = None;
         let mut stationarity: f64 = 0.0;
         let mut gaps: f64 = 0.0;
         let x0 = self.initial_state();
@@ -552,7 +591,14 @@ impl OcpProblem {
         let mut gx = vec![0.0; nx];
         let mut gu = vec![0.0; nu];
         for k in 0..horizon {
-            self.calc_diff(ws, k, traj.xs[k].as_slice(), traj.us[k].as_slice(), &mut kd)?;
+            let kd: &KnotDerivatives = match knots {
+                Some(knots) => &knots[k],
+                None => {
+                    let kd = own.get_or_insert_with(|| KnotDerivatives::new(self));
+                    self.calc_diff(ws, k, traj.xs[k].as_slice(), traj.us[k].as_slice(), kd)?;
+                    kd
+                }
+            };
             let lam_next = get(&multipliers.dynamics, k, nx).unwrap_or(zero_x.as_slice());
             for (i, x) in traj.xs[k + 1].iter().enumerate() {
                 gaps = gaps.max((kd.x_next[i] - x).abs());

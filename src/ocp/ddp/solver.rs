@@ -354,12 +354,10 @@ impl<'a> Run<'a> {
         self.cost = cost;
         let (mut rows, mut cols) = (0, 0);
         for kd in &self.kd {
-            for j in 0..self.nx {
-                for i in 0..self.nx {
-                    if kd.fx[(i, j)] != 0.0 {
-                        rows = rows.max(i + 1);
-                        cols = cols.max(j + 1);
-                    }
+            for (j, col) in kd.fx.as_slice().chunks_exact(self.nx).enumerate() {
+                if let Some(last) = col.iter().rposition(|&v| v != 0.0) {
+                    rows = rows.max(last + 1);
+                    cols = cols.max(j + 1);
                 }
             }
         }
@@ -1384,10 +1382,14 @@ impl<'a> Run<'a> {
             dynamics: f64::NAN,
             constraints: f64::NAN,
         };
-        let kkt = self
-            .problem
-            .kkt_residual(&mut self.ws, &traj, &multipliers)
-            .unwrap_or(nan);
+        // the knot derivatives of the returned point, when they are at hand
+        let kkt = if self.linearized {
+            self.problem
+                .kkt_residual_from_knots(&mut self.ws, &traj, &multipliers, &self.kd)
+        } else {
+            self.problem.kkt_residual(&mut self.ws, &traj, &multipliers)
+        }
+        .unwrap_or(nan);
         let cost = if self.linearized {
             self.cost
         } else {

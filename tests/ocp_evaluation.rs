@@ -318,3 +318,70 @@ fn reference_optima_satisfy_the_kkt_conditions() {
     }
     assert_eq!(checked, 11);
 }
+
+/// Issue 19: DDP's final KKT residual comes from the knot derivatives it already holds
+/// ([`OcpProblem::kkt_residual_from_knots`]); it is [`OcpProblem::kkt_residual`]'s to the bit, at
+/// the reference optima (costates of the recursion) and at a perturbed trajectory with other
+/// multipliers, including state and control bound multipliers.
+#[test]
+fn kkt_residual_from_knots_equals_the_fresh_evaluation_bitwise() {
+    let doc = load_json("ocp_solutions.json");
+    let mut checked = 0;
+    for row in doc["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["solver"] == "reference")
+        .take(4)
+    {
+        let problem = reference_problem(row);
+        let (nx, nu, t) = (problem.nx(), problem.nu(), problem.horizon);
+        let mut traj = reference_trajectory(row);
+        let mu = vec_of(&row["multipliers_terminal_equalities"]);
+        for perturbed in [false, true] {
+            let mut multipliers = Multipliers {
+                dynamics: costates(&problem, &traj, &mu),
+                terminal: mu.clone(),
+                ..Default::default()
+            };
+            if perturbed {
+                traj.us[50][0] += 0.01;
+                traj.xs[30][1] -= 0.002;
+                let wave = |k: usize, i: usize| (0.1 * (k * 7 + i) as f64).sin();
+                multipliers.state_bounds = (0..t)
+                    .map(|k| DVector::from_fn(nx, |i, _| wave(k, i)))
+                    .collect();
+                multipliers.control_bounds = (0..t)
+                    .map(|k| DVector::from_fn(nu, |i, _| wave(k, i + 3)))
+                    .collect();
+            }
+            let mut ws = problem.create_workspace();
+            let knots: Vec<KnotDerivatives> = (0..t)
+                .map(|k| {
+                    let mut kd = KnotDerivatives::new(&problem);
+                    problem
+                        .calc_diff(
+                            &mut ws,
+                            k,
+                            traj.xs[k].as_slice(),
+                            traj.us[k].as_slice(),
+                            &mut kd,
+                        )
+                        .unwrap();
+                    kd
+                })
+                .collect();
+            let fresh = problem.kkt_residual(&mut ws, &traj, &multipliers).unwrap();
+            let reused = problem
+                .kkt_residual_from_knots(&mut ws, &traj, &multipliers, &knots)
+                .unwrap();
+            let bits = |k: &moirl::ocp::KktResidual| {
+                [k.stationarity, k.dynamics, k.constraints].map(f64::to_bits)
+            };
+            assert_eq!(bits(&fresh), bits(&reused), "{} {perturbed}", row["q0"]);
+            assert!(fresh.stationarity > 0.0 && fresh.stationarity.is_finite());
+        }
+        checked += 1;
+    }
+    assert_eq!(checked, 4);
+}

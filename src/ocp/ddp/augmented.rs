@@ -158,16 +158,16 @@ impl Augmented {
     /// State term at knot `k` ∈ 1…T: returns ψ and writes its gradient and (diagonal) Hessian.
     pub fn state_term(&self, k: usize, x: &[f64], grad: &mut [f64], hdiag: &mut [f64]) -> f64 {
         let o = (k - 1) * self.nx;
+        let n = self.nx;
+        // every slice cut to n first, so that the loops run without bounds checks
+        let x = &x[..n];
+        let grad = &mut grad[..n];
+        let hdiag = &mut hdiag[..n];
+        let (lo_b, hi_b) = (&self.xl[..n], &self.xu[..n]);
+        let (n_lo, n_hi) = (&self.x_lo[o..o + n], &self.x_hi[o..o + n]);
         let mut value = 0.0;
-        for i in 0..self.nx {
-            let (v, g, h) = box_term(
-                x[i],
-                self.xl[i],
-                self.xu[i],
-                self.x_lo[o + i],
-                self.x_hi[o + i],
-                self.rho_bound,
-            );
+        for i in 0..n {
+            let (v, g, h) = box_term(x[i], lo_b[i], hi_b[i], n_lo[i], n_hi[i], self.rho_bound);
             value += v;
             grad[i] = g;
             hdiag[i] = h;
@@ -179,14 +179,21 @@ impl Augmented {
     /// how many entries changed.
     pub fn state_sides(&self, k: usize, x: &[f64], dx: &[f64], sides: &mut [u8]) -> usize {
         let o = (k - 1) * self.nx;
+        let n = self.nx;
+        // every slice cut to n first, so that the loops run without bounds checks
+        let x = &x[..n];
+        let dx = &dx[..n];
+        let sides = &mut sides[..n];
+        let (lo_b, hi_b) = (&self.xl[..n], &self.xu[..n]);
+        let (n_lo, n_hi) = (&self.x_lo[o..o + n], &self.x_hi[o..o + n]);
         let mut changed = 0;
-        for i in 0..self.nx {
+        for i in 0..n {
             let sd = box_sides(
                 x[i] + dx[i],
-                self.xl[i],
-                self.xu[i],
-                self.x_lo[o + i],
-                self.x_hi[o + i],
+                lo_b[i],
+                hi_b[i],
+                n_lo[i],
+                n_hi[i],
                 self.rho_bound,
             );
             changed += usize::from(sd != sides[i]);
@@ -198,14 +205,21 @@ impl Augmented {
     /// Active sides of the control bounds of knot `k` at `u + du` (see [`Self::state_sides`]).
     pub fn control_sides(&self, k: usize, u: &[f64], du: &[f64], sides: &mut [u8]) -> usize {
         let o = k * self.nu;
+        let n = self.nu;
+        // every slice cut to n first, so that the loops run without bounds checks
+        let u = &u[..n];
+        let du = &du[..n];
+        let sides = &mut sides[..n];
+        let (lo_b, hi_b) = (&self.ul[..n], &self.uu[..n]);
+        let (n_lo, n_hi) = (&self.u_lo[o..o + n], &self.u_hi[o..o + n]);
         let mut changed = 0;
-        for i in 0..self.nu {
+        for i in 0..n {
             let sd = box_sides(
                 u[i] + du[i],
-                self.ul[i],
-                self.uu[i],
-                self.u_lo[o + i],
-                self.u_hi[o + i],
+                lo_b[i],
+                hi_b[i],
+                n_lo[i],
+                n_hi[i],
                 self.rho_bound,
             );
             changed += usize::from(sd != sides[i]);
@@ -224,14 +238,22 @@ impl Augmented {
         hdiag: &mut [f64],
     ) {
         let o = (k - 1) * self.nx;
-        for i in 0..self.nx {
+        let n = self.nx;
+        // every slice cut to n first, so that the loops run without bounds checks
+        let x = &x[..n];
+        let sides = &sides[..n];
+        let grad = &mut grad[..n];
+        let hdiag = &mut hdiag[..n];
+        let (lo_b, hi_b) = (&self.xl[..n], &self.xu[..n]);
+        let (n_lo, n_hi) = (&self.x_lo[o..o + n], &self.x_hi[o..o + n]);
+        for i in 0..n {
             (grad[i], hdiag[i]) = box_piece(
                 x[i],
                 sides[i],
-                self.xl[i],
-                self.xu[i],
-                self.x_lo[o + i],
-                self.x_hi[o + i],
+                lo_b[i],
+                hi_b[i],
+                n_lo[i],
+                n_hi[i],
                 self.rho_bound,
             );
         }
@@ -247,14 +269,22 @@ impl Augmented {
         hdiag: &mut [f64],
     ) {
         let o = k * self.nu;
-        for i in 0..self.nu {
+        let n = self.nu;
+        // every slice cut to n first, so that the loops run without bounds checks
+        let u = &u[..n];
+        let sides = &sides[..n];
+        let grad = &mut grad[..n];
+        let hdiag = &mut hdiag[..n];
+        let (lo_b, hi_b) = (&self.ul[..n], &self.uu[..n]);
+        let (n_lo, n_hi) = (&self.u_lo[o..o + n], &self.u_hi[o..o + n]);
+        for i in 0..n {
             (grad[i], hdiag[i]) = box_piece(
                 u[i],
                 sides[i],
-                self.ul[i],
-                self.uu[i],
-                self.u_lo[o + i],
-                self.u_hi[o + i],
+                lo_b[i],
+                hi_b[i],
+                n_lo[i],
+                n_hi[i],
                 self.rho_bound,
             );
         }
@@ -263,34 +293,29 @@ impl Augmented {
     /// ψ of the state term at knot `k` ∈ 1…T.
     pub fn state_value(&self, k: usize, x: &[f64]) -> f64 {
         let o = (k - 1) * self.nx;
-        (0..self.nx)
-            .map(|i| {
-                box_term(
-                    x[i],
-                    self.xl[i],
-                    self.xu[i],
-                    self.x_lo[o + i],
-                    self.x_hi[o + i],
-                    self.rho_bound,
-                )
-                .0
-            })
+        let n = self.nx;
+        // every slice cut to n first, so that the loops run without bounds checks
+        let x = &x[..n];
+        let (lo_b, hi_b) = (&self.xl[..n], &self.xu[..n]);
+        let (n_lo, n_hi) = (&self.x_lo[o..o + n], &self.x_hi[o..o + n]);
+        (0..n)
+            .map(|i| box_term(x[i], lo_b[i], hi_b[i], n_lo[i], n_hi[i], self.rho_bound).0)
             .sum()
     }
 
     /// Control term at knot `k` ∈ 0…T−1: returns ψ and writes its gradient and diagonal Hessian.
     pub fn control_term(&self, k: usize, u: &[f64], grad: &mut [f64], hdiag: &mut [f64]) -> f64 {
         let o = k * self.nu;
+        let n = self.nu;
+        // every slice cut to n first, so that the loops run without bounds checks
+        let u = &u[..n];
+        let grad = &mut grad[..n];
+        let hdiag = &mut hdiag[..n];
+        let (lo_b, hi_b) = (&self.ul[..n], &self.uu[..n]);
+        let (n_lo, n_hi) = (&self.u_lo[o..o + n], &self.u_hi[o..o + n]);
         let mut value = 0.0;
-        for i in 0..self.nu {
-            let (v, g, h) = box_term(
-                u[i],
-                self.ul[i],
-                self.uu[i],
-                self.u_lo[o + i],
-                self.u_hi[o + i],
-                self.rho_bound,
-            );
+        for i in 0..n {
+            let (v, g, h) = box_term(u[i], lo_b[i], hi_b[i], n_lo[i], n_hi[i], self.rho_bound);
             value += v;
             grad[i] = g;
             hdiag[i] = h;
@@ -301,18 +326,13 @@ impl Augmented {
     /// ψ of the control term at knot `k`.
     pub fn control_value(&self, k: usize, u: &[f64]) -> f64 {
         let o = k * self.nu;
-        (0..self.nu)
-            .map(|i| {
-                box_term(
-                    u[i],
-                    self.ul[i],
-                    self.uu[i],
-                    self.u_lo[o + i],
-                    self.u_hi[o + i],
-                    self.rho_bound,
-                )
-                .0
-            })
+        let n = self.nu;
+        // every slice cut to n first, so that the loops run without bounds checks
+        let u = &u[..n];
+        let (lo_b, hi_b) = (&self.ul[..n], &self.uu[..n]);
+        let (n_lo, n_hi) = (&self.u_lo[o..o + n], &self.u_hi[o..o + n]);
+        (0..n)
+            .map(|i| box_term(u[i], lo_b[i], hi_b[i], n_lo[i], n_hi[i], self.rho_bound).0)
             .sum()
     }
 

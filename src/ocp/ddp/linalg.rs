@@ -163,7 +163,26 @@ pub(crate) fn gemm_tn(
 }
 
 /// `y ← α A[..m, ..k] x + β y` with `m = y.len()`, `k = x.len()` (a leading block of A).
+/// The lengths of the DDP's knot vectors (nv, 2·nv, 3·nv for nv ∈ {1, 2, 3, 6, 7}) run on a
+/// fixed-size column axpy, the same operations in the same order (unit test: bit-identical).
 pub(crate) fn gemv_n(y: &mut [f64], alpha: f64, a: &DMatrix<f64>, x: &[f64], beta: f64) {
+    match y.len() {
+        1 => gemv_n_fixed::<1>(y, alpha, a, x, beta),
+        2 => gemv_n_fixed::<2>(y, alpha, a, x, beta),
+        3 => gemv_n_fixed::<3>(y, alpha, a, x, beta),
+        4 => gemv_n_fixed::<4>(y, alpha, a, x, beta),
+        6 => gemv_n_fixed::<6>(y, alpha, a, x, beta),
+        7 => gemv_n_fixed::<7>(y, alpha, a, x, beta),
+        9 => gemv_n_fixed::<9>(y, alpha, a, x, beta),
+        12 => gemv_n_fixed::<12>(y, alpha, a, x, beta),
+        14 => gemv_n_fixed::<14>(y, alpha, a, x, beta),
+        18 => gemv_n_fixed::<18>(y, alpha, a, x, beta),
+        21 => gemv_n_fixed::<21>(y, alpha, a, x, beta),
+        _ => gemv_n_dynamic(y, alpha, a, x, beta),
+    }
+}
+
+fn gemv_n_dynamic(y: &mut [f64], alpha: f64, a: &DMatrix<f64>, x: &[f64], beta: f64) {
     let (m, k, lda) = (y.len(), x.len(), a.nrows());
     assert!(m <= lda && k <= a.ncols(), "gemv_n: dimensions");
     let a = a.as_slice();
@@ -182,8 +201,48 @@ pub(crate) fn gemv_n(y: &mut [f64], alpha: f64, a: &DMatrix<f64>, x: &[f64], bet
     }
 }
 
-/// `y ← α A[..k, ..m]ᵀ x + β y` with `m = y.len()`, `k = x.len()`.
+/// [`gemv_n_dynamic`] with `y.len() == M`.
+fn gemv_n_fixed<const M: usize>(y: &mut [f64], alpha: f64, a: &DMatrix<f64>, x: &[f64], beta: f64) {
+    let (k, lda) = (x.len(), a.nrows());
+    assert!(M <= lda && k <= a.ncols(), "gemv_n: dimensions");
+    let y: &mut [f64; M] = y.try_into().expect("y of length M");
+    let a = a.as_slice();
+    if beta == 0.0 {
+        *y = [0.0; M];
+    } else if beta != 1.0 {
+        y.iter_mut().for_each(|v| *v *= beta);
+    }
+    for (p, &xp) in x.iter().enumerate() {
+        let s = alpha * xp;
+        if s != 0.0 {
+            let col: &[f64; M] = a[p * lda..p * lda + M].try_into().expect("M rows");
+            for (yi, &ai) in y.iter_mut().zip(col) {
+                *yi += s * ai;
+            }
+        }
+    }
+}
+
+/// `y ← α A[..k, ..m]ᵀ x + β y` with `m = y.len()`, `k = x.len()`; the dot products of the
+/// DDP's knot lengths (as [`gemv_n`]) on fixed-size slices, the same sums in the same order.
 pub(crate) fn gemv_t(y: &mut [f64], alpha: f64, a: &DMatrix<f64>, x: &[f64], beta: f64) {
+    match x.len() {
+        1 => gemv_t_fixed::<1>(y, alpha, a, x, beta),
+        2 => gemv_t_fixed::<2>(y, alpha, a, x, beta),
+        3 => gemv_t_fixed::<3>(y, alpha, a, x, beta),
+        4 => gemv_t_fixed::<4>(y, alpha, a, x, beta),
+        6 => gemv_t_fixed::<6>(y, alpha, a, x, beta),
+        7 => gemv_t_fixed::<7>(y, alpha, a, x, beta),
+        9 => gemv_t_fixed::<9>(y, alpha, a, x, beta),
+        12 => gemv_t_fixed::<12>(y, alpha, a, x, beta),
+        14 => gemv_t_fixed::<14>(y, alpha, a, x, beta),
+        18 => gemv_t_fixed::<18>(y, alpha, a, x, beta),
+        21 => gemv_t_fixed::<21>(y, alpha, a, x, beta),
+        _ => gemv_t_dynamic(y, alpha, a, x, beta),
+    }
+}
+
+fn gemv_t_dynamic(y: &mut [f64], alpha: f64, a: &DMatrix<f64>, x: &[f64], beta: f64) {
     let (m, k, lda) = (y.len(), x.len(), a.nrows());
     assert!(k <= lda && m <= a.ncols(), "gemv_t: dimensions");
     let a = a.as_slice();
@@ -193,6 +252,23 @@ pub(crate) fn gemv_t(y: &mut [f64], alpha: f64, a: &DMatrix<f64>, x: &[f64], bet
             .zip(x)
             .map(|(p, q)| p * q)
             .sum();
+        *yi = if beta == 0.0 {
+            alpha * d
+        } else {
+            alpha * d + beta * *yi
+        };
+    }
+}
+
+/// [`gemv_t_dynamic`] with `x.len() == K`.
+fn gemv_t_fixed<const K: usize>(y: &mut [f64], alpha: f64, a: &DMatrix<f64>, x: &[f64], beta: f64) {
+    let (m, lda) = (y.len(), a.nrows());
+    assert!(K <= lda && m <= a.ncols(), "gemv_t: dimensions");
+    let x: &[f64; K] = x.try_into().expect("x of length K");
+    let a = a.as_slice();
+    for (i, yi) in y.iter_mut().enumerate() {
+        let col: &[f64; K] = a[i * lda..i * lda + K].try_into().expect("K rows");
+        let d: f64 = col.iter().zip(x).map(|(p, q)| p * q).sum();
         *yi = if beta == 0.0 {
             alpha * d
         } else {
@@ -280,6 +356,39 @@ pub(crate) fn psd_part(a: &mut DMatrix<f64>, n: usize, v: &mut DMatrix<f64>, w: 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fixed-size `gemv_n`/`gemv_t` kernels equal the dynamic ones bit for bit, for every
+    /// length they serve, on leading blocks of a larger matrix, with β ∈ {0, 1, other} and
+    /// zero entries of x (skipped by the axpys).
+    #[test]
+    fn fixed_gemv_equal_dynamic_bitwise() {
+        let val = |i: usize, s: f64| (0.41 * i as f64 + s).sin() * (1.0 + 0.05 * i as f64);
+        let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        for len in [1, 2, 3, 4, 6, 7, 9, 12, 14, 18, 21] {
+            let a = DMatrix::from_fn(len + 2, len + 3, |r, c| val(r * 31 + c, 0.2));
+            for other in [1, len, len + 2] {
+                for beta in [0.0, 1.0, -0.7] {
+                    for alpha in [1.0, 2.5] {
+                        // gemv_n: y of length len, x of length other
+                        let mut x: Vec<f64> = (0..other).map(|i| val(i, 1.3)).collect();
+                        x[0] = 0.0;
+                        let y0: Vec<f64> = (0..len).map(|i| val(i, -0.4)).collect();
+                        let (mut y1, mut y2) = (y0.clone(), y0.clone());
+                        gemv_n_dynamic(&mut y1, alpha, &a, &x, beta);
+                        gemv_n(&mut y2, alpha, &a, &x, beta);
+                        assert_eq!(bits(&y1), bits(&y2), "gemv_n {len} {other} {beta}");
+                        // gemv_t: x of length len, y of length other
+                        let x: Vec<f64> = (0..len).map(|i| val(i, 0.8)).collect();
+                        let y0: Vec<f64> = (0..other).map(|i| val(i, 2.1)).collect();
+                        let (mut y1, mut y2) = (y0.clone(), y0.clone());
+                        gemv_t_dynamic(&mut y1, alpha, &a, &x, beta);
+                        gemv_t(&mut y2, alpha, &a, &x, beta);
+                        assert_eq!(bits(&y1), bits(&y2), "gemv_t {len} {other} {beta}");
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn cholesky_solves_a_spd_system() {

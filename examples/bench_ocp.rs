@@ -8,7 +8,9 @@
 //! Run: `cargo run --release --example bench_ocp [-- --solver ddp|sqp --case TEXT --repeats N
 //! --no-profile]`; for instruction counts (repeatable on a loaded machine):
 //! `valgrind --tool=callgrind --toggle-collect='*OcpSolver*solve*' target/release/examples/bench_ocp
-//! --solver ddp --repeats 1 --no-profile --case 'free [1.5'`.
+//! --solver ddp --repeats 1 --no-profile --case 'free [1.5'`. `--checksum` prints, per solve, the
+//! bits of the cost and KKT residual and a hash of the trajectory's bits (compare two builds'
+//! outputs to check bit-identical iterates).
 
 #[path = "common/reference.rs"]
 mod reference;
@@ -118,6 +120,31 @@ fn knot_costs(problem: &OcpProblem) -> (f64, f64, f64) {
     (calc, calc_diff, dynamics)
 }
 
+/// The cost and KKT residual of a solution as bit patterns, and an FNV-1a hash of the bits of
+/// every state and control of its trajectory and of its terminal multipliers.
+fn solution_checksum(sol: &moirl::ocp::OcpSolution) -> String {
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    let values = sol
+        .trajectory
+        .xs
+        .iter()
+        .chain(&sol.trajectory.us)
+        .flat_map(|v| v.iter().copied())
+        .chain(sol.terminal_multipliers.iter().copied());
+    for v in values {
+        for byte in v.to_bits().to_le_bytes() {
+            hash = (hash ^ u64::from(byte)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    format!(
+        "cost {:016x} kkt {:016x} {:016x} {:016x} trajectory {hash:016x}",
+        sol.cost.to_bits(),
+        sol.kkt.stationarity.to_bits(),
+        sol.kkt.dynamics.to_bits(),
+        sol.kkt.constraints.to_bits()
+    )
+}
+
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let args: Vec<String> = std::env::args().collect();
@@ -130,6 +157,9 @@ fn main() {
     let case_filter = arg("--case");
     // --no-profile: only the timed solves (for callgrind: one solve per case with --repeats 1)
     let profile = !args.iter().any(|a| a == "--no-profile");
+    // --checksum: a line per solve with the bits of the cost, the KKT residual and a hash of
+    // the trajectory's bits (to check that a change left the iterates bit-identical)
+    let checksum = args.iter().any(|a| a == "--checksum");
     let solvers: Vec<String> = arg("--solver").map_or(vec!["ddp".into(), "sqp".into()], |s| {
         s.split(',').map(String::from).collect()
     });
@@ -201,6 +231,9 @@ fn main() {
                     times.push(start.elapsed().as_secs_f64() * 1e3);
                     iterations = sol.iterations;
                     all_converged &= sol.status == SolveStatus::Converged;
+                    if checksum {
+                        println!("checksum {label} {name}: {}", solution_checksum(&sol));
+                    }
                 }
                 times.sort_by(f64::total_cmp);
                 let median = times[times.len() / 2];

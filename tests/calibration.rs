@@ -304,3 +304,33 @@ fn a_run_file_without_the_calibration_ran_uncalibrated() {
     );
     assert!("tape".parse::<Calibration>().unwrap_err().contains("tape"));
 }
+
+/// The target the calibration (and every DOC) reads, `study::trial_target`: the trial's own
+/// when it has one of the task's length, else the subject's for a one-axis task; a one-axis
+/// trial with neither is refused as having no target at all (not as lacking a multi-axis
+/// target of its own), a two-axis trial without its own target as lacking one.
+#[test]
+fn a_trial_target_is_its_own_else_its_subjects_else_a_named_error() {
+    let one_axis = StudyTask::default();
+    let mut demo = ending_at("S01", 1, [0.3, 1.2], 0.55);
+    assert_eq!(study::trial_target(&demo, &one_axis), Ok(vec![0.55]));
+    demo.trial_target = Some(vec![0.6]);
+    assert_eq!(study::trial_target(&demo, &one_axis), Ok(vec![0.6]));
+    demo.trial_target = None;
+    demo.target = f64::NAN;
+    let e = study::trial_target(&demo, &one_axis).unwrap_err();
+    assert!(e.starts_with("no target: the trial has no `target`"), "{e}");
+    let two_axes = StudyTask {
+        axes: vec![0, 2],
+        ..StudyTask::default()
+    };
+    demo.target = 0.55;
+    let e = study::trial_target(&demo, &two_axes).unwrap_err();
+    assert!(
+        e.starts_with("no target of its own") && e.contains("x, z"),
+        "{e}"
+    );
+    demo.trial_target = Some(vec![0.6]);
+    let e = study::trial_target(&demo, &two_axes).unwrap_err();
+    assert!(e.contains("1 value(s)") && e.contains("x, z"), "{e}");
+}

@@ -420,3 +420,60 @@ fn the_default_learns_a_time_varying_truth() {
     assert_eq!(fit.schedule.windows.len(), 2);
     assert!(last < 0.2 * fixed, "merit {fixed:e} → {last:e}");
 }
+
+/// K-fold's fold fits never see the fold: with only the first leave-one-out fold scored
+/// (`min_held` 1), changing the states of the demonstration it holds out changes nothing in
+/// that fold's fit — neither its start (not the fit of every demonstration) nor its feature
+/// scales (its training demonstrations') — so its selection entries (merits, steps, windows)
+/// are the same bits, though the fit of every demonstration, which comes first, does change.
+#[test]
+fn a_k_fold_fit_does_not_depend_on_the_demonstrations_it_holds_out() {
+    let solver = solver_by_name("ddp").unwrap();
+    let truth = [[0.353, 0.0332, 0.422, 0.0751, 0.00307, 0.221, 0.00449]];
+    let demos = noisy_demonstrations(solver.as_ref(), &truth, 0.3f64.to_radians());
+    let settings = GradientIrlSettings {
+        selection: Selection::KFold {
+            folds: 4,
+            one_standard_error: false,
+            min_held: 1,
+        },
+        ..GradientIrlSettings::default()
+    };
+    let held = moirl::irl::validation_folds(&demos, 4, settings.validation_seed)[0].clone();
+    assert_eq!(held.len(), 1);
+    let mut bent = demos.clone();
+    let n = bent[held[0]].states.len() as f64;
+    for (k, s) in bent[held[0]].states.iter_mut().enumerate() {
+        s[0] += 0.03 * (std::f64::consts::PI * k as f64 / n).sin();
+    }
+    // (merit, step, accepted, N_w) of the fold fit's entries, and the first (all-data) merit
+    let run = |demos: &[Demonstration]| {
+        let mut problems: Vec<OcpProblem> = FOUR_POSTURES
+            .iter()
+            .map(|q0| problem(*q0, &[[1.0; 7]; 6]))
+            .collect();
+        let result = GradientIrl {
+            settings: settings.clone(),
+        }
+        .fit(demos, &mut problems, solver.as_ref(), &mut |_| {})
+        .unwrap();
+        let fold: Vec<(u64, u64, bool, usize)> = result
+            .history
+            .iter()
+            .filter(|h| h.selection && h.kind != IterationKind::Validation)
+            .map(|h| (h.merit.to_bits(), h.step.to_bits(), h.accepted, h.n_windows))
+            .collect();
+        (fold, result.history[0].merit)
+    };
+    let (fold, all) = run(&demos);
+    let (fold_bent, all_bent) = run(&bent);
+    assert_ne!(
+        all, all_bent,
+        "the bend changes the fit of every demonstration"
+    );
+    assert!(fold.len() > 2, "{} fold entries", fold.len());
+    assert_eq!(
+        fold, fold_bent,
+        "the fold's fit saw the demonstration it holds out"
+    );
+}

@@ -118,6 +118,24 @@ pub fn merit(demo: &Demonstration, prediction: &Trajectory) -> f64 {
     sum / demo.horizon().max(1) as f64
 }
 
+/// Each feature's scale `c_i = mean_d Σ_s Φ*_{d,s,i}` over the demonstrations' per-window
+/// totals `demo_totals` (N_w × N_Φ each; 1 where the mean is at most 1e-12): the scale of
+/// [`FitBasis::scale`], and of a fit on a subset of its demonstrations (a K-fold fold's).
+pub fn feature_scale(demo_totals: &[&nalgebra::DMatrix<f64>]) -> Vec<f64> {
+    let nf = demo_totals.first().map_or(0, |t| t.ncols());
+    (0..nf)
+        .map(|i| {
+            let mean = demo_totals.iter().map(|t| t.column(i).sum()).sum::<f64>()
+                / demo_totals.len() as f64;
+            if mean > 1e-12 {
+                mean
+            } else {
+                1.0
+            }
+        })
+        .collect()
+}
+
 /// What every fit first checks and measures: the feature names and number of windows shared by
 /// all problems, each demonstration's per-window feature totals Φ*_d, and each feature's scale
 /// `c_i = mean_d Σ_s Φ*_{d,s,i}` (1 where that mean vanishes).
@@ -168,17 +186,7 @@ pub fn fit_basis(
         .zip(problems.iter())
         .map(|(d, p)| d.features(p).map(|t| t.per_window))
         .collect::<Result<_, _>>()?;
-    let scale = (0..names.len())
-        .map(|i| {
-            let mean = demo_totals.iter().map(|t| t.column(i).sum()).sum::<f64>()
-                / demo_totals.len() as f64;
-            if mean > 1e-12 {
-                mean
-            } else {
-                1.0
-            }
-        })
-        .collect();
+    let scale = feature_scale(&demo_totals.iter().collect::<Vec<_>>());
     Ok(FitBasis {
         names,
         n_windows,
@@ -210,7 +218,7 @@ pub fn validation_split(demos: &[Demonstration], fraction: f64, seed: u64) -> Ve
 /// indices that together hold every demonstration once (none when D < 2 or `folds` < 2).
 /// With the demonstrations in [`validation_split`]'s order — sorted by (key of the id under
 /// `seed`, index) — fold `f` (f = 0…K−1) holds the positions `⌊f·D/K⌋ … ⌊(f+1)·D/K⌋ − 1` of
-/// that order (contiguous blocks; sizes ⌊D/K⌋ or ⌈D/K⌉, the larger last). So the folds are a
+/// that order (contiguous blocks; sizes ⌊D/K⌋ or ⌈D/K⌉). So the folds are a
 /// function of the ids and the seed only (not of the order of the demonstrations nor of the
 /// thread count), fold 0 is the first ⌊D/K⌋ demonstrations of that order — what
 /// `validation_split(demos, f, seed)` holds out when `round(f·D) = ⌊D/K⌋`, e.g. f = 1/K with

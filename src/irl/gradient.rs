@@ -70,10 +70,13 @@
 //!   The fixed fit on every demonstration first (its entries are the fit's, not selection
 //!   entries); then for each of the `min(K, D)` folds of [`super::validation_folds`] (seeded by
 //!   [`GradientIrlSettings::validation_seed`]) stages 1–2 run on the other demonstrations
-//!   along the path as in the held-out selection — the fixed stage warm-started from the fixed
-//!   fit of every demonstration (it converges in a few iterations to the fold's own fixed fit),
-//!   each λ from the previous one's fold weights, never from weights fitted to the fold's own
-//!   demonstrations — and every candidate predicts the fold cold. Each demonstration d so gets
+//!   along the path as in the held-out selection — the fixed stage from the same initial
+//!   weights as the fit of every demonstration (not from that fit, which saw the fold: a fit
+//!   started at it can stop there on the relative tolerances), each λ from the previous one's
+//!   fold weights, so never from weights fitted to the fold's own demonstrations — and every
+//!   candidate predicts the fold cold; the fold's feature scales `c_i` are its training
+//!   demonstrations' ([`super::demonstration::feature_scale`]), so nothing of a fold's fit
+//!   depends on the demonstrations it holds out. Each demonstration d so gets
 //!   one out-of-fold merit `m_{c,d}` per candidate c; the candidate with the lowest mean
 //!   `(1/D) Σ_d m_{c,d}` (over the scored demonstrations) wins (the strongest prior within [`super::moirl::VALIDATION_TIE`] of
 //!   it), or with `one_standard_error` the strongest within one paired standard error of it
@@ -97,7 +100,7 @@
 //! variant. With one window (N_w = 1) this is an exact-gradient bilevel baseline.
 
 use super::demonstration::{
-    fit_basis, merit, validation_folds, validation_split, Demonstration, FitBasis,
+    feature_scale, fit_basis, merit, validation_folds, validation_split, Demonstration, FitBasis,
 };
 use super::moirl::{InitialWeights, VALIDATION_TIE};
 use super::{IrlAlgorithm, IrlIteration, IrlResult, IterationKind, StopReason};
@@ -180,10 +183,10 @@ pub enum Selection {
     ApproximateLeaveOneOut,
     /// K-fold cross-validation: the fixed fit on every demonstration, then for each of the
     /// folds of [`super::validation_folds`] (`folds`, [`GradientIrlSettings::validation_seed`])
-    /// stages 1–2 on the other demonstrations (the fixed stage from the fixed fit of every
-    /// demonstration) and every candidate predicting the fold cold; each demonstration is so
+    /// stages 1–2 on the other demonstrations (the fixed stage from the fit's initial weights)
+    /// and every candidate predicting the fold cold; each demonstration is so
     /// predicted once per candidate, by a fit that did not see it. The candidate with the lowest
-    /// mean of these out-of-fold merits over the D demonstrations wins (the strongest prior
+    /// mean of these out-of-fold merits over the scored demonstrations (every one unless `min_held` stops early) wins (the strongest prior
     /// within [`super::moirl::VALIDATION_TIE`] of it), or, with `one_standard_error`, the
     /// strongest prior within one paired standard error of it; then stage 2 on every
     /// demonstration with that λ (module documentation).
@@ -983,7 +986,7 @@ impl IrlAlgorithm for GradientIrl {
             names,
             n_windows: target,
             scale,
-            ..
+            demo_totals,
         } = fit_basis(demonstrations, problems)?;
         let nf = names.len();
         let mut history = Vec::new();
@@ -1065,6 +1068,7 @@ impl IrlAlgorithm for GradientIrl {
                         &path,
                         target,
                         &scale,
+                        &demo_totals,
                         &names,
                         initial(1),
                         one_standard_error,
@@ -1312,7 +1316,7 @@ impl GradientIrl {
     /// from `w_start` (its entries first, not selection entries); then per fold of `folds`
     /// (a partition of the demonstrations; in order, only until `min_held` demonstrations were
     /// held out when `min_held` > 0) the stages on the other demonstrations along `path`
-    /// (descending λ; the fixed stage from the fixed fit of every demonstration, each λ from
+    /// (descending λ; the fixed stage from `w_start`, as the fit of every demonstration, each λ from
     /// the previous one's weights, at most `path_iterations` each), each candidate — the fixed
     /// fit (λ = ∞) and each λ — predicting the fold's demonstrations cold (a fold whose fit
     /// fails scores ∞ for every candidate); [`choose_by_folds`] picks from the
@@ -1331,6 +1335,7 @@ impl GradientIrl {
         path: &[f64],
         target: usize,
         scale: &[f64],
+        demo_totals: &[DMatrix<f64>],
         names: &[String],
         w_start: DVector<f64>,
         one_standard_error: bool,
@@ -1407,11 +1412,27 @@ impl GradientIrl {
                     train.1.push(p);
                 }
             }
-            let mut fit = fit_on(train.0, train.1, 1, solver, scale, names);
+            // the fold's own feature scales, and the initial weights in them (the same raw
+            // weights up to a common factor): nothing of the fold's fit depends on the fold
+            let fold_scale = feature_scale(
+                &(0..d_all)
+                    .filter(|i| !fold.contains(i))
+                    .map(|i| &demo_totals[i])
+                    .collect::<Vec<_>>(),
+            );
+            let mut w_fold = w_start.clone();
+            if self.settings.initial_weights == InitialWeights::FromProblems {
+                for (j, w) in w_fold.iter_mut().enumerate() {
+                    *w *= fold_scale[j % nf] / scale[j % nf];
+                }
+                normalise(&mut w_fold, 1);
+            }
+            let mut fit = fit_on(train.0, train.1, 1, solver, &fold_scale, names);
             record.offset = solves;
+            // from the initial weights, not from w1: w1 saw this fold
             let stages = self.stages(
                 &mut fit,
-                w1.clone(),
+                w_fold,
                 target,
                 path,
                 set.path_iterations,
@@ -1422,7 +1443,7 @@ impl GradientIrl {
             let Ok((w1f, _, _, ends)) = stages else {
                 continue;
             };
-            let mut check = fit_on(held.0, held.1, 1, solver, scale, names);
+            let mut check = fit_on(held.0, held.1, 1, solver, &fold_scale, names);
             let candidates =
                 std::iter::once((1, &w1f)).chain(ends.iter().map(|(_, w, _)| (target, w)));
             for (c, (n_w, w)) in candidates.enumerate() {
@@ -1434,7 +1455,12 @@ impl GradientIrl {
                 }
             }
             solves += check.solves;
+            // the fold's weights in the scales of every demonstration (the same raw weights up
+            // to a common factor)
             for (sum, (_, w, _)) in weight_sums.iter_mut().zip(&ends) {
+                let mut w =
+                    DVector::from_fn(w.len(), |j, _| w[j] * scale[j % nf] / fold_scale[j % nf]);
+                normalise(&mut w, target);
                 sum.0 += w;
                 sum.1 += 1;
             }

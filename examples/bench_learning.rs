@@ -23,8 +23,9 @@
 //!   demonstrations, `gradient_kfold` by 5-fold cross-validation, its folds scored until 5
 //!   demonstrations are held out (leave-one-out for SDPD and SDPI, whose fits have 3 and 5
 //!   demonstrations; 2 folds of 4 for SIPI's 20), `gradient_kfold_1se` that with the
-//!   one-standard-error rule, `gradient_unregularised` without the prior, `gradient_lambda_X` with the
-//!   prior's strength fixed at λ = X instead of validated)
+//!   one-standard-error rule, `gradient_grid` with the denser candidate grid λ ∈ {1, 0.3, 0.1,
+//!   0.03, 0.01} (and the fixed fit) instead of {1, 0.1, 0.01}, `gradient_unregularised` without
+//!   the prior, `gradient_lambda_X` with the prior's strength fixed at λ = X instead of validated)
 //! - `--variants rest,free` (default both)
 //! - `--protocols sdpd,sdpi,sipi` (default all three)
 //! - `--calibration end_posture|off` (default end_posture: every fit's arms scaled to its
@@ -57,6 +58,10 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
     Ok(match name {
         "gradient" => Algorithm::Gradient(GradientIrlSettings::default()),
         "gradient_unregularised" => Algorithm::Gradient(GradientIrlSettings::unregularised()),
+        "gradient_grid" => Algorithm::Gradient(GradientIrlSettings {
+            shrinkage: Shrinkage::Validated(vec![1.0, 0.3, 0.1, 0.03, 0.01]),
+            ..GradientIrlSettings::default()
+        }),
         "gradient_loo" => Algorithm::Gradient(GradientIrlSettings {
             selection: Selection::ApproximateLeaveOneOut,
             ..GradientIrlSettings::default()

@@ -58,7 +58,7 @@ if [ $# -eq 0 ]; then
     features | features/*) set -- features custom_feature ocp_evaluation ;;
     src/ocp/evaluation.rs) set -- ocp_evaluation solver_ddp solver_sqp sensitivity ;;
     src/data/pipeline.rs) set -- data_loaders data_signal data_errors study_config ;;
-    src/study | src/study/*) set -- lib study_tables study_protocols study_config irl_errors study_runs ;;
+    src/study | src/study/*) set -- lib study_tables study_protocols study_config irl_errors study_runs calibration ;;
     src/irl | src/irl/*)
         set -- lib irl_basis irl_subproblem irl_errors moirl_fit bilevel gradient_irl moirl_robust
         ;;

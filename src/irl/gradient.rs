@@ -88,8 +88,8 @@
 //!   folds' weights of that λ when that is lower in objective. About as many solves as the
 //!   held-out selection times the number of folds scored. On the learning benchmark (5
 //!   folds, `min_held` 5; 12 protocol rows) it lowers the held-out RMSE on the realistic set
-//!   (SDPI 0.75° → 0.68°) but not on the development set (sum of its six rows 9.16° against
-//!   9.09°) in 1.6–3.5× the solves, so it is not the default (README, "Choosing the learning
+//!   (SDPI 0.75° → 0.68°) but not on the development set (sum of its six rows 9.21° against
+//!   9.09°) in 1.6–4.0× the solves, so it is not the default (README, "Choosing the learning
 //!   algorithm").
 //!
 //! With one demonstration no demonstration can be left out and the largest candidate is used.
@@ -1711,6 +1711,23 @@ mod tests {
         (demos, problems, solver)
     }
 
+    /// The fit of [`bent_demonstrations`] in two windows, feature scales 2 and 0.25.
+    fn two_window_fit<'a>(
+        demos: &'a [Demonstration],
+        problems: &'a mut [OcpProblem],
+        solver: &'a dyn OcpSolver,
+    ) -> Fit<'a> {
+        Fit {
+            demos: demos.iter().collect(),
+            problems: problems.iter_mut().collect(),
+            solver,
+            scale: vec![2.0, 0.25],
+            n_windows: 2,
+            names: vec!["joint_acceleration".into(), "torque".into()],
+            solves: 0,
+        }
+    }
+
     /// The data merit's gradient that the fit steps with (`Σ_d 2 J_dᵀ r_d`, the residuals
     /// weighted by `1/√(D T_d)`) is the gradient of the merit the fit reports (the mean over the
     /// demonstrations of `Σ_k ‖x*_k − x_k‖² / T_d`, `demonstration::merit`): against central
@@ -1720,15 +1737,7 @@ mod tests {
     #[test]
     fn the_merit_gradient_is_the_central_difference_of_the_reported_merit() {
         let (demos, mut problems, solver) = bent_demonstrations();
-        let mut fit = Fit {
-            demos: demos.iter().collect(),
-            problems: problems.iter_mut().collect(),
-            solver: solver.as_ref(),
-            scale: vec![2.0, 0.25],
-            n_windows: 2,
-            names: vec!["joint_acceleration".into(), "torque".into()],
-            solves: 0,
-        };
+        let mut fit = two_window_fit(&demos, &mut problems, solver.as_ref());
         let settings = SensitivitySettings::default();
         let w = DVector::from_vec(vec![1.6, 0.2, 2.4, 0.1]);
         let at = fit.predict(&w, None).unwrap();
@@ -1771,15 +1780,7 @@ mod tests {
     #[test]
     fn minimise_follows_a_dominant_prior_to_its_reference() {
         let (demos, mut problems, solver) = bent_demonstrations();
-        let mut fit = Fit {
-            demos: demos.iter().collect(),
-            problems: problems.iter_mut().collect(),
-            solver: solver.as_ref(),
-            scale: vec![2.0, 0.25],
-            n_windows: 2,
-            names: vec!["joint_acceleration".into(), "torque".into()],
-            solves: 0,
-        };
+        let mut fit = two_window_fit(&demos, &mut problems, solver.as_ref());
         let reference = DVector::from_vec(vec![0.8, 0.2, 0.6, 0.4]);
         let prior = Prior {
             reference: Some(reference.clone()),

@@ -54,13 +54,7 @@ pub fn write_figures(dir: &Path, run: &LoadedRun) -> Result<Vec<PathBuf>, PlotEr
     remove_old_figures(dir)?;
     let mut written = Vec::new();
     let features = run.manifest.settings.task.feature_names();
-    let protocols: Vec<Protocol> = run
-        .manifest
-        .protocols
-        .iter()
-        .copied()
-        .filter(|p| *p != Protocol::Fixed)
-        .collect();
+    let protocols = figure_protocols(run);
     let dataset = Path::new(&run.manifest.dataset);
     let truth = truth_panels(dataset).map_err(|reason| PlotError {
         file: dataset.join("truth").display().to_string(),
@@ -375,14 +369,17 @@ fn rmse_groups(run: &LoadedRun, protocols: &[Protocol], key: Key) -> (Vec<String
 /// `sdpd (moirl)`, or `… (trained on it)` when the fit trained on it.
 /// `None` when no trial has a prediction.
 pub fn trial_figure(run: &LoadedRun) -> Option<(String, Vec<JointTrace>)> {
-    let protocols: Vec<Protocol> = run
-        .manifest
+    trial_traces(run, &figure_protocols(run))
+}
+
+/// The protocols the figures show: the run's, in its order, but the fixed-weight one.
+fn figure_protocols(run: &LoadedRun) -> Vec<Protocol> {
+    run.manifest
         .protocols
         .iter()
         .copied()
         .filter(|p| *p != Protocol::Fixed)
-        .collect();
-    trial_traces(run, &protocols)
+        .collect()
 }
 
 fn trial_traces(run: &LoadedRun, protocols: &[Protocol]) -> Option<(String, Vec<JointTrace>)> {

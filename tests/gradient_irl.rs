@@ -217,20 +217,28 @@ fn variation_across_windows(windows: &[Vec<f64>]) -> f64 {
         / nf as f64
 }
 
+/// The fit of `settings` on demonstrations of [`FOUR_POSTURES`], from problems with six windows
+/// of unit weights.
+fn fit_four_postures(
+    demos: &[Demonstration],
+    solver: &dyn OcpSolver,
+    settings: GradientIrlSettings,
+) -> moirl::irl::IrlResult {
+    let mut problems: Vec<OcpProblem> = FOUR_POSTURES
+        .iter()
+        .map(|q0| problem(*q0, &[[1.0; 7]; 6]))
+        .collect();
+    GradientIrl { settings }
+        .fit(demos, &mut problems, solver, &mut |_| {})
+        .unwrap()
+}
+
 #[test]
 fn the_default_keeps_a_fixed_truth_fixed_on_noisy_data() {
     let solver = solver_by_name("ddp").unwrap();
     let truth = [[0.353, 0.0332, 0.422, 0.0751, 0.00307, 0.221, 0.00449]];
     let demos = noisy_demonstrations(solver.as_ref(), &truth, 0.3f64.to_radians());
-    let fit = |settings: GradientIrlSettings| {
-        let mut problems: Vec<OcpProblem> = FOUR_POSTURES
-            .iter()
-            .map(|q0| problem(*q0, &[[1.0; 7]; 6]))
-            .collect();
-        GradientIrl { settings }
-            .fit(&demos, &mut problems, solver.as_ref(), &mut |_| {})
-            .unwrap()
-    };
+    let fit = |settings: GradientIrlSettings| fit_four_postures(&demos, solver.as_ref(), settings);
     let shrunk = fit(GradientIrlSettings::default());
     let free = fit(GradientIrlSettings::unregularised());
     let loo = fit(GradientIrlSettings {
@@ -291,15 +299,7 @@ fn k_fold_selection_keeps_a_fixed_truth_fixed_and_takes_the_lowest_mean() {
     let solver = solver_by_name("ddp").unwrap();
     let truth = [[0.353, 0.0332, 0.422, 0.0751, 0.00307, 0.221, 0.00449]];
     let demos = noisy_demonstrations(solver.as_ref(), &truth, 0.3f64.to_radians());
-    let fit = |settings: GradientIrlSettings| {
-        let mut problems: Vec<OcpProblem> = FOUR_POSTURES
-            .iter()
-            .map(|q0| problem(*q0, &[[1.0; 7]; 6]))
-            .collect();
-        GradientIrl { settings }
-            .fit(&demos, &mut problems, solver.as_ref(), &mut |_| {})
-            .unwrap()
-    };
+    let fit = |settings: GradientIrlSettings| fit_four_postures(&demos, solver.as_ref(), settings);
     let free = fit(GradientIrlSettings::unregularised());
     let vf = variation_across_windows(&free.schedule.windows);
     let mut every_fold = 0;
@@ -448,15 +448,7 @@ fn a_k_fold_fit_does_not_depend_on_the_demonstrations_it_holds_out() {
     }
     // (merit, step, accepted, N_w) of the fold fit's entries, and the first (all-data) merit
     let run = |demos: &[Demonstration]| {
-        let mut problems: Vec<OcpProblem> = FOUR_POSTURES
-            .iter()
-            .map(|q0| problem(*q0, &[[1.0; 7]; 6]))
-            .collect();
-        let result = GradientIrl {
-            settings: settings.clone(),
-        }
-        .fit(demos, &mut problems, solver.as_ref(), &mut |_| {})
-        .unwrap();
+        let result = fit_four_postures(demos, solver.as_ref(), settings.clone());
         let fold: Vec<(u64, u64, bool, usize)> = result
             .history
             .iter()

@@ -324,6 +324,29 @@ fn check_file(file: &str) {
             // DDP and SQP solutions of the same optimum give the same derivatives
             let tangents: Vec<Trajectory> =
                 params.iter().map(|&p| sens.tangent(p).unwrap()).collect();
+            // every weight at once (block solves): the same numbers as one solve per weight
+            let nx = tangents[0].xs[0].len();
+            for rows in [2 * nv, nx] {
+                let block = sens.weight_state_tangents(rows).unwrap();
+                let mut n_weights = 0;
+                for (&p, t) in params.iter().zip(&tangents) {
+                    if let Parameter::Weight { window, feature } = p {
+                        n_weights += 1;
+                        let col = window * problem.weights.windows[0].len() + feature;
+                        for (k, dx) in t.xs.iter().enumerate() {
+                            for i in 0..rows {
+                                assert_eq!(
+                                    block[(k * rows + i, col)],
+                                    dx[i],
+                                    "{label} {name}: {p:?}, x_{k}[{i}] of the block solve"
+                                );
+                            }
+                        }
+                    }
+                }
+                assert_eq!(block.shape(), (tangents[0].xs.len() * rows, n_weights));
+            }
+            assert!(sens.weight_state_tangents(nx + 1).is_err());
             if let Some(first) = &first_tangents {
                 for ((a, b), p) in first.iter().zip(&tangents).zip(&params) {
                     let d = qv_norm(&difference(a, b, 1.0), nv) / qv_norm(a, nv).max(1e-8);

@@ -106,7 +106,7 @@ use super::moirl::{InitialWeights, VALIDATION_TIE};
 use super::{IrlAlgorithm, IrlIteration, IrlResult, IterationKind, StopReason};
 use crate::cost::WeightSchedule;
 use crate::error::IrlError;
-use crate::ocp::sensitivity::{Parameter, SensitivitySettings, SolutionSensitivity};
+use crate::ocp::sensitivity::{SensitivitySettings, SolutionSensitivity};
 use crate::ocp::{OcpProblem, OcpSolution, OcpSolver, SolveStatus, Trajectory};
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -523,24 +523,11 @@ impl Fit<'_> {
                     .zip(&demo.states)
                     .flat_map(|(x, xd)| (0..nqv).map(move |i| weight * (x[i] - xd[i])))
                     .collect();
-                let mut jac = DMatrix::zeros(r.len(), n);
-                for s in 0..self.n_windows {
-                    for i in 0..nf {
-                        let Ok(t) = sens.tangent(Parameter::Weight {
-                            window: s,
-                            feature: i,
-                        }) else {
-                            continue;
-                        };
-                        let col = s * nf + i;
-                        // ∂x/∂w̃ = ∂x/∂W / c
-                        let f = weight / self.scale[i];
-                        for (k, dx) in t.xs.iter().enumerate() {
-                            for j in 0..nqv {
-                                jac[(k * nqv + j, col)] = f * dx[j];
-                            }
-                        }
-                    }
+                // ∂x/∂w̃ = ∂x/∂W / c
+                let mut jac = sens.weight_state_tangents(nqv).ok()?;
+                debug_assert_eq!((jac.nrows(), jac.ncols()), (r.len(), n));
+                for (col, mut column) in jac.column_iter_mut().enumerate() {
+                    column *= weight / self.scale[col % nf];
                 }
                 Some((DVector::from_vec(r), jac))
             })

@@ -168,6 +168,57 @@ impl BandedLu {
     }
 }
 
+/// Right-hand sides solved together by [`BandedLu::solve_block`]: one row of the system holds
+/// this many columns side by side, so the substitutions run over contiguous lanes.
+pub(crate) const BLOCK: usize = 8;
+
+impl BandedLu {
+    /// Solves `A X = B` in place for up to [`BLOCK`] right-hand sides at once, row `i` of `B`
+    /// in `b[i]` (unused lanes may hold anything; they do not touch the others). Every
+    /// row of `B` before `first` must be zero: the forward substitution starts at column
+    /// `first − kl`, since no row interchange or elimination of an earlier column touches a
+    /// non-zero entry. Each lane gets the operations of [`BandedLu::solve`] in the same
+    /// order, so the same numbers (equal as `f64`, the sign of a zero aside: `solve` skips the
+    /// eliminations of a zero entry, which here run when another lane's entry is not zero).
+    pub fn solve_block(&self, b: &mut [[f64; BLOCK]], first: usize) {
+        assert!(self.factorised && b.len() == self.n);
+        let (n, kl) = (self.n, self.kl);
+        for c in first.saturating_sub(kl)..n {
+            let p = self.pivots[c];
+            if p != c {
+                b.swap(c, p);
+            }
+            let bc = b[c];
+            if bc.iter().all(|&v| v == 0.0) {
+                continue;
+            }
+            let last = (c + kl).min(n - 1);
+            let l = &self.lower[c * kl..c * kl + (last - c)];
+            for (br, &l) in b[c + 1..=last].iter_mut().zip(l) {
+                for (x, y) in br.iter_mut().zip(&bc) {
+                    *x -= l * y;
+                }
+            }
+        }
+        for i in (0..n).rev() {
+            let row = i * self.width;
+            let end = self.upper_end[i];
+            let u = &self.a[row + kl + 1..row + kl + (end - i)];
+            let mut s = b[i];
+            for (&a, x) in u.iter().zip(&b[i + 1..end]) {
+                for (s, y) in s.iter_mut().zip(x) {
+                    *s -= a * y;
+                }
+            }
+            let pivot = self.a[row + kl];
+            for v in s.iter_mut() {
+                *v /= pivot;
+            }
+            b[i] = s;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -257,6 +308,55 @@ mod tests {
             solve_full_band(&lu, &mut y);
             let bits = |v: &[f64]| v.iter().map(|e| e.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&x), bits(&y), "n={n}, kl={kl}, ku={ku}");
+        }
+    }
+
+    /// The block solve gives every lane the single solve's numbers, with rows before `first`
+    /// zero, for every lane count.
+    #[test]
+    fn block_solve_equals_single_solves() {
+        for (n, kl, ku) in [(7, 2, 3), (40, 5, 5), (33, 1, 4), (25, 6, 2), (60, 3, 3)] {
+            let a = banded_matrix(n, kl, ku, 5 * n as u64 + 3);
+            let mut lu = BandedLu::zeros(n, kl, ku);
+            for i in 0..n {
+                for j in 0..n {
+                    if a[(i, j)] != 0.0 {
+                        lu.add(i, j, a[(i, j)]);
+                    }
+                }
+            }
+            lu.factorise(1e-14).unwrap();
+            for first in [0, 1, n / 2, n - 1] {
+                let mut block = vec![[0.0; BLOCK]; n];
+                let mut singles = Vec::new();
+                for lane in 0..BLOCK {
+                    // lane 3 all zero; the others zero before `first` and at a few rows
+                    let b: Vec<f64> = (0..n)
+                        .map(|i| {
+                            if i < first || lane == 3 || (i + lane) % 5 == 0 {
+                                0.0
+                            } else {
+                                ((i * (lane + 1)) as f64 * 0.43).sin()
+                            }
+                        })
+                        .collect();
+                    for (row, v) in block.iter_mut().zip(&b) {
+                        row[lane] = *v;
+                    }
+                    let mut x = b;
+                    lu.solve(&mut x);
+                    singles.push(x);
+                }
+                lu.solve_block(&mut block, first);
+                for (lane, x) in singles.iter().enumerate() {
+                    for i in 0..n {
+                        assert_eq!(
+                            block[i][lane], x[i],
+                            "n={n} first={first} lane={lane} row={i}"
+                        );
+                    }
+                }
+            }
         }
     }
 

@@ -721,21 +721,7 @@ impl SolutionSensitivity {
                 if window >= self.n_windows || feature >= self.n_features {
                     return Err(self.unknown(p));
                 }
-                for k in (0..self.horizon).filter(|&k| self.window[k] == window) {
-                    let g = &self.feature_gradients[k];
-                    if k > 0 {
-                        for (i, at) in self.knots[k - 1].x_next.iter().enumerate() {
-                            if let Some(c) = at {
-                                rhs[*c] -= g[(i, feature)];
-                            }
-                        }
-                    }
-                    for (i, at) in self.knots[k].u.iter().enumerate() {
-                        if let Some(c) = at {
-                            rhs[*c] -= g[(self.nx + i, feature)];
-                        }
-                    }
-                }
+                self.weight_rhs(window, |c, g| rhs[c] -= g[feature]);
             }
             Parameter::Target { coordinate } => {
                 if coordinate >= self.n_target {
@@ -761,6 +747,80 @@ impl SolutionSensitivity {
             }
         }
         Ok(dx0)
+    }
+
+    /// Calls `add(c, g)` for every free entry `c` of the knots of `window` (the `x_k` of
+    /// knots k > 0, which sit in the previous knot's layout, and the `u_k`), `g` the row of
+    /// `dt ∇φ` over the features at that entry: `∂(∇_z L)/∂W[window][i] = g[i]` there.
+    fn weight_rhs(&self, window: usize, mut add: impl FnMut(usize, &[f64])) {
+        let nf = self.n_features;
+        let mut row = vec![0.0; nf];
+        for k in (0..self.horizon).filter(|&k| self.window[k] == window) {
+            let g = &self.feature_gradients[k];
+            let mut put = |r: usize, c: usize| {
+                for (f, v) in row.iter_mut().enumerate() {
+                    *v = g[(r, f)];
+                }
+                add(c, &row);
+            };
+            if k > 0 {
+                for (i, at) in self.knots[k - 1].x_next.iter().enumerate() {
+                    if let Some(c) = at {
+                        put(i, *c);
+                    }
+                }
+            }
+            for (i, at) in self.knots[k].u.iter().enumerate() {
+                if let Some(c) = at {
+                    put(self.nx + i, *c);
+                }
+            }
+        }
+    }
+
+    /// The forward form for every weight at once: `∂x_k[i]/∂W[s][f]` for the first `rows`
+    /// entries of each state `x_0 … x_T` (e.g. 2·nv for (q, v)), at row `k·rows + i` and
+    /// column `s·N_Φ + f` (window-major, as [`SolutionSensitivity::parameters`]); the rows of
+    /// `x_0` are zero. The same numbers as [`SolutionSensitivity::tangent`] per weight, from
+    /// block solves of [`banded::BLOCK`] weights each that skip the rows before the window.
+    pub fn weight_state_tangents(&self, rows: usize) -> Result<DMatrix<f64>, SensitivityError> {
+        if rows > self.nx {
+            return Err(SensitivityError::Dimension {
+                reason: format!("{rows} state rows asked of states of {}", self.nx),
+            });
+        }
+        let nf = self.n_features;
+        let n = self.kkt.order();
+        let mut out = DMatrix::zeros((self.horizon + 1) * rows, self.n_windows * nf);
+        let mut block = vec![[0.0; banded::BLOCK]; n];
+        for window in 0..self.n_windows {
+            for lanes in (0..nf).step_by(banded::BLOCK) {
+                let width = (nf - lanes).min(banded::BLOCK);
+                block.fill([0.0; banded::BLOCK]);
+                let mut first = n;
+                self.weight_rhs(window, |c, g| {
+                    first = first.min(c);
+                    for (lane, v) in block[c][..width].iter_mut().enumerate() {
+                        *v -= g[lanes + lane];
+                    }
+                });
+                if first == n {
+                    continue;
+                }
+                self.kkt.solve_block(&mut block, first);
+                for (k, lay) in self.knots.iter().enumerate() {
+                    for (i, at) in lay.x_next[..rows].iter().enumerate() {
+                        if let Some(c) = at {
+                            for lane in 0..width {
+                                out[((k + 1) * rows + i, window * nf + lanes + lane)] =
+                                    block[*c][lane];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok(out)
     }
 
     fn unknown(&self, p: Parameter) -> SensitivityError {

@@ -15,6 +15,10 @@ use crate::ocp::{
 };
 use nalgebra::{DMatrix, DVector};
 
+/// An exact-Hessian iteration reuses the last differenced Hessian correction while its steps
+/// multiply the stationarity by at most this factor (see `Run::exact_hessians_inner`).
+const HESSIAN_REUSE_CONTRACTION: f64 = 0.5;
+
 /// Everything one solve needs, allocated once.
 pub(crate) struct Run<'a> {
     problem: &'a OcpProblem,
@@ -63,6 +67,16 @@ pub(crate) struct Run<'a> {
     /// steps contracted the stationarity by less than ½ (the Gauss–Newton stall detector).
     exact_hessian: bool,
     slow_steps: usize,
+    /// Per running knot, the differenced Lagrangian Hessian minus the Gauss–Newton one
+    /// ((nx+nu)², order (x, u)) of the last differencing, added to the fresh Gauss–Newton
+    /// blocks of the next exact iterations while they contract the stationarity
+    /// ([`HESSIAN_REUSE_CONTRACTION`]); whether it is valid, must be differenced anew at the
+    /// next use, and the exact iterations since it was.
+    /// (Knot k's block at `k·(nx+nu)²`, column-major; one allocation per solve.)
+    hessian_correction: Vec<f64>,
+    correction_valid: bool,
+    correction_refresh: bool,
+    correction_uses: usize,
     kd_fd: KnotDerivatives,
     g0: DVector<f64>,
     g1: DVector<f64>,
@@ -200,6 +214,14 @@ impl<'a> Run<'a> {
             zero_x: vec![0.0; nx],
             exact_hessian: false,
             slow_steps: 0,
+            hessian_correction: if s.exact_hessian_fallback {
+                vec![0.0; t * (nx + nu) * (nx + nu)]
+            } else {
+                Vec::new()
+            },
+            correction_valid: false,
+            correction_refresh: true,
+            correction_uses: 0,
             kd_fd: KnotDerivatives::new(problem),
             g0: DVector::zeros(nx + nu),
             g1: DVector::zeros(nx + nu),
@@ -487,16 +509,51 @@ impl<'a> Run<'a> {
     /// `l_k + λ_{k+1}ᵀF(x, u)` (λ the costates of the previous iterate), by forward differences
     /// (step `1e-7 (1 + |z_j|)`) of its gradient `(l_x + F_xᵀλ, l_u + F_uᵀλ)` in the q, v and u
     /// directions (3·nv extra evaluations per knot); the p rows and columns keep the exact
-    /// torque-change curvature. Used only when the Gauss–Newton iteration stalls.
+    /// torque-change curvature. Used only when the Gauss–Newton iteration stalls. The
+    /// difference `E_k = H_k − G_k` (differenced minus Gauss–Newton block) is kept: while the
+    /// exact steps contract the stationarity, the next iterations use `G_k(z) + E_k` (their
+    /// own Gauss–Newton blocks plus the last correction, no extra evaluation) — a Newton
+    /// iteration whose second-order remainder lags one or more iterations, which near the
+    /// solution still converges superlinearly.
     fn exact_hessians(&mut self) -> Result<(), Failed> {
         let t0 = self.prof.start();
+        let differenced = !self.correction_valid || self.correction_refresh;
         let r = self.exact_hessians_inner();
-        self.prof.stop("exact Lagrangian Hessians", t0);
+        let phase = if differenced {
+            "exact Lagrangian Hessians (differenced)"
+        } else {
+            "exact Lagrangian Hessians (kept correction)"
+        };
+        self.prof.stop(phase, t0);
         r
     }
 
     fn exact_hessians_inner(&mut self) -> Result<(), Failed> {
         let (nx, nu, nv) = (self.nx, self.nu, self.nv);
+        let n = nx + nu;
+        if self.correction_valid && !self.correction_refresh {
+            for (kd, e) in self
+                .kd
+                .iter_mut()
+                .zip(self.hessian_correction.chunks_exact(n * n))
+            {
+                let e = |i: usize, j: usize| e[i + j * n];
+                for a in 0..nx {
+                    for b in 0..nx {
+                        kd.lxx[(a, b)] += e(a, b);
+                    }
+                }
+                for a in 0..nu {
+                    for b in 0..nx {
+                        kd.lux[(a, b)] += e(nx + a, b);
+                    }
+                    for b in 0..nu {
+                        kd.luu[(a, b)] += e(nx + a, nx + b);
+                    }
+                }
+            }
+            return Ok(());
+        }
         let p = self.problem;
         let grad = |kd: &KnotDerivatives, lam: &DVector<f64>, g: &mut DVector<f64>| {
             for i in 0..nx {
@@ -555,20 +612,27 @@ impl<'a> Run<'a> {
                 return Err(Failed);
             }
             let kd = &mut self.kd[k];
+            let e = &mut self.hessian_correction[k * n * n..(k + 1) * n * n];
             for a in 0..nx {
                 for b in 0..nx {
+                    e[a + b * n] = self.hfd[(a, b)] - kd.lxx[(a, b)];
                     kd.lxx[(a, b)] = self.hfd[(a, b)];
                 }
             }
             for a in 0..nu {
                 for b in 0..nx {
+                    e[nx + a + b * n] = self.hfd[(nx + a, b)] - kd.lux[(a, b)];
                     kd.lux[(a, b)] = self.hfd[(nx + a, b)];
                 }
                 for b in 0..nu {
+                    e[nx + a + (nx + b) * n] = self.hfd[(nx + a, nx + b)] - kd.luu[(a, b)];
                     kd.luu[(a, b)] = self.hfd[(nx + a, nx + b)];
                 }
             }
         }
+        self.correction_valid = true;
+        self.correction_refresh = false;
+        self.correction_uses = 0;
         Ok(())
     }
 
@@ -1324,6 +1388,7 @@ impl<'a> Run<'a> {
                         // back to the (positive semidefinite) Gauss–Newton model
                         self.exact_hessian = false;
                         self.slow_steps = 0;
+                        self.correction_valid = false;
                         if self.linearize(false).is_err() {
                             break SolveStatus::NumericalFailure;
                         }
@@ -1350,8 +1415,21 @@ impl<'a> Run<'a> {
             } else {
                 self.slow_steps = 0;
             }
+            // a kept Hessian correction is differenced anew once an exact step after the
+            // first since the last differencing contracts the stationarity by less than
+            // HESSIAN_REUSE_CONTRACTION (the first exact step often does not: the multipliers
+            // move with it)
+            if self.exact_hessian {
+                self.correction_uses += 1;
+                let contracted = step.is_some()
+                    && self.stationarity <= HESSIAN_REUSE_CONTRACTION * stationarity_before;
+                if self.correction_uses > 1 && !contracted {
+                    self.correction_refresh = true;
+                }
+            }
             if s.exact_hessian_fallback && !self.exact_hessian && self.slow_steps >= 5 {
                 self.exact_hessian = true;
+                self.correction_refresh = true;
             }
             observer(&self.report(iteration, step.map_or(0.0, |(a, _)| a)));
         };
@@ -1418,4 +1496,109 @@ impl<'a> Run<'a> {
 /// A slice as a column vector (multipliers are stored as `Vec<f64>`).
 fn col(v: &[f64]) -> nalgebra::DVectorView<'_, f64> {
     nalgebra::DVectorView::from_slice(v, v.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn problem() -> OcpProblem {
+        let urdf = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/data/robots/arm2dof.urdf"
+        );
+        let features: String = [
+            "hand_velocity",
+            "energy",
+            "geodesic",
+            "joint_acceleration",
+            "torque_change",
+            "joint_velocity",
+            "torque",
+        ]
+        .iter()
+        .map(|f| format!("[[features]]\ntype = \"{f}\"\n"))
+        .collect();
+        let text = format!(
+            "robot = \"{urdf}\"\ndt = 0.01\nhorizon = 30\nq0 = [0.4, 1.6]\n\
+             [target]\nvalue = 0.6375\nrest = true\n{features}[weights]\n\
+             windows = [[0.35, 0.03, 0.42, 0.075, 0.003, 0.22, 0.0045], [0.1, 0.2, 0.3, 0.4, 0.01, 0.1, 0.01]]\n"
+        );
+        OcpProblem::from_toml_str(&text, "solver test", std::path::Path::new(".")).unwrap()
+    }
+
+    type Blocks = Vec<(DMatrix<f64>, DMatrix<f64>, DMatrix<f64>)>;
+
+    fn blocks(run: &Run) -> Blocks {
+        run.kd
+            .iter()
+            .map(|kd| (kd.lxx.clone(), kd.lux.clone(), kd.luu.clone()))
+            .collect()
+    }
+
+    fn largest_difference(a: &Blocks, b: &Blocks) -> (f64, f64) {
+        let (mut diff, mut scale) = (0.0f64, 0.0f64);
+        for (x, y) in a.iter().zip(b) {
+            for (m, n) in [(&x.0, &y.0), (&x.1, &y.1), (&x.2, &y.2)] {
+                diff = diff.max((m - n).amax());
+                scale = scale.max(n.amax());
+            }
+        }
+        (diff, scale)
+    }
+
+    /// At the point where it was differenced, the Gauss–Newton blocks plus the kept correction
+    /// are the differenced blocks; at another point they are that point's Gauss–Newton blocks
+    /// plus the same correction; a refresh differences anew.
+    #[test]
+    fn a_kept_hessian_correction_is_the_differenced_minus_the_gauss_newton_blocks() {
+        let p = problem();
+        let settings = DdpSettings::default();
+        let mut run = Run::new(&p, &settings);
+        assert!(run.set_start(None));
+        assert!(run.linearize(false).is_ok());
+        run.augment();
+        assert!(run.compute_step());
+        let gauss_newton = blocks(&run);
+        assert!(run.exact_hessians().is_ok());
+        let exact = blocks(&run);
+        let (moved, scale) = largest_difference(&exact, &gauss_newton);
+        assert!(moved > 1e-6 * scale, "no curvature correction: {moved:e}");
+        // the same point: G + (H − G) = H
+        assert!(run.linearize(false).is_ok());
+        assert_eq!(largest_difference(&blocks(&run), &gauss_newton).0, 0.0);
+        assert!(run.correction_valid && !run.correction_refresh);
+        assert!(run.exact_hessians().is_ok());
+        let (err, _) = largest_difference(&blocks(&run), &exact);
+        assert!(err <= 1e-12 * scale, "kept correction off by {err:e}");
+        // another point: its own Gauss–Newton blocks plus the same correction
+        for u in run.us.iter_mut() {
+            u.iter_mut().for_each(|v| *v *= 1.1);
+        }
+        let xs = p.rollout(&mut run.ws, &run.us).unwrap();
+        for (x, y) in run.xs.iter_mut().zip(&xs) {
+            x.copy_from(y);
+        }
+        assert!(run.linearize(false).is_ok());
+        let there = blocks(&run);
+        assert!(run.exact_hessians().is_ok());
+        let kept = blocks(&run);
+        for ((k, g), (h, g0)) in kept.iter().zip(&there).zip(exact.iter().zip(&gauss_newton)) {
+            let want = (
+                &g.0 + (&h.0 - &g0.0),
+                &g.1 + (&h.1 - &g0.1),
+                &g.2 + (&h.2 - &g0.2),
+            );
+            for (m, n) in [(&k.0, &want.0), (&k.1, &want.1), (&k.2, &want.2)] {
+                assert!((m - n).amax() <= 1e-12 * scale);
+            }
+        }
+        // a refresh differences at the new point: not the kept blocks
+        assert!(run.linearize(false).is_ok());
+        run.correction_refresh = true;
+        assert!(run.exact_hessians().is_ok());
+        let fresh = blocks(&run);
+        assert!(largest_difference(&fresh, &kept).0 > 1e-9 * scale);
+        assert!(run.correction_valid && !run.correction_refresh);
+    }
 }

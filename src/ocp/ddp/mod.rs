@@ -27,7 +27,12 @@
 //!    of `C_x`, step 1e-6 rad). If the Gauss–Newton iteration stalls (five consecutive full
 //!    steps contracting the stationarity by less than ½), the blocks become the exact Hessian of
 //!    the knot Lagrangian `l_k + λ_{k+1}ᵀF` by forward differences of its gradient (3·nv extra
-//!    evaluations per knot), until a line search fails.
+//!    evaluations per knot), until a line search fails. The correction `E_k = H_k − G_k`
+//!    (differenced minus Gauss–Newton block) is kept: the next exact iterations use their own
+//!    Gauss–Newton blocks plus `E_k` (no extra evaluation) until one after the first
+//!    contracts the stationarity by less than ½, which differences anew. Warm-started solves of
+//!    inverse optimal control (the DOC again with slightly other weights) stall this way after
+//!    about five Gauss–Newton steps and then converge in two or three exact ones.
 //! 2. **Backward pass** (FDDP Riccati recursion, Levenberg–Marquardt regularisation `r`):
 //!    `V_x(T) = C_xᵀμ̃ + ∂ψ_b/∂x_T`,
 //!    `V_xx(T) = ρ_e C_xᵀC_x + PSD(Σ μ̃_i ∇²c_i) + ∂²ψ_b/∂x_T²`; for k = T−1…0, with
@@ -151,8 +156,9 @@ pub struct DdpSettings {
     /// Estimate the multipliers of a warm start by least squares. Default true.
     pub estimate_multipliers: bool,
     /// Switch to exact (finite-difference) Lagrangian Hessians when five consecutive full steps
-    /// contract the stationarity by less than ½ (a stalled Gauss–Newton iteration); back to
-    /// Gauss–Newton after a failed line search. Default true.
+    /// contract the stationarity by less than ½ (a stalled Gauss–Newton iteration), their
+    /// correction to the Gauss–Newton blocks kept while the exact steps contract it (module
+    /// doc); back to Gauss–Newton after a failed line search. Default true.
     pub exact_hessian_fallback: bool,
 }
 

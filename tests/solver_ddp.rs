@@ -1,6 +1,7 @@
 //! The constrained DDP solver against the reference optima (`ocp_solutions.json`,
 //! `ocp_active_bounds.json`), from the default initial guess and from warm starts; an
-//! unreachable target; the observer; no allocation in the iteration loop; random problems.
+//! unreachable target; the observer; no allocation in the iteration loop; buffers kept across
+//! solves (the same bits as fresh ones, fewer allocations); random problems.
 //!
 //! Per-case iterations and times: `cargo test --release --test solver_ddp -- --nocapture`.
 
@@ -265,6 +266,8 @@ fn iteration_loop_does_not_allocate() {
     // allocations happen while setting up and finishing a solve, not per iteration
     for (label, row) in reference_rows("ocp_active_bounds.json") {
         let problem = reference_problem(&row);
+        // a first solve leaves this thread a buffer set of the problem's dimensions
+        let _ = DdpSolver::default().solve(&problem, None, &mut |_| {});
         let counts: Vec<usize> = [2, 4, 6]
             .iter()
             .map(|&max_iterations| {
@@ -283,6 +286,112 @@ fn iteration_loop_does_not_allocate() {
             "{label}: allocations after 2, 4, 6 iterations: {counts:?}"
         );
     }
+}
+
+/// Every bit of a solution: status, iterations, cost, KKT residual, trajectory, terminal
+/// multipliers.
+fn solution_bits(sol: &OcpSolution) -> (SolveStatus, Vec<u64>) {
+    let mut bits = vec![sol.iterations as u64];
+    bits.extend(
+        [
+            sol.cost,
+            sol.kkt.stationarity,
+            sol.kkt.dynamics,
+            sol.kkt.constraints,
+        ]
+        .map(f64::to_bits),
+    );
+    let t = &sol.trajectory;
+    bits.extend(
+        t.xs.iter()
+            .chain(&t.us)
+            .flat_map(|v| v.iter())
+            .chain(&sol.terminal_multipliers)
+            .map(|v| v.to_bits()),
+    );
+    (sol.status, bits)
+}
+
+#[test]
+fn kept_buffers_give_the_bits_of_fresh_ones() {
+    // One solver, one thread: every reference problem (free: one terminal equality, rest:
+    // three, so the kept buffer sets of two dimensions alternate), a warm start from the
+    // previous problem's solution and a solve stopped after 3 iterations in between, so that
+    // each solve starts from buffers an unlike solve left. Each must equal, bit for bit, the
+    // same solve on a new thread (whose first solve allocates its buffers).
+    let rows: Vec<(String, Value)> = ["ocp_solutions.json", "ocp_active_bounds.json"]
+        .iter()
+        .flat_map(|f| reference_rows(f))
+        .collect();
+    let problems: Vec<OcpProblem> = rows.iter().map(|(_, r)| reference_problem(r)).collect();
+    let short = DdpSettings {
+        max_iterations: 3,
+        ..Default::default()
+    };
+    let fresh = |i: usize, warm: Option<Trajectory>, settings: DdpSettings| {
+        let problem = reference_problem(&rows[i].1);
+        std::thread::spawn(move || {
+            solution_bits(&DdpSolver::new(settings).solve(&problem, warm.as_ref(), &mut |_| {}))
+        })
+        .join()
+        .unwrap()
+    };
+    let solver = DdpSolver::default();
+    let short_solver = DdpSolver::new(short.clone());
+    let mut previous: Option<OcpSolution> = None;
+    for (i, (label, _)) in rows.iter().enumerate() {
+        let cold = solver.solve(&problems[i], None, &mut |_| {});
+        assert_eq!(
+            solution_bits(&cold),
+            fresh(i, None, DdpSettings::default()),
+            "{label}"
+        );
+        let stopped = short_solver.solve(&problems[i], None, &mut |_| {});
+        assert_eq!(
+            solution_bits(&stopped),
+            fresh(i, None, short.clone()),
+            "{label}, 3 it"
+        );
+        if let Some(prev) = previous {
+            let warm = solver.solve(&problems[i], Some(&prev.trajectory), &mut |_| {});
+            assert_eq!(
+                solution_bits(&warm),
+                fresh(i, Some(prev.trajectory.clone()), DdpSettings::default()),
+                "{label}, warm"
+            );
+        }
+        previous = Some(cold);
+    }
+}
+
+#[test]
+fn a_second_solve_of_the_same_dimensions_reuses_the_buffers() {
+    // on a new thread (no kept buffers): the first solve allocates its ≈ 50 buffers per knot,
+    // the second of the same dimensions (another start posture) keeps them
+    let rows = reference_rows("ocp_solutions.json");
+    let (a, b) = (reference_problem(&rows[0].1), reference_problem(&rows[1].1));
+    assert_eq!((a.horizon, a.n_terminal()), (b.horizon, b.n_terminal()));
+    let (first, second) = std::thread::spawn(move || {
+        let solver = DdpSolver::default();
+        let before = allocations();
+        let sa = solver.solve(&a, None, &mut |_| {});
+        let first = allocations() - before;
+        let before = allocations();
+        let sb = solver.solve(&b, None, &mut |_| {});
+        let second = allocations() - before;
+        assert_eq!(
+            (sa.status, sb.status),
+            (SolveStatus::Converged, SolveStatus::Converged)
+        );
+        (first, second)
+    })
+    .join()
+    .unwrap();
+    println!("allocations: first solve {first}, second {second}");
+    assert!(
+        second * 4 < first,
+        "allocations: first solve {first}, second {second}"
+    );
 }
 
 /// A random problem: start posture within (−1.5, 3.0) × (0.05, 2.5) rad, free or rest, 1–4

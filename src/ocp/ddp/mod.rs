@@ -262,8 +262,13 @@ impl DdpSettings {
 /// refinement on the bounds. See the [module documentation](self) for the recursion, the
 /// regularisation, the AL terms and updates, and the stopping test.
 ///
-/// Every solve allocates its buffers once; the iteration loop does not allocate. `solve` takes
-/// `&self`, so one solver can serve several threads.
+/// The iteration loop does not allocate. The ≈ 50 buffers per knot of a solve whose sizes
+/// depend only on the dimensions (nx, nu, T, number of terminal equalities) are kept per
+/// thread after it, up to 4 sets of distinct dimensions, and zeroed for the next solve of the
+/// same dimensions on that thread — by this or any other `DdpSolver` — so that a solve gives
+/// the same bits whatever ran before it; only the problem's workspace, the bounds and the
+/// returned trajectory and multipliers are allocated per solve. `solve` takes `&self`, so one
+/// solver can serve several threads (each of rayon's workers keeps its own sets).
 #[derive(Clone, Debug, Default)]
 pub struct DdpSolver {
     /// The settings of every solve.

@@ -15,7 +15,9 @@ use crate::ocp::{
 };
 use nalgebra::{DMatrix, DVector};
 
-/// Everything one solve needs, allocated once.
+/// Everything one solve needs: the problem-specific parts, the iteration state, and the
+/// buffers [`Buffers`] whose sizes depend only on the dimensions (kept across solves, see
+/// [`take_buffers`]).
 pub(crate) struct Run<'a> {
     problem: &'a OcpProblem,
     s: &'a DdpSettings,
@@ -26,20 +28,77 @@ pub(crate) struct Run<'a> {
     nv: usize,
     horizon: usize,
     x0: DVector<f64>,
+    /// The iterate (given away with the solution, so not among the kept buffers).
     xs: Vec<DVector<f64>>,
     us: Vec<DVector<f64>>,
-    xs_try: Vec<DVector<f64>>,
-    us_try: Vec<DVector<f64>>,
-    /// Derivatives of running knot k at the current iterate.
-    kd: Vec<KnotDerivatives>,
-    /// … at the full-step trial (α = 1 is evaluated with derivatives, so that an accepted full
-    /// step needs no second evaluation), and whether the last trial filled them.
-    kd_try: Vec<KnotDerivatives>,
+    /// Whether the last trial filled `b.kd_try` (α = 1 is evaluated with derivatives, so that
+    /// an accepted full step needs no second evaluation).
     trial_derivatives: bool,
     /// Leading block `F_x[..fx_rows, ..fx_cols]` outside which every knot's `F_x` is zero (for
     /// the augmented state, the p rows and columns): the recursion skips the zero block.
     fx_rows: usize,
     fx_cols: usize,
+    /// Exact (finite-difference) Lagrangian Hessians in use, and how many consecutive full
+    /// steps contracted the stationarity by less than ½ (the Gauss–Newton stall detector).
+    exact_hessian: bool,
+    slow_steps: usize,
+    /// μ̃ = μ + ρ_e c (given away with the solution).
+    mu_tilde: Vec<f64>,
+    /// The buffers of the recursion, line search and multiplier sweeps.
+    b: Buffers,
+    // state of the iteration
+    /// Problem cost Σ l_k of the current iterate, and whether the knot derivatives (and this
+    /// cost) belong to the current iterate.
+    cost: f64,
+    linearized: bool,
+    /// Σ of the bound terms ψ_b at the current iterate.
+    bound_value: f64,
+    /// AL merit: cost + ψ_e + Σ ψ_b.
+    merit: f64,
+    /// `‖∇_{x,u}L‖∞` with the costates `λ = V_x` and the first-order multiplier estimates.
+    stationarity: f64,
+    /// `max |gap|`.
+    max_gap: f64,
+    /// Largest violation of the equalities and bounds.
+    violation: f64,
+    /// `max |c|` and the largest bound measure `|min(−g, ν̃)|`.
+    measure_eq: f64,
+    measure_bound: f64,
+    reg: f64,
+    /// Smooth part of the expected merit change, `α d1 + ½ α² d2` (bound terms exact).
+    d1: f64,
+    d2: f64,
+    /// Wall time per phase, when asked for.
+    prof: Profiler,
+}
+
+/// The dimensions that fix every size in [`Buffers`]: `(nx, nu, nv, T, m)` (state, control
+/// and joint dimensions, horizon, number of terminal equalities).
+type Dims = (usize, usize, usize, usize, usize);
+
+fn dims_of(problem: &OcpProblem) -> Dims {
+    (
+        problem.nx(),
+        problem.nu(),
+        problem.nv(),
+        problem.horizon,
+        problem.n_terminal(),
+    )
+}
+
+/// The buffers of one solve whose sizes depend only on [`Dims`] (≈ 50 per knot: ≈ 5 000
+/// allocations for 100 knots). A solve starts from them all zero — freshly allocated, or kept
+/// from an earlier solve of the same dimensions and zeroed ([`Buffers::zero`]) — so that a solve
+/// does not depend on what ran before it.
+struct Buffers {
+    dims: Dims,
+    /// The line search's trial trajectory.
+    xs_try: Vec<DVector<f64>>,
+    us_try: Vec<DVector<f64>>,
+    /// Derivatives of running knot k at the current iterate.
+    kd: Vec<KnotDerivatives>,
+    /// … at the full-step trial.
+    kd_try: Vec<KnotDerivatives>,
     /// `gaps[0] = x̄_0 − x_0`, `gaps[k+1] = F(x_k, u_k) − x_{k+1}`.
     gaps: Vec<DVector<f64>>,
     /// True AL bound gradient and Hessian diagonal at the states of knots 0…T (knot 0: zero).
@@ -59,10 +118,7 @@ pub(crate) struct Run<'a> {
     sides_u: Vec<Vec<u8>>,
     /// Zero steps (for the sides at the current iterate).
     zero_x: Vec<f64>,
-    /// Exact (finite-difference) Lagrangian Hessians in use, and how many consecutive full
-    /// steps contracted the stationarity by less than ½ (the Gauss–Newton stall detector).
-    exact_hessian: bool,
-    slow_steps: usize,
+    /// Scratch of the exact (finite-difference) Lagrangian Hessians.
     kd_fd: KnotDerivatives,
     g0: DVector<f64>,
     g1: DVector<f64>,
@@ -73,8 +129,6 @@ pub(crate) struct Run<'a> {
     c: Vec<f64>,
     cx: DMatrix<f64>,
     chess: Vec<DMatrix<f64>>,
-    /// μ̃ = μ + ρ_e c.
-    mu_tilde: Vec<f64>,
     /// Value-function gradient/Hessian at knots 0…T, gains of knots 0…T−1.
     vx: Vec<DVector<f64>>,
     vxx: Vec<DMatrix<f64>>,
@@ -118,74 +172,22 @@ pub(crate) struct Run<'a> {
     jac_p: DMatrix<f64>,
     jac_m: DMatrix<f64>,
     xpert: DVector<f64>,
-    // state of the iteration
-    /// Problem cost Σ l_k of the current iterate, and whether the knot derivatives (and this
-    /// cost) belong to the current iterate.
-    cost: f64,
-    linearized: bool,
-    /// Σ of the bound terms ψ_b at the current iterate.
-    bound_value: f64,
-    /// AL merit: cost + ψ_e + Σ ψ_b.
-    merit: f64,
-    /// `‖∇_{x,u}L‖∞` with the costates `λ = V_x` and the first-order multiplier estimates.
-    stationarity: f64,
-    /// `max |gap|`.
-    max_gap: f64,
-    /// Largest violation of the equalities and bounds.
-    violation: f64,
-    /// `max |c|` and the largest bound measure `|min(−g, ν̃)|`.
-    measure_eq: f64,
-    measure_bound: f64,
-    reg: f64,
-    /// Smooth part of the expected merit change, `α d1 + ½ α² d2` (bound terms exact).
-    d1: f64,
-    d2: f64,
-    /// Wall time per phase, when asked for.
-    prof: Profiler,
 }
 
-/// A NaN, an infinite cost or a dynamics error while linearising.
-struct Failed;
-
-impl<'a> Run<'a> {
-    pub fn new(problem: &'a OcpProblem, s: &'a DdpSettings) -> Self {
-        let (nx, nu, nv, t, m) = (
-            problem.nx(),
-            problem.nu(),
-            problem.nv(),
-            problem.horizon,
-            problem.n_terminal(),
-        );
+impl Buffers {
+    /// Zeroed buffers for `problem`'s dimensions.
+    fn new(problem: &OcpProblem) -> Self {
+        let dims = dims_of(problem);
+        let (nx, nu, _, t, m) = dims;
         let zx = DVector::zeros(nx);
         let zu = DVector::zeros(nu);
         let zxx = DMatrix::zeros(nx, nx);
-        let al = Augmented::new(
-            t,
-            m,
-            problem.state_bounds(),
-            problem.control_bounds(),
-            s.penalty_equality,
-            s.penalty_bound,
-        );
         Self {
-            problem,
-            s,
-            ws: problem.create_workspace(),
-            al,
-            nx,
-            nu,
-            nv,
-            horizon: t,
-            x0: DVector::from_vec(problem.initial_state()),
-            xs: vec![zx.clone(); t + 1],
-            us: vec![zu.clone(); t],
+            dims,
             xs_try: vec![zx.clone(); t + 1],
             us_try: vec![zu.clone(); t],
             kd: (0..t).map(|_| KnotDerivatives::new(problem)).collect(),
             kd_try: (0..t).map(|_| KnotDerivatives::new(problem)).collect(),
-            trial_derivatives: false,
-            fx_rows: nx,
-            fx_cols: nx,
             gaps: vec![zx.clone(); t + 1],
             agx: vec![zx.clone(); t + 1],
             ahx: vec![zx.clone(); t + 1],
@@ -198,8 +200,6 @@ impl<'a> Run<'a> {
             sides_x: vec![vec![0; nx]; t + 1],
             sides_u: vec![vec![0; nu]; t],
             zero_x: vec![0.0; nx],
-            exact_hessian: false,
-            slow_steps: 0,
             kd_fd: KnotDerivatives::new(problem),
             g0: DVector::zeros(nx + nu),
             g1: DVector::zeros(nx + nu),
@@ -209,7 +209,6 @@ impl<'a> Run<'a> {
             c: vec![0.0; m],
             cx: DMatrix::zeros(m, nx),
             chess: vec![zxx.clone(); m],
-            mu_tilde: vec![0.0; m],
             vx: vec![zx.clone(); t + 1],
             vxx: vec![zxx.clone(); t + 1],
             kff: vec![zu.clone(); t],
@@ -246,6 +245,192 @@ impl<'a> Run<'a> {
             jac_p: DMatrix::zeros(m, nx),
             jac_m: DMatrix::zeros(m, nx),
             xpert: zx,
+        }
+    }
+
+    /// Every entry back to zero (the state of [`Buffers::new`]; the sizes are those of
+    /// `self.dims` already).
+    fn zero(&mut self) {
+        fn vectors(v: &mut [DVector<f64>]) {
+            v.iter_mut().for_each(|x| x.as_mut_slice().fill(0.0));
+        }
+        fn matrices(v: &mut [DMatrix<f64>]) {
+            v.iter_mut().for_each(|x| x.as_mut_slice().fill(0.0));
+        }
+        fn knots(v: &mut [KnotDerivatives]) {
+            v.iter_mut().for_each(zero_knot);
+        }
+        fn zero_knot(kd: &mut KnotDerivatives) {
+            kd.cost = 0.0;
+            for x in [&mut kd.lx, &mut kd.lu, &mut kd.x_next] {
+                x.as_mut_slice().fill(0.0);
+            }
+            for x in [
+                &mut kd.lxx,
+                &mut kd.lux,
+                &mut kd.luu,
+                &mut kd.fx,
+                &mut kd.fu,
+            ] {
+                x.as_mut_slice().fill(0.0);
+            }
+        }
+        let b = self;
+        for v in [
+            &mut b.xs_try,
+            &mut b.us_try,
+            &mut b.gaps,
+            &mut b.agx,
+            &mut b.ahx,
+            &mut b.agu,
+            &mut b.ahu,
+            &mut b.mgx,
+            &mut b.mhx,
+            &mut b.mgu,
+            &mut b.mhu,
+            &mut b.vx,
+            &mut b.kff,
+            &mut b.lin_dx,
+            &mut b.lin_du,
+            &mut b.lam,
+        ] {
+            vectors(v);
+        }
+        for v in [
+            &mut b.g0,
+            &mut b.g1,
+            &mut b.x_fd,
+            &mut b.u_fd,
+            &mut b.vplus,
+            &mut b.qx,
+            &mut b.qu,
+            &mut b.dx,
+            &mut b.du,
+            &mut b.tx,
+            &mut b.tx2,
+            &mut b.tu,
+            &mut b.next,
+            &mut b.xpert,
+        ] {
+            v.as_mut_slice().fill(0.0);
+        }
+        for v in [&mut b.chess, &mut b.vxx, &mut b.kfb, &mut b.luu, &mut b.kmu] {
+            matrices(v);
+        }
+        for v in [
+            &mut b.hfd,
+            &mut b.cx,
+            &mut b.hterm,
+            &mut b.qxx,
+            &mut b.qux,
+            &mut b.va,
+            &mut b.vb,
+            &mut b.vmu,
+            &mut b.vmu2,
+            &mut b.qumu,
+            &mut b.xmu,
+            &mut b.xmu2,
+            &mut b.umu,
+            &mut b.zmat,
+            &mut b.jac_p,
+            &mut b.jac_m,
+        ] {
+            v.as_mut_slice().fill(0.0);
+        }
+        for v in [
+            &mut b.zero_x,
+            &mut b.c,
+            &mut b.dmu,
+            &mut b.ctry,
+            &mut b.mu_saved,
+        ] {
+            v.fill(0.0);
+        }
+        for s in b.sides_x.iter_mut().chain(b.sides_u.iter_mut()) {
+            s.fill(0);
+        }
+        knots(&mut b.kd);
+        knots(&mut b.kd_try);
+        zero_knot(&mut b.kd_fd);
+    }
+}
+
+/// Buffer sets kept per thread (the most recently returned last). Per thread, so that the
+/// solves of one [`super::DdpSolver`] on rayon's workers never share a set, and outside the
+/// solver, so that a solver made per solve (`solver_by_name`, `SolverChoice::solver`) reuses
+/// them too and `DdpSolver { settings }` stays a plain struct.
+const KEPT_PER_THREAD: usize = 4;
+
+thread_local! {
+    static KEPT: std::cell::RefCell<Vec<Buffers>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Zeroed buffers for `problem`: a set of the same [`Dims`] kept by this thread, else new ones.
+fn take_buffers(problem: &OcpProblem) -> Buffers {
+    let dims = dims_of(problem);
+    let kept = KEPT
+        .try_with(|kept| {
+            let mut kept = kept.borrow_mut();
+            let i = kept.iter().rposition(|b| b.dims == dims)?;
+            Some(kept.remove(i))
+        })
+        .ok()
+        .flatten();
+    match kept {
+        Some(mut b) => {
+            b.zero();
+            b
+        }
+        None => Buffers::new(problem),
+    }
+}
+
+/// Keeps `b` for this thread's next solve of its dimensions (dropping the least recently
+/// returned set beyond [`KEPT_PER_THREAD`]).
+fn return_buffers(b: Buffers) {
+    let _ = KEPT.try_with(|kept| {
+        let mut kept = kept.borrow_mut();
+        if kept.len() >= KEPT_PER_THREAD {
+            kept.remove(0);
+        }
+        kept.push(b);
+    });
+}
+
+/// A NaN, an infinite cost or a dynamics error while linearising.
+struct Failed;
+
+impl<'a> Run<'a> {
+    pub fn new(problem: &'a OcpProblem, s: &'a DdpSettings) -> Self {
+        let (nx, nu, nv, t, m) = dims_of(problem);
+        let al = Augmented::new(
+            t,
+            m,
+            problem.state_bounds(),
+            problem.control_bounds(),
+            s.penalty_equality,
+            s.penalty_bound,
+        );
+        Self {
+            problem,
+            s,
+            ws: problem.create_workspace(),
+            al,
+            nx,
+            nu,
+            nv,
+            horizon: t,
+            x0: DVector::from_vec(problem.initial_state()),
+            // set by `set_start`
+            xs: Vec::new(),
+            us: Vec::new(),
+            trial_derivatives: false,
+            fx_rows: nx,
+            fx_cols: nx,
+            exact_hessian: false,
+            slow_steps: 0,
+            mu_tilde: vec![0.0; m],
+            b: take_buffers(problem),
             cost: 0.0,
             linearized: false,
             bound_value: 0.0,
@@ -287,30 +472,34 @@ impl<'a> Run<'a> {
                     .iter()
                     .all(|x| x.len() == nx && x.iter().all(|v| v.is_finite()))
         };
-        let guess;
-        let start = match warm {
-            Some(w) if fits_u(w) => w,
+        // the warm start's vectors are copied, the default guess's taken over
+        let xs = match warm {
+            Some(w) if fits_u(w) => {
+                self.us = w.us.clone();
+                fits_x(w).then(|| w.xs.clone())
+            }
             _ => {
-                guess = self.problem.initial_guess();
-                &guess
+                let guess = self.problem.initial_guess();
+                self.us = guess.us;
+                fits_x_owned(guess.xs, nx, t)
             }
         };
-        for (u, w) in self.us.iter_mut().zip(&start.us) {
-            u.copy_from(w);
-        }
-        if fits_x(start) {
-            for (x, w) in self.xs.iter_mut().zip(&start.xs) {
-                x.copy_from(w);
+        match xs {
+            Some(xs) => {
+                self.xs = xs;
+                true
             }
-            true
-        } else {
-            match self.problem.rollout(&mut self.ws, &self.us) {
+            None => match self.problem.rollout(&mut self.ws, &self.us) {
                 Ok(xs) => {
                     self.xs = xs;
                     true
                 }
-                Err(_) => false,
-            }
+                Err(_) => {
+                    // as returned with the failure: zero states
+                    self.xs = vec![DVector::zeros(nx); t + 1];
+                    false
+                }
+            },
         }
     }
 
@@ -328,10 +517,10 @@ impl<'a> Run<'a> {
         self.linearized = false;
         let p = self.problem;
         let mut cost = 0.0;
-        self.gaps[0].copy_from(&self.x0);
-        self.gaps[0] -= &self.xs[0];
+        self.b.gaps[0].copy_from(&self.x0);
+        self.b.gaps[0] -= &self.xs[0];
         if from_trial {
-            std::mem::swap(&mut self.kd, &mut self.kd_try);
+            std::mem::swap(&mut self.b.kd, &mut self.b.kd_try);
         }
         for k in 0..self.horizon {
             if !from_trial {
@@ -340,20 +529,20 @@ impl<'a> Run<'a> {
                     k,
                     self.xs[k].as_slice(),
                     self.us[k].as_slice(),
-                    &mut self.kd[k],
+                    &mut self.b.kd[k],
                 )
                 .map_err(|_| Failed)?;
             }
-            cost += self.kd[k].cost;
-            self.gaps[k + 1].copy_from(&self.kd[k].x_next);
-            self.gaps[k + 1] -= &self.xs[k + 1];
+            cost += self.b.kd[k].cost;
+            self.b.gaps[k + 1].copy_from(&self.b.kd[k].x_next);
+            self.b.gaps[k + 1] -= &self.xs[k + 1];
         }
         if !cost.is_finite() {
             return Err(Failed);
         }
         self.cost = cost;
         let (mut rows, mut cols) = (0, 0);
-        for kd in &self.kd {
+        for kd in &self.b.kd {
             for (j, col) in kd.fx.as_slice().chunks_exact(self.nx).enumerate() {
                 if let Some(last) = col.iter().rposition(|&v| v != 0.0) {
                     rows = rows.max(last + 1);
@@ -362,43 +551,43 @@ impl<'a> Run<'a> {
             }
         }
         (self.fx_rows, self.fx_cols) = (rows, cols);
-        self.max_gap = self.gaps.iter().fold(0.0, |m, g| m.max(g.amax()));
+        self.max_gap = self.b.gaps.iter().fold(0.0, |m, g| m.max(g.amax()));
         if !self.max_gap.is_finite() {
             return Err(Failed);
         }
         let xt = self.xs[self.horizon].as_slice();
-        p.terminal_constraint(&mut self.ws, xt, &mut self.c, Some(&mut self.cx));
+        p.terminal_constraint(&mut self.ws, xt, &mut self.b.c, Some(&mut self.b.cx));
         if self.s.constraint_curvature {
             // ∇²c_i by central differences (h = 1e-6 rad) of the Jacobian in the q block; c is
             // linear in v.
             let h = 1e-6;
             for j in 0..self.nv {
-                self.xpert.copy_from(&self.xs[self.horizon]);
-                self.xpert[j] += h;
+                self.b.xpert.copy_from(&self.xs[self.horizon]);
+                self.b.xpert[j] += h;
                 p.terminal_constraint(
                     &mut self.ws,
-                    self.xpert.as_slice(),
-                    &mut self.ctry,
-                    Some(&mut self.jac_p),
+                    self.b.xpert.as_slice(),
+                    &mut self.b.ctry,
+                    Some(&mut self.b.jac_p),
                 );
-                self.xpert[j] -= 2.0 * h;
+                self.b.xpert[j] -= 2.0 * h;
                 p.terminal_constraint(
                     &mut self.ws,
-                    self.xpert.as_slice(),
-                    &mut self.ctry,
-                    Some(&mut self.jac_m),
+                    self.b.xpert.as_slice(),
+                    &mut self.b.ctry,
+                    Some(&mut self.b.jac_m),
                 );
-                for (i, h_i) in self.chess.iter_mut().enumerate() {
+                for (i, h_i) in self.b.chess.iter_mut().enumerate() {
                     for a in 0..self.nv {
-                        h_i[(a, j)] = (self.jac_p[(i, a)] - self.jac_m[(i, a)]) / (2.0 * h);
+                        h_i[(a, j)] = (self.b.jac_p[(i, a)] - self.b.jac_m[(i, a)]) / (2.0 * h);
                     }
                 }
             }
-            for h_i in self.chess.iter_mut() {
+            for h_i in self.b.chess.iter_mut() {
                 symmetrize(h_i);
             }
         }
-        if self.c.iter().any(|c| !c.is_finite()) {
+        if self.b.c.iter().any(|c| !c.is_finite()) {
             return Err(Failed);
         }
         self.linearized = true;
@@ -420,22 +609,22 @@ impl<'a> Run<'a> {
             bounds += self.al.state_term(
                 k,
                 self.xs[k].as_slice(),
-                self.agx[k].as_mut_slice(),
-                self.ahx[k].as_mut_slice(),
+                self.b.agx[k].as_mut_slice(),
+                self.b.ahx[k].as_mut_slice(),
             );
         }
         for k in 0..t {
             bounds += self.al.control_term(
                 k,
                 self.us[k].as_slice(),
-                self.agu[k].as_mut_slice(),
-                self.ahu[k].as_mut_slice(),
+                self.b.agu[k].as_mut_slice(),
+                self.b.ahu[k].as_mut_slice(),
             );
         }
         self.bound_value = bounds;
-        self.merit = self.cost + bounds + self.al.terminal_value(&self.c);
-        self.al.terminal_estimate(&self.c, &mut self.mu_tilde);
-        let (eq, bound) = self.al.measures(&self.xs, &self.us, &self.c);
+        self.merit = self.cost + bounds + self.al.terminal_value(&self.b.c);
+        self.al.terminal_estimate(&self.b.c, &mut self.mu_tilde);
+        let (eq, bound) = self.al.measures(&self.xs, &self.us, &self.b.c);
         self.measure_eq = eq;
         self.measure_bound = bound;
         self.violation = self.true_violation();
@@ -449,35 +638,35 @@ impl<'a> Run<'a> {
     /// dynamics (an arm starting upright).
     fn value_stationarity(&mut self) {
         let t = self.horizon;
-        for (l, v) in self.lam.iter_mut().zip(&self.vx) {
+        for (l, v) in self.b.lam.iter_mut().zip(&self.b.vx) {
             l.copy_from(v);
         }
         let mut stat: f64 = 0.0;
         for k in 0..t {
-            let kd = &self.kd[k];
-            let lam_next = &self.lam[k + 1];
-            self.tu.copy_from(&kd.lu);
-            self.tu += &self.agu[k];
+            let kd = &self.b.kd[k];
+            let lam_next = &self.b.lam[k + 1];
+            self.b.tu.copy_from(&kd.lu);
+            self.b.tu += &self.b.agu[k];
             gemv_t(
-                self.tu.as_mut_slice(),
+                self.b.tu.as_mut_slice(),
                 1.0,
                 &kd.fu,
                 lam_next.as_slice(),
                 1.0,
             );
-            stat = stat.max(self.tu.amax());
+            stat = stat.max(self.b.tu.amax());
             if k >= 1 {
-                self.tx.copy_from(&kd.lx);
-                self.tx += &self.agx[k];
-                self.tx -= &self.lam[k];
+                self.b.tx.copy_from(&kd.lx);
+                self.b.tx += &self.b.agx[k];
+                self.b.tx -= &self.b.lam[k];
                 gemv_t(
-                    &mut self.tx.as_mut_slice()[..self.fx_cols],
+                    &mut self.b.tx.as_mut_slice()[..self.fx_cols],
                     1.0,
                     &kd.fx,
                     &lam_next.as_slice()[..self.fx_rows],
                     1.0,
                 );
-                stat = stat.max(self.tx.amax());
+                stat = stat.max(self.b.tx.amax());
             }
         }
         self.stationarity = stat;
@@ -507,11 +696,11 @@ impl<'a> Run<'a> {
             }
         };
         for k in 0..self.horizon {
-            let lam = &self.lam[k + 1];
-            grad(&self.kd[k], lam, &mut self.g0);
+            let lam = &self.b.lam[k + 1];
+            grad(&self.b.kd[k], lam, &mut self.b.g0);
             {
-                let kd = &self.kd[k];
-                let h = &mut self.hfd;
+                let kd = &self.b.kd[k];
+                let h = &mut self.b.hfd;
                 for a in 0..nx {
                     for b in 0..nx {
                         h[(a, b)] = kd.lxx[(a, b)];
@@ -528,44 +717,44 @@ impl<'a> Run<'a> {
                 }
             }
             for j in (0..2 * nv).chain(nx..nx + nu) {
-                self.x_fd.copy_from(&self.xs[k]);
-                self.u_fd.copy_from(&self.us[k]);
+                self.b.x_fd.copy_from(&self.xs[k]);
+                self.b.u_fd.copy_from(&self.us[k]);
                 let z = if j < nx {
-                    &mut self.x_fd[j]
+                    &mut self.b.x_fd[j]
                 } else {
-                    &mut self.u_fd[j - nx]
+                    &mut self.b.u_fd[j - nx]
                 };
                 let step = 1e-7 * (1.0 + z.abs());
                 *z += step;
                 p.calc_diff(
                     &mut self.ws,
                     k,
-                    self.x_fd.as_slice(),
-                    self.u_fd.as_slice(),
-                    &mut self.kd_fd,
+                    self.b.x_fd.as_slice(),
+                    self.b.u_fd.as_slice(),
+                    &mut self.b.kd_fd,
                 )
                 .map_err(|_| Failed)?;
-                grad(&self.kd_fd, lam, &mut self.g1);
+                grad(&self.b.kd_fd, lam, &mut self.b.g1);
                 for i in 0..nx + nu {
-                    self.hfd[(i, j)] = (self.g1[i] - self.g0[i]) / step;
+                    self.b.hfd[(i, j)] = (self.b.g1[i] - self.b.g0[i]) / step;
                 }
             }
-            symmetrize(&mut self.hfd);
-            if self.hfd.iter().any(|v| !v.is_finite()) {
+            symmetrize(&mut self.b.hfd);
+            if self.b.hfd.iter().any(|v| !v.is_finite()) {
                 return Err(Failed);
             }
-            let kd = &mut self.kd[k];
+            let kd = &mut self.b.kd[k];
             for a in 0..nx {
                 for b in 0..nx {
-                    kd.lxx[(a, b)] = self.hfd[(a, b)];
+                    kd.lxx[(a, b)] = self.b.hfd[(a, b)];
                 }
             }
             for a in 0..nu {
                 for b in 0..nx {
-                    kd.lux[(a, b)] = self.hfd[(nx + a, b)];
+                    kd.lux[(a, b)] = self.b.hfd[(nx + a, b)];
                 }
                 for b in 0..nu {
-                    kd.luu[(a, b)] = self.hfd[(nx + a, nx + b)];
+                    kd.luu[(a, b)] = self.b.hfd[(nx + a, nx + b)];
                 }
             }
         }
@@ -575,7 +764,7 @@ impl<'a> Run<'a> {
     /// Largest violation of the terminal equalities and of the bounds.
     fn true_violation(&self) -> f64 {
         let b = &self.problem.bounds;
-        let mut v = self.c.iter().fold(0.0_f64, |m, c| m.max(c.abs()));
+        let mut v = self.b.c.iter().fold(0.0_f64, |m, c| m.max(c.abs()));
         let n = self.nv;
         for x in self.xs.iter().skip(1) {
             for i in 0..n {
@@ -596,15 +785,19 @@ impl<'a> Run<'a> {
     /// Model sides ← those active at the current iterate, and their pieces.
     fn reset_model(&mut self) {
         for k in 1..=self.horizon {
-            self.al
-                .state_sides(k, self.xs[k].as_slice(), &self.zero_x, &mut self.sides_x[k]);
+            self.al.state_sides(
+                k,
+                self.xs[k].as_slice(),
+                &self.b.zero_x,
+                &mut self.b.sides_x[k],
+            );
         }
         for k in 0..self.horizon {
             self.al.control_sides(
                 k,
                 self.us[k].as_slice(),
-                &self.zero_x[..self.nu],
-                &mut self.sides_u[k],
+                &self.b.zero_x[..self.nu],
+                &mut self.b.sides_u[k],
             );
         }
         self.model_pieces();
@@ -616,18 +809,18 @@ impl<'a> Run<'a> {
             self.al.state_pieces(
                 k,
                 self.xs[k].as_slice(),
-                &self.sides_x[k],
-                self.mgx[k].as_mut_slice(),
-                self.mhx[k].as_mut_slice(),
+                &self.b.sides_x[k],
+                self.b.mgx[k].as_mut_slice(),
+                self.b.mhx[k].as_mut_slice(),
             );
         }
         for k in 0..self.horizon {
             self.al.control_pieces(
                 k,
                 self.us[k].as_slice(),
-                &self.sides_u[k],
-                self.mgu[k].as_mut_slice(),
-                self.mhu[k].as_mut_slice(),
+                &self.b.sides_u[k],
+                self.b.mgu[k].as_mut_slice(),
+                self.b.mhu[k].as_mut_slice(),
             );
         }
     }
@@ -640,16 +833,16 @@ impl<'a> Run<'a> {
             changed += self.al.state_sides(
                 k,
                 self.xs[k].as_slice(),
-                self.lin_dx[k].as_slice(),
-                &mut self.sides_x[k],
+                self.b.lin_dx[k].as_slice(),
+                &mut self.b.sides_x[k],
             );
         }
         for k in 0..self.horizon {
             changed += self.al.control_sides(
                 k,
                 self.us[k].as_slice(),
-                self.lin_du[k].as_slice(),
-                &mut self.sides_u[k],
+                self.b.lin_du[k].as_slice(),
+                &mut self.b.sides_u[k],
             );
         }
         if changed > 0 {
@@ -666,46 +859,52 @@ impl<'a> Run<'a> {
     fn backward(&mut self) -> bool {
         let t = self.horizon;
         // terminal: V_x = C_xᵀμ̃ + ν̃_T, V_xx = ρ_e C_xᵀC_x + PSD(Σ μ̃_i ∇²c_i) + diag(bound)
-        self.hterm.fill(0.0);
-        self.al.add_terminal_gauss_newton(&self.cx, &mut self.hterm);
+        self.b.hterm.fill(0.0);
+        self.al
+            .add_terminal_gauss_newton(&self.b.cx, &mut self.b.hterm);
         if self.s.constraint_curvature {
             let nv = self.nv;
-            self.qxx.fill(0.0);
-            for (h, m) in self.chess.iter().zip(&self.mu_tilde) {
+            self.b.qxx.fill(0.0);
+            for (h, m) in self.b.chess.iter().zip(&self.mu_tilde) {
                 for a in 0..nv {
                     for b in 0..nv {
-                        self.qxx[(a, b)] += m * h[(a, b)];
+                        self.b.qxx[(a, b)] += m * h[(a, b)];
                     }
                 }
             }
-            psd_part(&mut self.qxx, nv, &mut self.va, self.tx.as_mut_slice());
+            psd_part(
+                &mut self.b.qxx,
+                nv,
+                &mut self.b.va,
+                self.b.tx.as_mut_slice(),
+            );
             for a in 0..nv {
                 for b in 0..nv {
-                    self.hterm[(a, b)] += self.qxx[(a, b)];
+                    self.b.hterm[(a, b)] += self.b.qxx[(a, b)];
                 }
             }
         }
-        let vx_t = &mut self.vx[t];
-        vx_t.copy_from(&self.mgx[t]);
-        vx_t.gemv_tr(1.0, &self.cx, &col(&self.mu_tilde), 1.0);
-        let vxx_t = &mut self.vxx[t];
-        vxx_t.copy_from(&self.hterm);
+        let vx_t = &mut self.b.vx[t];
+        vx_t.copy_from(&self.b.mgx[t]);
+        vx_t.gemv_tr(1.0, &self.b.cx, &col(&self.mu_tilde), 1.0);
+        let vxx_t = &mut self.b.vxx[t];
+        vxx_t.copy_from(&self.b.hterm);
         for i in 0..self.nx {
-            vxx_t[(i, i)] += self.mhx[t][i];
+            vxx_t[(i, i)] += self.b.mhx[t][i];
         }
         let feasible = self.max_gap == 0.0;
         let (r, c, nx) = (self.fx_rows, self.fx_cols, self.nx);
         for k in (0..t).rev() {
-            let (vx_head, vx_tail) = self.vx.split_at_mut(k + 1);
-            let (vxx_head, vxx_tail) = self.vxx.split_at_mut(k + 1);
+            let (vx_head, vx_tail) = self.b.vx.split_at_mut(k + 1);
+            let (vxx_head, vxx_tail) = self.b.vxx.split_at_mut(k + 1);
             let (vx_next, vxx_next) = (&vx_tail[0], &vxx_tail[0]);
-            let kd = &self.kd[k];
+            let kd = &self.b.kd[k];
             {
                 // the stack kernel for the common sizes, else the dynamic path below
                 let inputs = KnotInputs {
                     vx_next: vx_next.as_slice(),
                     vxx_next: vxx_next.as_slice(),
-                    gap: (!feasible).then(|| self.gaps[k + 1].as_slice()),
+                    gap: (!feasible).then(|| self.b.gaps[k + 1].as_slice()),
                     lx: kd.lx.as_slice(),
                     lu: kd.lu.as_slice(),
                     lxx: kd.lxx.as_slice(),
@@ -713,16 +912,16 @@ impl<'a> Run<'a> {
                     luu: kd.luu.as_slice(),
                     fx: kd.fx.as_slice(),
                     fu: kd.fu.as_slice(),
-                    gx: self.mgx[k].as_slice(),
-                    hx: self.mhx[k].as_slice(),
-                    gu: self.mgu[k].as_slice(),
-                    hu: self.mhu[k].as_slice(),
+                    gx: self.b.mgx[k].as_slice(),
+                    hx: self.b.mhx[k].as_slice(),
+                    gu: self.b.mgu[k].as_slice(),
+                    hu: self.b.mhu[k].as_slice(),
                     reg: self.reg,
                 };
                 let mut outputs = KnotOutputs {
-                    chol: self.luu[k].as_mut_slice(),
-                    kff: self.kff[k].as_mut_slice(),
-                    kfb: self.kfb[k].as_mut_slice(),
+                    chol: self.b.luu[k].as_mut_slice(),
+                    kff: self.b.kff[k].as_mut_slice(),
+                    kfb: self.b.kfb[k].as_mut_slice(),
                     vx: vx_head[k].as_mut_slice(),
                     vxx: vxx_head[k].as_mut_slice(),
                 };
@@ -732,67 +931,76 @@ impl<'a> Run<'a> {
                     None => {}
                 }
             }
-            self.vplus.copy_from(vx_next);
+            self.b.vplus.copy_from(vx_next);
             if !feasible {
                 gemv_n(
-                    self.vplus.as_mut_slice(),
+                    self.b.vplus.as_mut_slice(),
                     1.0,
                     vxx_next,
-                    self.gaps[k + 1].as_slice(),
+                    self.b.gaps[k + 1].as_slice(),
                     1.0,
                 );
             }
-            self.qx.copy_from(&kd.lx);
-            self.qx += &self.mgx[k];
+            self.b.qx.copy_from(&kd.lx);
+            self.b.qx += &self.b.mgx[k];
             gemv_t(
-                &mut self.qx.as_mut_slice()[..c],
+                &mut self.b.qx.as_mut_slice()[..c],
                 1.0,
                 &kd.fx,
-                &self.vplus.as_slice()[..r],
+                &self.b.vplus.as_slice()[..r],
                 1.0,
             );
-            self.qu.copy_from(&kd.lu);
-            self.qu += &self.mgu[k];
+            self.b.qu.copy_from(&kd.lu);
+            self.b.qu += &self.b.mgu[k];
             gemv_t(
-                self.qu.as_mut_slice(),
+                self.b.qu.as_mut_slice(),
                 1.0,
                 &kd.fu,
-                self.vplus.as_slice(),
+                self.b.vplus.as_slice(),
                 1.0,
             );
             // V_xx' F_x: only the leading r × c block of F_x is non-zero
-            gemm_nn_block(&mut self.va, 1.0, vxx_next, &kd.fx, 0.0, nx, r, c);
-            gemm_nn(&mut self.vb, 1.0, vxx_next, &kd.fu, 0.0);
-            self.qxx.copy_from(&kd.lxx);
-            gemm_tn_block(&mut self.qxx, 1.0, &kd.fx, &self.va, 1.0, c, r, c);
+            gemm_nn_block(&mut self.b.va, 1.0, vxx_next, &kd.fx, 0.0, nx, r, c);
+            gemm_nn(&mut self.b.vb, 1.0, vxx_next, &kd.fu, 0.0);
+            self.b.qxx.copy_from(&kd.lxx);
+            gemm_tn_block(&mut self.b.qxx, 1.0, &kd.fx, &self.b.va, 1.0, c, r, c);
             for i in 0..self.nx {
-                self.qxx[(i, i)] += self.mhx[k][i];
+                self.b.qxx[(i, i)] += self.b.mhx[k][i];
             }
-            self.qux.copy_from(&kd.lux);
-            gemm_tn_block(&mut self.qux, 1.0, &kd.fu, &self.va, 1.0, self.nu, nx, c);
-            let quu = &mut self.luu[k];
+            self.b.qux.copy_from(&kd.lux);
+            gemm_tn_block(
+                &mut self.b.qux,
+                1.0,
+                &kd.fu,
+                &self.b.va,
+                1.0,
+                self.nu,
+                nx,
+                c,
+            );
+            let quu = &mut self.b.luu[k];
             quu.copy_from(&kd.luu);
-            gemm_tn(quu, 1.0, &kd.fu, &self.vb, 1.0);
+            gemm_tn(quu, 1.0, &kd.fu, &self.b.vb, 1.0);
             for i in 0..self.nu {
-                quu[(i, i)] += self.mhu[k][i] + self.reg;
+                quu[(i, i)] += self.b.mhu[k][i] + self.reg;
             }
             if !cholesky_in_place(quu) {
                 return false;
             }
-            neg_solve_vector(quu, &self.qu, &mut self.kff[k]);
-            neg_solve_matrix(quu, &self.qux, &mut self.kfb[k]);
+            neg_solve_vector(quu, &self.b.qu, &mut self.b.kff[k]);
+            neg_solve_matrix(quu, &self.b.qux, &mut self.b.kfb[k]);
             let vx = &mut vx_head[k];
-            vx.copy_from(&self.qx);
+            vx.copy_from(&self.b.qx);
             gemv_t(
                 vx.as_mut_slice(),
                 1.0,
-                &self.kfb[k],
-                self.qu.as_slice(),
+                &self.b.kfb[k],
+                self.b.qu.as_slice(),
                 1.0,
             );
             let vxx = &mut vxx_head[k];
-            vxx.copy_from(&self.qxx);
-            gemm_tn(vxx, 1.0, &self.kfb[k], &self.qux, 1.0);
+            vxx.copy_from(&self.b.qxx);
+            gemm_tn(vxx, 1.0, &self.b.kfb[k], &self.b.qux, 1.0);
             symmetrize(vxx);
             if !vx.iter().all(|v| v.is_finite()) {
                 return false;
@@ -809,17 +1017,17 @@ impl<'a> Run<'a> {
     /// (negative definite) makes the step satisfy `c + C_x δx_T = 0`. Skipped (δμ = 0, the plain
     /// AL step) when a pivot of `−ρ_e Z` is below 1e-2: the constraints barely respond.
     fn terminal_step(&mut self) {
-        self.dmu.fill(0.0);
+        self.b.dmu.fill(0.0);
         let fixed = terminal_sweeps_dispatch(
-            &self.kd,
-            &self.luu,
-            &self.kff,
-            &self.kfb,
-            &self.gaps,
-            &self.cx,
-            &mut self.kmu,
-            self.dx.as_mut_slice(),
-            self.xmu.as_mut_slice(),
+            &self.b.kd,
+            &self.b.luu,
+            &self.b.kff,
+            &self.b.kfb,
+            &self.b.gaps,
+            &self.b.cx,
+            &mut self.b.kmu,
+            self.b.dx.as_mut_slice(),
+            self.b.xmu.as_mut_slice(),
         );
         if !fixed {
             self.terminal_sweeps_dynamic();
@@ -830,91 +1038,91 @@ impl<'a> Run<'a> {
     /// The two sweeps of [`Run::terminal_step`] on dynamic matrices (sizes without a stack
     /// kernel): `kmu`, `δx_T` into `dx` and `∂δx_T/∂μ` into `xmu`.
     fn terminal_sweeps_dynamic(&mut self) {
-        let (t, m) = (self.horizon, self.c.len());
+        let (t, m) = (self.horizon, self.b.c.len());
         let (r, c) = (self.fx_rows, self.fx_cols);
-        self.vmu.tr_copy_from(&self.cx);
+        self.b.vmu.tr_copy_from(&self.b.cx);
         for k in (0..t).rev() {
-            let kd = &self.kd[k];
-            gemm_tn(&mut self.qumu, 1.0, &kd.fu, &self.vmu, 0.0);
-            neg_solve_matrix(&self.luu[k], &self.qumu, &mut self.kmu[k]);
-            self.vmu2.fill(0.0);
-            gemm_tn_block(&mut self.vmu2, 1.0, &kd.fx, &self.vmu, 0.0, c, r, m);
-            gemm_tn(&mut self.vmu2, 1.0, &self.kfb[k], &self.qumu, 1.0);
-            std::mem::swap(&mut self.vmu, &mut self.vmu2);
+            let kd = &self.b.kd[k];
+            gemm_tn(&mut self.b.qumu, 1.0, &kd.fu, &self.b.vmu, 0.0);
+            neg_solve_matrix(&self.b.luu[k], &self.b.qumu, &mut self.b.kmu[k]);
+            self.b.vmu2.fill(0.0);
+            gemm_tn_block(&mut self.b.vmu2, 1.0, &kd.fx, &self.b.vmu, 0.0, c, r, m);
+            gemm_tn(&mut self.b.vmu2, 1.0, &self.b.kfb[k], &self.b.qumu, 1.0);
+            std::mem::swap(&mut self.b.vmu, &mut self.b.vmu2);
         }
-        self.dx.copy_from(&self.gaps[0]);
-        self.xmu.fill(0.0);
+        self.b.dx.copy_from(&self.b.gaps[0]);
+        self.b.xmu.fill(0.0);
         for k in 0..t {
-            let kd = &self.kd[k];
-            self.du.copy_from(&self.kff[k]);
+            let kd = &self.b.kd[k];
+            self.b.du.copy_from(&self.b.kff[k]);
             gemv_n(
-                self.du.as_mut_slice(),
+                self.b.du.as_mut_slice(),
                 1.0,
-                &self.kfb[k],
-                self.dx.as_slice(),
+                &self.b.kfb[k],
+                self.b.dx.as_slice(),
                 1.0,
             );
-            self.umu.copy_from(&self.kmu[k]);
-            gemm_nn(&mut self.umu, 1.0, &self.kfb[k], &self.xmu, 1.0);
-            self.tx2.copy_from(&self.gaps[k + 1]);
+            self.b.umu.copy_from(&self.b.kmu[k]);
+            gemm_nn(&mut self.b.umu, 1.0, &self.b.kfb[k], &self.b.xmu, 1.0);
+            self.b.tx2.copy_from(&self.b.gaps[k + 1]);
             gemv_n(
-                &mut self.tx2.as_mut_slice()[..r],
+                &mut self.b.tx2.as_mut_slice()[..r],
                 1.0,
                 &kd.fx,
-                &self.dx.as_slice()[..c],
+                &self.b.dx.as_slice()[..c],
                 1.0,
             );
             gemv_n(
-                self.tx2.as_mut_slice(),
+                self.b.tx2.as_mut_slice(),
                 1.0,
                 &kd.fu,
-                self.du.as_slice(),
+                self.b.du.as_slice(),
                 1.0,
             );
-            self.dx.copy_from(&self.tx2);
-            self.xmu2.fill(0.0);
-            gemm_nn_block(&mut self.xmu2, 1.0, &kd.fx, &self.xmu, 0.0, r, c, m);
-            gemm_nn(&mut self.xmu2, 1.0, &kd.fu, &self.umu, 1.0);
-            std::mem::swap(&mut self.xmu, &mut self.xmu2);
+            self.b.dx.copy_from(&self.b.tx2);
+            self.b.xmu2.fill(0.0);
+            gemm_nn_block(&mut self.b.xmu2, 1.0, &kd.fx, &self.b.xmu, 0.0, r, c, m);
+            gemm_nn(&mut self.b.xmu2, 1.0, &kd.fu, &self.b.umu, 1.0);
+            std::mem::swap(&mut self.b.xmu, &mut self.b.xmu2);
         }
     }
 
     /// The m × m solve of [`Run::terminal_step`] from `dx`, `xmu` and `kmu`: `δμ`, and
     /// `∂k/∂μ · δμ` added to the feedforwards.
     fn terminal_solve(&mut self) {
-        let (t, m) = (self.horizon, self.c.len());
-        gemm_nn(&mut self.zmat, -1.0, &self.cx, &self.xmu, 0.0);
-        symmetrize(&mut self.zmat);
-        let mut r = std::mem::take(&mut self.dmu);
+        let (t, m) = (self.horizon, self.b.c.len());
+        gemm_nn(&mut self.b.zmat, -1.0, &self.b.cx, &self.b.xmu, 0.0);
+        symmetrize(&mut self.b.zmat);
+        let mut r = std::mem::take(&mut self.b.dmu);
         for (i, r) in r.iter_mut().enumerate() {
-            *r = self.c[i]
+            *r = self.b.c[i]
                 + (0..self.nx)
-                    .map(|j| self.cx[(i, j)] * self.dx[j])
+                    .map(|j| self.b.cx[(i, j)] * self.b.dx[j])
                     .sum::<f64>();
         }
         let rho = self.al.rho_eq;
         // a NaN pivot counts as degenerate
         let degenerate = (0..m).any(|i| {
             matches!(
-                (self.zmat[(i, i)] * rho).partial_cmp(&1e-2),
+                (self.b.zmat[(i, i)] * rho).partial_cmp(&1e-2),
                 Some(std::cmp::Ordering::Less) | None
             )
         });
-        if degenerate || !cholesky_in_place(&mut self.zmat) {
+        if degenerate || !cholesky_in_place(&mut self.b.zmat) {
             r.fill(0.0);
         } else {
-            cholesky_solve(&self.zmat, &mut r);
+            cholesky_solve(&self.b.zmat, &mut r);
             if r.iter().any(|d| !d.is_finite()) {
                 r.fill(0.0);
             }
         }
-        self.dmu = r;
+        self.b.dmu = r;
         for k in 0..t {
             gemv_n(
-                self.kff[k].as_mut_slice(),
+                self.b.kff[k].as_mut_slice(),
                 1.0,
-                &self.kmu[k],
-                &self.dmu,
+                &self.b.kmu[k],
+                &self.b.dmu,
                 1.0,
             );
         }
@@ -927,23 +1135,23 @@ impl<'a> Run<'a> {
     fn rollout_linear(&mut self) {
         let t = self.horizon;
         let (mut d1, mut d2) = (0.0, 0.0);
-        self.lin_dx[0].copy_from(&self.gaps[0]);
+        self.b.lin_dx[0].copy_from(&self.b.gaps[0]);
         for k in 0..t {
-            let kd = &self.kd[k];
-            let (dxh, dxt) = self.lin_dx.split_at_mut(k + 1);
+            let kd = &self.b.kd[k];
+            let (dxh, dxt) = self.b.lin_dx.split_at_mut(k + 1);
             let dx = &dxh[k];
-            let du = &mut self.lin_du[k];
-            du.copy_from(&self.kff[k]);
-            gemv_n(du.as_mut_slice(), 1.0, &self.kfb[k], dx.as_slice(), 1.0);
+            let du = &mut self.b.lin_du[k];
+            du.copy_from(&self.b.kff[k]);
+            gemv_n(du.as_mut_slice(), 1.0, &self.b.kfb[k], dx.as_slice(), 1.0);
             d1 += kd.lx.dot(dx) + kd.lu.dot(du);
-            gemv_n(self.tx.as_mut_slice(), 1.0, &kd.lxx, dx.as_slice(), 0.0);
-            d2 += dx.dot(&self.tx);
-            gemv_n(self.tu.as_mut_slice(), 1.0, &kd.lux, dx.as_slice(), 0.0);
-            d2 += 2.0 * du.dot(&self.tu);
-            gemv_n(self.tu.as_mut_slice(), 1.0, &kd.luu, du.as_slice(), 0.0);
-            d2 += du.dot(&self.tu);
+            gemv_n(self.b.tx.as_mut_slice(), 1.0, &kd.lxx, dx.as_slice(), 0.0);
+            d2 += dx.dot(&self.b.tx);
+            gemv_n(self.b.tu.as_mut_slice(), 1.0, &kd.lux, dx.as_slice(), 0.0);
+            d2 += 2.0 * du.dot(&self.b.tu);
+            gemv_n(self.b.tu.as_mut_slice(), 1.0, &kd.luu, du.as_slice(), 0.0);
+            d2 += du.dot(&self.b.tu);
             let xn = &mut dxt[0];
-            xn.copy_from(&self.gaps[k + 1]);
+            xn.copy_from(&self.b.gaps[k + 1]);
             gemv_n(
                 &mut xn.as_mut_slice()[..self.fx_rows],
                 1.0,
@@ -953,13 +1161,16 @@ impl<'a> Run<'a> {
             );
             gemv_n(xn.as_mut_slice(), 1.0, &kd.fu, du.as_slice(), 1.0);
         }
-        let dxt = &self.lin_dx[t];
-        for (i, ci) in self.c.iter().enumerate() {
-            let w = self.al.mu[i] + self.dmu[i] + self.al.rho_eq * ci;
-            d1 += w * (0..self.nx).map(|j| self.cx[(i, j)] * dxt[j]).sum::<f64>();
+        let dxt = &self.b.lin_dx[t];
+        for (i, ci) in self.b.c.iter().enumerate() {
+            let w = self.al.mu[i] + self.b.dmu[i] + self.al.rho_eq * ci;
+            d1 += w
+                * (0..self.nx)
+                    .map(|j| self.b.cx[(i, j)] * dxt[j])
+                    .sum::<f64>();
         }
-        self.tx.gemv(1.0, &self.hterm, dxt, 0.0);
-        d2 += dxt.dot(&self.tx);
+        self.b.tx.gemv(1.0, &self.b.hterm, dxt, 0.0);
+        d2 += dxt.dot(&self.b.tx);
         self.d1 = d1;
         self.d2 = d2;
     }
@@ -968,14 +1179,14 @@ impl<'a> Run<'a> {
     fn model_change(&mut self, alpha: f64) -> f64 {
         let mut b = 0.0;
         for k in 1..=self.horizon {
-            self.tx.copy_from(&self.xs[k]);
-            self.tx.axpy(alpha, &self.lin_dx[k], 1.0);
-            b += self.al.state_value(k, self.tx.as_slice());
+            self.b.tx.copy_from(&self.xs[k]);
+            self.b.tx.axpy(alpha, &self.b.lin_dx[k], 1.0);
+            b += self.al.state_value(k, self.b.tx.as_slice());
         }
         for k in 0..self.horizon {
-            self.tu.copy_from(&self.us[k]);
-            self.tu.axpy(alpha, &self.lin_du[k], 1.0);
-            b += self.al.control_value(k, self.tu.as_slice());
+            self.b.tu.copy_from(&self.us[k]);
+            self.b.tu.axpy(alpha, &self.b.lin_du[k], 1.0);
+            b += self.al.control_value(k, self.b.tu.as_slice());
         }
         alpha * (self.d1 + 0.5 * alpha * self.d2) + b - self.bound_value
     }
@@ -988,32 +1199,38 @@ impl<'a> Run<'a> {
         let t = self.horizon;
         let derivatives = alpha == 1.0;
         self.trial_derivatives = false;
-        self.xs_try[0].copy_from(&self.xs[0]);
-        self.xs_try[0].axpy(alpha, &self.gaps[0], 1.0);
+        self.b.xs_try[0].copy_from(&self.xs[0]);
+        self.b.xs_try[0].axpy(alpha, &self.b.gaps[0], 1.0);
         let mut merit = 0.0;
         for k in 0..t {
-            self.dx.copy_from(&self.xs_try[k]);
-            self.dx -= &self.xs[k];
-            let u = &mut self.us_try[k];
+            self.b.dx.copy_from(&self.b.xs_try[k]);
+            self.b.dx -= &self.xs[k];
+            let u = &mut self.b.us_try[k];
             u.copy_from(&self.us[k]);
-            u.axpy(alpha, &self.kff[k], 1.0);
-            u.gemv(1.0, &self.kfb[k], &self.dx, 1.0);
+            u.axpy(alpha, &self.b.kff[k], 1.0);
+            u.gemv(1.0, &self.b.kfb[k], &self.b.dx, 1.0);
             let l = if derivatives {
-                let kd = &mut self.kd_try[k];
-                if p.calc_diff(&mut self.ws, k, self.xs_try[k].as_slice(), u.as_slice(), kd)
-                    .is_err()
+                let kd = &mut self.b.kd_try[k];
+                if p.calc_diff(
+                    &mut self.ws,
+                    k,
+                    self.b.xs_try[k].as_slice(),
+                    u.as_slice(),
+                    kd,
+                )
+                .is_err()
                 {
                     return f64::NAN;
                 }
-                self.next.copy_from(&kd.x_next);
+                self.b.next.copy_from(&kd.x_next);
                 kd.cost
             } else {
                 match p.calc(
                     &mut self.ws,
                     k,
-                    self.xs_try[k].as_slice(),
+                    self.b.xs_try[k].as_slice(),
                     u.as_slice(),
-                    self.next.as_mut_slice(),
+                    self.b.next.as_mut_slice(),
                 ) {
                     Ok(l) => l,
                     Err(_) => return f64::NAN,
@@ -1021,19 +1238,19 @@ impl<'a> Run<'a> {
             };
             merit += l + self.al.control_value(k, u.as_slice());
             if k >= 1 {
-                merit += self.al.state_value(k, self.xs_try[k].as_slice());
+                merit += self.al.state_value(k, self.b.xs_try[k].as_slice());
             }
-            let xn = &mut self.xs_try[k + 1];
-            xn.copy_from(&self.next);
+            let xn = &mut self.b.xs_try[k + 1];
+            xn.copy_from(&self.b.next);
             if alpha != 1.0 {
-                xn.axpy(-(1.0 - alpha), &self.gaps[k + 1], 1.0);
+                xn.axpy(-(1.0 - alpha), &self.b.gaps[k + 1], 1.0);
             }
         }
-        let xt = self.xs_try[t].as_slice();
+        let xt = self.b.xs_try[t].as_slice();
         merit += self.al.state_value(t, xt);
-        p.terminal_constraint(&mut self.ws, xt, &mut self.ctry, None);
+        p.terminal_constraint(&mut self.ws, xt, &mut self.b.ctry, None);
         self.trial_derivatives = derivatives;
-        merit + self.al.terminal_value(&self.ctry)
+        merit + self.al.terminal_value(&self.b.ctry)
     }
 
     /// Backtracking line search on the AL merit from α = 1, halving down to `min_step`. A trial
@@ -1127,7 +1344,7 @@ impl<'a> Run<'a> {
             if s.exact_terminal_step {
                 self.terminal_step();
             } else {
-                self.dmu.fill(0.0);
+                self.b.dmu.fill(0.0);
             }
             self.prof.stop("terminal step", t0);
             let t0 = self.prof.start();
@@ -1153,7 +1370,7 @@ impl<'a> Run<'a> {
     /// (within 1e-7) at the warm start; each column of G is one unit multiplier propagated
     /// backward. Exact at a KKT point; negative ν are clipped to 0. Runs once per solve.
     fn estimate_multipliers(&mut self) {
-        let (t, m, nx, nu) = (self.horizon, self.c.len(), self.nx, self.nu);
+        let (t, m, nx, nu) = (self.horizon, self.b.c.len(), self.nx, self.nu);
         let active = self.al.active_bounds(&self.xs, &self.us, 1e-7);
         let n = m + active.len();
         let rows = t * nu;
@@ -1163,7 +1380,7 @@ impl<'a> Run<'a> {
         let mut next = DVector::<f64>::zeros(nx);
         // r⁰: costates of the cost alone
         for k in (0..t).rev() {
-            let kd = &self.kd[k];
+            let kd = &self.b.kd[k];
             let mut rk = r0.rows_mut(k * nu, nu);
             rk.copy_from(&kd.lu);
             rk.gemv_tr(1.0, &kd.fu, &lam, 1.0);
@@ -1176,15 +1393,16 @@ impl<'a> Run<'a> {
             let mut lam = lam0.clone();
             let mut next = DVector::zeros(nx);
             for k in (0..k0).rev() {
-                let kd = &self.kd[k];
+                let kd = &self.b.kd[k];
+                // F_uᵀλ straight into G (nalgebra's `tr_mul`, without its temporary)
                 let mut gk = g.view_mut((k * nu, col), (nu, 1));
-                gk.copy_from(&kd.fu.tr_mul(&lam));
+                kd.fu.tr_mul_to(&lam, &mut gk);
                 next.gemv_tr(1.0, &kd.fx, &lam, 0.0);
                 std::mem::swap(&mut lam, &mut next);
             }
         };
         for j in 0..m {
-            let lam_t = self.cx.row(j).transpose();
+            let lam_t = self.b.cx.row(j).transpose();
             propagate(&mut g, j, t, &lam_t);
         }
         for (a, b) in active.iter().enumerate() {
@@ -1270,7 +1488,7 @@ impl<'a> Run<'a> {
                     break SolveStatus::NumericalFailure;
                 }
                 let measure = self.measure_eq.max(self.measure_bound);
-                self.al.update(&self.xs, &self.us, &self.c);
+                self.al.update(&self.xs, &self.us, &self.b.c);
                 if measure > s.violation_decrease * last_measure {
                     if self.al.rho_eq.max(self.al.rho_bound) >= s.penalty_max {
                         break SolveStatus::Infeasible;
@@ -1293,16 +1511,16 @@ impl<'a> Run<'a> {
             updates_in_a_row = 0;
             let stationarity_before = self.stationarity;
             // μ ← μ + δμ changes the merit at the current point
-            self.mu_saved.copy_from_slice(&self.al.mu);
-            for (mu, d) in self.al.mu.iter_mut().zip(&self.dmu) {
+            self.b.mu_saved.copy_from_slice(&self.al.mu);
+            for (mu, d) in self.al.mu.iter_mut().zip(&self.b.dmu) {
                 *mu += d;
             }
-            self.merit = self.cost + self.bound_value + self.al.terminal_value(&self.c);
+            self.merit = self.cost + self.bound_value + self.al.terminal_value(&self.b.c);
             let step = self.line_search();
             match step {
                 Some((a, ratio)) => {
-                    std::mem::swap(&mut self.xs, &mut self.xs_try);
-                    std::mem::swap(&mut self.us, &mut self.us_try);
+                    std::mem::swap(&mut self.xs, &mut self.b.xs_try);
+                    std::mem::swap(&mut self.us, &mut self.b.us_try);
                     if self.linearize(self.trial_derivatives).is_err() {
                         break SolveStatus::NumericalFailure;
                     }
@@ -1319,7 +1537,7 @@ impl<'a> Run<'a> {
                     }
                 }
                 None => {
-                    self.al.mu.copy_from_slice(&self.mu_saved);
+                    self.al.mu.copy_from_slice(&self.b.mu_saved);
                     if self.exact_hessian {
                         // back to the (positive semidefinite) Gauss–Newton model
                         self.exact_hessian = false;
@@ -1371,11 +1589,17 @@ impl<'a> Run<'a> {
             xs: std::mem::take(&mut self.xs),
             us: std::mem::take(&mut self.us),
         };
+        // the multipliers lent from the buffers (λ_1…λ_T, ν̃ of the states of knots 1…T and of
+        // the controls) for the residual, and given back to them below
+        let mut lam = std::mem::take(&mut self.b.lam);
+        let lam_0 = lam.remove(0);
+        let mut agx = std::mem::take(&mut self.b.agx);
+        let agx_0 = agx.remove(0);
         let multipliers = Multipliers {
-            dynamics: self.lam[1..].to_vec(),
-            terminal: self.mu_tilde.clone(),
-            state_bounds: self.agx[1..].to_vec(),
-            control_bounds: self.agu.clone(),
+            dynamics: lam,
+            terminal: std::mem::take(&mut self.mu_tilde),
+            state_bounds: agx,
+            control_bounds: std::mem::take(&mut self.b.agu),
         };
         let nan = KktResidual {
             stationarity: f64::NAN,
@@ -1385,7 +1609,7 @@ impl<'a> Run<'a> {
         // the knot derivatives of the returned point, when they are at hand
         let kkt = if self.linearized {
             self.problem
-                .kkt_residual_from_knots(&mut self.ws, &traj, &multipliers, &self.kd)
+                .kkt_residual_from_knots(&mut self.ws, &traj, &multipliers, &self.b.kd)
         } else {
             self.problem.kkt_residual(&mut self.ws, &traj, &multipliers)
         }
@@ -1397,6 +1621,16 @@ impl<'a> Run<'a> {
                 .total_cost(&mut self.ws, &traj)
                 .unwrap_or(f64::NAN)
         };
+        let Multipliers {
+            dynamics: mut lam,
+            terminal,
+            state_bounds: mut agx,
+            control_bounds,
+        } = multipliers;
+        lam.insert(0, lam_0);
+        agx.insert(0, agx_0);
+        (self.b.lam, self.b.agx, self.b.agu) = (lam, agx, control_bounds);
+        return_buffers(self.b);
         self.prof.stop("final KKT residual", t0);
         let profile = self.prof.0.take().map(|mut p| {
             p.total = start.map_or_else(Default::default, |t| t.elapsed());
@@ -1409,10 +1643,19 @@ impl<'a> Run<'a> {
             cost,
             kkt,
             trajectory: traj,
-            terminal_multipliers: self.mu_tilde,
+            terminal_multipliers: terminal,
         };
         (solution, profile)
     }
+}
+
+/// `xs` if it holds T + 1 finite states of length nx.
+fn fits_x_owned(xs: Vec<DVector<f64>>, nx: usize, t: usize) -> Option<Vec<DVector<f64>>> {
+    let fits = xs.len() == t + 1
+        && xs
+            .iter()
+            .all(|x| x.len() == nx && x.iter().all(|v| v.is_finite()));
+    fits.then_some(xs)
 }
 
 /// A slice as a column vector (multipliers are stored as `Vec<f64>`).

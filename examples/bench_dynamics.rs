@@ -1,8 +1,13 @@
 //! Benchmark: time of one knot's discrete dynamics `f(x, u)` with all its Jacobians
 //! (`Dynamics::step_derivatives`, semi-implicit Euler and RK4), for the 2-DOF human arm and the
-//! UR5. Targets (release): ≤ 0.5 µs per knot for the arm, ≤ 5 µs for the UR5 (Euler).
+//! UR5. Targets (release): ≤ 0.4 µs per knot for the arm (issue 19), ≤ 5 µs for the UR5
+//! (Euler).
 //!
-//! Run: `cargo run --release --example bench_dynamics`
+//! Run: `cargo run --release --example bench_dynamics`. For instruction counts (repeatable on a
+//! loaded machine): `valgrind --tool=callgrind --toggle-collect='*step_derivatives*'
+//! target/release/examples/bench_dynamics --calls 1000` makes 1000 untimed `step_derivatives`
+//! calls per robot and integrator (and 1000 `step` calls) instead of the timing; `--only TEXT`
+//! keeps the lines whose robot and integrator (e.g. `arm (2 DOF) SemiImplicitEuler`) contain TEXT.
 
 use moirl::dynamics::{load_urdf, Dynamics, Integrator, RigidBodyDynamics};
 use nalgebra::DMatrix;
@@ -43,10 +48,41 @@ fn time_per_call(dynamics: &RigidBodyDynamics, derivatives: bool) -> f64 {
     samples[3]
 }
 
+/// `--calls N`: N untimed calls of `step` and of `step_derivatives` (for callgrind).
+fn count_calls(dynamics: &RigidBodyDynamics, calls: usize) {
+    let (nx, nu) = (dynamics.nx(), dynamics.nu());
+    let mut data = dynamics.create_data();
+    let x: Vec<f64> = (0..nx).map(|i| 0.1 + 0.05 * i as f64).collect();
+    let u: Vec<f64> = (0..nu).map(|i| 0.5 - 0.1 * i as f64).collect();
+    let mut xn = vec![0.0; nx];
+    let (mut fx, mut fu) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nu));
+    let mut xk = x.clone();
+    for k in 0..calls {
+        xk[0] = x[0] + 1e-9 * (k % 1000) as f64;
+        dynamics
+            .step(&mut data, black_box(&xk), &u, &mut xn)
+            .unwrap();
+        dynamics
+            .step_derivatives(&mut data, black_box(&xk), &u, &mut xn, &mut fx, &mut fu)
+            .unwrap();
+        black_box((&xn, &fx, &fu));
+    }
+}
+
 fn main() {
     let root = env!("CARGO_MANIFEST_DIR");
+    let args: Vec<String> = std::env::args().collect();
+    let calls: Option<usize> = args
+        .iter()
+        .position(|a| a == "--calls")
+        .map(|i| args[i + 1].parse().expect("--calls N"));
+    // `--only TEXT`: only the robot/integrator lines whose "label integrator" contains TEXT
+    let only: Option<&String> = args
+        .iter()
+        .position(|a| a == "--only")
+        .map(|i| &args[i + 1]);
     let robots = [
-        ("human arm (2 DOF)", "robots/human_arm_planar.urdf", 0.5e-6),
+        ("human arm (2 DOF)", "robots/human_arm_planar.urdf", 0.4e-6),
         ("UR5 (6 DOF)", "robots/ur5_robot.urdf", 5e-6),
     ];
     println!(
@@ -56,7 +92,15 @@ fn main() {
     for (label, path, target) in robots {
         let model = Arc::new(load_urdf(format!("{root}/{path}")).expect("robot"));
         for integrator in [Integrator::SemiImplicitEuler, Integrator::Rk4] {
+            if only.is_some_and(|t| !format!("{label} {integrator:?}").contains(t.as_str())) {
+                continue;
+            }
             let dynamics = RigidBodyDynamics::new(model.clone(), 0.01, integrator).unwrap();
+            if let Some(calls) = calls {
+                count_calls(&dynamics, calls);
+                println!("{label:<20} {integrator:?}: {calls} calls");
+                continue;
+            }
             let plain = time_per_call(&dynamics, false);
             let full = time_per_call(&dynamics, true);
             let (target_text, ok) = if integrator == Integrator::SemiImplicitEuler {

@@ -68,14 +68,27 @@ pub struct Data<T: RealField + Copy> {
     pub body_twist_dv: Vec<Motion<T>>,
     /// ∂(vᵀ M(q) v)/∂q (twice the kinetic energy's configuration gradient).
     pub dkinetic_dq: DVector<T>,
-    /// Scratch: tangent twists, accelerations and subtree wrenches along one `q_j` direction…
-    pub(crate) dv: Vec<Motion<T>>,
+    /// Scratch of [`Model::rnea_add_acceleration`]: the acceleration increments and the
+    /// subtree sums of `I δa`.
     pub(crate) da: Vec<Motion<T>>,
     pub(crate) df: Vec<Force<T>>,
-    /// … and along one `v_j` direction.
-    pub(crate) dv_v: Vec<Motion<T>>,
-    pub(crate) da_v: Vec<Motion<T>>,
-    pub(crate) df_v: Vec<Force<T>>,
+    /// Scratch of the derivative pass, world frame at the world origin: joint axes `S_i`, their
+    /// rates `β_i = v_λ(i) × S_i`, `γ_i = a_λ(i) × S_i + v_λ(i) × β_i`, body twists and
+    /// accelerations (with −g).
+    pub(crate) world_s: Vec<Motion<T>>,
+    pub(crate) world_beta: Vec<Motion<T>>,
+    pub(crate) world_gamma: Vec<Motion<T>>,
+    pub(crate) world_v: Vec<Motion<T>>,
+    pub(crate) world_a: Vec<Motion<T>>,
+    /// … subtree inertias `I^C_i`, their rates `İ^C_i`, subtree momenta `H_i`, subtree wrenches
+    /// `F_i` (world frame).
+    pub(crate) world_composite: Vec<OriginInertia<T>>,
+    pub(crate) world_composite_rate: Vec<OriginInertia<T>>,
+    pub(crate) world_h: Vec<Force<T>>,
+    pub(crate) world_f: Vec<Force<T>>,
+    /// … and the per-joint force vectors `P_i, Q_i, W_i, U_i` the derivative columns are dot
+    /// products with.
+    pub(crate) world_pquw: Vec<[Force<T>; 4]>,
     /// Scratch vector of length nv.
     pub(crate) tmp: DVector<T>,
 }
@@ -134,12 +147,18 @@ impl<T: RealField + Copy> Data<T> {
             dkinetic_dq: DVector::zeros(n),
             body_twist_dq: vec![Motion::zero(); n * n],
             body_twist_dv: vec![Motion::zero(); n * n],
-            dv: vec![Motion::zero(); n],
             da: vec![Motion::zero(); n],
             df: vec![Force::zero(); n],
-            dv_v: vec![Motion::zero(); n],
-            da_v: vec![Motion::zero(); n],
-            df_v: vec![Force::zero(); n],
+            world_s: vec![Motion::zero(); n],
+            world_beta: vec![Motion::zero(); n],
+            world_gamma: vec![Motion::zero(); n],
+            world_v: vec![Motion::zero(); n],
+            world_a: vec![Motion::zero(); n],
+            world_composite: vec![OriginInertia::from_inertia(&SpatialInertia::zero()); n],
+            world_composite_rate: vec![OriginInertia::from_inertia(&SpatialInertia::zero()); n],
+            world_h: vec![Force::zero(); n],
+            world_f: vec![Force::zero(); n],
+            world_pquw: vec![[Force::zero(); 4]; n],
             tmp: DVector::zeros(n),
         }
     }

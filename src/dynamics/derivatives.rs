@@ -1,23 +1,40 @@
-//! Exact derivatives of inverse and forward dynamics by tangent propagation through RNEA.
+//! Exact derivatives of inverse and forward dynamics, in one forward and one backward pass over
+//! the tree in the world frame (after Carpentier & Mansard 2018, "Analytical derivatives of rigid
+//! body dynamics algorithms"; derived and written here independently).
 //!
-//! For a direction `q_j` (or `v_j`), the tangents of every body twist, acceleration and wrench are
-//! propagated through the RNEA recursion, using that the joint transform moves as
-//! `∂λM_j/∂q_j = λM_j · [S_j]` (so `∂(λM_j⁻¹ m)/∂q_j = −S_j × (λM_j⁻¹ m)` and
-//! `∂(λM_j f)/∂q_j = λM_j (S_j ×* f)`). Only the subtree of `j` and its ancestors are touched, so
-//! the cost is O(n·d) per direction (n bodies, tree depth d). Then, at `a = FD(q, v, τ)`,
-//! `∂a/∂q = −M⁻¹ ∂ID/∂q`, `∂a/∂v = −M⁻¹ ∂ID/∂v`, `∂a/∂τ = M⁻¹`.
+//! World frame at the world origin: `S_i` the joint axis (a twist; it does not move with `q_i`
+//! itself), `v_i = v_λ(i) + S_i q̇_i` the body twist, `a_i = a_λ(i) + S_i q̈_i + β_i q̇_i` the
+//! acceleration (`a` of the base = `(0, −g)`), `β_i = Ṡ_i = v_λ(i) × S_i`,
+//! `γ_i = a_λ(i) × S_i + v_λ(i) × β_i`. A change of `q_j` turns j's subtree rigidly about `S_j`
+//! (`δX_l = [S_j×] X_l`), so, on j's subtree, `δv_l = S_j × v_l + β_j` and
+//! `δa_l = S_j × a_l + γ_j + β_j × v_l`; a change of `q̇_j` gives `δv_l = S_j`,
+//! `δa_l = S_j × v_l + 2 β_j`. With the subtree sums `I^C_i` (inertia), `İ^C_i = Σ v_l ×* I_l −
+//! I_l v_l×` (its rate; symmetric), `H_i` (momentum) and `F_i` (wrench, `τ_i = S_i·F_i`), and the
+//! cancellation `(S_j × S_i)·F_i + S_i·(S_j ×* F_i) = 0`, for j an ancestor of i or i itself:
+//!
+//! - `∂τ_i/∂q_j = P_i·γ_j + Q_i·β_j`, `∂τ_i/∂q̇_j = Q_i·S_j + 2 P_i·β_j`,
+//!   with `P_i = I^C_i S_i`, `Q_i = İ^C_i S_i − S_i ×* H_i`;
+//! - `∂τ_j/∂q_i = S_j·W_i`, `∂τ_j/∂q̇_i = S_j·U_i` (j a strict ancestor of i), with
+//!   `W_i = S_i ×* F_i + I^C_i γ_i + İ^C_i β_i + β_i ×* H_i`,
+//!   `U_i = İ^C_i S_i + S_i ×* H_i + 2 I^C_i β_i`;
+//!
+//! and zero for joints on different branches. Each pair (i, j) costs two dot products of
+//! 6-vectors; the per-body work is O(1), so the pass is O(n·d) (n bodies, tree depth d) with a
+//! small constant. Then, at `a = FD(q, v, τ)`, `∂a/∂q = −M⁻¹ ∂ID/∂q`, `∂a/∂v = −M⁻¹ ∂ID/∂v`,
+//! `∂a/∂τ = M⁻¹`.
 
 use super::data::Data;
 use super::model::Model;
 use super::spatial::{Motion, OriginInertia, Transform};
-use nalgebra::{DMatrix, RealField};
+use nalgebra::{DMatrix, RealField, Vector3};
 use num_dual::Dual64;
 
 impl Model {
     /// Forward dynamics and its exact derivatives at `(q, v, τ)`: fills `data.ddq`,
     /// `data.da_dq`, `data.da_dv`, `data.mass_inverse` (= ∂a/∂τ), `data.mass_matrix`,
-    /// `data.nle`, `data.did_dq`, `data.did_dv` (at `a = ddq`), `data.dkinetic_dq`, and leaves the
-    /// RNEA body quantities at `(q, v, ddq)`. Returns false if M(q) is singular.
+    /// `data.nle`, `data.did_dq`, `data.did_dv` (at `a = ddq`), `data.dkinetic_dq`, the body-twist
+    /// Jacobians, and leaves the RNEA body quantities at `(q, v, ddq)`. Returns false if M(q) is
+    /// singular.
     pub fn forward_dynamics_derivatives<T: RealField + Copy>(
         &self,
         data: &mut Data<T>,
@@ -47,25 +64,34 @@ impl Model {
     /// The derivatives part of [`Model::forward_dynamics_derivatives`], after the forward
     /// dynamics at `(q, v, τ)`.
     fn forward_dynamics_derivatives_tail<T: RealField + Copy>(&self, data: &mut Data<T>, v: &[T]) {
-        self.inverse_dynamics_tangents(data, v);
-        // ∂a/∂(q, v) = −M⁻¹ ∂ID/∂(q, v); plain loops beat a general GEMM at these sizes.
+        let ddq = std::mem::replace(&mut data.ddq, nalgebra::DVector::zeros(0));
+        self.inverse_dynamics_derivatives_pass(data, v, ddq.as_slice());
+        data.ddq = ddq;
+        // ∂a/∂(q, v) = −M⁻¹ ∂ID/∂(q, v); plain loops over the column-major slices beat a
+        // general GEMM at these sizes.
         let n = self.nv();
+        let minv = data.mass_inverse.as_slice();
+        let (did_dq, did_dv) = (data.did_dq.as_slice(), data.did_dv.as_slice());
+        let (da_dq, da_dv) = (data.da_dq.as_mut_slice(), data.da_dv.as_mut_slice());
         for c in 0..n {
+            let (gq, gv) = (&did_dq[c * n..c * n + n], &did_dv[c * n..c * n + n]);
+            let (oq, ov) = (&mut da_dq[c * n..c * n + n], &mut da_dv[c * n..c * n + n]);
             for r in 0..n {
                 let (mut sq, mut sv) = (T::zero(), T::zero());
                 for k in 0..n {
-                    let minv = data.mass_inverse[(r, k)];
-                    sq += minv * data.did_dq[(k, c)];
-                    sv += minv * data.did_dv[(k, c)];
+                    let m = minv[k * n + r];
+                    sq += m * gq[k];
+                    sv += m * gv[k];
                 }
-                data.da_dq[(r, c)] = -sq;
-                data.da_dv[(r, c)] = -sv;
+                oq[r] = -sq;
+                ov[r] = -sv;
             }
         }
     }
 
     /// Inverse dynamics at `(q, v, a)` and its derivatives `∂ID/∂q`, `∂ID/∂v` (into
-    /// `data.did_dq`, `data.did_dv`; `∂ID/∂a = M`), plus `∂(vᵀMv)/∂q` (into `data.dkinetic_dq`).
+    /// `data.did_dq`, `data.did_dv`; `∂ID/∂a = M`), plus `∂(vᵀMv)/∂q` (into `data.dkinetic_dq`)
+    /// and the body-twist Jacobians.
     pub fn rnea_derivatives<T: RealField + Copy>(
         &self,
         data: &mut Data<T>,
@@ -74,99 +100,108 @@ impl Model {
         a: &[T],
     ) {
         self.rnea(data, q, v, a);
-        self.inverse_dynamics_tangents(data, v);
+        self.inverse_dynamics_derivatives_pass(data, v, a);
     }
 
-    fn inverse_dynamics_tangents<T: RealField + Copy>(&self, data: &mut Data<T>, v: &[T]) {
-        let two = T::one() + T::one();
-        for j in 0..self.nv() {
-            let dke = self.propagate_direction(data, v, j);
-            data.dkinetic_dq[j] = dke * two;
-        }
-    }
-
-    /// Propagates the tangents of directions `q_j` and `v_j` together; writes column j of ∂ID/∂q
-    /// and ∂ID/∂v and returns `Σ_i ∂v_i/∂q_j · h_i` (half of ∂(vᵀMv)/∂q_j).
-    fn propagate_direction<T: RealField + Copy>(&self, data: &mut Data<T>, v: &[T], j: usize) -> T {
-        let end = self.subtree_end[j];
+    /// The derivative pass of the module doc, after an RNEA at `(q, v, a)` (kinematics, body
+    /// twists and subtree wrenches in `data`): `∂ID/∂q`, `∂ID/∂v`, `∂(vᵀMv)/∂q = 2 β_j·H_j` and
+    /// the body-twist Jacobians `∂v_i/∂q̇_j = X_i⁻¹ S_j`, `∂v_i/∂q_j = X_i⁻¹ β_j` (body frame i,
+    /// j an ancestor of i or i; zero otherwise).
+    fn inverse_dynamics_derivatives_pass<T: RealField + Copy>(
+        &self,
+        data: &mut Data<T>,
+        v: &[T],
+        a: &[T],
+    ) {
         let n = self.nv();
-        let mut dke = T::zero();
-        for i in (0..j).chain(end..n) {
-            data.body_twist_dq[i * n + j] = Motion::zero();
-            data.body_twist_dv[i * n + j] = Motion::zero();
-        }
-        for i in j..end {
-            let li = data.parent_m_body[i];
-            let s = data.motion_subspace[i];
-            let vi = data.v[i];
-            let (dvq, daq, dvv, dav) = if i == j {
-                let ap = data.a_parent[i];
-                let dvq = vi.cross(&s);
-                (dvq, ap.cross(&s) + dvq.cross(&s).scale(v[i]), s, dvq)
-            } else {
-                let p = self.joints[i].parent.expect("subtree member has a parent");
-                let dvq = li.act_inv_motion(&data.dv[p]);
-                let dvv = li.act_inv_motion(&data.dv_v[p]);
-                (
-                    dvq,
-                    li.act_inv_motion(&data.da[p]) + dvq.cross(&s).scale(v[i]),
-                    dvv,
-                    li.act_inv_motion(&data.da_v[p]) + dvv.cross(&s).scale(v[i]),
-                )
+        let two = T::one() + T::one();
+        let base_acc = Motion::new(Vector3::zeros(), -data.gravity);
+        // forward: world axes, their rates, twists, accelerations, inertias and momenta
+        for i in 0..n {
+            let x = &data.world_m_body[i];
+            let s = x.act_motion(&data.motion_subspace[i]);
+            let (vp, ap) = match self.joints[i].parent {
+                Some(p) => (data.world_v[p], data.world_a[p]),
+                None => (Motion::zero(), base_acc),
             };
-            let inertia = &data.inertia[i];
-            let hi = data.h[i];
-            dke += dvq.dot(&hi);
-            data.body_twist_dq[i * n + j] = dvq;
-            data.body_twist_dv[i * n + j] = dvv;
-            data.dv[i] = dvq;
-            data.da[i] = daq;
-            data.dv_v[i] = dvv;
-            data.da_v[i] = dav;
-            data.df[i] = inertia.mul_motion(&daq)
-                + dvq.cross_force(&hi)
-                + vi.cross_force(&inertia.mul_motion(&dvq));
-            data.df_v[i] = inertia.mul_motion(&dav)
-                + dvv.cross_force(&hi)
-                + vi.cross_force(&inertia.mul_motion(&dvv));
+            let beta = vp.cross(&s);
+            let gamma = ap.cross(&s) + vp.cross(&beta);
+            let vi = vp + s.scale(v[i]);
+            data.world_v[i] = vi;
+            data.world_a[i] = ap + s.scale(a[i]) + beta.scale(v[i]);
+            data.world_s[i] = s;
+            data.world_beta[i] = beta;
+            data.world_gamma[i] = gamma;
+            let inertia = data.inertia_origin[i].transformed(x);
+            data.world_h[i] = inertia.mul_motion(&vi);
+            data.world_composite_rate[i] = inertia.rate(&vi);
+            data.world_composite[i] = inertia;
+            // data.f[i] is already the subtree wrench
+            data.world_f[i] = x.act_force(&data.f[i]);
         }
-        for k in 0..j {
-            data.did_dq[(k, j)] = T::zero();
-            data.did_dv[(k, j)] = T::zero();
-        }
-        for k in end..n {
-            data.did_dq[(k, j)] = T::zero();
-            data.did_dv[(k, j)] = T::zero();
-        }
-        for i in (j..end).rev() {
-            let s = data.motion_subspace[i];
-            data.did_dq[(i, j)] = s.dot(&data.df[i]);
-            data.did_dv[(i, j)] = s.dot(&data.df_v[i]);
-            if i > j {
-                let p = self.joints[i].parent.expect("subtree member has a parent");
-                let li = data.parent_m_body[i];
-                let fq = li.act_force(&data.df[i]);
-                let fv = li.act_force(&data.df_v[i]);
-                data.df[p] += fq;
-                data.df_v[p] += fv;
+        // backward: subtree sums
+        for i in (1..n).rev() {
+            if let Some(p) = self.joints[i].parent {
+                let (head, tail) = data.world_composite.split_at_mut(i);
+                head[p].add_assign(&tail[0]);
+                let (head, tail) = data.world_composite_rate.split_at_mut(i);
+                head[p].add_assign(&tail[0]);
+                let h = data.world_h[i];
+                data.world_h[p] += h;
             }
         }
-        // Up the ancestors of j: only the tangent wrench coming from j's subtree, plus, for q_j,
-        // the motion of the joint transform itself.
-        let lj: Transform<T> = data.parent_m_body[j];
-        let mut gq = lj.act_force(&(data.df[j] + data.motion_subspace[j].cross_force(&data.f[j])));
-        let mut gv = lj.act_force(&data.df_v[j]);
-        let mut k = self.joints[j].parent;
-        while let Some(kk) = k {
-            let s = data.motion_subspace[kk];
-            data.did_dq[(kk, j)] = s.dot(&gq);
-            data.did_dv[(kk, j)] = s.dot(&gv);
-            let lk = data.parent_m_body[kk];
-            gq = lk.act_force(&gq);
-            gv = lk.act_force(&gv);
-            k = self.joints[kk].parent;
+        for i in 0..n {
+            let (s, beta, gamma) = (data.world_s[i], data.world_beta[i], data.world_gamma[i]);
+            let (ic, dic) = (&data.world_composite[i], &data.world_composite_rate[i]);
+            let h = data.world_h[i];
+            let s_h = s.cross_force(&h);
+            let ds = dic.mul_motion(&s);
+            let p = ic.mul_motion(&s);
+            let q = ds - s_h;
+            let w = s.cross_force(&data.world_f[i])
+                + ic.mul_motion(&gamma)
+                + dic.mul_motion(&beta)
+                + beta.cross_force(&h);
+            let u = ds + s_h + ic.mul_motion(&beta.scale(two));
+            data.world_pquw[i] = [p, q, w, u];
+            data.dkinetic_dq[i] = two * beta.dot(&h);
         }
-        dke
+        // the columns: pairs (i, j ancestor of i or i)
+        let (dq, dv) = (data.did_dq.as_mut_slice(), data.did_dv.as_mut_slice());
+        dq.fill(T::zero());
+        dv.fill(T::zero());
+        for i in 0..n {
+            let [p, q, w, u] = data.world_pquw[i];
+            let mut k = Some(i);
+            while let Some(j) = k {
+                let (sj, bj, gj) = (&data.world_s[j], &data.world_beta[j], &data.world_gamma[j]);
+                // entry (row i, column j) at j·n + i
+                dq[j * n + i] = gj.dot(&p) + bj.dot(&q);
+                dv[j * n + i] = sj.dot(&q) + two * bj.dot(&p);
+                if j != i {
+                    // entry (row j, column i)
+                    dq[i * n + j] = sj.dot(&w);
+                    dv[i * n + j] = sj.dot(&u);
+                }
+                k = self.joints[j].parent;
+            }
+        }
+        // body-twist Jacobians in body frames
+        for i in 0..n {
+            let x: Transform<T> = data.world_m_body[i];
+            for j in 0..n {
+                let (tq, tv) = if j <= i && i < self.subtree_end[j] {
+                    (
+                        x.act_inv_motion(&data.world_beta[j]),
+                        x.act_inv_motion(&data.world_s[j]),
+                    )
+                } else {
+                    (Motion::zero(), Motion::zero())
+                };
+                data.body_twist_dq[i * n + j] = tq;
+                data.body_twist_dv[i * n + j] = tv;
+            }
+        }
     }
 }
 
@@ -335,6 +370,214 @@ impl Model {
 mod tests {
     use super::*;
     use crate::dynamics::load_urdf;
+    use crate::dynamics::spatial::Force;
+
+    /// The former algorithm, kept as the reference: tangent propagation through RNEA, one pass
+    /// per direction `q_j` / `v_j` (the joint transform moves as `∂λM_j/∂q_j = λM_j · [S_j]`,
+    /// so `∂(λM_j⁻¹ m)/∂q_j = −S_j × (λM_j⁻¹ m)` and `∂(λM_j f)/∂q_j = λM_j (S_j ×* f)`), after
+    /// an RNEA at `(q, v, a)`. Returns `(∂ID/∂q, ∂ID/∂v, ∂(vᵀMv)/∂q, ∂v_i/∂q_j, ∂v_i/∂v_j)`.
+    #[allow(clippy::type_complexity)]
+    fn tangent_reference(
+        model: &Model,
+        data: &Data<f64>,
+        v: &[f64],
+    ) -> (
+        DMatrix<f64>,
+        DMatrix<f64>,
+        Vec<f64>,
+        Vec<Motion<f64>>,
+        Vec<Motion<f64>>,
+    ) {
+        let n = model.nv();
+        let (mut did_dq, mut did_dv) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+        let mut dkinetic = vec![0.0; n];
+        let mut twist_dq = vec![Motion::zero(); n * n];
+        let mut twist_dv = vec![Motion::zero(); n * n];
+        let (mut dvq, mut daq, mut dvv, mut dav) = (
+            vec![Motion::zero(); n],
+            vec![Motion::zero(); n],
+            vec![Motion::zero(); n],
+            vec![Motion::zero(); n],
+        );
+        let (mut dfq, mut dfv) = (vec![Force::zero(); n], vec![Force::zero(); n]);
+        for j in 0..n {
+            let end = model.subtree_end[j];
+            let mut dke = 0.0;
+            for i in j..end {
+                let li = data.parent_m_body[i];
+                let s = data.motion_subspace[i];
+                let vi = data.v[i];
+                let (tq, aq, tv, av) = if i == j {
+                    let ap = data.a_parent[i];
+                    let tq = vi.cross(&s);
+                    (tq, ap.cross(&s) + tq.cross(&s).scale(v[i]), s, tq)
+                } else {
+                    let p = model.joints[i].parent.unwrap();
+                    let tq = li.act_inv_motion(&dvq[p]);
+                    let tv = li.act_inv_motion(&dvv[p]);
+                    (
+                        tq,
+                        li.act_inv_motion(&daq[p]) + tq.cross(&s).scale(v[i]),
+                        tv,
+                        li.act_inv_motion(&dav[p]) + tv.cross(&s).scale(v[i]),
+                    )
+                };
+                let inertia = &data.inertia[i];
+                let hi = data.h[i];
+                dke += tq.dot(&hi);
+                twist_dq[i * n + j] = tq;
+                twist_dv[i * n + j] = tv;
+                (dvq[i], daq[i], dvv[i], dav[i]) = (tq, aq, tv, av);
+                dfq[i] = inertia.mul_motion(&aq)
+                    + tq.cross_force(&hi)
+                    + vi.cross_force(&inertia.mul_motion(&tq));
+                dfv[i] = inertia.mul_motion(&av)
+                    + tv.cross_force(&hi)
+                    + vi.cross_force(&inertia.mul_motion(&tv));
+            }
+            for i in (j..end).rev() {
+                let s = data.motion_subspace[i];
+                did_dq[(i, j)] = s.dot(&dfq[i]);
+                did_dv[(i, j)] = s.dot(&dfv[i]);
+                if i > j {
+                    let p = model.joints[i].parent.unwrap();
+                    let li = data.parent_m_body[i];
+                    let (fq, fv) = (li.act_force(&dfq[i]), li.act_force(&dfv[i]));
+                    dfq[p] += fq;
+                    dfv[p] += fv;
+                }
+            }
+            let lj = data.parent_m_body[j];
+            let mut gq = lj.act_force(&(dfq[j] + data.motion_subspace[j].cross_force(&data.f[j])));
+            let mut gv = lj.act_force(&dfv[j]);
+            let mut k = model.joints[j].parent;
+            while let Some(kk) = k {
+                let s = data.motion_subspace[kk];
+                did_dq[(kk, j)] = s.dot(&gq);
+                did_dv[(kk, j)] = s.dot(&gv);
+                let lk = data.parent_m_body[kk];
+                gq = lk.act_force(&gq);
+                gv = lk.act_force(&gv);
+                k = model.joints[kk].parent;
+            }
+            dkinetic[j] = 2.0 * dke;
+        }
+        (did_dq, did_dv, dkinetic, twist_dq, twist_dv)
+    }
+
+    /// The one-pass derivatives equal the former per-direction tangent propagation (to 1e-12
+    /// relative) and central differences of RNEA and of the forward dynamics (to 1e-6), at
+    /// random states of the 2-DOF arm, the UR5, a branching tree with a prismatic joint and the
+    /// human arm; both `rnea_derivatives` at a random acceleration and
+    /// `forward_dynamics_derivatives`, and the body-twist Jacobians and `∂(vᵀMv)/∂q`.
+    #[test]
+    fn one_pass_derivatives_equal_tangent_reference_and_differences() {
+        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/robots/");
+        let arm = concat!(env!("CARGO_MANIFEST_DIR"), "/robots/human_arm_planar.urdf");
+        let files = [
+            format!("{root}arm2dof.urdf"),
+            format!("{root}ur5_robot.urdf"),
+            format!("{root}tree_test.urdf"),
+            arm.to_string(),
+        ];
+        let mut seed = 12345u64;
+        let mut uniform = |lo: f64, hi: f64| {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            lo + (hi - lo) * ((seed >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        for file in &files {
+            let model = load_urdf(file).unwrap();
+            let n = model.nv();
+            for _ in 0..4 {
+                let mut z = |s: f64| -> Vec<f64> { (0..n).map(|_| uniform(-s, s)).collect() };
+                let (q, v, a, tau) = (z(2.0), z(2.0), z(3.0), z(5.0));
+                let close = |x: f64, y: f64, tol: f64| (x - y).abs() <= tol * (1.0 + y.abs());
+                // inverse dynamics: one pass against the reference and differences
+                let mut data = Data::<f64>::new(&model);
+                model.rnea_derivatives(&mut data, &q, &v, &a);
+                let (rq, rv, rk, tq, tv) = tangent_reference(&model, &data, &v);
+                for (what, x, y) in [
+                    ("did_dq", data.did_dq.as_slice(), rq.as_slice()),
+                    ("did_dv", data.did_dv.as_slice(), rv.as_slice()),
+                    ("dkinetic_dq", data.dkinetic_dq.as_slice(), &rk[..]),
+                ] {
+                    for (x, y) in x.iter().zip(y) {
+                        assert!(close(*x, *y, 1e-12), "{file}: {what} {x} vs {y}");
+                    }
+                }
+                for (x, y) in data
+                    .body_twist_dq
+                    .iter()
+                    .chain(&data.body_twist_dv)
+                    .zip(tq.iter().chain(&tv))
+                {
+                    let d = (x.angular - y.angular).norm() + (x.linear - y.linear).norm();
+                    assert!(
+                        d <= 1e-12 * (1.0 + y.angular.norm() + y.linear.norm()),
+                        "{file}"
+                    );
+                }
+                let h = 1e-6;
+                let mut fd = Data::<f64>::new(&model);
+                for c in 0..n {
+                    let mut diff = |dq: f64, dv: f64| -> Vec<f64> {
+                        let (mut qp, mut vp) = (q.clone(), v.clone());
+                        qp[c] += dq;
+                        vp[c] += dv;
+                        let tp = model.rnea(&mut fd, &qp, &vp, &a).as_slice().to_vec();
+                        qp[c] -= 2.0 * dq;
+                        vp[c] -= 2.0 * dv;
+                        let tm = model.rnea(&mut fd, &qp, &vp, &a);
+                        tp.iter()
+                            .zip(tm.iter())
+                            .map(|(p, m)| (p - m) / (2.0 * h))
+                            .collect()
+                    };
+                    let (cq, cv) = (diff(h, 0.0), diff(0.0, h));
+                    for r in 0..n {
+                        assert!(close(data.did_dq[(r, c)], cq[r], 1e-6), "{file}: dID/dq");
+                        assert!(close(data.did_dv[(r, c)], cv[r], 1e-6), "{file}: dID/dv");
+                    }
+                }
+                // forward dynamics: the reference at a = ddq, and differences of FD
+                assert!(model.forward_dynamics_derivatives(&mut data, &q, &v, &tau));
+                let (rq, rv, _, _, _) = tangent_reference(&model, &data, &v);
+                let want_q = -(&data.mass_inverse * &rq);
+                let want_v = -(&data.mass_inverse * &rv);
+                for (x, y) in data
+                    .da_dq
+                    .iter()
+                    .chain(data.da_dv.iter())
+                    .zip(want_q.iter().chain(want_v.iter()))
+                {
+                    assert!(close(*x, *y, 1e-11), "{file}: da {x} vs {y}");
+                }
+                for c in 0..n {
+                    let mut diff = |dq: f64, dv: f64| -> Vec<f64> {
+                        let (mut qp, mut vp) = (q.clone(), v.clone());
+                        qp[c] += dq;
+                        vp[c] += dv;
+                        assert!(model.forward_dynamics(&mut fd, &qp, &vp, &tau));
+                        let ap = fd.ddq.as_slice().to_vec();
+                        qp[c] -= 2.0 * dq;
+                        vp[c] -= 2.0 * dv;
+                        assert!(model.forward_dynamics(&mut fd, &qp, &vp, &tau));
+                        ap.iter()
+                            .zip(fd.ddq.iter())
+                            .map(|(p, m)| (p - m) / (2.0 * h))
+                            .collect()
+                    };
+                    let (cq, cv) = (diff(h, 0.0), diff(0.0, h));
+                    for r in 0..n {
+                        assert!(close(data.da_dq[(r, c)], cq[r], 1e-6), "{file}: da/dq");
+                        assert!(close(data.da_dv[(r, c)], cv[r], 1e-6), "{file}: da/dv");
+                    }
+                }
+            }
+        }
+    }
 
     /// The v-direction tangents, with their q-only part copied from one `f64` pass, equal full
     /// dual-number passes of [`Model::forward_dynamics_derivatives`] to round-off (values and

@@ -182,6 +182,17 @@ impl<T: RealField + Copy> std::ops::Add for Force<T> {
     }
 }
 
+impl<T: RealField + Copy> std::ops::Sub for Force<T> {
+    type Output = Force<T>;
+    #[inline]
+    fn sub(self, o: Force<T>) -> Force<T> {
+        Force {
+            angular: self.angular - o.angular,
+            linear: self.linear - o.linear,
+        }
+    }
+}
+
 impl<T: RealField + Copy> std::ops::AddAssign for Force<T> {
     #[inline]
     fn add_assign(&mut self, o: Force<T>) {
@@ -427,6 +438,94 @@ impl<T: RealField + Copy> OriginInertia<T> {
         }
     }
 
+    /// This body, given in frame b, expressed in frame a (`aMb = (R, p)`): `m' = m`,
+    /// `h' = R h + m p`, `I_o' = R I_o Rᵀ − ([Rh]×[p]× + [p]×[Rh]× + m [p]×²)` — the terms of
+    /// [`OriginInertia::add_transformed_to`], with the skew products written as
+    /// `[a]×[b]× = b aᵀ − (a·b) 1` and `R I_o Rᵀ` formed as a symmetric matrix (upper triangle).
+    #[inline]
+    pub fn transformed(&self, a_m_b: &Transform<T>) -> OriginInertia<T> {
+        let r = &a_m_b.rotation;
+        let p = &a_m_b.translation;
+        let m = self.mass;
+        let rh = mat_vec(r, &self.first_moment);
+        let ri = mat_mat(r, &self.inertia_origin);
+        // (R I_o Rᵀ)_{ab} = Σ_k (R I_o)_{ak} R_{bk}
+        let rirt = |a: usize, b: usize| {
+            ri[(a, 0)] * r[(b, 0)] + ri[(a, 1)] * r[(b, 1)] + ri[(a, 2)] * r[(b, 2)]
+        };
+        let diag = (rh.dot(p) + rh.dot(p)) + m * p.dot(p);
+        let entry = |a: usize, b: usize| {
+            let e = rirt(a, b) - (p[a] * rh[b] + rh[a] * p[b]) - m * p[a] * p[b];
+            if a == b {
+                e + diag
+            } else {
+                e
+            }
+        };
+        let (i00, i01, i02, i11, i12, i22) = (
+            entry(0, 0),
+            entry(0, 1),
+            entry(0, 2),
+            entry(1, 1),
+            entry(1, 2),
+            entry(2, 2),
+        );
+        OriginInertia {
+            mass: m,
+            first_moment: rh + p * m,
+            inertia_origin: Matrix3::new(i00, i01, i02, i01, i11, i12, i02, i12, i22),
+        }
+    }
+
+    /// The time derivative `İ = v ×* I − I v×` of this inertia (given in a fixed frame) when its
+    /// body moves with twist `v = (ω, v_o)` in that frame, as an origin-form inertia of mass 0
+    /// (so [`OriginInertia::mul_motion`] applies it): `ḣ = ω × h + m v_o`,
+    /// `İ_o = [ω]× I_o − I_o [ω]× − ([v_o]×[h]× + [h]×[v_o]×)`
+    /// `= A + Aᵀ − (h v_oᵀ + v_o hᵀ) + 2 (v_o·h) 1` with `A = [ω]× I_o`. Symmetric.
+    #[inline]
+    pub fn rate(&self, v: &Motion<T>) -> OriginInertia<T> {
+        let (w, vo, h) = (&v.angular, &v.linear, &self.first_moment);
+        let io = &self.inertia_origin;
+        let cols = [
+            w.cross(&io.column(0).into_owned()),
+            w.cross(&io.column(1).into_owned()),
+            w.cross(&io.column(2).into_owned()),
+        ];
+        // A_{ab} = cols[b][a]
+        let vh = vo.dot(h);
+        let diag = vh + vh;
+        let entry = |a: usize, b: usize| {
+            let e = cols[b][a] + cols[a][b] - (h[a] * vo[b] + vo[a] * h[b]);
+            if a == b {
+                e + diag
+            } else {
+                e
+            }
+        };
+        let (i00, i01, i02, i11, i12, i22) = (
+            entry(0, 0),
+            entry(0, 1),
+            entry(0, 2),
+            entry(1, 1),
+            entry(1, 2),
+            entry(2, 2),
+        );
+        OriginInertia {
+            mass: T::zero(),
+            first_moment: w.cross(h) + vo * self.mass,
+            inertia_origin: Matrix3::new(i00, i01, i02, i01, i11, i12, i02, i12, i22),
+        }
+    }
+
+    /// Adds `o` (same frame) entry by entry: the inertia of the union of the two bodies (or the
+    /// sum of two inertia rates).
+    #[inline]
+    pub fn add_assign(&mut self, o: &OriginInertia<T>) {
+        self.mass += o.mass;
+        self.first_moment += o.first_moment;
+        self.inertia_origin += o.inertia_origin;
+    }
+
     /// Adds this body, given in frame b, to `acc` given in frame a (`aMb = (R, p)`):
     /// `h' = R h + m p`, `I_o' = R I_o Rᵀ − ([Rh]×[p]× + [p]×[Rh]× + m [p]×²)`.
     #[inline]
@@ -469,6 +568,44 @@ mod tests {
                 bits((a.transpose() * x).as_slice())
             );
             assert_eq!(bits(mat_mat(&a, &b).as_slice()), bits((a * b).as_slice()));
+        }
+    }
+
+    /// `transformed` equals `add_transformed_to` onto a zero inertia, and `rate` is
+    /// `İ m = v ×* (I m) − I (v × m)` on random motions `m`.
+    #[test]
+    fn transformed_inertia_and_its_rate() {
+        let body = SpatialInertia {
+            mass: 1.3,
+            com: Vector3::new(0.1, -0.25, 0.4),
+            inertia_com: Matrix3::new(0.05, 0.01, -0.004, 0.01, 0.03, 0.002, -0.004, 0.002, 0.02),
+        };
+        let t = Transform::new(
+            axis_angle(&Vector3::new(0.4, -1.0, 0.3).normalize(), 1.1),
+            Vector3::new(-0.3, 0.2, 0.7),
+        );
+        let local = OriginInertia::from_inertia(&body);
+        let mut want = OriginInertia {
+            mass: 0.0f64,
+            first_moment: Vector3::zeros(),
+            inertia_origin: Matrix3::zeros(),
+        };
+        local.add_transformed_to(&t, &mut want);
+        let got = local.transformed(&t);
+        assert!((got.mass - want.mass).abs() < 1e-15);
+        assert!((got.first_moment - want.first_moment).norm() < 1e-14);
+        assert!((got.inertia_origin - want.inertia_origin).norm() < 1e-14);
+        let v = Motion::new(Vector3::new(0.7, -1.2, 0.4), Vector3::new(0.3, 0.9, -0.5));
+        let rate = got.rate(&v);
+        assert!((rate.inertia_origin - rate.inertia_origin.transpose()).norm() < 1e-15);
+        for m in [
+            Motion::new(Vector3::new(1.0, 0.2, -0.3), Vector3::new(0.0, 0.5, 0.1)),
+            Motion::new(Vector3::new(-0.4, 0.0, 0.8), Vector3::new(1.5, -0.2, 0.3)),
+        ] {
+            let b = rate.mul_motion(&m);
+            let w = v.cross_force(&got.mul_motion(&m)) - got.mul_motion(&v.cross(&m));
+            assert!((b.angular - w.angular).norm() < 1e-14);
+            assert!((b.linear - w.linear).norm() < 1e-14);
         }
     }
 

@@ -204,41 +204,45 @@ impl Model {
     /// without inertia).
     pub fn invert_mass_matrix<T: RealField + Copy>(&self, data: &mut Data<T>) -> bool {
         let n = self.nv();
-        let (m, l) = (&data.mass_matrix, &mut data.mass_cholesky);
+        // column-major slices: entry (r, c) at c·n + r (the same operations, in the same order,
+        // as indexing the matrices, without the per-entry bounds checks)
+        let (m, l) = (data.mass_matrix.as_slice(), data.mass_cholesky.as_mut_slice());
         for j in 0..n {
-            let mut d = m[(j, j)];
+            let mut d = m[j * n + j];
             for k in 0..j {
-                d -= l[(j, k)] * l[(j, k)];
+                let ljk = l[k * n + j];
+                d -= ljk * ljk;
             }
             if d <= T::zero() {
                 return false;
             }
             let d = d.sqrt();
-            l[(j, j)] = d;
+            l[j * n + j] = d;
             for i in j + 1..n {
-                let mut s = m[(i, j)];
+                let mut s = m[j * n + i];
                 for k in 0..j {
-                    s -= l[(i, k)] * l[(j, k)];
+                    s -= l[k * n + i] * l[k * n + j];
                 }
-                l[(i, j)] = s / d;
+                l[j * n + i] = s / d;
             }
         }
         // M⁻¹ = L⁻ᵀ L⁻¹: solve column by column.
-        let inv = &mut data.mass_inverse;
+        let inv = data.mass_inverse.as_mut_slice();
         for c in 0..n {
+            let col = &mut inv[c * n..c * n + n];
             for i in 0..n {
                 let mut s = if i == c { T::one() } else { T::zero() };
                 for k in 0..i {
-                    s -= l[(i, k)] * inv[(k, c)];
+                    s -= l[k * n + i] * col[k];
                 }
-                inv[(i, c)] = s / l[(i, i)];
+                col[i] = s / l[i * n + i];
             }
             for i in (0..n).rev() {
-                let mut s = inv[(i, c)];
+                let mut s = col[i];
                 for k in i + 1..n {
-                    s -= l[(k, i)] * inv[(k, c)];
+                    s -= l[i * n + k] * col[k];
                 }
-                inv[(i, c)] = s / l[(i, i)];
+                col[i] = s / l[i * n + i];
             }
         }
         true

@@ -9,6 +9,40 @@ use super::model::{JointKind, Model};
 use super::spatial::{cast3, Force, Motion, OriginInertia, SpatialInertia, Transform};
 use nalgebra::{DMatrix, DVector, RealField, Vector3};
 
+/// Per-body scratch of the one-pass derivatives, world frame at the world origin: the joint
+/// axis `S_i`, its rate `β_i = v_λ(i) × S_i`, `γ_i = a_λ(i) × S_i + v_λ(i) × β_i`, the body
+/// twist and acceleration (with −g); after the backward sweep the subtree's inertia `I^C_i`, its
+/// rate `İ^C_i` (mass 0), momentum `H_i`; and the subtree wrench `F_i`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct WorldBody<T: RealField + Copy> {
+    pub(crate) s: Motion<T>,
+    pub(crate) beta: Motion<T>,
+    pub(crate) gamma: Motion<T>,
+    pub(crate) v: Motion<T>,
+    pub(crate) a: Motion<T>,
+    pub(crate) composite: OriginInertia<T>,
+    pub(crate) rate: OriginInertia<T>,
+    pub(crate) h: Force<T>,
+    pub(crate) f: Force<T>,
+}
+
+impl<T: RealField + Copy> WorldBody<T> {
+    fn zero() -> Self {
+        let inertia = OriginInertia::from_inertia(&SpatialInertia::zero());
+        Self {
+            s: Motion::zero(),
+            beta: Motion::zero(),
+            gamma: Motion::zero(),
+            v: Motion::zero(),
+            a: Motion::zero(),
+            composite: inertia,
+            rate: inertia,
+            h: Force::zero(),
+            f: Force::zero(),
+        }
+    }
+}
+
 /// Buffers of the rigid-body algorithms for one model, scalar type `T`.
 #[derive(Clone, Debug)]
 pub struct Data<T: RealField + Copy> {
@@ -72,23 +106,8 @@ pub struct Data<T: RealField + Copy> {
     /// subtree sums of `I δa`.
     pub(crate) da: Vec<Motion<T>>,
     pub(crate) df: Vec<Force<T>>,
-    /// Scratch of the derivative pass, world frame at the world origin: joint axes `S_i`, their
-    /// rates `β_i = v_λ(i) × S_i`, `γ_i = a_λ(i) × S_i + v_λ(i) × β_i`, body twists and
-    /// accelerations (with −g).
-    pub(crate) world_s: Vec<Motion<T>>,
-    pub(crate) world_beta: Vec<Motion<T>>,
-    pub(crate) world_gamma: Vec<Motion<T>>,
-    pub(crate) world_v: Vec<Motion<T>>,
-    pub(crate) world_a: Vec<Motion<T>>,
-    /// … subtree inertias `I^C_i`, their rates `İ^C_i`, subtree momenta `H_i`, subtree wrenches
-    /// `F_i` (world frame).
-    pub(crate) world_composite: Vec<OriginInertia<T>>,
-    pub(crate) world_composite_rate: Vec<OriginInertia<T>>,
-    pub(crate) world_h: Vec<Force<T>>,
-    pub(crate) world_f: Vec<Force<T>>,
-    /// … and the per-joint force vectors `P_i, Q_i, W_i, U_i` the derivative columns are dot
-    /// products with.
-    pub(crate) world_pquw: Vec<[Force<T>; 4]>,
+    /// Scratch of the derivative pass: per body, world-frame quantities (see [`WorldBody`]).
+    pub(crate) world: Vec<WorldBody<T>>,
     /// Scratch vector of length nv.
     pub(crate) tmp: DVector<T>,
 }
@@ -149,16 +168,7 @@ impl<T: RealField + Copy> Data<T> {
             body_twist_dv: vec![Motion::zero(); n * n],
             da: vec![Motion::zero(); n],
             df: vec![Force::zero(); n],
-            world_s: vec![Motion::zero(); n],
-            world_beta: vec![Motion::zero(); n],
-            world_gamma: vec![Motion::zero(); n],
-            world_v: vec![Motion::zero(); n],
-            world_a: vec![Motion::zero(); n],
-            world_composite: vec![OriginInertia::from_inertia(&SpatialInertia::zero()); n],
-            world_composite_rate: vec![OriginInertia::from_inertia(&SpatialInertia::zero()); n],
-            world_h: vec![Force::zero(); n],
-            world_f: vec![Force::zero(); n],
-            world_pquw: vec![[Force::zero(); 4]; n],
+            world: vec![WorldBody::zero(); n],
             tmp: DVector::zeros(n),
         }
     }

@@ -25,7 +25,7 @@
 
 use super::data::Data;
 use super::model::Model;
-use super::spatial::{Motion, OriginInertia, Transform};
+use super::spatial::{mat_vec, Force, Motion, OriginInertia, Transform};
 use nalgebra::{DMatrix, RealField, Vector3};
 use num_dual::Dual64;
 
@@ -116,90 +116,108 @@ impl Model {
         let n = self.nv();
         let two = T::one() + T::one();
         let base_acc = Motion::new(Vector3::zeros(), -data.gravity);
+        let Data {
+            world_m_body,
+            motion_subspace,
+            revolute,
+            inertia_origin,
+            f,
+            world,
+            did_dq,
+            did_dv,
+            dkinetic_dq,
+            body_twist_dq,
+            body_twist_dv,
+            ..
+        } = data;
         // forward: world axes, their rates, twists, accelerations, inertias and momenta
         for i in 0..n {
-            let x = &data.world_m_body[i];
-            let s = x.act_motion(&data.motion_subspace[i]);
             let (vp, ap) = match self.joints[i].parent {
-                Some(p) => (data.world_v[p], data.world_a[p]),
+                Some(p) => (world[p].v, world[p].a),
                 None => (Motion::zero(), base_acc),
             };
+            let x = &world_m_body[i];
+            let sl = &motion_subspace[i];
+            let s = if revolute[i] {
+                let z = mat_vec(&x.rotation, &sl.angular);
+                Motion::new(z, x.translation.cross(&z))
+            } else {
+                Motion::new(Vector3::zeros(), mat_vec(&x.rotation, &sl.linear))
+            };
             let beta = vp.cross(&s);
-            let gamma = ap.cross(&s) + vp.cross(&beta);
             let vi = vp + s.scale(v[i]);
-            data.world_v[i] = vi;
-            data.world_a[i] = ap + s.scale(a[i]) + beta.scale(v[i]);
-            data.world_s[i] = s;
-            data.world_beta[i] = beta;
-            data.world_gamma[i] = gamma;
-            let inertia = data.inertia_origin[i].transformed(x);
-            data.world_h[i] = inertia.mul_motion(&vi);
-            data.world_composite_rate[i] = inertia.rate(&vi);
-            data.world_composite[i] = inertia;
-            // data.f[i] is already the subtree wrench
-            data.world_f[i] = x.act_force(&data.f[i]);
+            let inertia = inertia_origin[i].transformed(x);
+            let body = &mut world[i];
+            body.s = s;
+            body.beta = beta;
+            body.gamma = ap.cross(&s) + vp.cross(&beta);
+            body.v = vi;
+            body.a = ap + s.scale(a[i]) + beta.scale(v[i]);
+            body.h = inertia.mul_motion(&vi);
+            body.rate = inertia.rate(&vi);
+            body.composite = inertia;
+            // f[i] is already the subtree wrench
+            body.f = x.act_force(&f[i]);
         }
-        // backward: subtree sums
-        for i in (1..n).rev() {
-            if let Some(p) = self.joints[i].parent {
-                let (head, tail) = data.world_composite.split_at_mut(i);
-                head[p].add_assign(&tail[0]);
-                let (head, tail) = data.world_composite_rate.split_at_mut(i);
-                head[p].add_assign(&tail[0]);
-                let h = data.world_h[i];
-                data.world_h[p] += h;
-            }
-        }
-        for i in 0..n {
-            let (s, beta, gamma) = (data.world_s[i], data.world_beta[i], data.world_gamma[i]);
-            let (ic, dic) = (&data.world_composite[i], &data.world_composite_rate[i]);
-            let h = data.world_h[i];
+        // backward: a body's subtree sums are complete when it is reached (children come
+        // after their parents); each pair (i, j < i) writes both of its entries
+        let (dq, dv) = (did_dq.as_mut_slice(), did_dv.as_mut_slice());
+        let zero = Motion::zero();
+        for i in (0..n).rev() {
+            let (head, tail) = world.split_at_mut(i);
+            let b = tail[0];
+            let (s, beta, gamma, h) = (b.s, b.beta, b.gamma, b.h);
             let s_h = s.cross_force(&h);
-            let ds = dic.mul_motion(&s);
-            let p = ic.mul_motion(&s);
+            let ds = b.rate.mul_motion(&s);
+            let p = b.composite.mul_motion(&s);
             let q = ds - s_h;
-            let w = s.cross_force(&data.world_f[i])
-                + ic.mul_motion(&gamma)
-                + dic.mul_motion(&beta)
-                + beta.cross_force(&h);
-            let u = ds + s_h + ic.mul_motion(&beta.scale(two));
-            data.world_pquw[i] = [p, q, w, u];
-            data.dkinetic_dq[i] = two * beta.dot(&h);
-        }
-        // the columns: pairs (i, j ancestor of i or i)
-        let (dq, dv) = (data.did_dq.as_mut_slice(), data.did_dv.as_mut_slice());
-        dq.fill(T::zero());
-        dv.fill(T::zero());
-        for i in 0..n {
-            let [p, q, w, u] = data.world_pquw[i];
-            let mut k = Some(i);
-            while let Some(j) = k {
-                let (sj, bj, gj) = (&data.world_s[j], &data.world_beta[j], &data.world_gamma[j]);
-                // entry (row i, column j) at j·n + i
-                dq[j * n + i] = gj.dot(&p) + bj.dot(&q);
-                dv[j * n + i] = sj.dot(&q) + two * bj.dot(&p);
-                if j != i {
-                    // entry (row j, column i)
-                    dq[i * n + j] = sj.dot(&w);
-                    dv[i * n + j] = sj.dot(&u);
-                }
-                k = self.joints[j].parent;
-            }
-        }
-        // body-twist Jacobians in body frames
-        for i in 0..n {
-            let x: Transform<T> = data.world_m_body[i];
-            for j in 0..n {
-                let (tq, tv) = if j <= i && i < self.subtree_end[j] {
-                    (
-                        x.act_inv_motion(&data.world_beta[j]),
-                        x.act_inv_motion(&data.world_s[j]),
-                    )
+            dkinetic_dq[i] = two * beta.dot(&h);
+            dq[i * n + i] = gamma.dot(&p) + beta.dot(&q);
+            dv[i * n + i] = s.dot(&q) + two * beta.dot(&p);
+            let x = &world_m_body[i];
+            let (tq, tv) = (
+                &mut body_twist_dq[i * n..i * n + n],
+                &mut body_twist_dv[i * n..i * n + n],
+            );
+            tq[i] = x.act_inv_motion(&beta);
+            tv[i] = motion_subspace[i];
+            tq[i + 1..].fill(zero);
+            tv[i + 1..].fill(zero);
+            let parent = self.joints[i].parent;
+            let (w, u) = if parent.is_some() {
+                (
+                    s.cross_force(&b.f)
+                        + b.composite.mul_motion(&gamma)
+                        + b.rate.mul_motion(&beta)
+                        + beta.cross_force(&h),
+                    ds + s_h + b.composite.mul_motion(&beta.scale(two)),
+                )
+            } else {
+                (Force::zero(), Force::zero())
+            };
+            for (j, bj) in head.iter().enumerate() {
+                // j < i is an ancestor of i iff i lies in j's subtree
+                if parent.is_some() && i < self.subtree_end[j] {
+                    dq[j * n + i] = bj.gamma.dot(&p) + bj.beta.dot(&q);
+                    dv[j * n + i] = bj.s.dot(&q) + two * bj.beta.dot(&p);
+                    dq[i * n + j] = bj.s.dot(&w);
+                    dv[i * n + j] = bj.s.dot(&u);
+                    tq[j] = x.act_inv_motion(&bj.beta);
+                    tv[j] = x.act_inv_motion(&bj.s);
                 } else {
-                    (Motion::zero(), Motion::zero())
-                };
-                data.body_twist_dq[i * n + j] = tq;
-                data.body_twist_dv[i * n + j] = tv;
+                    dq[j * n + i] = T::zero();
+                    dv[j * n + i] = T::zero();
+                    dq[i * n + j] = T::zero();
+                    dv[i * n + j] = T::zero();
+                    tq[j] = zero;
+                    tv[j] = zero;
+                }
+            }
+            if let Some(pp) = parent {
+                let up = &mut head[pp];
+                up.composite.add_assign(&b.composite);
+                up.rate.add_assign(&b.rate);
+                up.h += h;
             }
         }
     }
@@ -370,7 +388,6 @@ impl Model {
 mod tests {
     use super::*;
     use crate::dynamics::load_urdf;
-    use crate::dynamics::spatial::Force;
 
     /// The former algorithm, kept as the reference: tangent propagation through RNEA, one pass
     /// per direction `q_j` / `v_j` (the joint transform moves as `∂λM_j/∂q_j = λM_j · [S_j]`,

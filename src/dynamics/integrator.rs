@@ -194,18 +194,36 @@ impl RigidBodyDynamics {
                 }
                 if let Some((fx, fu)) = jac {
                     let rb = &data.knot;
-                    for r in 0..n {
-                        for c in 0..n {
-                            let dvq = dt * rb.da_dq[(r, c)];
-                            let dvv = dt * rb.da_dv[(r, c)] + if r == c { 1.0 } else { 0.0 };
-                            let dvu = dt * rb.mass_inverse[(r, c)];
+                    // column-major slices: fx (2n × 2n) column c at c·2n, fu (2n × n) likewise;
+                    // the same values as indexing entry by entry
+                    let nx = 2 * n;
+                    let (da_dq, da_dv) = (rb.da_dq.as_slice(), rb.da_dv.as_slice());
+                    let minv = rb.mass_inverse.as_slice();
+                    let (fx, fu) = (fx.as_mut_slice(), fu.as_mut_slice());
+                    for c in 0..n {
+                        let (av, mi) = (&da_dv[c * n..c * n + n], &minv[c * n..c * n + n]);
+                        let fvc = &mut fx[(n + c) * nx..(n + c) * nx + nx];
+                        for r in 0..n {
                             let eye = if r == c { 1.0 } else { 0.0 };
-                            fx[(n + r, c)] = dvq;
-                            fx[(n + r, n + c)] = dvv;
-                            fu[(n + r, c)] = dvu;
-                            fx[(r, c)] = eye + dt * dvq;
-                            fx[(r, n + c)] = dt * dvv;
-                            fu[(r, c)] = dt * dvu;
+                            let dvv = dt * av[r] + eye;
+                            fvc[n + r] = dvv;
+                            fvc[r] = dt * dvv;
+                        }
+                        let fuc = &mut fu[c * nx..c * nx + nx];
+                        for r in 0..n {
+                            let dvu = dt * mi[r];
+                            fuc[n + r] = dvu;
+                            fuc[r] = dt * dvu;
+                        }
+                    }
+                    for c in 0..n {
+                        let aq = &da_dq[c * n..c * n + n];
+                        let fqc = &mut fx[c * nx..c * nx + nx];
+                        for r in 0..n {
+                            let eye = if r == c { 1.0 } else { 0.0 };
+                            let dvq = dt * aq[r];
+                            fqc[n + r] = dvq;
+                            fqc[r] = eye + dt * dvq;
                         }
                     }
                 }

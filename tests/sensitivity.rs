@@ -280,12 +280,8 @@ fn check_file(file: &str) {
                     // cases with active bounds b and d both solvers stall at 4e-10–1e-9 when
                     // warm-started next to the optimum, which puts the differences' own error at
                     // 1e-5–6e-5 there (observed 5.5e-5); DDP- and SQP-derived sensitivities
-                    // agree to 1e-5 (checked below) on every case. The same holds wherever a
-                    // re-solve stalls above 1e-10: since the world-frame dynamics (issue 19, last
-                    // bits of f changed) one re-solve of c (weight 1) stops at 5e-10 and its
-                    // difference is off by 4.6e-5 while DDP's and SQP's sensitivities agree.
-                    let noisy =
-                        label.starts_with("b ") || label.starts_with("d ") || *reached > 1e-10;
+                    // agree to 1e-5 (checked below) on every case.
+                    let noisy = label.starts_with("b ") || label.starts_with("d ");
                     let tolerance = if noisy { 1e-4 } else { 1e-5 };
                     assert!(
                         debug || rel <= tolerance,

@@ -94,6 +94,35 @@ impl Model {
         &data.tau
     }
 
+    /// Completes a [`Model::rnea_pass`] made with `a = 0` into the one at `a = ddq`, by
+    /// linearity in the acceleration: `δa_i = λX_i δa_λ + S_i q̈_i`, `f_i += I_i δa_i` and the
+    /// subtree sums of `I δa` added to the subtree wrenches; `τ = b + M q̈`.
+    pub(crate) fn rnea_add_acceleration<T: RealField + Copy>(&self, data: &mut Data<T>, ddq: &[T]) {
+        let n = self.nv();
+        for i in 0..n {
+            let s = data.motion_subspace[i];
+            let da = match self.joints[i].parent {
+                Some(p) => {
+                    let dap = data.parent_m_body[i].act_inv_motion(&data.da[p]);
+                    data.a_parent[i] = data.a_parent[i] + dap;
+                    dap + s.scale(ddq[i])
+                }
+                None => s.scale(ddq[i]),
+            };
+            data.da[i] = da;
+            data.a[i] = data.a[i] + da;
+            data.df[i] = data.inertia[i].mul_motion(&da);
+        }
+        for i in (0..n).rev() {
+            data.f[i] += data.df[i];
+            data.tau[i] = data.motion_subspace[i].dot(&data.f[i]);
+            if let Some(p) = self.joints[i].parent {
+                let fi = data.parent_m_body[i].act_force(&data.df[i]);
+                data.df[p] += fi;
+            }
+        }
+    }
+
     /// Nonlinear effects `b(q, v) = ID(q, v, 0)`, written to `data.nle`.
     pub fn nonlinear_effects<'d, T: RealField + Copy>(
         &self,
@@ -177,10 +206,7 @@ impl Model {
         let n = self.nv();
         // column-major slices: entry (r, c) at c·n + r (the same operations, in the same order,
         // as indexing the matrices, without the per-entry bounds checks)
-        let (m, l) = (
-            data.mass_matrix.as_slice(),
-            data.mass_cholesky.as_mut_slice(),
-        );
+        let (m, l) = (data.mass_matrix.as_slice(), data.mass_cholesky.as_mut_slice());
         for j in 0..n {
             let mut d = m[j * n + j];
             for k in 0..j {
@@ -223,11 +249,8 @@ impl Model {
     }
 
     /// Forward dynamics `a = M(q)⁻¹ (τ − b(q, v))` into `data.ddq` (equal to ABA's result), with
-    /// `M`, its factor and inverse, and `b` left in `data`, and the body twists `data.v` (body
-    /// frames). Computed in the world frame (see [`Model::forward_dynamics_position`] and
-    /// [`Model::forward_dynamics_velocity`]); the local RNEA quantities `data.a`, `data.h`,
-    /// `data.f`, `data.tau` are not written (call [`Model::rnea`] for them). Returns false if M
-    /// is singular.
+    /// `M`, its factor and inverse, and `b` left in `data`, and the RNEA body quantities
+    /// (`v`, `a`, `h`, `f`, `tau`) at `(q, v, ddq)`. Returns false if M is singular.
     pub fn forward_dynamics<T: RealField + Copy>(
         &self,
         data: &mut Data<T>,
@@ -242,142 +265,42 @@ impl Model {
         true
     }
 
-    /// The part of [`Model::forward_dynamics`] that depends on `q` alone: forward kinematics
-    /// (`parent_m_body`, `world_m_body`), the world-frame joint axes, body and subtree inertias,
-    /// `M(q)` from them ([`Model::world_mass_matrix`]), its factor and inverse
-    /// (`mass_matrix`, `mass_cholesky`, `mass_inverse`). Returns false if M is singular.
+    /// The part of [`Model::forward_dynamics`] that depends on `q` alone: forward kinematics,
+    /// `M(q)`, its factor and inverse (`parent_m_body`, `world_m_body`, `composite`,
+    /// `mass_matrix`, `mass_cholesky`, `mass_inverse`). Returns false if M is singular.
     pub(crate) fn forward_dynamics_position<T: RealField + Copy>(
         &self,
         data: &mut Data<T>,
         q: &[T],
     ) -> bool {
         self.forward_kinematics(data, q);
-        self.world_mass_matrix(data);
+        self.crba_pass(data);
         self.invert_mass_matrix(data)
     }
 
-    /// After [`Model::forward_kinematics`]: in the world frame at the world origin, the joint axes
-    /// `S_i = oX_i S_i^body`, the body inertias `I_i = oX_i* I_i^body oX_i⁻¹`, the subtree inertias
-    /// `I^C_i = Σ_{l ∈ subtree(i)} I_l` (plain sums: one frame), `P_i = I^C_i S_i`, and the
-    /// joint-space mass matrix `M_ij = M_ji = S_j·P_i` for j an ancestor of i or i (zero across
-    /// branches), in `data.mass_matrix` — the composite-rigid-body algorithm without any change
-    /// of frame in its sums.
-    pub(crate) fn world_mass_matrix<T: RealField + Copy>(&self, data: &mut Data<T>) {
-        let n = self.nv();
-        let Data {
-            world_m_body,
-            motion_subspace,
-            revolute,
-            inertia_origin,
-            world,
-            mass_matrix,
-            ..
-        } = data;
-        for i in 0..n {
-            let x = &world_m_body[i];
-            let sl = &motion_subspace[i];
-            let body = &mut world[i];
-            body.s = if revolute[i] {
-                let z = mat_vec(&x.rotation, &sl.angular);
-                Motion::new(z, x.translation.cross(&z))
-            } else {
-                Motion::new(Vector3::zeros(), mat_vec(&x.rotation, &sl.linear))
-            };
-            body.inertia = inertia_origin[i].transformed(x);
-            body.composite = body.inertia;
-        }
-        for i in (1..n).rev() {
-            if let Some(p) = self.joints[i].parent {
-                let c = world[i].composite;
-                world[p].composite.add_assign(&c);
-            }
-        }
-        let m = mass_matrix.as_mut_slice();
-        for i in 0..n {
-            let (head, tail) = world.split_at_mut(i);
-            let body = &mut tail[0];
-            let p = body.composite.mul_motion(&body.s);
-            body.p = p;
-            m[i * n + i] = body.s.dot(&p);
-            for (j, bj) in head.iter().enumerate() {
-                // j < i is an ancestor of i iff i lies in j's subtree
-                let mij = if i < self.subtree_end[j] {
-                    bj.s.dot(&p)
-                } else {
-                    T::zero()
-                };
-                m[j * n + i] = mij;
-                m[i * n + j] = mij;
-            }
-        }
-    }
-
     /// The rest of [`Model::forward_dynamics`] after [`Model::forward_dynamics_position`] at
-    /// the same `q`: the bias pass of [`Model::world_bias`] (`b(q, v)`) and `a = M⁻¹(τ − b)`.
+    /// the same `q`: `b(q, v)`, `a = M⁻¹(τ − b)` and the RNEA body quantities at `(q, v, a)`.
     pub(crate) fn forward_dynamics_velocity<T: RealField + Copy>(
         &self,
         data: &mut Data<T>,
         v: &[T],
         tau: &[T],
     ) {
-        self.world_bias(data, v);
+        self.nonlinear_effects_pass(data, v);
         let n = self.nv();
-        let minv = data.mass_inverse.as_slice();
         for i in 0..n {
             data.tmp[i] = tau[i] - data.nle[i];
         }
         for i in 0..n {
             let mut s = T::zero();
             for k in 0..n {
-                s += minv[k * n + i] * data.tmp[k];
+                s += data.mass_inverse[(i, k)] * data.tmp[k];
             }
             data.ddq[i] = s;
         }
-    }
-
-    /// After [`Model::world_mass_matrix`], the recursive Newton–Euler pass at `q̈ = 0` in the
-    /// world frame: body twists `v_i = v_λ(i) + S_i q̇_i` (also into `data.v` in body frames),
-    /// axis rates `β_i = v_λ(i) × S_i`, accelerations `a⁰_i = a⁰_λ(i) + β_i q̇_i` (base: −g),
-    /// momenta `h_i = I_i v_i`, wrenches `f⁰_i = I_i a⁰_i + v_i ×* h_i` summed over subtrees, and
-    /// the nonlinear effects `b_i = S_i·F⁰_i` into `data.nle`.
-    pub(crate) fn world_bias<T: RealField + Copy>(&self, data: &mut Data<T>, v: &[T]) {
-        let n = self.nv();
-        let base_acc = Motion::new(Vector3::zeros(), -data.gravity);
-        let Data {
-            world_m_body,
-            world,
-            v: body_v,
-            nle,
-            ..
-        } = data;
-        for i in 0..n {
-            let parent = self.joints[i].parent;
-            let (vp, ap) = match parent {
-                Some(p) => (world[p].v, world[p].a),
-                None => (Motion::zero(), base_acc),
-            };
-            let body = &mut world[i];
-            let s = body.s;
-            let (vi, ai, beta) = if parent.is_some() {
-                let beta = vp.cross(&s);
-                (vp + s.scale(v[i]), ap + beta.scale(v[i]), beta)
-            } else {
-                (s.scale(v[i]), ap, Motion::zero())
-            };
-            let h = body.inertia.mul_motion(&vi);
-            body.beta = beta;
-            body.v = vi;
-            body.a = ai;
-            body.h = h;
-            body.f = body.inertia.mul_motion(&ai) + vi.cross_force(&h);
-            body_v[i] = world_m_body[i].act_inv_motion(&vi);
-        }
-        for i in (0..n).rev() {
-            let fi = world[i].f;
-            nle[i] = world[i].s.dot(&fi);
-            if let Some(p) = self.joints[i].parent {
-                world[p].f += fi;
-            }
-        }
+        // bring the RNEA body quantities from a = 0 to a = ddq
+        let ddq = std::mem::replace(&mut data.ddq, nalgebra::DVector::zeros(0));
+        self.rnea_add_acceleration(data, ddq.as_slice());
+        data.ddq = ddq;
     }
 }

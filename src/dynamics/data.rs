@@ -9,17 +9,13 @@ use super::model::{JointKind, Model};
 use super::spatial::{cast3, Force, Motion, OriginInertia, SpatialInertia, Transform};
 use nalgebra::{DMatrix, DVector, RealField, Vector3};
 
-/// Per-body world-frame quantities (at the world origin) of the forward dynamics and its
-/// derivatives: the joint axis `S_i`, the body inertia `I_i`, the subtree inertia `I^C_i`,
-/// `P_i = I^C_i S_i` (these four depend on q alone); the axis rate `β_i = v_λ(i) × S_i`,
-/// `γ_i = a_λ(i) × S_i + v_λ(i) × β_i`, the body twist and acceleration (with −g; at q̈ = 0 after
-/// the bias pass, at q̈ after the derivative pass), the momentum (body, then subtree), the
-/// subtree's inertia rate `İ^C_i` (mass 0) and the subtree wrench `F_i`.
+/// Per-body scratch of the one-pass derivatives, world frame at the world origin: the joint
+/// axis `S_i`, its rate `β_i = v_λ(i) × S_i`, `γ_i = a_λ(i) × S_i + v_λ(i) × β_i`, the body
+/// twist and acceleration (with −g); after the backward sweep the subtree's inertia `I^C_i`, its
+/// rate `İ^C_i` (mass 0), momentum `H_i`; and the subtree wrench `F_i`.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct WorldBody<T: RealField + Copy> {
     pub(crate) s: Motion<T>,
-    pub(crate) inertia: OriginInertia<T>,
-    pub(crate) p: Force<T>,
     pub(crate) beta: Motion<T>,
     pub(crate) gamma: Motion<T>,
     pub(crate) v: Motion<T>,
@@ -35,8 +31,6 @@ impl<T: RealField + Copy> WorldBody<T> {
         let inertia = OriginInertia::from_inertia(&SpatialInertia::zero());
         Self {
             s: Motion::zero(),
-            inertia,
-            p: Force::zero(),
             beta: Motion::zero(),
             gamma: Motion::zero(),
             v: Motion::zero(),
@@ -68,18 +62,17 @@ pub struct Data<T: RealField + Copy> {
     pub world_m_body: Vec<Transform<T>>,
     /// Body twists `v_i` (body frame).
     pub v: Vec<Motion<T>>,
-    /// Body spatial accelerations `a_i` including −g (body frame; written by [`Model::rnea`]).
+    /// Body spatial accelerations `a_i` including −g (body frame).
     pub a: Vec<Motion<T>>,
     /// The parent's acceleration expressed in body i's frame, `λM_i⁻¹ a_λ` (−g for the base).
     pub a_parent: Vec<Motion<T>>,
-    /// Body momenta `h_i = I_i v_i` (body frame; written by [`Model::rnea`]).
+    /// Body momenta `h_i = I_i v_i` (body frame).
     pub h: Vec<Force<T>>,
     /// After RNEA: the wrench transmitted by joint i, i.e. the net force of body i's subtree.
     pub f: Vec<Force<T>>,
     /// Body inertias in origin form.
     pub inertia_origin: Vec<OriginInertia<T>>,
-    /// Composite rigid-body inertias of subtrees, origin form, body frames: written by
-    /// [`Model::crba`] (the forward dynamics sums them in the world frame instead).
+    /// Composite rigid-body inertias of subtrees (CRBA), origin form.
     pub composite: Vec<OriginInertia<T>>,
     /// Output of RNEA: joint torques τ (N·m or N).
     pub tau: DVector<T>,
@@ -109,7 +102,7 @@ pub struct Data<T: RealField + Copy> {
     pub body_twist_dv: Vec<Motion<T>>,
     /// ∂(vᵀ M(q) v)/∂q (twice the kinetic energy's configuration gradient).
     pub dkinetic_dq: DVector<T>,
-    /// Scratch of the derivative pass: the world acceleration increments `δa_i` from q̈ and the
+    /// Scratch of [`Model::rnea_add_acceleration`]: the acceleration increments and the
     /// subtree sums of `I δa`.
     pub(crate) da: Vec<Motion<T>>,
     pub(crate) df: Vec<Force<T>>,

@@ -25,7 +25,7 @@
 
 use super::data::Data;
 use super::model::Model;
-use super::spatial::{Force, Motion, OriginInertia, Transform};
+use super::spatial::{mat_vec, Force, Motion, OriginInertia, Transform};
 use nalgebra::{DMatrix, RealField, Vector3};
 use num_dual::Dual64;
 
@@ -45,7 +45,7 @@ impl Model {
         if !self.forward_dynamics(data, q, v, tau) {
             return false;
         }
-        self.forward_dynamics_derivatives_tail(data);
+        self.forward_dynamics_derivatives_tail(data, v);
         true
     }
 
@@ -58,14 +58,14 @@ impl Model {
         tau: &[T],
     ) {
         self.forward_dynamics_velocity(data, v, tau);
-        self.forward_dynamics_derivatives_tail(data);
+        self.forward_dynamics_derivatives_tail(data, v);
     }
 
     /// The derivatives part of [`Model::forward_dynamics_derivatives`], after the forward
     /// dynamics at `(q, v, τ)`.
-    fn forward_dynamics_derivatives_tail<T: RealField + Copy>(&self, data: &mut Data<T>) {
+    fn forward_dynamics_derivatives_tail<T: RealField + Copy>(&self, data: &mut Data<T>, v: &[T]) {
         let ddq = std::mem::replace(&mut data.ddq, nalgebra::DVector::zeros(0));
-        self.inverse_dynamics_derivatives_pass(data, ddq.as_slice());
+        self.inverse_dynamics_derivatives_pass(data, v, ddq.as_slice());
         data.ddq = ddq;
         // ∂a/∂(q, v) = −M⁻¹ ∂ID/∂(q, v); plain loops over the column-major slices beat a
         // general GEMM at these sizes.
@@ -99,28 +99,30 @@ impl Model {
         v: &[T],
         a: &[T],
     ) {
-        // τ and the body-frame quantities from RNEA, then the world-frame passes
         self.rnea(data, q, v, a);
-        self.world_mass_matrix(data);
-        self.world_bias(data, v);
-        self.inverse_dynamics_derivatives_pass(data, a);
+        self.inverse_dynamics_derivatives_pass(data, v, a);
     }
 
-    /// The derivative pass of the module doc at `q̈ = a`, after [`Model::world_mass_matrix`] and
-    /// [`Model::world_bias`] at `(q, v)`: completes the world accelerations and subtree wrenches
-    /// to `q̈ = a`, and writes `∂ID/∂q`, `∂ID/∂v`, `∂(vᵀMv)/∂q = 2 β_j·H_j` and the body-twist
-    /// Jacobians `∂v_i/∂q̇_j = X_i⁻¹ S_j`, `∂v_i/∂q_j = X_i⁻¹ β_j` (body frame i, j an ancestor
-    /// of i or i; zero otherwise).
-    fn inverse_dynamics_derivatives_pass<T: RealField + Copy>(&self, data: &mut Data<T>, a: &[T]) {
+    /// The derivative pass of the module doc, after an RNEA at `(q, v, a)` (kinematics, body
+    /// twists and subtree wrenches in `data`): `∂ID/∂q`, `∂ID/∂v`, `∂(vᵀMv)/∂q = 2 β_j·H_j` and
+    /// the body-twist Jacobians `∂v_i/∂q̇_j = X_i⁻¹ S_j`, `∂v_i/∂q_j = X_i⁻¹ β_j` (body frame i,
+    /// j an ancestor of i or i; zero otherwise).
+    fn inverse_dynamics_derivatives_pass<T: RealField + Copy>(
+        &self,
+        data: &mut Data<T>,
+        v: &[T],
+        a: &[T],
+    ) {
         let n = self.nv();
         let two = T::one() + T::one();
         let base_acc = Motion::new(Vector3::zeros(), -data.gravity);
         let Data {
             world_m_body,
             motion_subspace,
+            revolute,
+            inertia_origin,
+            f,
             world,
-            da,
-            df,
             did_dq,
             did_dv,
             dkinetic_dq,
@@ -128,26 +130,34 @@ impl Model {
             body_twist_dv,
             ..
         } = data;
-        // forward: the accelerations at q̈ = a (δa_i = δa_λ(i) + S_i q̈_i on top of the bias
-        // pass's a⁰), γ, the inertia rates, and I_i δa_i for the wrenches at a
+        // forward: world axes, their rates, twists, accelerations, inertias and momenta
         for i in 0..n {
-            let parent = self.joints[i].parent;
-            let (dap, ap, vp) = match parent {
-                Some(p) => (da[p], world[p].a, world[p].v),
-                None => (Motion::zero(), Motion::zero(), Motion::zero()),
+            let (vp, ap) = match self.joints[i].parent {
+                Some(p) => (world[p].v, world[p].a),
+                None => (Motion::zero(), base_acc),
             };
+            let x = &world_m_body[i];
+            let sl = &motion_subspace[i];
+            let s = if revolute[i] {
+                let z = mat_vec(&x.rotation, &sl.angular);
+                Motion::new(z, x.translation.cross(&z))
+            } else {
+                Motion::new(Vector3::zeros(), mat_vec(&x.rotation, &sl.linear))
+            };
+            let beta = vp.cross(&s);
+            let vi = vp + s.scale(v[i]);
+            let inertia = inertia_origin[i].transformed(x);
             let body = &mut world[i];
-            let s = body.s;
-            let dai = dap + s.scale(a[i]);
-            da[i] = dai;
-            df[i] = body.inertia.mul_motion(&dai);
-            body.gamma = match parent {
-                Some(_) => ap.cross(&s) + vp.cross(&body.beta),
-                // the base's acceleration is (0, −g)
-                None => base_acc.cross(&s),
-            };
-            body.a = body.a + dai;
-            body.rate = body.inertia.rate(&body.v);
+            body.s = s;
+            body.beta = beta;
+            body.gamma = ap.cross(&s) + vp.cross(&beta);
+            body.v = vi;
+            body.a = ap + s.scale(a[i]) + beta.scale(v[i]);
+            body.h = inertia.mul_motion(&vi);
+            body.rate = inertia.rate(&vi);
+            body.composite = inertia;
+            // f[i] is already the subtree wrench
+            body.f = x.act_force(&f[i]);
         }
         // backward: a body's subtree sums are complete when it is reached (children come
         // after their parents); each pair (i, j < i) writes both of its entries
@@ -155,13 +165,11 @@ impl Model {
         let zero = Motion::zero();
         for i in (0..n).rev() {
             let (head, tail) = world.split_at_mut(i);
-            // the subtree wrench at a: F⁰ (summed by the bias pass) + Σ I δa
-            tail[0].f += df[i];
             let b = tail[0];
             let (s, beta, gamma, h) = (b.s, b.beta, b.gamma, b.h);
             let s_h = s.cross_force(&h);
             let ds = b.rate.mul_motion(&s);
-            let p = b.p;
+            let p = b.composite.mul_motion(&s);
             let q = ds - s_h;
             dkinetic_dq[i] = two * beta.dot(&h);
             dq[i * n + i] = gamma.dot(&p) + beta.dot(&q);
@@ -206,12 +214,10 @@ impl Model {
                 }
             }
             if let Some(pp) = parent {
-                // (the subtree inertias are already summed by the mass matrix's pass)
                 let up = &mut head[pp];
+                up.composite.add_assign(&b.composite);
                 up.rate.add_assign(&b.rate);
                 up.h += h;
-                let g = df[i];
-                df[pp] += g;
             }
         }
     }
@@ -225,8 +231,8 @@ impl Model {
 /// affine in τ and nothing else depends on it, so `∂²a/∂τ² = 0` and
 /// `∂²a/∂τ_c∂z_d = ∂(M⁻¹)_{·c}/∂z_d` (from `data[d].mass_inverse`).
 ///
-/// Along a v direction the quantities of q alone (kinematics, the world-frame joint axes and
-/// inertias, `M(q)`, its factor and inverse) have zero derivative: [`Model::tangents`] computes them once in `f64` and copies them into
+/// Along a v direction the quantities of q alone (kinematics, `M(q)`, its factor and inverse)
+/// have zero derivative: [`Model::tangents`] computes them once in `f64` and copies them into
 /// the n v-direction data (with `eps = 0`) instead of n dual passes of them.
 #[derive(Clone, Debug)]
 pub struct Tangents {
@@ -289,30 +295,24 @@ impl Model {
             return false;
         }
         let real = |x: f64| Dual64::from_re(x);
-        let motion = |m: &Motion<f64>| Motion::new(m.angular.map(real), m.linear.map(real));
-        let force = |f: &Force<f64>| Force {
-            angular: f.angular.map(real),
-            linear: f.linear.map(real),
-        };
-        let inertia = |c: &OriginInertia<f64>| OriginInertia {
-            mass: real(c.mass),
-            first_moment: c.first_moment.map(real),
-            inertia_origin: c.inertia_origin.map(real),
-        };
         let pos = &t.position;
         for d in n..2 * n {
             let data = &mut t.data[d];
             for i in 0..n {
-                let (pm, wm) = (&pos.parent_m_body[i], &pos.world_m_body[i]);
+                let (pm, wm, c) = (
+                    &pos.parent_m_body[i],
+                    &pos.world_m_body[i],
+                    &pos.composite[i],
+                );
                 data.parent_m_body[i] =
                     Transform::new(pm.rotation.map(real), pm.translation.map(real));
                 data.world_m_body[i] =
                     Transform::new(wm.rotation.map(real), wm.translation.map(real));
-                let (w, dw) = (&pos.world[i], &mut data.world[i]);
-                dw.s = motion(&w.s);
-                dw.inertia = inertia(&w.inertia);
-                dw.composite = inertia(&w.composite);
-                dw.p = force(&w.p);
+                data.composite[i] = OriginInertia {
+                    mass: real(c.mass),
+                    first_moment: c.first_moment.map(real),
+                    inertia_origin: c.inertia_origin.map(real),
+                };
             }
             for (dst, src) in [
                 (&mut data.mass_matrix, &pos.mass_matrix),
@@ -560,9 +560,7 @@ mod tests {
                 }
                 // forward dynamics: the reference at a = ddq, and differences of FD
                 assert!(model.forward_dynamics_derivatives(&mut data, &q, &v, &tau));
-                let mut local = Data::<f64>::new(&model);
-                model.rnea(&mut local, &q, &v, data.ddq.as_slice());
-                let (rq, rv, _, _, _) = tangent_reference(&model, &local, &v);
+                let (rq, rv, _, _, _) = tangent_reference(&model, &data, &v);
                 let want_q = -(&data.mass_inverse * &rq);
                 let want_v = -(&data.mass_inverse * &rv);
                 for (x, y) in data
@@ -573,10 +571,6 @@ mod tests {
                 {
                     assert!(close(*x, *y, 1e-11), "{file}: da {x} vs {y}");
                 }
-                // differences of FD, compared on the scale of the whole Jacobian (as
-                // tests/dynamics_derivatives.rs does): near-singular M(q) of the tree makes
-                // q̈ large and its round-off, amplified by 1/h, exceeds an entrywise bound
-                let (mut cq, mut cv) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
                 for c in 0..n {
                     let mut diff = |dq: f64, dv: f64| -> Vec<f64> {
                         let (mut qp, mut vp) = (q.clone(), v.clone());
@@ -592,13 +586,11 @@ mod tests {
                             .map(|(p, m)| (p - m) / (2.0 * h))
                             .collect()
                     };
-                    cq.set_column(c, &nalgebra::DVector::from_vec(diff(h, 0.0)));
-                    cv.set_column(c, &nalgebra::DVector::from_vec(diff(0.0, h)));
-                }
-                for (what, got, want) in [("da/dq", &data.da_dq, &cq), ("da/dv", &data.da_dv, &cv)]
-                {
-                    let err = (got - want).amax();
-                    assert!(err <= 1e-6 * (1.0 + want.amax()), "{file}: {what} {err:e}");
+                    let (cq, cv) = (diff(h, 0.0), diff(0.0, h));
+                    for r in 0..n {
+                        assert!(close(data.da_dq[(r, c)], cq[r], 1e-6), "{file}: da/dq");
+                        assert!(close(data.da_dv[(r, c)], cv[r], 1e-6), "{file}: da/dv");
+                    }
                 }
             }
         }
@@ -664,6 +656,7 @@ mod tests {
                     ),
                     ("ddq", a.ddq.as_slice(), full.ddq.as_slice()),
                     ("nle", a.nle.as_slice(), full.nle.as_slice()),
+                    ("tau", a.tau.as_slice(), full.tau.as_slice()),
                     ("did_dq", a.did_dq.as_slice(), full.did_dq.as_slice()),
                     (
                         "dkinetic_dq",
@@ -675,6 +668,7 @@ mod tests {
                 }
                 for (what, x, y) in [
                     ("v", motions(&a.v), motions(&full.v)),
+                    ("a", motions(&a.a), motions(&full.a)),
                     (
                         "body_twist_dq",
                         motions(&a.body_twist_dq),

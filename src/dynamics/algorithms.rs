@@ -206,7 +206,10 @@ impl Model {
         let n = self.nv();
         // column-major slices: entry (r, c) at c·n + r (the same operations, in the same order,
         // as indexing the matrices, without the per-entry bounds checks)
-        let (m, l) = (data.mass_matrix.as_slice(), data.mass_cholesky.as_mut_slice());
+        let (m, l) = (
+            data.mass_matrix.as_slice(),
+            data.mass_cholesky.as_mut_slice(),
+        );
         for j in 0..n {
             let mut d = m[j * n + j];
             for k in 0..j {

@@ -9,6 +9,40 @@ use super::model::{JointKind, Model};
 use super::spatial::{cast3, Force, Motion, OriginInertia, SpatialInertia, Transform};
 use nalgebra::{DMatrix, DVector, RealField, Vector3};
 
+/// Per-body scratch of the one-pass derivatives, world frame at the world origin: the joint
+/// axis `S_i`, its rate `β_i = v_λ(i) × S_i`, `γ_i = a_λ(i) × S_i + v_λ(i) × β_i`, the body
+/// twist and acceleration (with −g); after the backward sweep the subtree's inertia `I^C_i`, its
+/// rate `İ^C_i` (mass 0), momentum `H_i`; and the subtree wrench `F_i`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct WorldBody<T: RealField + Copy> {
+    pub(crate) s: Motion<T>,
+    pub(crate) beta: Motion<T>,
+    pub(crate) gamma: Motion<T>,
+    pub(crate) v: Motion<T>,
+    pub(crate) a: Motion<T>,
+    pub(crate) composite: OriginInertia<T>,
+    pub(crate) rate: OriginInertia<T>,
+    pub(crate) h: Force<T>,
+    pub(crate) f: Force<T>,
+}
+
+impl<T: RealField + Copy> WorldBody<T> {
+    fn zero() -> Self {
+        let inertia = OriginInertia::from_inertia(&SpatialInertia::zero());
+        Self {
+            s: Motion::zero(),
+            beta: Motion::zero(),
+            gamma: Motion::zero(),
+            v: Motion::zero(),
+            a: Motion::zero(),
+            composite: inertia,
+            rate: inertia,
+            h: Force::zero(),
+            f: Force::zero(),
+        }
+    }
+}
+
 /// Buffers of the rigid-body algorithms for one model, scalar type `T`.
 #[derive(Clone, Debug)]
 pub struct Data<T: RealField + Copy> {
@@ -68,14 +102,12 @@ pub struct Data<T: RealField + Copy> {
     pub body_twist_dv: Vec<Motion<T>>,
     /// ∂(vᵀ M(q) v)/∂q (twice the kinetic energy's configuration gradient).
     pub dkinetic_dq: DVector<T>,
-    /// Scratch: tangent twists, accelerations and subtree wrenches along one `q_j` direction…
-    pub(crate) dv: Vec<Motion<T>>,
+    /// Scratch of [`Model::rnea_add_acceleration`]: the acceleration increments and the
+    /// subtree sums of `I δa`.
     pub(crate) da: Vec<Motion<T>>,
     pub(crate) df: Vec<Force<T>>,
-    /// … and along one `v_j` direction.
-    pub(crate) dv_v: Vec<Motion<T>>,
-    pub(crate) da_v: Vec<Motion<T>>,
-    pub(crate) df_v: Vec<Force<T>>,
+    /// Scratch of the derivative pass: per body, world-frame quantities (see [`WorldBody`]).
+    pub(crate) world: Vec<WorldBody<T>>,
     /// Scratch vector of length nv.
     pub(crate) tmp: DVector<T>,
 }
@@ -134,12 +166,9 @@ impl<T: RealField + Copy> Data<T> {
             dkinetic_dq: DVector::zeros(n),
             body_twist_dq: vec![Motion::zero(); n * n],
             body_twist_dv: vec![Motion::zero(); n * n],
-            dv: vec![Motion::zero(); n],
             da: vec![Motion::zero(); n],
             df: vec![Force::zero(); n],
-            dv_v: vec![Motion::zero(); n],
-            da_v: vec![Motion::zero(); n],
-            df_v: vec![Force::zero(); n],
+            world: vec![WorldBody::zero(); n],
             tmp: DVector::zeros(n),
         }
     }

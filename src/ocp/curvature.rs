@@ -207,28 +207,7 @@ mod tests {
     use nalgebra::DVector;
 
     fn problem(integrator: &str) -> OcpProblem {
-        let urdf = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/data/robots/arm2dof.urdf"
-        );
-        let features: String = [
-            "hand_velocity",
-            "energy",
-            "geodesic",
-            "joint_acceleration",
-            "torque_change",
-            "joint_velocity",
-            "torque",
-        ]
-        .iter()
-        .map(|f| format!("[[features]]\ntype = \"{f}\"\n"))
-        .collect();
-        let text = format!(
-            "robot = \"{urdf}\"\ndt = 0.01\nhorizon = 20\nq0 = [0.4, 1.6]\nintegrator = \"{integrator}\"\n\
-             [target]\nvalue = 0.6375\nrest = true\n{features}[weights]\n\
-             windows = [[0.35, 0.03, 0.42, 0.075, 0.003, 0.22, 0.0045], [0.1, 0.2, 0.3, 0.4, 0.01, 0.1, 0.01]]\n"
-        );
-        OcpProblem::from_toml_str(&text, "curvature test", std::path::Path::new(".")).unwrap()
+        crate::ocp::arm_test_problem(integrator, 20)
     }
 
     /// The analytic blocks against the finite-difference fallback (central differences), and

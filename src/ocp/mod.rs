@@ -102,3 +102,32 @@ pub trait OcpSolver: Send + Sync {
         observer: &mut dyn FnMut(&IterationReport),
     ) -> OcpSolution;
 }
+
+/// For unit tests: the 2-DOF reference arm (`tests/data/robots/arm2dof.urdf`) with the seven
+/// reaching features, dt = 0.01 s, `horizon` knots from q0 = (0.4, 1.6) rad to the hand at
+/// x = 0.6375 m at rest, two windows of fixed weights, and `integrator`.
+#[cfg(test)]
+pub(crate) fn arm_test_problem(integrator: &str, horizon: usize) -> OcpProblem {
+    let urdf = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/robots/arm2dof.urdf"
+    );
+    let features: String = [
+        "hand_velocity",
+        "energy",
+        "geodesic",
+        "joint_acceleration",
+        "torque_change",
+        "joint_velocity",
+        "torque",
+    ]
+    .iter()
+    .map(|f| format!("[[features]]\ntype = \"{f}\"\n"))
+    .collect();
+    let text = format!(
+        "robot = \"{urdf}\"\ndt = 0.01\nhorizon = {horizon}\nq0 = [0.4, 1.6]\nintegrator = \"{integrator}\"\n\
+         [target]\nvalue = 0.6375\nrest = true\n{features}[weights]\n\
+         windows = [[0.35, 0.03, 0.42, 0.075, 0.003, 0.22, 0.0045], [0.1, 0.2, 0.3, 0.4, 0.01, 0.1, 0.01]]\n"
+    );
+    OcpProblem::from_toml_str(&text, "unit test", std::path::Path::new(".")).unwrap()
+}

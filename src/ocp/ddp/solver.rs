@@ -1737,28 +1737,7 @@ mod tests {
     use super::*;
 
     fn problem() -> OcpProblem {
-        let urdf = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/data/robots/arm2dof.urdf"
-        );
-        let features: String = [
-            "hand_velocity",
-            "energy",
-            "geodesic",
-            "joint_acceleration",
-            "torque_change",
-            "joint_velocity",
-            "torque",
-        ]
-        .iter()
-        .map(|f| format!("[[features]]\ntype = \"{f}\"\n"))
-        .collect();
-        let text = format!(
-            "robot = \"{urdf}\"\ndt = 0.01\nhorizon = 30\nq0 = [0.4, 1.6]\n\
-             [target]\nvalue = 0.6375\nrest = true\n{features}[weights]\n\
-             windows = [[0.35, 0.03, 0.42, 0.075, 0.003, 0.22, 0.0045], [0.1, 0.2, 0.3, 0.4, 0.01, 0.1, 0.01]]\n"
-        );
-        OcpProblem::from_toml_str(&text, "solver test", std::path::Path::new(".")).unwrap()
+        crate::ocp::arm_test_problem("semi_implicit_euler", 30)
     }
 
     type Blocks = Vec<(DMatrix<f64>, DMatrix<f64>, DMatrix<f64>)>;

@@ -246,18 +246,25 @@ mod tests {
         })
     }
 
+    /// `a` in band storage (its entries outside the bands must be zero).
+    fn band_of(a: &DMatrix<f64>, kl: usize, ku: usize) -> BandedLu {
+        let n = a.nrows();
+        let mut lu = BandedLu::zeros(n, kl, ku);
+        for i in 0..n {
+            for j in 0..n {
+                if a[(i, j)] != 0.0 {
+                    lu.add(i, j, a[(i, j)]);
+                }
+            }
+        }
+        lu
+    }
+
     #[test]
     fn solves_like_dense_lu() {
         for (n, kl, ku) in [(1, 0, 0), (7, 2, 3), (40, 5, 5), (33, 1, 4), (25, 6, 2)] {
             let a = banded_matrix(n, kl, ku, n as u64 + 17);
-            let mut lu = BandedLu::zeros(n, kl, ku);
-            for i in 0..n {
-                for j in 0..n {
-                    if a[(i, j)] != 0.0 {
-                        lu.add(i, j, a[(i, j)]);
-                    }
-                }
-            }
+            let mut lu = band_of(&a, kl, ku);
             lu.factorise(1e-14).unwrap();
             let b = DVector::from_fn(n, |i, _| (i as f64 * 0.37).sin());
             let mut x = b.as_slice().to_vec();
@@ -293,14 +300,7 @@ mod tests {
     fn solve_equals_the_full_band_substitutions_bitwise() {
         for (n, kl, ku) in [(7, 2, 3), (40, 5, 5), (33, 1, 4), (25, 6, 2), (60, 3, 3)] {
             let a = banded_matrix(n, kl, ku, 3 * n as u64 + 1);
-            let mut lu = BandedLu::zeros(n, kl, ku);
-            for i in 0..n {
-                for j in 0..n {
-                    if a[(i, j)] != 0.0 {
-                        lu.add(i, j, a[(i, j)]);
-                    }
-                }
-            }
+            let mut lu = band_of(&a, kl, ku);
             lu.factorise(1e-14).unwrap();
             let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.61).cos()).collect();
             let (mut x, mut y) = (b.clone(), b);
@@ -317,14 +317,7 @@ mod tests {
     fn block_solve_equals_single_solves() {
         for (n, kl, ku) in [(7, 2, 3), (40, 5, 5), (33, 1, 4), (25, 6, 2), (60, 3, 3)] {
             let a = banded_matrix(n, kl, ku, 5 * n as u64 + 3);
-            let mut lu = BandedLu::zeros(n, kl, ku);
-            for i in 0..n {
-                for j in 0..n {
-                    if a[(i, j)] != 0.0 {
-                        lu.add(i, j, a[(i, j)]);
-                    }
-                }
-            }
+            let mut lu = band_of(&a, kl, ku);
             lu.factorise(1e-14).unwrap();
             for first in [0, 1, n / 2, n - 1] {
                 let mut block = vec![[0.0; BLOCK]; n];

@@ -462,18 +462,10 @@ impl<T: RealField + Copy> OriginInertia<T> {
                 e
             }
         };
-        let (i00, i01, i02, i11, i12, i22) = (
-            entry(0, 0),
-            entry(0, 1),
-            entry(0, 2),
-            entry(1, 1),
-            entry(1, 2),
-            entry(2, 2),
-        );
         OriginInertia {
             mass: m,
             first_moment: rh + p * m,
-            inertia_origin: Matrix3::new(i00, i01, i02, i01, i11, i12, i02, i12, i22),
+            inertia_origin: symmetric_from(entry),
         }
     }
 
@@ -502,18 +494,10 @@ impl<T: RealField + Copy> OriginInertia<T> {
                 e
             }
         };
-        let (i00, i01, i02, i11, i12, i22) = (
-            entry(0, 0),
-            entry(0, 1),
-            entry(0, 2),
-            entry(1, 1),
-            entry(1, 2),
-            entry(2, 2),
-        );
         OriginInertia {
             mass: T::zero(),
             first_moment: w.cross(h) + vo * self.mass,
-            inertia_origin: Matrix3::new(i00, i01, i02, i01, i11, i12, i02, i12, i22),
+            inertia_origin: symmetric_from(entry),
         }
     }
 
@@ -539,6 +523,20 @@ impl<T: RealField + Copy> OriginInertia<T> {
         acc.inertia_origin += mat_mat(&mat_mat(r, &self.inertia_origin), &r.transpose())
             - (mat_mat(&srh, &sp) + mat_mat(&sp, &srh) + mat_mat(&sp, &sp) * self.mass);
     }
+}
+
+/// The symmetric 3 × 3 matrix whose upper triangle is `entry(a, b)`, a ≤ b (each entry
+/// evaluated once, in the order (0,0), (0,1), (0,2), (1,1), (1,2), (2,2)).
+fn symmetric_from<T: RealField + Copy>(entry: impl Fn(usize, usize) -> T) -> Matrix3<T> {
+    let (i00, i01, i02, i11, i12, i22) = (
+        entry(0, 0),
+        entry(0, 1),
+        entry(0, 2),
+        entry(1, 1),
+        entry(1, 2),
+        entry(2, 2),
+    );
+    Matrix3::new(i00, i01, i02, i01, i11, i12, i02, i12, i22)
 }
 
 #[cfg(test)]

@@ -112,18 +112,11 @@ pub(crate) fn arm_test_problem(integrator: &str, horizon: usize) -> OcpProblem {
         env!("CARGO_MANIFEST_DIR"),
         "/tests/data/robots/arm2dof.urdf"
     );
-    let features: String = [
-        "hand_velocity",
-        "energy",
-        "geodesic",
-        "joint_acceleration",
-        "torque_change",
-        "joint_velocity",
-        "torque",
-    ]
-    .iter()
-    .map(|f| format!("[[features]]\ntype = \"{f}\"\n"))
-    .collect();
+    let features: String = crate::cost::FeatureSet::reaching_study()
+        .names()
+        .iter()
+        .map(|f| format!("[[features]]\ntype = \"{f}\"\n"))
+        .collect();
     let text = format!(
         "robot = \"{urdf}\"\ndt = 0.01\nhorizon = {horizon}\nq0 = [0.4, 1.6]\nintegrator = \"{integrator}\"\n\
          [target]\nvalue = 0.6375\nrest = true\n{features}[weights]\n\

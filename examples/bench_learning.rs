@@ -34,7 +34,7 @@
 //! A full run (both datasets, both variants, gradient and MO-IRL) takes about an hour on two
 //! cores; `--algorithms gradient --variants rest` about ten minutes.
 
-use moirl::data::simulate::{simulate, SimulateOptions, SimulationConfig};
+use moirl::data::simulate::{read_truth_index, simulate, SimulateOptions, SimulationConfig};
 use moirl::data::Dataset;
 use moirl::irl::{GradientIrlSettings, MoIrlSettings, Selection, Shrinkage};
 use moirl::ocp::solver_by_name;
@@ -114,13 +114,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         match d.as_str() {
             "realistic" => {
                 let dir = out.join("realistic");
-                if !dir.join("manifest.toml").exists() {
-                    let config = SimulationConfig {
-                        subjects: 4,
-                        trials: 6,
-                        seed: 7,
-                        ..SimulationConfig::realistic()
-                    };
+                let config = SimulationConfig {
+                    subjects: 4,
+                    trials: 6,
+                    seed: 7,
+                    ..SimulationConfig::realistic()
+                };
+                // made again when missing or made by another configuration (an older preset)
+                let current = read_truth_index(&dir).is_ok_and(|index| index.config == config);
+                if !current {
                     let options = SimulateOptions {
                         overwrite: true,
                         ..SimulateOptions::default()

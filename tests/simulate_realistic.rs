@@ -429,3 +429,59 @@ fn the_cli_preset_and_flags_map_to_the_config_and_a_bad_flag_names_its_field() {
     assert!(err.contains("mismatch.gyration_sigma"), "{err}");
     assert!(!dir.exists());
 }
+
+/// RMS (rad) over every knot of every demonstration of the pipeline's angles against the
+/// noiseless truth at the same instants (the truth linearly interpolated between its knots,
+/// held at its first and last posture during the rests).
+fn angle_error_rms(dir: &Path, index: &TruthIndex) -> f64 {
+    let ds = Dataset::load(dir).unwrap();
+    let demos = ds.demonstrations().unwrap();
+    let (mut sum, mut n) = (0.0, 0usize);
+    for trial in &index.trials {
+        let traj = read_truth_trajectory(&dir.join(&trial.trajectory)).unwrap();
+        let d = demos
+            .iter()
+            .find(|d| d.posture == trial.posture && d.trial == trial.trial)
+            .unwrap();
+        let truth_at = |t: f64, j: usize| {
+            let (t0, step) = (traj.time[0], traj.dt);
+            let x = ((t - t0) / step).clamp(0.0, traj.horizon as f64);
+            let k = (x.floor() as usize).min(traj.horizon.saturating_sub(1));
+            let a = x - k as f64;
+            (1.0 - a) * traj.q[k][j] + a * traj.q[k + 1][j]
+        };
+        for (k, q) in d.q.iter().enumerate() {
+            let t = d.movement.onset + k as f64 * d.dt;
+            for (j, qj) in q.iter().enumerate() {
+                sum += (qj - truth_at(t, j)).powi(2);
+                n += 1;
+            }
+        }
+    }
+    (sum / n as f64).sqrt()
+}
+
+#[test]
+fn the_realistic_markers_carry_the_joint_drift_and_the_default_markers_do_not() {
+    // Marker recordings through the pipeline (IK, filter, onset): with the realistic preset
+    // the drift of 1° (spline knots N(0, 1°)) moves the markers too, so the angles the
+    // pipeline finds are off the truth by about the drift's RMS; without it only the 1 mm
+    // marker noise remains, which the IK and the filter reduce to a few hundredths of a degree.
+    let markers = |marker_drift: bool| SimulationConfig {
+        format: OutputFormat::Markers,
+        noise: moirl::data::simulate::NoiseConfig {
+            marker_drift,
+            ..Preset::Realistic.config().noise
+        },
+        ..realistic(1, 2, 3, 5)
+    };
+    assert!(Preset::Realistic.config().noise.marker_drift);
+    assert!(!SimulationConfig::default().noise.marker_drift);
+    let (with_dir, with_index) = run(&markers(true), "marker-drift", 2);
+    let (without_dir, without_index) = run(&markers(false), "marker-exact", 2);
+    let with = angle_error_rms(&with_dir, &with_index).to_degrees();
+    let without = angle_error_rms(&without_dir, &without_index).to_degrees();
+    eprintln!("pipeline angles against the truth: {with}° with the drift, {without}° without");
+    assert!(with > 0.4 && with < 2.0, "with the drift: {with}°");
+    assert!(without < 0.2, "without the drift: {without}°");
+}

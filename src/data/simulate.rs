@@ -95,9 +95,11 @@
 //!   (σ = 0.15 per entry) only, so `truth/profile.json` is every trial's median schedule;
 //! - **noise**: white 0.3° during the movement, 0.05° during the 0.3 s rests, and a natural
 //!   cubic spline drift ([`DriftModel::Spline`]) through `N(0, 1°)` knots every ≈ 0.2 s over the
-//!   movement, held during the rests: the recordings go through the same pipeline as real ones,
-//!   whose onset and offset fall where the noisy speed crosses the threshold, not at the true
-//!   ends, so a demonstration starts slightly moving, not at exact rest.
+//!   movement, held during the rests, in the joint recordings and (`noise.marker_drift`) in
+//!   the marker ones (the markers of the arm at `q + δ(t)`, plus 1 mm white noise): the
+//!   recordings go through the same pipeline as real ones, whose onset and offset fall where
+//!   the noisy speed crosses the threshold, not at the true ends, so a demonstration starts
+//!   slightly moving, not at exact rest.
 //!
 //! # On disk
 //! ```text
@@ -296,6 +298,12 @@ pub struct NoiseConfig {
     /// preset 0.05).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rest_white_deg: Option<f64>,
+    /// Whether the joint-angle drift ([`NoiseConfig::drift`]) also moves the markers: the
+    /// marker recording is the arm at `q + δ(t)` plus the white marker noise (soft-tissue and
+    /// marker-placement error, smooth in time, as the joint recordings have it), so a marker
+    /// dataset is as hard as a joint one. Default false: exact markers of `q` plus the white
+    /// noise (realistic preset true).
+    pub marker_drift: bool,
 }
 
 /// The smooth drift `δ(t)` added to each joint angle of a joint recording.
@@ -325,6 +333,7 @@ impl Default for NoiseConfig {
             drift: DriftModel::Sinusoid,
             drift_knot_spacing_s: 0.2,
             rest_white_deg: None,
+            marker_drift: false,
         }
     }
 }
@@ -1665,9 +1674,19 @@ fn run_trial(shared: &Shared, s: usize, p: usize, t: usize) -> Outcome {
             break;
         }
         let mut rng = stream_rng(config.seed, Stream::MarkerNoise, &[s, p, t, attempt]);
+        let q_markers = if config.noise.marker_drift {
+            let drift = joint_drift(&time, rest, &config.noise, &mut rng);
+            q_true
+                .iter()
+                .enumerate()
+                .map(|(i, q)| [q[0] + drift[0][i], q[1] + drift[1][i]])
+                .collect()
+        } else {
+            q_true.clone()
+        };
         let rec = Recording::Markers(noisy_markers(
             &time,
-            &q_true,
+            &q_markers,
             &lengths,
             config.shoulder_position,
             config.noise.marker_mm / 1000.0,
@@ -1791,10 +1810,43 @@ fn noisy_joints(
     noise: &NoiseConfig,
     rng: &mut StdRng,
 ) -> JointSamples {
-    let amp = noise.joint_drift_deg.to_radians();
     let white = noise.joint_white_deg.to_radians();
     let rest_white = noise.rest_white_deg.map_or(white, f64::to_radians);
-    let drift: [Vec<f64>; 2] = match noise.drift {
+    let drift = joint_drift(time, rest, noise, rng);
+    let q = q
+        .iter()
+        .enumerate()
+        .map(|(i, qi)| {
+            let sd = if i < rest.0 || i > rest.1 {
+                rest_white
+            } else {
+                white
+            };
+            let mut out = *qi;
+            for (j, o) in out.iter_mut().enumerate() {
+                *o += drift[j][i] + sd * standard_normal(rng);
+            }
+            out.to_vec()
+        })
+        .collect();
+    JointSamples {
+        time: time.to_vec(),
+        q,
+        v: None,
+    }
+}
+
+/// The drift `δ(t)` of [`NoiseConfig::drift`] per joint at every sample of `time` (rad;
+/// `rest = (first, last)`: the movement's first and last sample). The sinusoid draws `(f, φ)`
+/// per joint; the spline draws its knots per joint.
+fn joint_drift(
+    time: &[f64],
+    rest: (usize, usize),
+    noise: &NoiseConfig,
+    rng: &mut StdRng,
+) -> [Vec<f64>; 2] {
+    let amp = noise.joint_drift_deg.to_radians();
+    match noise.drift {
         DriftModel::Sinusoid => {
             let [flo, fhi] = noise.drift_frequency_hz;
             let params: Vec<(f64, f64)> = (0..2)
@@ -1824,27 +1876,6 @@ fn noisy_joints(
                 std::array::from_fn(|_| vec![amp * standard_normal(rng); time.len()])
             }
         }
-    };
-    let q = q
-        .iter()
-        .enumerate()
-        .map(|(i, qi)| {
-            let sd = if i < rest.0 || i > rest.1 {
-                rest_white
-            } else {
-                white
-            };
-            let mut out = *qi;
-            for (j, o) in out.iter_mut().enumerate() {
-                *o += drift[j][i] + sd * standard_normal(rng);
-            }
-            out.to_vec()
-        })
-        .collect();
-    JointSamples {
-        time: time.to_vec(),
-        q,
-        v: None,
     }
 }
 
@@ -2310,7 +2341,7 @@ fn truth_readme(config: &SimulationConfig, index: &TruthIndex) -> String {
         String::new(),
         format!(
             "Recordings: {} s at rest before onset and {} s after the end, sampled every {} s. \
-             Marker CSV: exact planar-arm markers of the true arm (shoulder at {:?} m) plus \
+             Marker CSV: {} planar-arm markers of the true arm (shoulder at {:?} m) plus \
              N(0, {} mm) on every coordinate. Joint CSV: q plus N(0, {} deg) white noise ({}) \
              plus {} per joint. The recordings go through the same pipeline as real ones \
              (filter, onset/offset detection on the recorded speed, the manifest's \
@@ -2321,6 +2352,11 @@ fn truth_readme(config: &SimulationConfig, index: &TruthIndex) -> String {
             config.rest_before,
             config.rest_after,
             config.dt,
+            if n.marker_drift {
+                "the joint drift below moves the"
+            } else {
+                "exact"
+            },
             config.shoulder_position,
             n.marker_mm,
             n.joint_white_deg,
@@ -2351,10 +2387,11 @@ fn truth_readme(config: &SimulationConfig, index: &TruthIndex) -> String {
              subject_weight_sigma = {}, trial_weight_sigma = {}; rest_before = {}, \
              rest_after = {}; noise.drift = {}, noise.joint_drift_deg = {}, \
              noise.drift_knot_spacing_s = {}, noise.joint_white_deg = {}, \
-             noise.rest_white_deg = {}. The realistic preset: mismatch 0.03 / 0.06 / 0.05, \
-             epsilon 1e-4, 8 windows, per-trial factors only (sigma 0.15, so \
-             `truth/profile.json` is every subject's oracle), 0.3 s rests, white 0.3 deg \
-             (0.05 deg at rest) and a spline drift of 1 deg every 0.2 s.",
+             noise.rest_white_deg = {}, noise.marker_drift = {}. The realistic preset: \
+             mismatch 0.03 / 0.06 / 0.05, epsilon 1e-4, 8 windows, per-trial factors only \
+             (sigma 0.15, so `truth/profile.json` is every subject's oracle), 0.3 s rests, \
+             white 0.3 deg (0.05 deg at rest) and a spline drift of 1 deg every 0.2 s, in the \
+             joints and the markers.",
             config.energy_epsilon,
             config.mismatch.length_sigma,
             config.mismatch.mass_sigma,
@@ -2372,7 +2409,8 @@ fn truth_readme(config: &SimulationConfig, index: &TruthIndex) -> String {
             n.drift_knot_spacing_s,
             n.joint_white_deg,
             n.rest_white_deg
-                .map_or("none (= joint_white_deg)".to_string(), |w| w.to_string())
+                .map_or("none (= joint_white_deg)".to_string(), |w| w.to_string()),
+            n.marker_drift
         ),
     ];
     let mut text = lines.join("\n");

@@ -70,7 +70,9 @@ impl SimulationConfig {
     /// - joint noise: white 0.3° during the movement and 0.05° during the rests, plus a natural
     ///   cubic spline through `N(0, 1°)` knots every ≈ 0.2 s per joint ([`DriftModel::Spline`]):
     ///   the drift moves at up to ≈ 0.1 rad/s, so the pipeline's onset and offset fall where the
-    ///   recorded speed crosses its threshold, not at the true ends of the reach.
+    ///   recorded speed crosses its threshold, not at the true ends of the reach;
+    /// - `marker_drift`: the same drift moves the markers (the arm at `q + δ(t)`, plus the
+    ///   1 mm white marker noise), so the marker recordings are as hard as the joint ones.
     pub fn realistic() -> Self {
         let mut c = SimulationConfig {
             n_windows: 8,
@@ -90,6 +92,7 @@ impl SimulationConfig {
         c.noise.joint_drift_deg = 1.0;
         c.noise.drift_knot_spacing_s = 0.2;
         c.noise.rest_white_deg = Some(0.05);
+        c.noise.marker_drift = true;
         debug_assert_eq!(c.profile_schedule(), default_profile(8));
         c
     }

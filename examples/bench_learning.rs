@@ -25,7 +25,10 @@
 //!   demonstrations; 2 folds of 4 for SIPI's 20), `gradient_kfold_1se` that with the
 //!   one-standard-error rule, `gradient_grid` with the denser candidate grid λ ∈ {1, 0.3, 0.1,
 //!   0.03, 0.01} (and the fixed fit) instead of {1, 0.1, 0.01}, `gradient_unregularised` without
-//!   the prior, `gradient_lambda_X` with the prior's strength fixed at λ = X instead of validated)
+//!   the prior, `gradient_lambda_X` with the prior's strength fixed at λ = X instead of validated,
+//!   `gradient_ell_X` with the prior's correlation length ℓ = X instead of 0.1,
+//!   `gradient_vw_X` with the merit's velocity weight β = X s², `gradient_vd_X` with β = (X · the
+//!   demonstration's duration)²)
 //! - `--variants rest,free` (default both)
 //! - `--protocols sdpd,sdpi,sipi` (default all three)
 //! - `--calibration end_posture|off` (default end_posture: every fit's arms scaled to its
@@ -36,7 +39,7 @@
 
 use moirl::data::simulate::{read_truth_index, simulate, SimulateOptions, SimulationConfig};
 use moirl::data::Dataset;
-use moirl::irl::{GradientIrlSettings, MoIrlSettings, Selection, Shrinkage};
+use moirl::irl::{GradientIrlSettings, MoIrlSettings, Selection, Shrinkage, VelocityWeight};
 use moirl::ocp::solver_by_name;
 use moirl::plot::{box_figure, BoxSeries};
 use moirl::study::{self, Algorithm, Calibration, CaseResult, Protocol, StudySettings, TruthRow};
@@ -89,6 +92,33 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
                 .map_err(|e| format!("--algorithms {fixed}: {e}"))?;
             Algorithm::Gradient(GradientIrlSettings {
                 shrinkage: Shrinkage::Fixed(lambda),
+                ..GradientIrlSettings::default()
+            })
+        }
+        ell if ell.starts_with("gradient_ell_") => {
+            let length_scale: f64 = ell["gradient_ell_".len()..]
+                .parse()
+                .map_err(|e| format!("--algorithms {ell}: {e}"))?;
+            Algorithm::Gradient(GradientIrlSettings {
+                length_scale,
+                ..GradientIrlSettings::default()
+            })
+        }
+        dur if dur.starts_with("gradient_vd_") => {
+            let c: f64 = dur["gradient_vd_".len()..]
+                .parse()
+                .map_err(|e| format!("--algorithms {dur}: {e}"))?;
+            Algorithm::Gradient(GradientIrlSettings {
+                velocity_weight: VelocityWeight::Duration(c),
+                ..GradientIrlSettings::default()
+            })
+        }
+        vw if vw.starts_with("gradient_vw_") => {
+            let velocity_weight: f64 = vw["gradient_vw_".len()..]
+                .parse()
+                .map_err(|e| format!("--algorithms {vw}: {e}"))?;
+            Algorithm::Gradient(GradientIrlSettings {
+                velocity_weight: VelocityWeight::Fixed(velocity_weight),
                 ..GradientIrlSettings::default()
             })
         }

@@ -118,6 +118,28 @@ pub fn merit(demo: &Demonstration, prediction: &Trajectory) -> f64 {
     sum / demo.horizon().max(1) as f64
 }
 
+/// `(1/T_d) Σ_k (‖q*_k − q_k‖² + β ‖v*_k − v_k‖²)` at knots 0…T_d (`β = velocity_weight`,
+/// s²; the states are `(q, v)`, the prediction's augmented part ignored): [`merit`] with
+/// β = 1 (the same bits).
+pub fn weighted_merit(demo: &Demonstration, prediction: &Trajectory, velocity_weight: f64) -> f64 {
+    if velocity_weight == 1.0 {
+        return merit(demo, prediction);
+    }
+    let mut sum = 0.0;
+    for (x_demo, x_pred) in demo.states.iter().zip(&prediction.xs) {
+        let nq = x_demo.len() / 2;
+        for i in 0..x_demo.len() {
+            let d = x_demo[i] - x_pred[i];
+            sum += if i < nq {
+                d * d
+            } else {
+                velocity_weight * d * d
+            };
+        }
+    }
+    sum / demo.horizon().max(1) as f64
+}
+
 /// Each feature's scale `c_i = mean_d Σ_s Φ*_{d,s,i}` over the demonstrations' per-window
 /// totals `demo_totals` (N_w × N_Φ each; 1 where the mean is at most 1e-12): the scale of
 /// [`FitBasis::scale`], and of a fit on a subset of its demonstrations (a K-fold fold's).

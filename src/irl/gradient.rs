@@ -1,14 +1,23 @@
-//! Gradient IRL: the merit `M(w) = (1/D) Σ_d (1/T_d) ‖x*_d(w) − x_d‖²` (positions and
-//! velocities, as MO-IRL and bilevel) minimised over the non-negative weight schedule with its
-//! exact derivatives, from the solution sensitivities of every prediction
-//! ([`crate::ocp::sensitivity`]).
+//! Gradient IRL: the merit `M(w) = (1/D) Σ_d (1/T_d) Σ_k (‖q*_dk(w) − q_dk‖² + β_d ‖v*_dk(w) −
+//! v_dk‖²)` minimised over the non-negative weight schedule with its exact derivatives, from
+//! the solution sensitivities of every prediction ([`crate::ocp::sensitivity`]).
+//!
+//! **Velocity weight** ([`VelocityWeight`]). MO-IRL and bilevel add positions (rad) and
+//! velocities (rad/s) as they are (β = 1); then the velocities, ≈ 5× the angles' numbers in a
+//! reach and estimated from noisy angles, dominate the merit. The default weighs a velocity
+//! difference as the position difference it makes over 0.3 of the movement,
+//! `β_d = (0.3 T_d dt)²` (≈ 0.03–0.07 s² for 0.6–0.9 s reaches): on four realistic test sets
+//! (three simulated, the devset) it took the sum of the twelve protocol rows' held-out RMSE
+//! from 18.95° to 18.04° with `--rest` and from 18.87° to 18.36° with the free end (README,
+//! "Choosing the learning algorithm").
 //!
 //! **Parametrisation.** Scaled weights `w̃ = W·c` (feature i multiplied by its mean demonstration
 //! total `c_i`, as in [`super::moirl`]), flattened window-major, `w̃ ≥ 0`. The DOC is invariant to
 //! a common factor of the weights, so `Σ w̃ = N_w` is held: every accepted point is rescaled to
 //! it (which changes neither the predictions nor the merit).
 //!
-//! **Step.** With the residuals `r_d = (x*_d − x_d)/√(D T_d)` and their Jacobians
+//! **Step.** With the residuals `r_d = S_d (x*_d − x_d)/√(D T_d)` (`S_d`: 1 on the positions,
+//! √β_d on the velocities) and their Jacobians
 //! `J_d = ∂r_d/∂w̃` (one forward sensitivity per weight; each costs a banded solve once the KKT
 //! matrix of the prediction is factorised), the merit's gradient is `g = 2 Σ_d J_dᵀ r_d` and its
 //! Gauss–Newton matrix `G = 2 Σ_d J_dᵀ J_d`. A projected Levenberg–Marquardt step on the free
@@ -100,7 +109,8 @@
 //! variant. With one window (N_w = 1) this is an exact-gradient bilevel baseline.
 
 use super::demonstration::{
-    feature_scale, fit_basis, merit, validation_folds, validation_split, Demonstration, FitBasis,
+    feature_scale, fit_basis, validation_folds, validation_split, weighted_merit, Demonstration,
+    FitBasis,
 };
 use super::moirl::{InitialWeights, VALIDATION_TIE};
 use super::{IrlAlgorithm, IrlIteration, IrlResult, IterationKind, StopReason};
@@ -124,6 +134,36 @@ pub enum Shrinkage {
     /// λ chosen among these candidates (each ≥ 0; the fixed fit, λ = ∞, is always one) on
     /// held-out training demonstrations.
     Validated(Vec<f64>),
+}
+
+/// The velocity residuals' weight β (s²) of the gradient-IRL merit.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VelocityWeight {
+    /// This β ≥ 0 for every demonstration (1: rad and rad/s added as they are; 0: positions
+    /// only).
+    Fixed(f64),
+    /// `β_d = (c · T_d · dt)²` for demonstration d of duration `T_d · dt`: a velocity
+    /// difference counts as the position difference it makes over the fraction `c` of the
+    /// movement, whatever its speed and units (c = 0.3, the default: β ≈ 0.03–0.07 s² for
+    /// reaches of 0.6–0.9 s). Velocities estimated from noisy angles are noisier, relative to their range,
+    /// than the angles; with β = 1 they (≈ 5× the angles in rad/s) dominate the merit.
+    Duration(f64),
+}
+
+impl VelocityWeight {
+    /// β (s²) of a demonstration lasting `duration` s.
+    pub fn beta(&self, duration: f64) -> f64 {
+        match *self {
+            VelocityWeight::Fixed(beta) => beta,
+            VelocityWeight::Duration(c) => (c * duration).powi(2),
+        }
+    }
+
+    /// β of the demonstration that `problem` predicts (`T · dt`).
+    fn of(&self, problem: &OcpProblem) -> f64 {
+        self.beta(problem.horizon as f64 * problem.dynamics.dt())
+    }
 }
 
 /// Settings of [`GradientIrl`]. `Default` is the validated shrinkage; a settings or run file
@@ -150,6 +190,10 @@ pub struct GradientIrlSettings {
     pub merit_tolerance: f64,
     /// Strength ρ of the plain smoothness prior across windows (scaled units). Default 0.
     pub smoothness: f64,
+    /// The weight `β` (s²) of the velocity residuals in the merit, `M = (1/D) Σ_d (1/T_d)
+    /// Σ_k (‖q*_k − q_k‖² + β ‖v*_k − v_k‖²)` ([`VelocityWeight`]). A settings file without it:
+    /// β = 1 (positions and velocities alike, as MO-IRL and bilevel).
+    pub velocity_weight: VelocityWeight,
     /// Where the first weights come from (default: equal contributions, as MO-IRL).
     pub initial_weights: InitialWeights,
     /// Settings of the sensitivities of every prediction.
@@ -222,6 +266,7 @@ impl GradientIrlSettings {
             gradient_tolerance: 1e-4,
             merit_tolerance: 1e-5,
             smoothness: 0.0,
+            velocity_weight: VelocityWeight::Fixed(1.0),
             initial_weights: InitialWeights::EqualContribution,
             sensitivity: SensitivitySettings::default(),
             shrinkage: Shrinkage::Off,
@@ -283,6 +328,10 @@ impl GradientIrlSettings {
                 return bad(field, format!("{v} is not finite and ≥ 0"));
             }
         }
+        let (VelocityWeight::Fixed(v) | VelocityWeight::Duration(v)) = self.velocity_weight;
+        if !non_negative(v) {
+            return bad("velocity_weight", format!("{v} is not finite and ≥ 0"));
+        }
         match &self.shrinkage {
             Shrinkage::Off => {}
             Shrinkage::Fixed(l) if !non_negative(*l) => {
@@ -318,6 +367,7 @@ impl GradientIrlSettings {
         Self {
             merit_tolerance: 1e-4,
             shrinkage: Shrinkage::Validated(vec![1.0, 0.1, 0.01]),
+            velocity_weight: VelocityWeight::Duration(0.3),
             ..Self::unregularised()
         }
     }
@@ -402,6 +452,8 @@ struct Fit<'a> {
     n_windows: usize,
     names: Vec<String>,
     solves: usize,
+    /// [`GradientIrlSettings::velocity_weight`].
+    velocity_weight: VelocityWeight,
 }
 
 /// The schedule of scaled weights `w̃` (window-major, `n_windows` × `scale.len()`): raw
@@ -433,6 +485,7 @@ impl Fit<'_> {
         use rayon::prelude::*;
         let schedule = self.schedule(w);
         let solver = self.solver;
+        let velocity_weight = self.velocity_weight;
         let solved: Vec<Option<(OcpSolution, f64)>> = self
             .problems
             .par_iter_mut()
@@ -443,7 +496,7 @@ impl Fit<'_> {
                 let start: Option<&Trajectory> = warm.map(|w| &w[d].trajectory);
                 let solution = solver.solve(problem, start, &mut |_| {});
                 (solution.status == SolveStatus::Converged).then(|| {
-                    let m = merit(demo, &solution.trajectory);
+                    let m = weighted_merit(demo, &solution.trajectory, velocity_weight.of(problem));
                     (solution, m)
                 })
             })
@@ -515,19 +568,39 @@ impl Fit<'_> {
                 let demo = self.demos[d];
                 let nqv = demo.states[0].len();
                 let weight = 1.0 / (dcount * demo.horizon().max(1) as f64).sqrt();
+                // the rows of (q, v): 1 for the positions, √β for the velocities
+                let beta = self.velocity_weight.of(problem);
+                let row_weight: Vec<f64> = (0..nqv)
+                    .map(|i| {
+                        if i < nqv / 2 {
+                            weight
+                        } else {
+                            weight * beta.sqrt()
+                        }
+                    })
+                    .collect();
+                let row_weight = &row_weight;
                 // r (flattened over knots and (q, v)) and its Jacobian in w̃
                 let r: Vec<f64> = sol
                     .trajectory
                     .xs
                     .iter()
                     .zip(&demo.states)
-                    .flat_map(|(x, xd)| (0..nqv).map(move |i| weight * (x[i] - xd[i])))
+                    .flat_map(|(x, xd)| (0..nqv).map(move |i| row_weight[i] * (x[i] - xd[i])))
                     .collect();
                 // ∂x/∂w̃ = ∂x/∂W / c
                 let mut jac = sens.weight_state_tangents(nqv).ok()?;
                 debug_assert_eq!((jac.nrows(), jac.ncols()), (r.len(), n));
                 for (col, mut column) in jac.column_iter_mut().enumerate() {
                     column *= weight / self.scale[col % nf];
+                }
+                if beta != 1.0 {
+                    let root = beta.sqrt();
+                    for (row, mut line) in jac.row_iter_mut().enumerate() {
+                        if row % nqv >= nqv / 2 {
+                            line *= root;
+                        }
+                    }
                 }
                 Some((DVector::from_vec(r), jac))
             })
@@ -1006,6 +1079,7 @@ impl IrlAlgorithm for GradientIrl {
                     n_windows: target,
                     names: names.clone(),
                     solves: 0,
+                    velocity_weight: set.velocity_weight,
                 };
                 let mut record = Record {
                     start,
@@ -1124,6 +1198,7 @@ impl IrlAlgorithm for GradientIrl {
             n_windows: 1,
             names: names.clone(),
             solves: 0,
+            velocity_weight: set.velocity_weight,
         };
         let mut record = Record {
             start,
@@ -1189,6 +1264,7 @@ impl GradientIrl {
             n_windows: 1,
             names: names.to_vec(),
             solves: 0,
+            velocity_weight: self.settings.velocity_weight,
         };
         let (w1, fixed, stop1) = self.stage_from(
             &mut fit,
@@ -1339,6 +1415,7 @@ impl GradientIrl {
             solver: &'a dyn OcpSolver,
             scale: &[f64],
             names: &[String],
+            velocity_weight: VelocityWeight,
         ) -> Fit<'a> {
             Fit {
                 demos,
@@ -1348,6 +1425,7 @@ impl GradientIrl {
                 n_windows,
                 names: names.to_vec(),
                 solves: 0,
+                velocity_weight,
             }
         }
         // the fixed fit of every demonstration
@@ -1360,6 +1438,7 @@ impl GradientIrl {
             solver,
             scale,
             names,
+            set.velocity_weight,
         );
         let (w1, fixed, stop1) = self.stage_from(
             &mut fit,
@@ -1414,7 +1493,15 @@ impl GradientIrl {
                 }
                 normalise(&mut w_fold, 1);
             }
-            let mut fit = fit_on(train.0, train.1, 1, solver, &fold_scale, names);
+            let mut fit = fit_on(
+                train.0,
+                train.1,
+                1,
+                solver,
+                &fold_scale,
+                names,
+                set.velocity_weight,
+            );
             record.offset = solves;
             // from the initial weights, not from w1: w1 saw this fold
             let stages = self.stages(
@@ -1430,14 +1517,26 @@ impl GradientIrl {
             let Ok((w1f, _, _, ends)) = stages else {
                 continue;
             };
-            let mut check = fit_on(held.0, held.1, 1, solver, &fold_scale, names);
+            let mut check = fit_on(
+                held.0,
+                held.1,
+                1,
+                solver,
+                &fold_scale,
+                names,
+                set.velocity_weight,
+            );
             let candidates =
                 std::iter::once((1, &w1f)).chain(ends.iter().map(|(_, w, _)| (target, w)));
             for (c, (n_w, w)) in candidates.enumerate() {
                 check.n_windows = n_w;
                 if let Some(p) = check.predict(w, None) {
                     for (k, &i) in held.2.iter().enumerate() {
-                        scores[c][i] = merit(check.demos[k], &p.solutions[k].trajectory);
+                        scores[c][i] = weighted_merit(
+                            check.demos[k],
+                            &p.solutions[k].trajectory,
+                            check.velocity_weight.of(&*check.problems[k]),
+                        );
                     }
                 }
             }
@@ -1460,7 +1559,15 @@ impl GradientIrl {
         let chosen = choose_by_folds(&scores, one_standard_error);
         // the mean out-of-fold merits as validation entries
         {
-            let mut fit = fit_on(Vec::new(), Vec::new(), 1, solver, scale, names);
+            let mut fit = fit_on(
+                Vec::new(),
+                Vec::new(),
+                1,
+                solver,
+                scale,
+                names,
+                set.velocity_weight,
+            );
             record.offset = solves;
             let mut lowest = f64::INFINITY;
             for (c, s) in scores.iter().enumerate() {
@@ -1484,6 +1591,7 @@ impl GradientIrl {
                     solver,
                     scale,
                     names,
+                    set.velocity_weight,
                 );
                 let prior = self.shrinkage_prior(&w1, m1, target, lambda);
                 let mut w = spread(&w1, target);
@@ -1553,6 +1661,7 @@ impl GradientIrl {
             n_windows: 1,
             names: names.to_vec(),
             solves: 0,
+            velocity_weight: self.settings.velocity_weight,
         };
         let (w1, _, _, ends) = self.stages(
             &mut fit,
@@ -1571,6 +1680,7 @@ impl GradientIrl {
             n_windows: 1,
             names: names.to_vec(),
             solves: 0,
+            velocity_weight: self.settings.velocity_weight,
         };
         record.offset = fit.solves;
         let mut scores: Vec<(Option<f64>, f64)> = Vec::new();
@@ -1610,6 +1720,7 @@ impl GradientIrl {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::irl::demonstration::merit;
 
     #[test]
     fn the_prior_is_its_documented_quadratic_with_exact_derivatives() {
@@ -1712,7 +1823,22 @@ mod tests {
             n_windows: 2,
             names: vec!["joint_acceleration".into(), "torque".into()],
             solves: 0,
+            velocity_weight: VelocityWeight::Fixed(1.0),
         }
+    }
+
+    /// The merit of a prediction by hand: `(1/T_d) Σ_k Σ_i w_i (x*_ki − x_ki)²` with `w_i` = 1
+    /// on the positions and β on the velocities (the augmented torque ignored).
+    fn merit_by_hand(demo: &Demonstration, prediction: &Trajectory, beta: f64) -> f64 {
+        let mut sum = 0.0;
+        for (xd, xp) in demo.states.iter().zip(&prediction.xs) {
+            let nq = xd.len() / 2;
+            for i in 0..xd.len() {
+                let w = if i < nq { 1.0 } else { beta };
+                sum += w * (xp[i] - xd[i]).powi(2);
+            }
+        }
+        sum / demo.horizon() as f64
     }
 
     /// The data merit's gradient that the fit steps with (`Σ_d 2 J_dᵀ r_d`, the residuals
@@ -1721,43 +1847,91 @@ mod tests {
     /// differences of re-solved predictions, with two demonstrations of different horizons
     /// (30 and 40 knots, so each one's weight matters), two windows and feature scales other
     /// than 1.
+    ///
+    /// For every velocity weight: β = 1 (the merit of MO-IRL and bilevel, `merit`), β = 0
+    /// (positions only) and `Duration(0.2)`, whose β differs between the two demonstrations
+    /// (0.3 s and 0.4 s: β = 0.0036 and 0.0064 s²).
     #[test]
     fn the_merit_gradient_is_the_central_difference_of_the_reported_merit() {
         let (demos, mut problems, solver) = bent_demonstrations();
-        let mut fit = two_window_fit(&demos, &mut problems, solver.as_ref());
         let settings = SensitivitySettings::default();
         let w = DVector::from_vec(vec![1.6, 0.2, 2.4, 0.1]);
-        let at = fit.predict(&w, None).unwrap();
-        let by_hand: f64 = demos
-            .iter()
-            .zip(&at.solutions)
-            .map(|(d, s)| merit(d, &s.trajectory))
-            .sum::<f64>()
-            / 2.0;
-        assert!(
-            (at.merit - by_hand).abs() <= 1e-15 * by_hand,
-            "{} against {by_hand}",
-            at.merit
-        );
-        let (g, gn, skipped) = fit.derivatives(&at, &settings);
-        assert_eq!(skipped, 0);
-        assert!(gn.is_square() && gn.nrows() == 4);
-        for j in 0..4 {
-            let h = 1e-4 * w[j];
-            let (mut up, mut down) = (w.clone(), w.clone());
-            up[j] += h;
-            down[j] -= h;
-            let mp = fit.predict(&up, Some(&at.solutions)).unwrap().merit;
-            let mm = fit.predict(&down, Some(&at.solutions)).unwrap().merit;
-            let fd = (mp - mm) / (2.0 * h);
-            // observed: 5e-7 … 1.2e-4 of the largest entry (the last: h = 1e-5, where the
-            // solves' tolerance shows); a wrong residual weight scales entries by T_d^±2
+        let mut gradients = Vec::new();
+        for weight in [
+            VelocityWeight::Fixed(1.0),
+            VelocityWeight::Fixed(0.0),
+            VelocityWeight::Duration(0.2),
+        ] {
+            let mut fit = two_window_fit(&demos, &mut problems, solver.as_ref());
+            fit.velocity_weight = weight;
+            let at = fit.predict(&w, None).unwrap();
+            let by_hand: f64 = demos
+                .iter()
+                .zip(&at.solutions)
+                .zip(&fit.problems)
+                .map(|((d, s), p)| {
+                    let beta = weight.beta(p.horizon as f64 * p.dynamics.dt());
+                    merit_by_hand(d, &s.trajectory, beta)
+                })
+                .sum::<f64>()
+                / 2.0;
             assert!(
-                (g[j] - fd).abs() <= 2e-3 * g.amax(),
-                "∂M/∂w̃_{j}: {} against {fd} (gradient {g})",
-                g[j]
+                (at.merit - by_hand).abs() <= 1e-13 * by_hand,
+                "{weight:?}: {} against {by_hand}",
+                at.merit
             );
+            if weight == VelocityWeight::Fixed(1.0) {
+                let plain = demos
+                    .iter()
+                    .zip(&at.solutions)
+                    .map(|(d, s)| merit(d, &s.trajectory))
+                    .sum::<f64>()
+                    / 2.0;
+                assert_eq!(at.merit, plain, "β = 1 is the plain merit, to the bit");
+            }
+            let (g, gn, skipped) = fit.derivatives(&at, &settings);
+            assert_eq!(skipped, 0);
+            assert!(gn.is_square() && gn.nrows() == 4);
+            for j in 0..4 {
+                let h = 1e-4 * w[j];
+                let (mut up, mut down) = (w.clone(), w.clone());
+                up[j] += h;
+                down[j] -= h;
+                let mp = fit.predict(&up, Some(&at.solutions)).unwrap().merit;
+                let mm = fit.predict(&down, Some(&at.solutions)).unwrap().merit;
+                let fd = (mp - mm) / (2.0 * h);
+                // observed: 5e-7 … 1.2e-4 of the largest entry (the last: h = 1e-5, where the
+                // solves' tolerance shows); a wrong residual weight scales entries by T_d^±2
+                assert!(
+                    (g[j] - fd).abs() <= 2e-3 * g.amax(),
+                    "{weight:?}: ∂M/∂w̃_{j}: {} against {fd} (gradient {g})",
+                    g[j]
+                );
+            }
+            gradients.push(g);
         }
+        // the weights matter: the gradients differ by more than the differences' tolerance
+        for pair in [(0, 1), (0, 2), (1, 2)] {
+            let (a, b) = (&gradients[pair.0], &gradients[pair.1]);
+            assert!((a - b).amax() > 1e-2 * a.amax().max(b.amax()), "{pair:?}");
+        }
+    }
+
+    #[test]
+    fn the_velocity_weight_of_a_duration_is_its_documented_square() {
+        assert_eq!(VelocityWeight::Fixed(0.5).beta(3.0), 0.5);
+        assert!((VelocityWeight::Duration(0.2).beta(0.75) - 0.0225).abs() < 1e-15);
+        assert_eq!(
+            GradientIrlSettings::default().velocity_weight,
+            VelocityWeight::Duration(0.3)
+        );
+        assert_eq!(
+            GradientIrlSettings::unregularised().velocity_weight,
+            VelocityWeight::Fixed(1.0)
+        );
+        let s: GradientIrlSettings =
+            serde_json::from_str(r#"{"velocity_weight": {"duration": 0.3}}"#).unwrap();
+        assert_eq!(s.velocity_weight, VelocityWeight::Duration(0.3));
     }
 
     /// With a prior much stronger than the data (ridge 1e3 toward `r`, the merit ≈ 1e-4),
@@ -2058,6 +2232,20 @@ mod tests {
                     ..GradientIrlSettings::default()
                 },
                 "path_iterations",
+            ),
+            (
+                GradientIrlSettings {
+                    velocity_weight: VelocityWeight::Duration(-0.2),
+                    ..GradientIrlSettings::default()
+                },
+                "velocity_weight",
+            ),
+            (
+                GradientIrlSettings {
+                    velocity_weight: VelocityWeight::Fixed(f64::NAN),
+                    ..GradientIrlSettings::default()
+                },
+                "velocity_weight",
             ),
         ];
         for (settings, field) in cases {

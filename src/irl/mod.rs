@@ -15,7 +15,7 @@ pub use bilevel::{Bilevel, BilevelObjective, BilevelSettings};
 pub use demonstration::{
     fit_basis, merit, validation_folds, validation_split, Demonstration, FitBasis,
 };
-pub use gradient::{GradientIrl, GradientIrlSettings, Selection, Shrinkage};
+pub use gradient::{GradientIrl, GradientIrlSettings, Selection, Shrinkage, VelocityWeight};
 pub use moirl::{
     Fallback, InitialWeights, MoIrl, MoIrlSettings, PartitionSamples, Refinement, WindowChoice,
 };

@@ -25,7 +25,7 @@
 //!   demonstrations; 2 folds of 4 for SIPI's 20), `gradient_kfold_1se` that with the
 //!   one-standard-error rule, `gradient_grid` with the denser candidate grid λ ∈ {1, 0.3, 0.1,
 //!   0.03, 0.01} (and the fixed fit) instead of {1, 0.1, 0.01}, `gradient_unregularised` without
-//!   the prior, `gradient_lambda_X` with the prior's strength fixed at λ = X instead of validated,
+//!   the prior (with the default's velocity weight), `gradient_lambda_X` with the prior's strength fixed at λ = X instead of validated,
 //!   `gradient_ell_X` with the prior's correlation length ℓ = X instead of 0.1,
 //!   `gradient_vw_X` with the merit's velocity weight β = X s², `gradient_vd_X` with β = (X · the
 //!   demonstration's duration)²)
@@ -60,7 +60,10 @@ fn list(args: &[String], flag: &str, default: &str) -> Vec<String> {
 fn algorithm(name: &str) -> Result<Algorithm, String> {
     Ok(match name {
         "gradient" => Algorithm::Gradient(GradientIrlSettings::default()),
-        "gradient_unregularised" => Algorithm::Gradient(GradientIrlSettings::unregularised()),
+        "gradient_unregularised" => Algorithm::Gradient(GradientIrlSettings {
+            velocity_weight: VelocityWeight::Duration(0.3),
+            ..GradientIrlSettings::unregularised()
+        }),
         "gradient_grid" => Algorithm::Gradient(GradientIrlSettings {
             shrinkage: Shrinkage::Validated(vec![1.0, 0.3, 0.1, 0.03, 0.01]),
             ..GradientIrlSettings::default()

@@ -441,7 +441,9 @@ fn angle_error_rms(dir: &Path, index: &TruthIndex) -> f64 {
         let traj = read_truth_trajectory(&dir.join(&trial.trajectory)).unwrap();
         let d = demos
             .iter()
-            .find(|d| d.posture == trial.posture && d.trial == trial.trial)
+            .find(|d| {
+                d.subject == trial.subject && d.posture == trial.posture && d.trial == trial.trial
+            })
             .unwrap();
         let truth_at = |t: f64, j: usize| {
             let (t0, step) = (traj.time[0], traj.dt);

@@ -106,7 +106,8 @@
 //! problems' N_w (the algorithm before this prior existed).
 //!
 //! The optional [`GradientIrlSettings::smoothness`] ρ adds `ρ Σ_s ‖w̃_{s+1} − w̃_s‖²` in every
-//! variant. With one window (N_w = 1) this is an exact-gradient bilevel baseline.
+//! variant. With one window (N_w = 1) and `VelocityWeight::Fixed(1.0)` (bilevel's merit) this
+//! is an exact-gradient bilevel baseline.
 
 use super::demonstration::{
     feature_scale, fit_basis, validation_folds, validation_split, weighted_merit, Demonstration,
@@ -546,8 +547,8 @@ impl Fit<'_> {
         (g, gn, skipped)
     }
 
-    /// Per demonstration d, its weighted residual `r_d = (x*_d − x_d)/√(D T_d)` (flattened over
-    /// knots and (q, v)) and its Jacobian `J_d = ∂r_d/∂w̃` at the predictions (the problems'
+    /// Per demonstration d, its weighted residual `r_d = S_d (x*_d − x_d)/√(D T_d)` (flattened
+    /// over knots and (q, v); `S_d`: 1 on the positions, √β_d on the velocities) and its Jacobian `J_d = ∂r_d/∂w̃` at the predictions (the problems'
     /// weights are those of the predictions); None where the sensitivities cannot be computed.
     /// Computed in parallel over the demonstrations.
     fn residuals(

@@ -794,8 +794,9 @@ pub struct AlgorithmRun {
 
 /// MO-IRL and gradient IRL (with `base`'s N_w, and its settings for the algorithm it names,
 /// else the defaults), the derivative-free bilevel baseline (N_w = 1) and gradient IRL with
-/// N_w = 1 (the exact-gradient bilevel) on the same `cases`, one after the other, so that their
-/// OCP solves and wall times compare; [`compare_report`] turns the runs into a table and curves.
+/// N_w = 1 and bilevel's merit (velocity weight β = 1: the exact-gradient bilevel) on the same
+/// `cases`, one after the other, so that their OCP solves and wall times compare;
+/// [`compare_report`] turns the runs into a table and curves.
 pub fn compare_algorithms(
     cases: &[FitCase],
     demos: &[Recorded],
@@ -824,7 +825,14 @@ pub fn compare_algorithms(
             Algorithm::Bilevel(BilevelSettings::default()),
             Some(1),
         ),
-        ("gradient_fixed", Algorithm::Gradient(gradient), Some(1)),
+        (
+            "gradient_fixed",
+            Algorithm::Gradient(GradientIrlSettings {
+                velocity_weight: crate::irl::VelocityWeight::Fixed(1.0),
+                ..gradient
+            }),
+            Some(1),
+        ),
     ]
     .into_iter()
     .map(|(name, algorithm, n_windows)| {

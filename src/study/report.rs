@@ -294,7 +294,7 @@ pub fn write_tables(
         files.push((
             "compare.md",
             format!(
-                "# SDPI against the bilevel baseline (same demonstrations, solver {})\n\nWall time: fit times summed over fits. Each final merit is its algorithm's own objective (gradient IRL's default weighs the velocity residuals by β = (0.3·T_d·dt)², `VelocityWeight`; bilevel and MO-IRL add rad and rad/s as they are): compare the algorithms by the RMSE columns.\n\n{table}",
+                "# SDPI against the bilevel baseline (same demonstrations, solver {})\n\nWall time: fit times summed over fits. Each final merit is its algorithm's own objective (gradient IRL's weighs the velocity residuals by its `velocity_weight` β, by default (0.3·T_d·dt)²; bilevel and MO-IRL add rad and rad/s as they are): compare the algorithms by the RMSE columns.\n\n{table}",
                 run.manifest.solver
             ),
         ));

@@ -89,40 +89,31 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
             ..GradientIrlSettings::default()
         }),
         "moirl" => Algorithm::Moirl(MoIrlSettings::robust()),
-        fixed if fixed.starts_with("gradient_lambda_") => {
-            let lambda: f64 = fixed["gradient_lambda_".len()..]
+        other if other.starts_with("gradient_") => {
+            // gradient_<setting>_<number>: the default with one setting changed
+            let (setting, value) = other.rsplit_once('_').unwrap_or_default();
+            let x: f64 = value
                 .parse()
-                .map_err(|e| format!("--algorithms {fixed}: {e}"))?;
-            Algorithm::Gradient(GradientIrlSettings {
-                shrinkage: Shrinkage::Fixed(lambda),
-                ..GradientIrlSettings::default()
-            })
-        }
-        ell if ell.starts_with("gradient_ell_") => {
-            let length_scale: f64 = ell["gradient_ell_".len()..]
-                .parse()
-                .map_err(|e| format!("--algorithms {ell}: {e}"))?;
-            Algorithm::Gradient(GradientIrlSettings {
-                length_scale,
-                ..GradientIrlSettings::default()
-            })
-        }
-        dur if dur.starts_with("gradient_vd_") => {
-            let c: f64 = dur["gradient_vd_".len()..]
-                .parse()
-                .map_err(|e| format!("--algorithms {dur}: {e}"))?;
-            Algorithm::Gradient(GradientIrlSettings {
-                velocity_weight: VelocityWeight::Duration(c),
-                ..GradientIrlSettings::default()
-            })
-        }
-        vw if vw.starts_with("gradient_vw_") => {
-            let velocity_weight: f64 = vw["gradient_vw_".len()..]
-                .parse()
-                .map_err(|e| format!("--algorithms {vw}: {e}"))?;
-            Algorithm::Gradient(GradientIrlSettings {
-                velocity_weight: VelocityWeight::Fixed(velocity_weight),
-                ..GradientIrlSettings::default()
+                .map_err(|e| format!("--algorithms {other}: {e}"))?;
+            let default = GradientIrlSettings::default();
+            Algorithm::Gradient(match setting {
+                "gradient_lambda" => GradientIrlSettings {
+                    shrinkage: Shrinkage::Fixed(x),
+                    ..default
+                },
+                "gradient_ell" => GradientIrlSettings {
+                    length_scale: x,
+                    ..default
+                },
+                "gradient_vd" => GradientIrlSettings {
+                    velocity_weight: VelocityWeight::Duration(x),
+                    ..default
+                },
+                "gradient_vw" => GradientIrlSettings {
+                    velocity_weight: VelocityWeight::Fixed(x),
+                    ..default
+                },
+                _ => return Err(format!("--algorithms: unknown '{other}'")),
             })
         }
         "literal" => Algorithm::Moirl(MoIrlSettings::literal()),

@@ -108,23 +108,13 @@ impl Demonstration {
 /// `(1/T_d) ‖x*_d − x‖²` over positions and velocities at knots 0…T_d (the prediction's
 /// augmented previous-torque part is ignored).
 pub fn merit(demo: &Demonstration, prediction: &Trajectory) -> f64 {
-    let mut sum = 0.0;
-    for (x_demo, x_pred) in demo.states.iter().zip(&prediction.xs) {
-        for i in 0..x_demo.len() {
-            let d = x_demo[i] - x_pred[i];
-            sum += d * d;
-        }
-    }
-    sum / demo.horizon().max(1) as f64
+    weighted_merit(demo, prediction, 1.0)
 }
 
 /// `(1/T_d) Σ_k (‖q*_k − q_k‖² + β ‖v*_k − v_k‖²)` at knots 0…T_d (`β = velocity_weight`,
-/// s²; the states are `(q, v)`, the prediction's augmented part ignored): [`merit`] with
-/// β = 1 (the same bits).
+/// s²; the states are `(q, v)`, the prediction's augmented part ignored); β = 1 is
+/// [`merit`] (`1·d·d` is `d·d` to the bit).
 pub fn weighted_merit(demo: &Demonstration, prediction: &Trajectory, velocity_weight: f64) -> f64 {
-    if velocity_weight == 1.0 {
-        return merit(demo, prediction);
-    }
     let mut sum = 0.0;
     for (x_demo, x_pred) in demo.states.iter().zip(&prediction.xs) {
         let nq = x_demo.len() / 2;

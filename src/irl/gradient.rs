@@ -530,7 +530,15 @@ impl Fit<'_> {
         let terms: Vec<Option<(DVector<f64>, DMatrix<f64>)>> = self
             .residuals(pred, settings)
             .into_par_iter()
-            .map(|t| t.map(|(r, jac)| (2.0 * jac.transpose() * &r, 2.0 * jac.transpose() * &jac)))
+            .map(|t| {
+                // one transpose for both products; doubling is exact, so these are the bits
+                // of 2·(Jᵀr) and 2·(JᵀJ)
+                t.map(|(r, jac)| {
+                    let mut jt = jac.transpose();
+                    jt *= 2.0;
+                    (&jt * &r, &jt * &jac)
+                })
+            })
             .collect();
         let mut g = DVector::zeros(n);
         let mut gn = DMatrix::zeros(n, n);
@@ -571,23 +579,15 @@ impl Fit<'_> {
                 let weight = 1.0 / (dcount * demo.horizon().max(1) as f64).sqrt();
                 // the rows of (q, v): 1 for the positions, √β for the velocities
                 let beta = self.velocity_weight.of(problem);
-                let row_weight: Vec<f64> = (0..nqv)
-                    .map(|i| {
-                        if i < nqv / 2 {
-                            weight
-                        } else {
-                            weight * beta.sqrt()
-                        }
-                    })
-                    .collect();
-                let row_weight = &row_weight;
+                let (q_weight, v_weight) = (weight, weight * beta.sqrt());
+                let row_weight = move |i: usize| if i < nqv / 2 { q_weight } else { v_weight };
                 // r (flattened over knots and (q, v)) and its Jacobian in w̃
                 let r: Vec<f64> = sol
                     .trajectory
                     .xs
                     .iter()
                     .zip(&demo.states)
-                    .flat_map(|(x, xd)| (0..nqv).map(move |i| row_weight[i] * (x[i] - xd[i])))
+                    .flat_map(|(x, xd)| (0..nqv).map(move |i| row_weight(i) * (x[i] - xd[i])))
                     .collect();
                 // ∂x/∂w̃ = ∂x/∂W / c
                 let mut jac = sens.weight_state_tangents(nqv).ok()?;

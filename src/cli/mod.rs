@@ -76,10 +76,29 @@ pub type CliResult = Result<(), Box<dyn std::error::Error>>;
 /// The `moirl` command: parses the process's arguments, runs the command, prints an error to
 /// stderr and exits with status 1 when it fails (`--help` and argument errors as clap does).
 pub fn main() {
+    keep_freed_memory();
     let args = Cli::parse();
     if let Err(e) = run(args) {
         eprintln!("error: {e}");
         std::process::exit(1);
+    }
+}
+
+/// glibc (Linux) gives freed blocks of over 128 KiB (mmap'd) and a heap top of over 128 KiB
+/// back to the system, while a fit frees and allocates megabyte matrices (the Jacobians of the
+/// residuals, their products, the banded KKT factors) at every iteration: each comes back as
+/// fresh pages, faulted in and zeroed by the kernel (≈ 0.6 M page faults and 6 % of the CPU of
+/// a `learn` run on the realistic benchmark set). The tool keeps them: blocks up to 32 MiB from
+/// the heap, whose top is trimmed beyond 256 MiB only (measured on `learn --protocol
+/// sdpd,sdpi,sipi --rest` of that set, 2 threads: system time 1.95 → 0.09 s, wall 16.9 →
+/// 15.8 s, peak resident memory 42 → 56 MB). The process-wide setting is the tool's, not the
+/// library's: a program linking moirl keeps its own. Elsewhere a no-op.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets glibc's allocator parameters; called before any thread starts
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
     }
 }
 

@@ -193,6 +193,30 @@ fn every_mistake_names_the_file_and_key() {
         ),
         ("[algorithm]\nsmoothness = -1.0", &["algorithm.smoothness"]),
         ("[algorithm]\nsmoothness = nan", &["algorithm.smoothness"]),
+        (
+            "[algorithm]\nname = \"moirl\"\n[algorithm.gradient]\nlength_scale = 0.2",
+            &["algorithm.gradient", "gradient IRL"],
+        ),
+        (
+            "[algorithm.gradient]\nlenght_scale = 0.2",
+            &["algorithm.gradient", "lenght_scale"],
+        ),
+        (
+            "[algorithm.gradient]\nvelocity_weight = { duration = -0.3 }",
+            &["algorithm.gradient.velocity_weight"],
+        ),
+        (
+            "[algorithm.gradient]\nvelocity_weight = { speed = 0.3 }",
+            &["algorithm.gradient.velocity_weight", "speed"],
+        ),
+        (
+            "[algorithm.gradient]\nmax_iterations = 0",
+            &["algorithm.gradient.max_iterations", "at least 1"],
+        ),
+        (
+            "[algorithm.gradient]\nshrinkage = { validated = [0.1, -1.0] }",
+            &["algorithm.gradient.shrinkage"],
+        ),
         ("[simulate]\nseed = 1", &["study.toml", "simulate"]),
         ("not toml at all", &["study.toml"]),
     ];
@@ -302,7 +326,7 @@ fn learn_and_evaluate_use_the_study_file() {
     let study = dir.join("study.toml");
     std::fs::write(
         &study,
-        "[task]\nrest = true\n[[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"energy\"\nepsilon = 1e-3\n[[features]]\ntype = \"torque\"\n[weights]\nn_windows = 2\n[solver]\nname = \"ddp\"\n",
+        "[task]\nrest = true\n[[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"energy\"\nepsilon = 1e-3\n[[features]]\ntype = \"torque\"\n[weights]\nn_windows = 2\n[solver]\nname = \"ddp\"\n[algorithm.gradient]\nvelocity_weight = { fixed = 0.5 }\nlength_scale = 0.2\n",
     )
     .unwrap();
     let run = dir.join("run");
@@ -324,6 +348,14 @@ fn learn_and_evaluate_use_the_study_file() {
     assert_eq!(task["features"].as_array().unwrap().len(), 3);
     assert_eq!(task["features"][1]["epsilon"], 1e-3);
     assert_eq!(manifest["settings"]["rest"], true);
+    // the default algorithm with the [algorithm.gradient] table's keys
+    let gradient = &manifest["settings"]["algorithm"]["gradient"];
+    assert_eq!(
+        gradient["velocity_weight"],
+        serde_json::json!({"fixed": 0.5})
+    );
+    assert_eq!(gradient["length_scale"], 0.2);
+    assert_eq!(gradient["path_iterations"], 8);
     let weights = json(&run.join("weights.json"));
     let schedule = &weights[0]["schedule"];
     assert_eq!(
@@ -335,7 +367,7 @@ fn learn_and_evaluate_use_the_study_file() {
     let other = dir.join("other.toml");
     std::fs::write(
         &other,
-        "[task]\nrest = true\n[[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"energy\"\nepsilon = 1e-2\n[[features]]\ntype = \"torque\"\n[weights]\nn_windows = 2\n",
+        "[task]\nrest = true\n[[features]]\ntype = \"joint_acceleration\"\n[[features]]\ntype = \"energy\"\nepsilon = 1e-2\n[[features]]\ntype = \"torque\"\n[weights]\nn_windows = 2\n[algorithm.gradient]\nvelocity_weight = { fixed = 0.5 }\nlength_scale = 0.2\n",
     )
     .unwrap();
     let err = refused(&[
@@ -1032,4 +1064,33 @@ fn solver_settings_of_the_study_are_used_and_recorded() {
     assert!(description["solver_settings"].is_null(), "{description}");
     std::fs::remove_dir_all(&dir).ok();
     std::fs::remove_dir_all(&data).ok();
+}
+
+/// `[algorithm.gradient]`: its keys over gradient IRL's defaults, the others untouched; the
+/// run's settings are the defaults without the table.
+#[test]
+fn a_gradient_table_sets_gradient_irl_over_its_defaults() {
+    use moirl::irl::{GradientIrlSettings, Selection, Shrinkage, VelocityWeight};
+    let read = |text: &str| parse(text).unwrap().algorithm.gradient;
+    assert_eq!(read("[algorithm]\nname = \"gradient\""), None);
+    let set = read(
+        "[algorithm]\nname = \"gradient\"\n[algorithm.gradient]\n\
+         velocity_weight = { fixed = 1.0 }\nshrinkage = { fixed = 0.1 }\n\
+         selection = \"approximate_leave_one_out\"\nlength_scale = 0.25\n",
+    )
+    .unwrap();
+    let default = GradientIrlSettings::default();
+    assert_eq!(
+        set,
+        GradientIrlSettings {
+            velocity_weight: VelocityWeight::Fixed(1.0),
+            shrinkage: Shrinkage::Fixed(0.1),
+            selection: Selection::ApproximateLeaveOneOut,
+            length_scale: 0.25,
+            ..default.clone()
+        }
+    );
+    // an empty table is the default algorithm, not the pre-prior one serde's defaults give
+    assert_eq!(read("[algorithm.gradient]\n").unwrap(), default);
+    assert_ne!(default, GradientIrlSettings::unregularised());
 }

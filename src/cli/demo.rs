@@ -194,6 +194,10 @@ pub fn run(args: DemoArgs) -> CliResult {
             Protocol::Baseline,
         ],
         settings: StudySettings {
+            // the default algorithm, with the study file's [algorithm.gradient] keys
+            algorithm: study::Algorithm::Gradient(
+                study.algorithm.gradient.clone().unwrap_or_default(),
+            ),
             seed: args.seed,
             rest: args.rest || study.rest,
             n_windows: study.n_windows,

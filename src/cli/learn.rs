@@ -720,10 +720,16 @@ pub fn learn(
             ..variant
         }),
         "bilevel" => Algorithm::Bilevel(BilevelSettings::default()),
-        "gradient" => Algorithm::Gradient(GradientIrlSettings {
-            smoothness,
-            ..GradientIrlSettings::default()
-        }),
+        "gradient" => {
+            // the study file's [algorithm.gradient] table; --smoothness (or the file's
+            // algorithm.smoothness) over its smoothness
+            let base = choice.gradient.clone().unwrap_or_default();
+            let given = args.smoothness.is_some() || choice.smoothness.is_some();
+            Algorithm::Gradient(GradientIrlSettings {
+                smoothness: if given { smoothness } else { base.smoothness },
+                ..base
+            })
+        }
         other => {
             return Err(format!(
                 "{}: unknown algorithm '{other}' (known: moirl, bilevel, gradient)",

@@ -28,6 +28,10 @@
 //! variant = "robust"          # MO-IRL only: robust | literal
 //! smoothness = 0.0            # MO-IRL only: λ ≥ 0
 //! all_samples = false         # MO-IRL only
+//! [algorithm.gradient]        # gradient IRL only: any field of irl::GradientIrlSettings,
+//! velocity_weight = { duration = 0.3 }   # the others at their defaults; or { fixed = 1.0 }
+//! shrinkage = { validated = [1.0, 0.1, 0.01] }   # or { fixed = 0.1 }, or "off"
+//! selection = "held_out"      # or "approximate_leave_one_out", or { k_fold = { folds = 5 } }
 //! [simulate]                  # URDF studies: what `moirl simulate --study` makes
 //! seed = 1
 //! trials = 4                  # per condition
@@ -59,6 +63,7 @@ use crate::cost::{FeatureSet, WeightSchedule};
 use crate::data::simulate::{TaskCondition, TaskSimulation};
 use crate::data::DataError;
 use crate::dynamics::{load_urdf, Model};
+use crate::irl::GradientIrlSettings;
 use crate::ocp::{axis_name, parse_axes, SolverChoice};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -183,6 +188,9 @@ pub struct AlgorithmChoice {
     pub smoothness: Option<f64>,
     /// MO-IRL partition over every sample.
     pub all_samples: Option<bool>,
+    /// `[algorithm.gradient]`: gradient IRL's settings, the table's keys over
+    /// [`GradientIrlSettings::default`] (checked).
+    pub gradient: Option<GradientIrlSettings>,
 }
 
 /// A study file, read and checked ([`StudyConfig::from_file`]); [`Default`] is the reaching
@@ -292,6 +300,32 @@ struct AlgorithmFile {
     variant: Option<String>,
     smoothness: Option<f64>,
     all_samples: Option<bool>,
+    gradient: Option<toml::Table>,
+}
+
+/// Gradient IRL's settings from an `[algorithm.gradient]` table: its keys replace those of
+/// [`GradientIrlSettings::default`] (a nested table such as `sensitivity` as a whole: its
+/// missing keys take their own defaults), unknown keys are refused, and the result is checked
+/// ([`GradientIrlSettings::check`]). The error names the key (`algorithm.gradient.<key>`).
+fn gradient_settings(table: &toml::Table) -> Result<GradientIrlSettings, (String, String)> {
+    let prefix = "algorithm.gradient";
+    let mut merged = match toml::Value::try_from(GradientIrlSettings::default()) {
+        Ok(toml::Value::Table(t)) => t,
+        _ => unreachable!("the default settings are a table of TOML values"),
+    };
+    for (k, v) in table {
+        merged.insert(k.clone(), v.clone());
+    }
+    let settings: GradientIrlSettings = toml::Value::Table(merged)
+        .try_into()
+        .map_err(|e: toml::de::Error| keyed(prefix, &e))?;
+    settings.check().map_err(|e| match e {
+        crate::error::IrlError::Settings { field, reason, .. } => {
+            (format!("{prefix}.{field}"), reason)
+        }
+        other => (prefix.to_string(), other.to_string()),
+    })?;
+    Ok(settings)
 }
 
 /// An arm of average anthropometrics: the study file's features and frame are checked on it
@@ -485,11 +519,24 @@ impl StudyConfig {
                     ));
                 }
             }
+            let gradient = match &a.gradient {
+                Some(table) => {
+                    if a.name.as_deref().is_some_and(|n| n != "gradient") {
+                        return Err(key(
+                            "algorithm.gradient",
+                            "settings of gradient IRL (algorithm.name = \"gradient\")".into(),
+                        ));
+                    }
+                    Some(gradient_settings(table).map_err(|(k, r)| key(&k, r))?)
+                }
+                None => None,
+            };
             algorithm = AlgorithmChoice {
                 name: a.name,
                 variant: a.variant,
                 smoothness: a.smoothness,
                 all_samples: a.all_samples,
+                gradient,
             };
         }
         let mut config = Self {

@@ -89,10 +89,11 @@ pub fn main() {
 /// residuals, their products, the banded KKT factors) at every iteration: each comes back as
 /// fresh pages, faulted in and zeroed by the kernel (≈ 0.6 M page faults and 6 % of the CPU of
 /// a `learn` run on the realistic benchmark set). The tool keeps them: blocks up to 32 MiB from
-/// the heap, whose top is trimmed beyond 256 MiB only (measured on `learn --protocol
-/// sdpd,sdpi,sipi --rest` of that set, 2 threads: system time 1.95 → 0.09 s, wall 16.9 →
-/// 15.8 s, peak resident memory 42 → 56 MB). The process-wide setting is the tool's, not the
-/// library's: a program linking moirl keeps its own. Elsewhere a no-op.
+/// the heap, whose top is trimmed beyond 256 MiB only. Measured, 2 threads: `learn --protocol
+/// sdpd,sdpi,sipi --rest` of that set, system time 1.6–2.2 → 0.1 s, peak resident memory 42 →
+/// 56 MB; `moirl demo`, system time 2.8 → 0.1 s, 0.84 M → 0.02 M page faults; the wall times
+/// moved by less than this machine's noise (demo 60.0 → 60.4 s). The process-wide setting is
+/// the tool's, not the library's: a program linking moirl keeps its own. Elsewhere a no-op.
 fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only sets glibc's allocator parameters; called before any thread starts

@@ -311,7 +311,12 @@ fn gradient_settings(table: &toml::Table) -> Result<GradientIrlSettings, (String
     let prefix = "algorithm.gradient";
     let mut merged = match toml::Value::try_from(GradientIrlSettings::default()) {
         Ok(toml::Value::Table(t)) => t,
-        _ => unreachable!("the default settings are a table of TOML values"),
+        _ => {
+            return Err((
+                prefix.into(),
+                "the default settings do not make a TOML table (a moirl bug)".into(),
+            ))
+        }
     };
     for (k, v) in table {
         merged.insert(k.clone(), v.clone());

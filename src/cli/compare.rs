@@ -132,7 +132,7 @@ pub fn run(args: CompareArgs) -> CliResult {
     let (demos, models) = load_for(&args.dataset, &study)?;
     let base = StudySettings {
         // the study file's gradient-IRL settings for the gradient rows
-        algorithm: study::Algorithm::Gradient(study.algorithm.gradient.clone().unwrap_or_default()),
+        algorithm: study::Algorithm::Gradient(study.algorithm.gradient_settings()),
         n_windows: args.windows.or(study.n_windows),
         rest: study.rest,
         seed: args.seed,

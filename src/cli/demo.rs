@@ -195,9 +195,7 @@ pub fn run(args: DemoArgs) -> CliResult {
         ],
         settings: StudySettings {
             // the default algorithm, with the study file's [algorithm.gradient] keys
-            algorithm: study::Algorithm::Gradient(
-                study.algorithm.gradient.clone().unwrap_or_default(),
-            ),
+            algorithm: study::Algorithm::Gradient(study.algorithm.gradient_settings()),
             seed: args.seed,
             rest: args.rest || study.rest,
             n_windows: study.n_windows,

@@ -723,7 +723,7 @@ pub fn learn(
         "gradient" => {
             // the study file's [algorithm.gradient] table; --smoothness (or the file's
             // algorithm.smoothness) over its smoothness
-            let base = choice.gradient.clone().unwrap_or_default();
+            let base = choice.gradient_settings();
             let given = args.smoothness.is_some() || choice.smoothness.is_some();
             Algorithm::Gradient(GradientIrlSettings {
                 smoothness: if given { smoothness } else { base.smoothness },

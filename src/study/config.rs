@@ -193,6 +193,14 @@ pub struct AlgorithmChoice {
     pub gradient: Option<GradientIrlSettings>,
 }
 
+impl AlgorithmChoice {
+    /// Gradient IRL's settings of the study: its `[algorithm.gradient]` table over
+    /// [`GradientIrlSettings::default`], or the defaults without one.
+    pub fn gradient_settings(&self) -> GradientIrlSettings {
+        self.gradient.clone().unwrap_or_default()
+    }
+}
+
 /// A study file, read and checked ([`StudyConfig::from_file`]); [`Default`] is the reaching
 /// study.
 #[derive(Clone, Debug, PartialEq, Default)]

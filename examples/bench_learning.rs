@@ -28,7 +28,11 @@
 //!   the prior (with the default's velocity weight), `gradient_lambda_X` with the prior's strength fixed at λ = X instead of validated,
 //!   `gradient_ell_X` with the prior's correlation length ℓ = X instead of 0.1,
 //!   `gradient_vw_X` with the merit's velocity weight β = X s², `gradient_vd_X` with β = (X · the
-//!   demonstration's duration)²)
+//!   demonstration's duration)², `gradient_mtol_X` with the merit tolerance X instead of 1e-4, `gradient_dtol_X`
+//!   with the early stop's `demonstration_tolerance` c = X,
+//!   `gradient_path_X` with X iterations at most per candidate λ of the path instead of 8,
+//!   a `_<setting>_X` suffix changes one setting of any gradient variant, e.g.
+//!   `gradient_kfold_mtol_0.001`)
 //! - `--variants rest,free` (default both)
 //! - `--protocols sdpd,sdpi,sipi` (default all three)
 //! - `--calibration end_posture|off` (default end_posture: every fit's arms scaled to its
@@ -90,30 +94,47 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
         }),
         "moirl" => Algorithm::Moirl(MoIrlSettings::robust()),
         other if other.starts_with("gradient_") => {
-            // gradient_<setting>_<number>: the default with one setting changed
-            let (setting, value) = other.rsplit_once('_').unwrap_or_default();
+            // <gradient variant>_<setting>_<number>: that variant (the default when it is
+            // `gradient`) with one setting changed
+            let bad = || format!("--algorithms: unknown '{other}'");
+            let (head, value) = other.rsplit_once('_').ok_or_else(bad)?;
+            let (base, setting) = head.rsplit_once('_').ok_or_else(bad)?;
             let x: f64 = value
                 .parse()
                 .map_err(|e| format!("--algorithms {other}: {e}"))?;
-            let default = GradientIrlSettings::default();
+            let Algorithm::Gradient(base) = algorithm(base)? else {
+                return Err(bad());
+            };
             Algorithm::Gradient(match setting {
-                "gradient_lambda" => GradientIrlSettings {
+                "lambda" => GradientIrlSettings {
                     shrinkage: Shrinkage::Fixed(x),
-                    ..default
+                    ..base
                 },
-                "gradient_ell" => GradientIrlSettings {
+                "ell" => GradientIrlSettings {
                     length_scale: x,
-                    ..default
+                    ..base
                 },
-                "gradient_vd" => GradientIrlSettings {
+                "vd" => GradientIrlSettings {
                     velocity_weight: VelocityWeight::Duration(x),
-                    ..default
+                    ..base
                 },
-                "gradient_vw" => GradientIrlSettings {
+                "vw" => GradientIrlSettings {
                     velocity_weight: VelocityWeight::Fixed(x),
-                    ..default
+                    ..base
                 },
-                _ => return Err(format!("--algorithms: unknown '{other}'")),
+                "mtol" => GradientIrlSettings {
+                    merit_tolerance: x,
+                    ..base
+                },
+                "dtol" => GradientIrlSettings {
+                    demonstration_tolerance: x,
+                    ..base
+                },
+                "path" => GradientIrlSettings {
+                    path_iterations: x as usize,
+                    ..base
+                },
+                _ => return Err(bad()),
             })
         }
         "literal" => Algorithm::Moirl(MoIrlSettings::literal()),

@@ -29,8 +29,19 @@
 //!
 //! **Stopping** (each stage). The projected gradient relative to the objective below
 //! [`GradientIrlSettings::gradient_tolerance`], a relative decrease below
-//! [`GradientIrlSettings::merit_tolerance`], no acceptable step after
-//! [`GradientIrlSettings::max_step_trials`] damping increases, or the iteration limit.
+//! [`GradientIrlSettings::merit_tolerance`] or below `c / D` for a stage fitting D
+//! demonstrations ([`GradientIrlSettings::demonstration_tolerance`] c), no acceptable step
+//! after [`GradientIrlSettings::max_step_trials`] damping increases, or the iteration limit.
+//!
+//! **Early stop** (the default, c = 0.1). A fit's last steps lower the training merit by
+//! fractions of a percent, of the order of what fitting the noise of a few demonstrations
+//! gains (the gap between a least-squares fit's training and held-out merit falls as 1/D):
+//! the default stops a stage of D demonstrations once a step gains less than 0.1/D of the
+//! objective (SDPD's final fit of three demonstrations 3.3 %, SDPI's of five 2 %, SIPI's of
+//! twenty 0.5 %), instead of 1e-4 of it. On the learning benchmark's six realistic test sets
+//! (`--rest`, eighteen protocol rows) it took the held-out sum from 26.94° to 26.69° in
+//! 1.8–2.4× fewer OCP solves per fit (per-protocol means; README, "Choosing the learning
+//! algorithm").
 //!
 //! # Shrinkage toward the fixed-weight fit (the default, [`Shrinkage::Validated`])
 //! On recorded data — noise, drift, another arm than the model — an unregularised
@@ -186,9 +197,14 @@ pub struct GradientIrlSettings {
     /// Stop when `‖P g‖∞ · max(w̃) ≤ tolerance · objective` (P: projection on the free
     /// weights). Default 1e-4.
     pub gradient_tolerance: f64,
-    /// Stop when an accepted step decreases the objective by less than this fraction.
+    /// Stop when an accepted step decreases the objective by less than this fraction (or
+    /// than [`GradientIrlSettings::demonstration_tolerance`] / D when that is larger).
     /// Default 1e-5 (unregularised), 1e-4 (default).
     pub merit_tolerance: f64,
+    /// `c` of the early stop: a stage fitting D demonstrations also stops when an accepted
+    /// step decreases the objective by less than the fraction `c / D`. A settings file
+    /// without it: 0 (no early stop).
+    pub demonstration_tolerance: f64,
     /// Strength ρ of the plain smoothness prior across windows (scaled units). Default 0.
     pub smoothness: f64,
     /// The weight `β` (s²) of the velocity residuals in the merit, `M = (1/D) Σ_d (1/T_d)
@@ -266,6 +282,7 @@ impl GradientIrlSettings {
             max_step_trials: 8,
             gradient_tolerance: 1e-4,
             merit_tolerance: 1e-5,
+            demonstration_tolerance: 0.0,
             smoothness: 0.0,
             velocity_weight: VelocityWeight::Fixed(1.0),
             initial_weights: InitialWeights::EqualContribution,
@@ -322,6 +339,7 @@ impl GradientIrlSettings {
         for (field, v) in [
             ("gradient_tolerance", self.gradient_tolerance),
             ("merit_tolerance", self.merit_tolerance),
+            ("demonstration_tolerance", self.demonstration_tolerance),
             ("smoothness", self.smoothness),
             ("length_scale", self.length_scale),
         ] {
@@ -367,6 +385,7 @@ impl GradientIrlSettings {
     pub fn shrunk() -> Self {
         Self {
             merit_tolerance: 1e-4,
+            demonstration_tolerance: 0.1,
             shrinkage: Shrinkage::Validated(vec![1.0, 0.1, 0.01]),
             velocity_weight: VelocityWeight::Duration(0.3),
             ..Self::unregularised()
@@ -928,7 +947,10 @@ impl GradientIrl {
             current = pred;
             record.push(fit, current.merit, lambda, true, IterationKind::Step);
             lambda *= set.damping_decrease;
-            if decrease < set.merit_tolerance {
+            let tolerance = set
+                .merit_tolerance
+                .max(set.demonstration_tolerance / fit.demos.len().max(1) as f64);
+            if decrease < tolerance {
                 stop = StopReason::MeritTolerance;
                 break;
             }
@@ -1967,6 +1989,46 @@ mod tests {
         let (w, _, stop) = irl.minimise(&mut fit, w0, current, &prior, 30, &mut record);
         let off = (&w - &reference).amax();
         assert!(off < 1e-4, "ended {off} from the reference ({stop:?}): {w}");
+    }
+
+    /// The default's early stop: a stage fitting D demonstrations ends at the first accepted
+    /// step that lowers the objective by less than `c / D`
+    /// ([`GradientIrlSettings::demonstration_tolerance`] c = 0.1, chosen on the learning
+    /// benchmark: README, "Choosing the learning algorithm"). On the bent demonstrations
+    /// without a prior, fitted one (10 %) and both (5 %): every accepted step before the last
+    /// gained at least that, the last less, and the stop says so. (With the former default, a
+    /// merit tolerance of 1e-4 alone, the two-demonstration fit went on past a step of 0.5 %.)
+    #[test]
+    fn the_default_stops_a_stage_at_the_first_step_gaining_less_than_c_over_d() {
+        let (demos, mut problems, solver) = bent_demonstrations();
+        let irl = GradientIrl::default();
+        assert_eq!(irl.settings.demonstration_tolerance, 0.1);
+        for d in [1, 2] {
+            let mut fit = two_window_fit(&demos[..d], &mut problems[..d], solver.as_ref());
+            let w0 = DVector::from_vec(vec![0.3, 0.7, 0.5, 0.5]);
+            let current = fit.predict(&w0, None).unwrap();
+            let mut history = Vec::new();
+            let mut observer = |_: &IrlIteration| {};
+            let mut record = Record {
+                start: Instant::now(),
+                history: &mut history,
+                observer: &mut observer,
+                offset: 0,
+                selection: false,
+            };
+            let first = current.merit;
+            let (_, _, stop) =
+                irl.minimise(&mut fit, w0, current, &Prior::plain(0.0), 30, &mut record);
+            let mut merits = vec![first];
+            merits.extend(history.iter().filter(|h| h.accepted).map(|h| h.merit));
+            let gains: Vec<f64> = merits.windows(2).map(|m| (m[0] - m[1]) / m[0]).collect();
+            eprintln!("D = {d}: relative decreases {gains:?}, stop {stop:?}");
+            let tolerance = 0.1 / d as f64;
+            assert_eq!(stop, StopReason::MeritTolerance, "D = {d}: {gains:?}");
+            let (last, before) = gains.split_last().unwrap();
+            assert!(*last < tolerance, "D = {d}: {gains:?}");
+            assert!(before.iter().all(|&g| g >= tolerance), "D = {d}: {gains:?}");
+        }
     }
 
     /// `paired_difference` against a hand computation: differences 1, 2, 3, their sum 6,

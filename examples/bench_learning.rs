@@ -25,11 +25,12 @@
 //!   demonstrations; 2 folds of 4 for SIPI's 20), `gradient_kfold_1se` that with the
 //!   one-standard-error rule, `gradient_grid` with the denser candidate grid λ ∈ {1, 0.3, 0.1,
 //!   0.03, 0.01} (and the fixed fit) instead of {1, 0.1, 0.01}, `gradient_unregularised` without
-//!   the prior (with the default's velocity weight), `gradient_lambda_X` with the prior's strength fixed at λ = X instead of validated,
+//!   the prior and the early stop (with the default's velocity weight), `gradient_lambda_X` with the prior's strength fixed at λ = X instead of validated,
 //!   `gradient_ell_X` with the prior's correlation length ℓ = X instead of 0.1,
 //!   `gradient_vw_X` with the merit's velocity weight β = X s², `gradient_vd_X` with β = (X · the
-//!   demonstration's duration)², `gradient_mtol_X` with the merit tolerance X instead of 1e-4, `gradient_dtol_X`
-//!   with the early stop's `demonstration_tolerance` c = X,
+//!   demonstration's duration)², `gradient_mtol_X` with the merit tolerance X instead of 1e-4 (the early stop's
+//!   `c / D` still applies: `gradient_dtol_0_mtol_X` for X alone), `gradient_dtol_X`
+//!   with the early stop's `demonstration_tolerance` c = X instead of 0.1,
 //!   `gradient_path_X` with X iterations at most per candidate λ of the path instead of 8,
 //!   a `_<setting>_X` suffix changes one setting of any gradient variant, e.g.
 //!   `gradient_kfold_mtol_0.001`)
@@ -102,7 +103,9 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
             let x: f64 = value
                 .parse()
                 .map_err(|e| format!("--algorithms {other}: {e}"))?;
-            let Algorithm::Gradient(base) = algorithm(base)? else {
+            let Algorithm::Gradient(base) =
+                algorithm(base).map_err(|e| format!("--algorithms {other}: {e}"))?
+            else {
                 return Err(bad());
             };
             Algorithm::Gradient(match setting {
@@ -131,7 +134,9 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
                     ..base
                 },
                 "path" => GradientIrlSettings {
-                    path_iterations: x as usize,
+                    path_iterations: value
+                        .parse()
+                        .map_err(|e| format!("--algorithms {other}: {e}"))?,
                     ..base
                 },
                 _ => return Err(bad()),
@@ -188,6 +193,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let algorithms = list(&args, "--algorithms", "gradient,moirl");
+    // every name is checked before anything runs
+    for name in &algorithms {
+        algorithm(name)?;
+    }
     let variants = list(&args, "--variants", "rest,free");
     let protocols: Vec<Protocol> = list(&args, "--protocols", "sdpd,sdpi,sipi")
         .iter()

@@ -82,7 +82,7 @@
 //!   standard error (paired over demonstrations) of the lowest, or within
 //!   [`super::moirl::VALIDATION_TIE`]; its fit continues to convergence. On the learning
 //!   benchmark (`examples/bench_learning.rs`, realistic set and devset, both DOCs, 12
-//!   protocol rows) it needs 2 % more to 23 % fewer OCP solves per fit than the held-out
+//!   protocol rows, before the early stop) it needs 2 % more to 23 % fewer OCP solves per fit than the held-out
 //!   selection (median −13 %) for held-out RMSEs higher by 0.035° on average (up to 0.12°;
 //!   higher in 8 rows, equal in 3, lower in 1), so it is not the default.
 //! - **K-fold** ([`Selection::KFold`]): the single held-out share of a few demonstrations
@@ -107,7 +107,7 @@
 //!   [`GradientIrlSettings::max_iterations`]) from the fixed fit, or from the mean of the
 //!   folds' weights of that λ when that is lower in objective. About as many solves as the
 //!   held-out selection times the number of folds scored. On the learning benchmark (5
-//!   folds, `min_held` 5; 12 protocol rows) it lowers the held-out RMSE on the realistic set
+//!   folds, `min_held` 5; 12 protocol rows; before the early stop) it lowers the held-out RMSE on the realistic set
 //!   (SDPI 0.75° → 0.68°) but not on the development set (sum of its six rows 9.21° against
 //!   9.09°) in 1.6–4.0× the solves, so it is not the default (README, "Choosing the learning
 //!   algorithm").
@@ -201,9 +201,10 @@ pub struct GradientIrlSettings {
     /// than [`GradientIrlSettings::demonstration_tolerance`] / D when that is larger).
     /// Default 1e-5 (unregularised), 1e-4 (default).
     pub merit_tolerance: f64,
-    /// `c` of the early stop: a stage fitting D demonstrations also stops when an accepted
-    /// step decreases the objective by less than the fraction `c / D`. A settings file
-    /// without it: 0 (no early stop).
+    /// `c` of the early stop (module documentation): a stage fitting D demonstrations also
+    /// stops when an accepted step decreases the objective by less than the fraction `c / D`.
+    /// Default 0 (unregularised: no early stop, also for a settings file without it), 0.1
+    /// (default).
     pub demonstration_tolerance: f64,
     /// Strength ρ of the plain smoothness prior across windows (scaled units). Default 0.
     pub smoothness: f64,
@@ -2026,6 +2027,10 @@ mod tests {
             let tolerance = 0.1 / d as f64;
             assert_eq!(stop, StopReason::MeritTolerance, "D = {d}: {gains:?}");
             let (last, before) = gains.split_last().unwrap();
+            assert!(
+                !before.is_empty(),
+                "D = {d}: stopped at the first step {gains:?}"
+            );
             assert!(*last < tolerance, "D = {d}: {gains:?}");
             assert!(before.iter().all(|&g| g >= tolerance), "D = {d}: {gains:?}");
         }

@@ -70,7 +70,10 @@
 //!   stages run again on every demonstration with that λ (λ = ∞: the fixed fit is the result,
 //!   one window), the fixed stage from the validation's fixed weights and the time-varying one
 //!   from the validation's weights of that λ when they are lower in objective than the fixed
-//!   weights.
+//!   weights, each with the Levenberg–Marquardt damping μ its validation stage ended with
+//!   (instead of [`GradientIrlSettings::initial_damping`]: the refit is the same problem with
+//!   a quarter more demonstrations, and restarting at 1e-3 cost it 2–4 rejected trials of D
+//!   predictions each).
 //! - **Approximate leave-one-out** ([`Selection::ApproximateLeaveOneOut`]): stages 1–2 run once
 //!   on every demonstration along the same path (cut after a candidate clearly worse than the
 //!   best so far). At the fixed fit and at each candidate's weights, demonstration d's merit
@@ -475,6 +478,13 @@ struct Fit<'a> {
     solves: usize,
     /// [`GradientIrlSettings::velocity_weight`].
     velocity_weight: VelocityWeight,
+    /// The damping μ each next [`GradientIrl::minimise`] starts from, front first
+    /// ([`GradientIrlSettings::initial_damping`] once empty): the final fit's stages start
+    /// where the held-out validation's ended.
+    start_dampings: std::collections::VecDeque<f64>,
+    /// The damping μ each [`GradientIrl::minimise`] of this fit ended with (the one its next
+    /// iteration would have tried first), in order.
+    end_dampings: Vec<f64>,
 }
 
 /// The schedule of scaled weights `w̃` (window-major, `n_windows` × `scale.len()`): raw
@@ -835,6 +845,9 @@ fn choose_by_folds(scores: &[Vec<f64>], one_standard_error_rule: bool) -> usize 
 
 /// What [`GradientIrl::validate`] found.
 struct Validation {
+    /// The damping μ the validation's fixed stage ended with, then the chosen λ's (none for
+    /// the fixed fit).
+    dampings: Vec<f64>,
     /// The chosen λ (None: the fixed fit).
     lambda: Option<f64>,
     /// The fixed fit of the training part.
@@ -888,7 +901,10 @@ impl GradientIrl {
         let n = w.len();
         let n_windows = fit.n_windows;
         let objective = |pred: &Predictions, w: &DVector<f64>| pred.merit + prior.terms(w, nf).0;
-        let mut lambda = set.initial_damping;
+        let mut lambda = fit
+            .start_dampings
+            .pop_front()
+            .unwrap_or(set.initial_damping);
         let mut stop = StopReason::MaxIterations;
         for _ in 0..max_iterations {
             // the problems hold the weights of `current` (the last accepted prediction)
@@ -956,6 +972,7 @@ impl GradientIrl {
                 break;
             }
         }
+        fit.end_dampings.push(lambda);
         (w, current, stop)
     }
 
@@ -1091,6 +1108,7 @@ impl IrlAlgorithm for GradientIrl {
         // the validation's fixed fit and chosen time-varying weights start the final fit
         let mut fixed_start = None;
         let mut hint = None;
+        let mut carried: Vec<f64> = Vec::new();
         let lambda = match &set.shrinkage {
             Shrinkage::Off => {
                 // one unregularised stage at the target N_w
@@ -1104,6 +1122,8 @@ impl IrlAlgorithm for GradientIrl {
                     names: names.clone(),
                     solves: 0,
                     velocity_weight: set.velocity_weight,
+                    start_dampings: Default::default(),
+                    end_dampings: Vec::new(),
                 };
                 let mut record = Record {
                     start,
@@ -1186,6 +1206,7 @@ impl IrlAlgorithm for GradientIrl {
                     );
                 } else {
                     let Validation {
+                        dampings,
                         lambda,
                         fixed: w1,
                         chosen,
@@ -1209,6 +1230,7 @@ impl IrlAlgorithm for GradientIrl {
                     )?;
                     fixed_start = Some(w1);
                     hint = chosen;
+                    carried = dampings;
                     lambda
                 }
             }
@@ -1223,6 +1245,8 @@ impl IrlAlgorithm for GradientIrl {
             names: names.clone(),
             solves: 0,
             velocity_weight: set.velocity_weight,
+            start_dampings: carried.into_iter().collect(),
+            end_dampings: Vec::new(),
         };
         let mut record = Record {
             start,
@@ -1289,6 +1313,8 @@ impl GradientIrl {
             names: names.to_vec(),
             solves: 0,
             velocity_weight: self.settings.velocity_weight,
+            start_dampings: Default::default(),
+            end_dampings: Vec::new(),
         };
         let (w1, fixed, stop1) = self.stage_from(
             &mut fit,
@@ -1450,6 +1476,8 @@ impl GradientIrl {
                 names: names.to_vec(),
                 solves: 0,
                 velocity_weight,
+                start_dampings: Default::default(),
+                end_dampings: Vec::new(),
             }
         }
         // the fixed fit of every demonstration
@@ -1686,6 +1714,8 @@ impl GradientIrl {
             names: names.to_vec(),
             solves: 0,
             velocity_weight: self.settings.velocity_weight,
+            start_dampings: Default::default(),
+            end_dampings: Vec::new(),
         };
         let (w1, _, _, ends) = self.stages(
             &mut fit,
@@ -1705,6 +1735,8 @@ impl GradientIrl {
             names: names.to_vec(),
             solves: 0,
             velocity_weight: self.settings.velocity_weight,
+            start_dampings: Default::default(),
+            end_dampings: Vec::new(),
         };
         record.offset = fit.solves;
         let mut scores: Vec<(Option<f64>, f64)> = Vec::new();
@@ -1733,7 +1765,20 @@ impl GradientIrl {
                 .find(|(c, _, _)| *c == l)
                 .map(|(_, w, _)| w.clone())
         });
+        let mut dampings = vec![fit
+            .end_dampings
+            .first()
+            .copied()
+            .unwrap_or(self.settings.initial_damping)];
+        if let Some(l) = chosen {
+            if let Some(i) = ends.iter().position(|(c, _, _)| *c == l) {
+                if let Some(&d) = fit.end_dampings.get(1 + i) {
+                    dampings.push(d);
+                }
+            }
+        }
         Ok(Validation {
+            dampings,
             lambda: chosen,
             fixed: w1,
             chosen: weights,
@@ -1848,6 +1893,8 @@ mod tests {
             names: vec!["joint_acceleration".into(), "torque".into()],
             solves: 0,
             velocity_weight: VelocityWeight::Fixed(1.0),
+            start_dampings: Default::default(),
+            end_dampings: Vec::new(),
         }
     }
 
@@ -2034,6 +2081,51 @@ mod tests {
             assert!(*last < tolerance, "D = {d}: {gains:?}");
             assert!(before.iter().all(|&g| g >= tolerance), "D = {d}: {gains:?}");
         }
+    }
+
+    /// The final fit's fixed stage starts with the damping μ the held-out validation's fixed
+    /// stage ended with, not with [`GradientIrlSettings::initial_damping`]: its first recorded
+    /// μ (the one its first accepted trial used, or the last one it tried) is that μ times a
+    /// whole power of the damping increase (10). The validation's stage ended with μ × 0.3
+    /// after its last accepted step, or with μ × 10 after a stage-ending rejection.
+    #[test]
+    fn the_final_fit_starts_from_the_damping_the_validation_ended_with() {
+        let (demos, mut problems, solver) = bent_demonstrations();
+        let irl = GradientIrl::default();
+        let set = &irl.settings;
+        let fit = irl
+            .fit(&demos, &mut problems, solver.as_ref(), &mut |_| {})
+            .unwrap();
+        let fixed_steps = |selection: bool| -> Vec<&IrlIteration> {
+            fit.history
+                .iter()
+                .filter(|h| {
+                    h.selection == selection && h.n_windows == 1 && h.kind == IterationKind::Step
+                })
+                .collect()
+        };
+        let validation = fixed_steps(true);
+        let last = validation
+            .last()
+            .expect("the validation's fixed stage took a step");
+        let ended = if last.accepted {
+            last.step * set.damping_decrease
+        } else {
+            last.step * set.damping_increase
+        };
+        let first = fixed_steps(false)[0].step;
+        let powers = (first / ended).log10();
+        eprintln!("validation ended at μ = {ended:e}, the final fit started at {first:e}");
+        assert!(
+            powers > -1e-9 && (powers - powers.round()).abs() < 1e-9,
+            "μ {first:e} is not {ended:e} × 10^k"
+        );
+        // not the fresh start the final fit had before
+        let fresh = (first / set.initial_damping).log10();
+        assert!(
+            (fresh - fresh.round()).abs() > 1e-6,
+            "μ {first:e} restarted at 1e-3"
+        );
     }
 
     /// `paired_difference` against a hand computation: differences 1, 2, 3, their sum 6,

@@ -2005,6 +2005,30 @@ mod tests {
         assert_eq!(s.velocity_weight, VelocityWeight::Duration(0.3));
     }
 
+    /// [`GradientIrl::minimise`] of `irl` from `w0` (its cold prediction) on `merit + prior`,
+    /// at most 30 iterations: the final weights, the stop reason, the recorded entries and the
+    /// merit of `w0`.
+    fn minimise_from(
+        irl: &GradientIrl,
+        fit: &mut Fit,
+        w0: DVector<f64>,
+        prior: &Prior,
+    ) -> (DVector<f64>, StopReason, Vec<IrlIteration>, f64) {
+        let current = fit.predict(&w0, None).unwrap();
+        let first = current.merit;
+        let mut history = Vec::new();
+        let mut observer = |_: &IrlIteration| {};
+        let mut record = Record {
+            start: Instant::now(),
+            history: &mut history,
+            observer: &mut observer,
+            offset: 0,
+            selection: false,
+        };
+        let (w, _, stop) = irl.minimise(fit, w0, current, prior, 30, &mut record);
+        (w, stop, history, first)
+    }
+
     /// With a prior much stronger than the data (ridge 1e3 toward `r`, the merit ≈ 1e-4),
     /// `minimise` ends at the prior's reference: the minimiser of `merit + prior` on the
     /// normalised weights tends to `r` as the prior's strength grows: the data's pull
@@ -2021,20 +2045,7 @@ mod tests {
             smoothness: 0.0,
         };
         let w0 = DVector::from_vec(vec![0.3, 0.7, 0.5, 0.5]);
-        let current = fit.predict(&w0, None).unwrap();
-        let irl = GradientIrl {
-            settings: GradientIrlSettings::default(),
-        };
-        let mut history = Vec::new();
-        let mut observer = |_: &IrlIteration| {};
-        let mut record = Record {
-            start: Instant::now(),
-            history: &mut history,
-            observer: &mut observer,
-            offset: 0,
-            selection: false,
-        };
-        let (w, _, stop) = irl.minimise(&mut fit, w0, current, &prior, 30, &mut record);
+        let (w, stop, _, _) = minimise_from(&GradientIrl::default(), &mut fit, w0, &prior);
         let off = (&w - &reference).amax();
         assert!(off < 1e-4, "ended {off} from the reference ({stop:?}): {w}");
     }
@@ -2054,19 +2065,7 @@ mod tests {
         for d in [1, 2] {
             let mut fit = two_window_fit(&demos[..d], &mut problems[..d], solver.as_ref());
             let w0 = DVector::from_vec(vec![0.3, 0.7, 0.5, 0.5]);
-            let current = fit.predict(&w0, None).unwrap();
-            let mut history = Vec::new();
-            let mut observer = |_: &IrlIteration| {};
-            let mut record = Record {
-                start: Instant::now(),
-                history: &mut history,
-                observer: &mut observer,
-                offset: 0,
-                selection: false,
-            };
-            let first = current.merit;
-            let (_, _, stop) =
-                irl.minimise(&mut fit, w0, current, &Prior::plain(0.0), 30, &mut record);
+            let (_, stop, history, first) = minimise_from(&irl, &mut fit, w0, &Prior::plain(0.0));
             let mut merits = vec![first];
             merits.extend(history.iter().filter(|h| h.accepted).map(|h| h.merit));
             let gains: Vec<f64> = merits.windows(2).map(|m| (m[0] - m[1]) / m[0]).collect();

@@ -32,6 +32,8 @@
 //!   `c / D` still applies: `gradient_dtol_0_mtol_X` for X alone), `gradient_dtol_X`
 //!   with the early stop's `demonstration_tolerance` c = X instead of 0.1,
 //!   `gradient_path_X` with X iterations at most per candidate λ of the path instead of 8,
+//!   `gradient_ptol_X` with the fit's predictions solved to stationarity X instead of 1e-6
+//!   (`gradient_ptol_0`: to the solver's own 1e-8, as before),
 //!   a `_<setting>_X` suffix changes one setting of any gradient variant, e.g.
 //!   `gradient_kfold_mtol_0.001`)
 //! - `--variants rest,free` (default both)
@@ -131,6 +133,10 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
                 },
                 "dtol" => GradientIrlSettings {
                     demonstration_tolerance: x,
+                    ..base
+                },
+                "ptol" => GradientIrlSettings {
+                    prediction_tolerance: x,
                     ..base
                 },
                 "path" => GradientIrlSettings {

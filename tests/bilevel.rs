@@ -280,3 +280,160 @@ fn bilevel_joint_rmse_objective_is_the_joint_angle_rmse() {
     let last = result.history.last().unwrap().merit;
     assert!(last <= 1e-5, "{last}");
 }
+
+/// A DDP solver that counts its solves and, asked for a looser tolerance, records it and hands
+/// out a DDP copy that counts into `copies`.
+struct Loosening {
+    inner: moirl::ocp::ddp::DdpSolver,
+    direct: AtomicUsize,
+    copies: std::sync::Arc<AtomicUsize>,
+    asked: Mutex<Vec<f64>>,
+}
+
+struct CountingCopy {
+    inner: moirl::ocp::ddp::DdpSolver,
+    calls: std::sync::Arc<AtomicUsize>,
+}
+
+impl OcpSolver for CountingCopy {
+    fn name(&self) -> &str {
+        "ddp"
+    }
+    fn solve(
+        &self,
+        p: &OcpProblem,
+        warm: Option<&Trajectory>,
+        obs: &mut dyn FnMut(&IterationReport),
+    ) -> OcpSolution {
+        self.calls.fetch_add(1, Ordering::Relaxed);
+        self.inner.solve(p, warm, obs)
+    }
+}
+
+impl OcpSolver for Loosening {
+    fn name(&self) -> &str {
+        "ddp"
+    }
+    fn solve(
+        &self,
+        p: &OcpProblem,
+        warm: Option<&Trajectory>,
+        obs: &mut dyn FnMut(&IterationReport),
+    ) -> OcpSolution {
+        self.direct.fetch_add(1, Ordering::Relaxed);
+        self.inner.solve(p, warm, obs)
+    }
+    fn with_stationarity_tolerance_at_least(
+        &self,
+        tolerance: f64,
+    ) -> Option<Box<dyn OcpSolver + '_>> {
+        self.asked.lock().unwrap().push(tolerance);
+        let mut settings = self.inner.settings.clone();
+        settings.stationarity_tolerance = settings.stationarity_tolerance.max(tolerance);
+        Some(Box::new(CountingCopy {
+            inner: moirl::ocp::ddp::DdpSolver::new(settings),
+            calls: self.copies.clone(),
+        }))
+    }
+}
+
+/// The baseline's inner solves go to the solver's copy at stationarity 1e-6 by default
+/// (`BilevelSettings::prediction_tolerance`), to the solver itself with 0; on the noiseless
+/// demonstrations of two postures both searches learn the same weights to 1e-4 (relative);
+/// a negative or non-finite tolerance is refused by name.
+#[test]
+fn bilevel_solves_with_the_solver_loosened_to_the_prediction_tolerance() {
+    let truth = vec![1.0, 2.0e-4, 1.5];
+    let postures: [[f64; 2]; 2] = [[0.0, 0.5], [0.4, 1.6]];
+    let ddp = solver_by_name("ddp").unwrap();
+    let demos: Vec<Demonstration> = postures
+        .iter()
+        .map(|q0| {
+            let problem = arm_problem(q0, &FEATURES, std::slice::from_ref(&truth), 60, false);
+            let sol = ddp.solve(&problem, None, &mut |_| {});
+            assert_eq!(sol.status, SolveStatus::Converged);
+            Demonstration {
+                id: format!("{q0:?}"),
+                states: sol
+                    .trajectory
+                    .xs
+                    .iter()
+                    .map(|x| x.rows(0, 4).into_owned())
+                    .collect(),
+            }
+        })
+        .collect();
+    let mut learned = Vec::new();
+    for tolerance in [1e-6, 0.0] {
+        let solver = Loosening {
+            inner: Default::default(),
+            direct: AtomicUsize::new(0),
+            copies: Default::default(),
+            asked: Mutex::new(Vec::new()),
+        };
+        let mut problems: Vec<OcpProblem> = postures
+            .iter()
+            .map(|q0| arm_problem(q0, &FEATURES, &[vec![1.0; 3]], 60, false))
+            .collect();
+        let bilevel = Bilevel {
+            settings: BilevelSettings {
+                max_evaluations: 60,
+                prediction_tolerance: tolerance,
+                ..Default::default()
+            },
+        };
+        let result = bilevel
+            .fit(&demos, &mut problems, &solver, &mut |_| {})
+            .unwrap();
+        let (direct, copies) = (
+            solver.direct.load(Ordering::Relaxed),
+            solver.copies.load(Ordering::Relaxed),
+        );
+        if tolerance > 0.0 {
+            assert_eq!(*solver.asked.lock().unwrap(), vec![1e-6]);
+            assert_eq!((direct, copies), (0, result.ocp_solves));
+        } else {
+            assert!(solver.asked.lock().unwrap().is_empty());
+            assert_eq!((direct, copies), (result.ocp_solves, 0));
+        }
+        let w = &result.schedule.windows[0];
+        learned.push(w.iter().map(|x| x / w[0]).collect::<Vec<f64>>());
+    }
+    eprintln!("learned {learned:?}");
+    for (a, b) in learned[0].iter().zip(&learned[1]) {
+        assert!((a - b).abs() <= 1e-4 * b.abs(), "{learned:?}");
+    }
+    for bad in [-1e-6, f64::NAN] {
+        let bilevel = Bilevel {
+            settings: BilevelSettings {
+                prediction_tolerance: bad,
+                ..Default::default()
+            },
+        };
+        let mut problems: Vec<OcpProblem> = postures
+            .iter()
+            .map(|q0| arm_problem(q0, &FEATURES, &[vec![1.0; 3]], 60, false))
+            .collect();
+        let e = bilevel
+            .fit(&demos, &mut problems, ddp.as_ref(), &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("prediction_tolerance"), "{e}");
+    }
+}
+
+/// A run file written before the baseline's settings were recorded ran its inner solves with
+/// the solver as given: it reads as `BilevelSettings::solver_as_given`, not as today's default,
+/// so it is another run.
+#[test]
+fn a_run_file_without_the_baseline_settings_ran_the_solver_as_given() {
+    let settings = moirl::study::StudySettings::default();
+    assert_eq!(settings.baseline, BilevelSettings::default());
+    assert_eq!(settings.baseline.prediction_tolerance, 1e-6);
+    let mut json = serde_json::to_value(&settings).unwrap();
+    json.as_object_mut().unwrap().remove("baseline");
+    let old: moirl::study::StudySettings = serde_json::from_value(json).unwrap();
+    assert_eq!(old.baseline, BilevelSettings::solver_as_given());
+    assert_eq!(old.baseline.prediction_tolerance, 0.0);
+    assert_ne!(old, settings);
+}

@@ -1,5 +1,6 @@
 //! The four core traits are object-safe: each is usable as `Box<dyn …>`.
 
+mod common;
 use moirl::cost::FeatureSet;
 use moirl::dynamics::{load_urdf, Integrator, RigidBodyDynamics};
 use moirl::{Dynamics, Feature, IrlAlgorithm, OcpSolver};
@@ -71,4 +72,74 @@ fn dynamics_reject_wrong_lengths_and_bad_time_steps() {
         )
         .unwrap_err();
     assert!(err.to_string().contains("fu cols"), "{err}");
+}
+
+/// `with_stationarity_tolerance_at_least`: DDP's and SQP's copies solve six ocp_solutions
+/// reference problems to the looser stationarity (1e-6) in no more iterations than the solver
+/// itself (DDP's within it, and in fewer on some), while a tolerance below the solver's own (1e-10 < 1e-8) leaves
+/// the solve as it is (the same iterations and cost bits); a solver without such a setting
+/// (the trait's default) has no copy.
+#[test]
+fn a_solver_copy_with_a_looser_stationarity_tolerance() {
+    use moirl::ocp::ddp::DdpSolver;
+    use moirl::ocp::sqp::SqpSolver;
+    use moirl::ocp::{IterationReport, OcpProblem, OcpSolution, SolveStatus, Trajectory};
+    let solvers: [Box<dyn OcpSolver>; 2] = [
+        Box::new(DdpSolver::default()),
+        Box::new(SqpSolver::default()),
+    ];
+    let rows = common::reference_rows("ocp_solutions.json");
+    for solver in &solvers {
+        let loose = solver.with_stationarity_tolerance_at_least(1e-6).unwrap();
+        let same = solver.with_stationarity_tolerance_at_least(1e-10).unwrap();
+        let mut fewer = 0;
+        for (label, row) in rows.iter().take(6) {
+            let problem = common::reference_problem(row);
+            let tight = solver.solve(&problem, None, &mut |_| {});
+            let copy = loose.solve(&problem, None, &mut |_| {});
+            let unchanged = same.solve(&problem, None, &mut |_| {});
+            let name = solver.name();
+            assert_eq!(tight.status, SolveStatus::Converged, "{name} {label}");
+            assert_eq!(copy.status, SolveStatus::Converged, "{name} {label}");
+            assert!(copy.iterations <= tight.iterations, "{name} {label}");
+            if name == "ddp" {
+                // DDP's measure: ‖∇L‖∞ ≤ tolerance · max(1, ‖μ̃‖∞ / 100)
+                let s_d = copy
+                    .terminal_multipliers
+                    .iter()
+                    .fold(1.0f64, |m, y| m.max(y.abs() / 100.0));
+                assert!(copy.kkt.stationarity <= 1e-6 * s_d, "{name} {label}");
+            }
+            assert_eq!(
+                (unchanged.iterations, unchanged.cost.to_bits()),
+                (tight.iterations, tight.cost.to_bits()),
+                "{name} {label}"
+            );
+            fewer += usize::from(copy.iterations < tight.iterations);
+            eprintln!(
+                "{name} {label}: {} → {} iterations, stationarity {:.1e} → {:.1e}",
+                tight.iterations, copy.iterations, tight.kkt.stationarity, copy.kkt.stationarity
+            );
+        }
+        // SQP's exact curvature converges quadratically: its last iteration takes the
+        // stationarity from above 1e-6 to below 1e-8, and the copy saves nothing here
+        if solver.name() == "ddp" {
+            assert!(fewer > 0, "ddp: the looser tolerance saved nothing");
+        }
+    }
+    struct Plain;
+    impl OcpSolver for Plain {
+        fn name(&self) -> &str {
+            "plain"
+        }
+        fn solve(
+            &self,
+            _: &OcpProblem,
+            _: Option<&Trajectory>,
+            _: &mut dyn FnMut(&IterationReport),
+        ) -> OcpSolution {
+            unreachable!()
+        }
+    }
+    assert!(Plain.with_stationarity_tolerance_at_least(1e-6).is_none());
 }

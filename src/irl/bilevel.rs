@@ -12,7 +12,10 @@
 //! **Objective.** The merit `(1/D) Σ_d (1/T_d) ‖x*_d − x_d(w)‖²` over positions and velocities
 //! (as MO-IRL), or the joint-angle RMSE `sqrt((1/D) Σ_d mean_k |q*_d,k − q_d,k|²)`. A candidate
 //! whose inner solve does not converge scores +∞. The inner solves are warm-started from the
-//! last converged prediction of the same demonstration.
+//! last converged prediction of the same demonstration, by the solver's copy with a
+//! stationarity tolerance of at least [`BilevelSettings::prediction_tolerance`] (default
+//! 1e-6; [`OcpSolver::with_stationarity_tolerance_at_least`]), as gradient IRL's: the search
+//! compares merits that differ far above what the solver's last digits (1e-8) move.
 
 use super::demonstration::{fit_basis, merit, Demonstration, FitBasis};
 use super::{IrlAlgorithm, IrlIteration, IrlResult, StopReason};
@@ -50,6 +53,12 @@ pub struct BilevelSettings {
     pub f_tolerance: f64,
     /// … and its vertices within this distance in θ (default 1e-6).
     pub x_tolerance: f64,
+    /// Stationarity tolerance of the inner solves: the solver's copy with its tolerance raised
+    /// to at least this ([`OcpSolver::with_stationarity_tolerance_at_least`]; 0: the solver
+    /// as given). Default 1e-6; 0 for a settings or run file without it (the baseline as it
+    /// was).
+    #[serde(default)]
+    pub prediction_tolerance: f64,
 }
 
 impl Default for BilevelSettings {
@@ -61,6 +70,18 @@ impl Default for BilevelSettings {
             initial_step: 1.0,
             f_tolerance: 1e-10,
             x_tolerance: 1e-6,
+            prediction_tolerance: 1e-6,
+        }
+    }
+}
+
+impl BilevelSettings {
+    /// The defaults with the inner solves by the solver as given (`prediction_tolerance` 0):
+    /// the baseline before the prediction tolerance existed.
+    pub fn solver_as_given() -> Self {
+        Self {
+            prediction_tolerance: 0.0,
+            ..Self::default()
         }
     }
 }
@@ -169,6 +190,19 @@ impl IrlAlgorithm for Bilevel {
     ) -> Result<IrlResult, IrlError> {
         let start = Instant::now();
         let set = &self.settings;
+        if !(set.prediction_tolerance.is_finite() && set.prediction_tolerance >= 0.0) {
+            return Err(IrlError::Settings {
+                algorithm: "bilevel".into(),
+                field: "prediction_tolerance".into(),
+                reason: format!("{} is not finite and ≥ 0", set.prediction_tolerance),
+            });
+        }
+        let loosened = if set.prediction_tolerance > 0.0 {
+            solver.with_stationarity_tolerance_at_least(set.prediction_tolerance)
+        } else {
+            None
+        };
+        let solver: &dyn OcpSolver = loosened.as_deref().unwrap_or(solver);
         let FitBasis {
             names,
             n_windows,

@@ -43,6 +43,13 @@
 //! 1.8–2.4× fewer OCP solves per fit (per-protocol means; README, "Choosing the learning
 //! algorithm").
 //!
+//! **Prediction tolerance** (the default, 1e-6). Every prediction of a fit is solved to a
+//! stationarity of at least [`GradientIrlSettings::prediction_tolerance`] (the solver's copy
+//! from [`OcpSolver::with_stationarity_tolerance_at_least`]) instead of the solver's 1e-8: the
+//! sensitivities need 1e-5, and DDP's Gauss–Newton iterations spend their last 2–3 iterations
+//! (and the stall that switches to exact Hessians) on those digits. The caller's predictions
+//! of the fitted weights (a study's RMSE tables) keep the solver as it is.
+//!
 //! # Shrinkage toward the fixed-weight fit (the default, [`Shrinkage::Validated`])
 //! On recorded data — noise, drift, another arm than the model — an unregularised
 //! time-varying fit of N_w·N_Φ weights to a few demonstrations fits the noise (in-sample RMSE
@@ -209,6 +216,15 @@ pub struct GradientIrlSettings {
     /// Default 0 (unregularised: no early stop, also for a settings file without it), 0.1
     /// (default).
     pub demonstration_tolerance: f64,
+    /// Stationarity tolerance of the fit's own predictions: they are solved by the solver's
+    /// copy with its tolerance raised to at least this
+    /// ([`OcpSolver::with_stationarity_tolerance_at_least`]; 0: by the solver as given). The
+    /// sensitivities accept a solution to 1e-5 ([`SensitivitySettings::stationarity_tolerance`]),
+    /// and the merit's differences between trials are far above what the last digits move;
+    /// the solves of a reference optimum (1e-8) spend a third of their iterations on those
+    /// digits. The caller's predictions of the fitted weights (a study's RMSE) use its own
+    /// solver. Default 1e-6 (default), 0 (unregularised, also for a settings file without it).
+    pub prediction_tolerance: f64,
     /// Strength ρ of the plain smoothness prior across windows (scaled units). Default 0.
     pub smoothness: f64,
     /// The weight `β` (s²) of the velocity residuals in the merit, `M = (1/D) Σ_d (1/T_d)
@@ -287,6 +303,7 @@ impl GradientIrlSettings {
             gradient_tolerance: 1e-4,
             merit_tolerance: 1e-5,
             demonstration_tolerance: 0.0,
+            prediction_tolerance: 0.0,
             smoothness: 0.0,
             velocity_weight: VelocityWeight::Fixed(1.0),
             initial_weights: InitialWeights::EqualContribution,
@@ -344,6 +361,7 @@ impl GradientIrlSettings {
             ("gradient_tolerance", self.gradient_tolerance),
             ("merit_tolerance", self.merit_tolerance),
             ("demonstration_tolerance", self.demonstration_tolerance),
+            ("prediction_tolerance", self.prediction_tolerance),
             ("smoothness", self.smoothness),
             ("length_scale", self.length_scale),
         ] {
@@ -390,6 +408,7 @@ impl GradientIrlSettings {
         Self {
             merit_tolerance: 1e-4,
             demonstration_tolerance: 0.1,
+            prediction_tolerance: 1e-6,
             shrinkage: Shrinkage::Validated(vec![1.0, 0.1, 0.01]),
             velocity_weight: VelocityWeight::Duration(0.3),
             ..Self::unregularised()
@@ -1083,6 +1102,12 @@ impl IrlAlgorithm for GradientIrl {
         let start = Instant::now();
         let set = &self.settings;
         set.check()?;
+        let loosened = if set.prediction_tolerance > 0.0 {
+            solver.with_stationarity_tolerance_at_least(set.prediction_tolerance)
+        } else {
+            None
+        };
+        let solver: &dyn OcpSolver = loosened.as_deref().unwrap_or(solver);
         let FitBasis {
             names,
             n_windows: target,
@@ -2410,6 +2435,105 @@ mod tests {
         for (settings, field) in cases {
             let e = settings.check().unwrap_err().to_string();
             assert!(e.contains(&format!("{field}:")), "{field}: {e}");
+        }
+    }
+
+    /// A solver that counts its solves and hands out a DDP copy (counting in `copies`) when
+    /// asked for a looser tolerance, recording what it was asked.
+    struct Recording {
+        inner: crate::ocp::ddp::DdpSolver,
+        solves: std::sync::atomic::AtomicUsize,
+        copies: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+        asked: std::sync::Mutex<Vec<f64>>,
+    }
+
+    /// A DDP solver that adds its solves to a shared count.
+    struct CountingCopy<'a> {
+        inner: Box<dyn OcpSolver + 'a>,
+        solves: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    }
+
+    impl OcpSolver for CountingCopy<'_> {
+        fn name(&self) -> &str {
+            "ddp"
+        }
+        fn solve(
+            &self,
+            problem: &OcpProblem,
+            warm_start: Option<&Trajectory>,
+            observer: &mut dyn FnMut(&crate::ocp::IterationReport),
+        ) -> OcpSolution {
+            self.solves
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            self.inner.solve(problem, warm_start, observer)
+        }
+    }
+
+    impl OcpSolver for Recording {
+        fn name(&self) -> &str {
+            "ddp"
+        }
+        fn solve(
+            &self,
+            problem: &OcpProblem,
+            warm_start: Option<&Trajectory>,
+            observer: &mut dyn FnMut(&crate::ocp::IterationReport),
+        ) -> OcpSolution {
+            self.solves
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            self.inner.solve(problem, warm_start, observer)
+        }
+        fn with_stationarity_tolerance_at_least(
+            &self,
+            tolerance: f64,
+        ) -> Option<Box<dyn OcpSolver + '_>> {
+            self.asked.lock().unwrap().push(tolerance);
+            Some(Box::new(CountingCopy {
+                inner: self.inner.with_stationarity_tolerance_at_least(tolerance)?,
+                solves: self.copies.clone(),
+            }))
+        }
+    }
+
+    /// The default fit solves every prediction with the solver's copy at stationarity 1e-6
+    /// ([`GradientIrlSettings::prediction_tolerance`]), none with the solver as given; with
+    /// the setting at 0 every prediction is the given solver's. The two fits of the bent
+    /// demonstrations learn the same weights to 1e-3 (relative to the largest).
+    #[test]
+    fn the_fit_predicts_with_the_solver_loosened_to_the_prediction_tolerance() {
+        use std::sync::atomic::Ordering::Relaxed;
+        let (demos, mut problems, _) = bent_demonstrations();
+        let mut learned = Vec::new();
+        for tolerance in [1e-6, 0.0] {
+            let solver = Recording {
+                inner: crate::ocp::ddp::DdpSolver::default(),
+                solves: Default::default(),
+                copies: Default::default(),
+                asked: Default::default(),
+            };
+            let irl = GradientIrl {
+                settings: GradientIrlSettings {
+                    prediction_tolerance: tolerance,
+                    ..GradientIrlSettings::default()
+                },
+            };
+            let fit = irl
+                .fit(&demos, &mut problems, &solver, &mut |_| {})
+                .unwrap();
+            let (direct, copies) = (solver.solves.load(Relaxed), solver.copies.load(Relaxed));
+            eprintln!("tolerance {tolerance}: {direct} direct, {copies} loosened solves");
+            if tolerance > 0.0 {
+                assert_eq!(*solver.asked.lock().unwrap(), vec![1e-6]);
+                assert_eq!((direct, copies), (0, fit.ocp_solves));
+            } else {
+                assert!(solver.asked.lock().unwrap().is_empty());
+                assert_eq!((direct, copies), (fit.ocp_solves, 0));
+            }
+            learned.push(fit.schedule.windows.concat());
+        }
+        let largest = learned[1].iter().fold(0.0f64, |m, w| m.max(w.abs()));
+        for (a, b) in learned[0].iter().zip(&learned[1]) {
+            assert!((a - b).abs() <= 1e-3 * largest, "{:?}", learned);
         }
     }
 

@@ -101,6 +101,20 @@ pub trait OcpSolver: Send + Sync {
         warm_start: Option<&Trajectory>,
         observer: &mut dyn FnMut(&IterationReport),
     ) -> OcpSolution;
+
+    /// This solver with its stationarity tolerance raised to at least `tolerance` (its own
+    /// measure: DDP's `‖∇_{x,u}L‖∞ / s_d`, SQP's `‖∇L‖∞ / max(1, ‖∇J‖∞)`), every other
+    /// setting as it is; None when the solver has no such setting (the default), and the
+    /// caller then uses it unchanged. An algorithm that solves many problems whose solutions
+    /// only need to be as exact as its own tests (e.g. gradient IRL's predictions within a
+    /// fit, [`crate::irl::GradientIrlSettings::prediction_tolerance`]) asks for this copy.
+    fn with_stationarity_tolerance_at_least(
+        &self,
+        tolerance: f64,
+    ) -> Option<Box<dyn OcpSolver + '_>> {
+        let _ = tolerance;
+        None
+    }
 }
 
 /// For unit tests: the 2-DOF reference arm (`tests/data/robots/arm2dof.urdf`) with the seven

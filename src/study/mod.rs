@@ -167,6 +167,12 @@ pub struct StudySettings {
     /// demonstrations). A run file without it ran uncalibrated ([`Calibration::Off`]).
     #[serde(default)]
     pub calibration: Calibration,
+    /// The settings of the [`Protocol::Baseline`] fits (bilevel IOC with N_w = 1; also the
+    /// `bilevel` row of [`compare_algorithms`]). Default [`BilevelSettings::default`]; a run
+    /// file without it ran the baseline's inner solves with the solver as given
+    /// ([`BilevelSettings::solver_as_given`]), so it is another run.
+    #[serde(default = "BilevelSettings::solver_as_given")]
+    pub baseline: BilevelSettings,
 }
 
 impl Default for StudySettings {
@@ -180,6 +186,7 @@ impl Default for StudySettings {
             truth: None,
             task: StudyTask::default(),
             calibration: Calibration::EndPosture,
+            baseline: BilevelSettings::default(),
         }
     }
 }
@@ -757,8 +764,57 @@ impl OcpSolver for Interruptible<'_> {
         warm_start: Option<&crate::ocp::Trajectory>,
         observer: &mut dyn FnMut(&crate::ocp::IterationReport),
     ) -> crate::ocp::OcpSolution {
+        self.solve_unless_cancelled(self.inner, problem, warm_start, observer)
+    }
+
+    /// The inner solver's copy (if it has one), under the same cancellation.
+    fn with_stationarity_tolerance_at_least(
+        &self,
+        tolerance: f64,
+    ) -> Option<Box<dyn OcpSolver + '_>> {
+        let inner = self.inner.with_stationarity_tolerance_at_least(tolerance)?;
+        Some(Box::new(InterruptibleCopy {
+            inner,
+            parent: self,
+        }))
+    }
+}
+
+/// A solver made from an [`Interruptible`]'s inner one
+/// ([`OcpSolver::with_stationarity_tolerance_at_least`]), cancelled with it.
+struct InterruptibleCopy<'a> {
+    inner: Box<dyn OcpSolver + 'a>,
+    parent: &'a Interruptible<'a>,
+}
+
+impl OcpSolver for InterruptibleCopy<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn solve(
+        &self,
+        problem: &OcpProblem,
+        warm_start: Option<&crate::ocp::Trajectory>,
+        observer: &mut dyn FnMut(&crate::ocp::IterationReport),
+    ) -> crate::ocp::OcpSolution {
+        self.parent
+            .solve_unless_cancelled(self.inner.as_ref(), problem, warm_start, observer)
+    }
+}
+
+impl Interruptible<'_> {
+    /// `solver`'s solve, or, once the run is cancelled, an unsolved failure at once (and the
+    /// case marked interrupted).
+    fn solve_unless_cancelled(
+        &self,
+        solver: &dyn OcpSolver,
+        problem: &OcpProblem,
+        warm_start: Option<&crate::ocp::Trajectory>,
+        observer: &mut dyn FnMut(&crate::ocp::IterationReport),
+    ) -> crate::ocp::OcpSolution {
         if !self.observer.cancelled() {
-            return self.inner.solve(problem, warm_start, observer);
+            return solver.solve(problem, warm_start, observer);
         }
         self.interrupted
             .store(true, std::sync::atomic::Ordering::Relaxed);
@@ -822,7 +878,7 @@ pub fn compare_algorithms(
         ),
         (
             "bilevel",
-            Algorithm::Bilevel(BilevelSettings::default()),
+            Algorithm::Bilevel(base.baseline.clone()),
             Some(1),
         ),
         (
@@ -869,7 +925,7 @@ pub fn fit_case(
         return oracle_case(case, demos, models, settings, solver, start);
     }
     let (algorithm, n_windows) = match case.protocol {
-        Protocol::Baseline => (Algorithm::Bilevel(BilevelSettings::default()), Some(1)),
+        Protocol::Baseline => (Algorithm::Bilevel(settings.baseline.clone()), Some(1)),
         _ => (settings.algorithm.clone(), settings.n_windows),
     };
     let train: Vec<&Recorded> = case.training.iter().map(|&i| &demos[i]).collect();

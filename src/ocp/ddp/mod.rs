@@ -318,4 +318,14 @@ impl OcpSolver for DdpSolver {
     ) -> OcpSolution {
         solver::Run::new(problem, &self.settings).solve(warm_start, observer)
     }
+
+    /// A copy with [`DdpSettings::stationarity_tolerance`] = `max(own, tolerance)`.
+    fn with_stationarity_tolerance_at_least(
+        &self,
+        tolerance: f64,
+    ) -> Option<Box<dyn OcpSolver + '_>> {
+        let mut settings = self.settings.clone();
+        settings.stationarity_tolerance = settings.stationarity_tolerance.max(tolerance);
+        Some(Box::new(DdpSolver::new(settings)))
+    }
 }

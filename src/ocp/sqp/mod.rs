@@ -346,6 +346,16 @@ impl OcpSolver for SqpSolver {
     ) -> OcpSolution {
         self.solve_with(problem, warm_start, observer, &mut None)
     }
+
+    /// A copy with [`SqpSettings::stationarity_tolerance`] = `max(own, tolerance)`.
+    fn with_stationarity_tolerance_at_least(
+        &self,
+        tolerance: f64,
+    ) -> Option<Box<dyn OcpSolver + '_>> {
+        let mut settings = self.settings.clone();
+        settings.stationarity_tolerance = settings.stationarity_tolerance.max(tolerance);
+        Some(Box::new(SqpSolver::new(settings)))
+    }
 }
 
 impl SqpSolver {

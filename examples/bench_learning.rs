@@ -33,7 +33,8 @@
 //!   with the early stop's `demonstration_tolerance` c = X instead of 0.1,
 //!   `gradient_path_X` with X iterations at most per candidate λ of the path instead of 8,
 //!   `gradient_ptol_X` with the fit's predictions solved to stationarity X instead of 1e-6
-//!   (`gradient_ptol_0`: to the solver's own 1e-8, as before),
+//!   (`gradient_ptol_0`: to the solver's own 1e-8, as before), `gradient_titer_X` with the
+//!   trial predictions capped at X iterations instead of 50 (0: the solver's own limit),
 //!   a `_<setting>_X` suffix changes one setting of any gradient variant, e.g.
 //!   `gradient_kfold_mtol_0.001`)
 //! - `--variants rest,free` (default both)
@@ -137,6 +138,12 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
                 },
                 "ptol" => GradientIrlSettings {
                     prediction_tolerance: x,
+                    ..base
+                },
+                "titer" => GradientIrlSettings {
+                    trial_iterations: value
+                        .parse()
+                        .map_err(|e| format!("--algorithms {other}: {e}"))?,
                     ..base
                 },
                 "path" => GradientIrlSettings {

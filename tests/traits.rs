@@ -142,4 +142,42 @@ fn a_solver_copy_with_a_looser_stationarity_tolerance() {
         }
     }
     assert!(Plain.with_stationarity_tolerance_at_least(1e-6).is_none());
+    assert!(Plain.with_max_iterations_at_most(50).is_none());
+}
+
+/// `with_max_iterations_at_most`: DDP's copy capped at 2 iterations stops a reference solve
+/// that needs more with `MaxIterations` after 2, and a cap above the solver's own limit
+/// leaves the solve as it is (the same iterations and cost bits); SQP has no capped copy
+/// (its IRL trials keep its own limit).
+#[test]
+fn a_solver_copy_with_fewer_iterations() {
+    use moirl::ocp::ddp::DdpSolver;
+    use moirl::ocp::sqp::SqpSolver;
+    use moirl::ocp::SolveStatus;
+    assert!(SqpSolver::default()
+        .with_max_iterations_at_most(50)
+        .is_none());
+    let solvers: [Box<dyn OcpSolver>; 1] = [Box::new(DdpSolver::default())];
+    let rows = common::reference_rows("ocp_solutions.json");
+    let problem = common::reference_problem(&rows[0].1);
+    for solver in &solvers {
+        let name = solver.name();
+        let full = solver.solve(&problem, None, &mut |_| {});
+        assert_eq!(full.status, SolveStatus::Converged, "{name}");
+        assert!(full.iterations > 2, "{name}");
+        let capped = solver.with_max_iterations_at_most(2).unwrap();
+        let short = capped.solve(&problem, None, &mut |_| {});
+        assert_eq!(
+            (short.status, short.iterations),
+            (SolveStatus::MaxIterations, 2),
+            "{name}"
+        );
+        let same = solver.with_max_iterations_at_most(100_000).unwrap();
+        let unchanged = same.solve(&problem, None, &mut |_| {});
+        assert_eq!(
+            (unchanged.iterations, unchanged.cost.to_bits()),
+            (full.iterations, full.cost.to_bits()),
+            "{name}"
+        );
+    }
 }

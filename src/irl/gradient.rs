@@ -50,6 +50,14 @@
 //! (and the stall that switches to exact Hessians) on those digits. The caller's predictions
 //! of the fitted weights (a study's RMSE tables) keep the solver as it is.
 //!
+//! **Trial cap** (the default, 50 iterations). A warm-started prediction — a
+//! Levenberg–Marquardt trial, a hint tried as a start — is solved with at most
+//! [`GradientIrlSettings::trial_iterations`] iterations (the solver's copy from
+//! [`OcpSolver::with_max_iterations_at_most`]); one that has not converged by then rejects the
+//! try, as a worse objective would, and the damping grows. On the demo's data 3 % of the warm
+//! solves ran for 50–500 iterations at the weights of a too long step (cold solves there are as
+//! slow), holding 40 % of all DDP iterations; the cold predictions keep the solver's limit.
+//!
 //! # Shrinkage toward the fixed-weight fit (the default, [`Shrinkage::Validated`])
 //! On recorded data — noise, drift, another arm than the model — an unregularised
 //! time-varying fit of N_w·N_Φ weights to a few demonstrations fits the noise (in-sample RMSE
@@ -225,6 +233,12 @@ pub struct GradientIrlSettings {
     /// digits. The caller's predictions of the fitted weights (a study's RMSE) use its own
     /// solver. Default 1e-6 (default), 0 (unregularised, also for a settings file without it).
     pub prediction_tolerance: f64,
+    /// Iterations at most of a warm-started prediction (a Levenberg–Marquardt trial, a hint
+    /// tried as a start), by the solver's copy from
+    /// [`OcpSolver::with_max_iterations_at_most`]; one that has not converged by then rejects
+    /// the try, as a worse merit would (0: the solver's own limit). Default 50 (default), 0
+    /// (unregularised, also for a settings file without it).
+    pub trial_iterations: usize,
     /// Strength ρ of the plain smoothness prior across windows (scaled units). Default 0.
     pub smoothness: f64,
     /// The weight `β` (s²) of the velocity residuals in the merit, `M = (1/D) Σ_d (1/T_d)
@@ -304,6 +318,7 @@ impl GradientIrlSettings {
             merit_tolerance: 1e-5,
             demonstration_tolerance: 0.0,
             prediction_tolerance: 0.0,
+            trial_iterations: 0,
             smoothness: 0.0,
             velocity_weight: VelocityWeight::Fixed(1.0),
             initial_weights: InitialWeights::EqualContribution,
@@ -409,6 +424,7 @@ impl GradientIrlSettings {
             merit_tolerance: 1e-4,
             demonstration_tolerance: 0.1,
             prediction_tolerance: 1e-6,
+            trial_iterations: 50,
             shrinkage: Shrinkage::Validated(vec![1.0, 0.1, 0.01]),
             velocity_weight: VelocityWeight::Duration(0.3),
             ..Self::unregularised()
@@ -491,6 +507,9 @@ struct Fit<'a> {
     demos: Vec<&'a Demonstration>,
     problems: Vec<&'a mut OcpProblem>,
     solver: &'a dyn OcpSolver,
+    /// [`GradientIrlSettings::trial_iterations`]: the iteration cap of warm-started
+    /// predictions (0: none).
+    trial_iterations: usize,
     scale: Vec<f64>,
     n_windows: usize,
     names: Vec<String>,
@@ -534,7 +553,14 @@ impl Fit<'_> {
     fn predict(&mut self, w: &DVector<f64>, warm: Option<&[OcpSolution]>) -> Option<Predictions> {
         use rayon::prelude::*;
         let schedule = self.schedule(w);
-        let solver = self.solver;
+        // a warm-started prediction is a try whose failure the caller handles: capped
+        let capped = match warm {
+            Some(_) if self.trial_iterations > 0 => self
+                .solver
+                .with_max_iterations_at_most(self.trial_iterations),
+            _ => None,
+        };
+        let solver: &dyn OcpSolver = capped.as_deref().unwrap_or(self.solver);
         let velocity_weight = self.velocity_weight;
         let solved: Vec<Option<(OcpSolution, f64)>> = self
             .problems
@@ -1148,6 +1174,7 @@ impl IrlAlgorithm for GradientIrl {
                     solves: 0,
                     velocity_weight: set.velocity_weight,
                     start_dampings: Default::default(),
+                    trial_iterations: self.settings.trial_iterations,
                     end_dampings: Vec::new(),
                 };
                 let mut record = Record {
@@ -1271,6 +1298,7 @@ impl IrlAlgorithm for GradientIrl {
             solves: 0,
             velocity_weight: set.velocity_weight,
             start_dampings: carried.into_iter().collect(),
+            trial_iterations: self.settings.trial_iterations,
             end_dampings: Vec::new(),
         };
         let mut record = Record {
@@ -1339,6 +1367,7 @@ impl GradientIrl {
             solves: 0,
             velocity_weight: self.settings.velocity_weight,
             start_dampings: Default::default(),
+            trial_iterations: self.settings.trial_iterations,
             end_dampings: Vec::new(),
         };
         let (w1, fixed, stop1) = self.stage_from(
@@ -1491,6 +1520,7 @@ impl GradientIrl {
             scale: &[f64],
             names: &[String],
             velocity_weight: VelocityWeight,
+            trial_iterations: usize,
         ) -> Fit<'a> {
             Fit {
                 demos,
@@ -1502,6 +1532,7 @@ impl GradientIrl {
                 solves: 0,
                 velocity_weight,
                 start_dampings: Default::default(),
+                trial_iterations,
                 end_dampings: Vec::new(),
             }
         }
@@ -1516,6 +1547,7 @@ impl GradientIrl {
             scale,
             names,
             set.velocity_weight,
+            set.trial_iterations,
         );
         let (w1, fixed, stop1) = self.stage_from(
             &mut fit,
@@ -1578,6 +1610,7 @@ impl GradientIrl {
                 &fold_scale,
                 names,
                 set.velocity_weight,
+                set.trial_iterations,
             );
             record.offset = solves;
             // from the initial weights, not from w1: w1 saw this fold
@@ -1602,6 +1635,7 @@ impl GradientIrl {
                 &fold_scale,
                 names,
                 set.velocity_weight,
+                set.trial_iterations,
             );
             let candidates =
                 std::iter::once((1, &w1f)).chain(ends.iter().map(|(_, w, _)| (target, w)));
@@ -1644,6 +1678,7 @@ impl GradientIrl {
                 scale,
                 names,
                 set.velocity_weight,
+                set.trial_iterations,
             );
             record.offset = solves;
             let mut lowest = f64::INFINITY;
@@ -1669,6 +1704,7 @@ impl GradientIrl {
                     scale,
                     names,
                     set.velocity_weight,
+                    set.trial_iterations,
                 );
                 let prior = self.shrinkage_prior(&w1, m1, target, lambda);
                 let mut w = spread(&w1, target);
@@ -1740,6 +1776,7 @@ impl GradientIrl {
             solves: 0,
             velocity_weight: self.settings.velocity_weight,
             start_dampings: Default::default(),
+            trial_iterations: self.settings.trial_iterations,
             end_dampings: Vec::new(),
         };
         let (w1, _, _, ends) = self.stages(
@@ -1761,6 +1798,7 @@ impl GradientIrl {
             solves: 0,
             velocity_weight: self.settings.velocity_weight,
             start_dampings: Default::default(),
+            trial_iterations: self.settings.trial_iterations,
             end_dampings: Vec::new(),
         };
         record.offset = fit.solves;
@@ -1919,6 +1957,7 @@ mod tests {
             solves: 0,
             velocity_weight: VelocityWeight::Fixed(1.0),
             start_dampings: Default::default(),
+            trial_iterations: 0,
             end_dampings: Vec::new(),
         }
     }
@@ -2534,6 +2573,130 @@ mod tests {
         let largest = learned[1].iter().fold(0.0f64, |m, w| m.max(w.abs()));
         for (a, b) in learned[0].iter().zip(&learned[1]) {
             assert!((a - b).abs() <= 1e-3 * largest, "{:?}", learned);
+        }
+    }
+
+    /// A DDP solver that counts its cold and warm solves, and hands out capped copies that
+    /// count theirs (warm ones apart), recording the caps asked for.
+    struct Capping {
+        inner: crate::ocp::ddp::DdpSolver,
+        cold: std::sync::atomic::AtomicUsize,
+        warm: std::sync::atomic::AtomicUsize,
+        capped_warm: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+        capped_cold: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+        asked: std::sync::Mutex<Vec<usize>>,
+    }
+
+    struct CappedCopy {
+        inner: crate::ocp::ddp::DdpSolver,
+        warm: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+        cold: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    }
+
+    impl OcpSolver for CappedCopy {
+        fn name(&self) -> &str {
+            "ddp"
+        }
+        fn solve(
+            &self,
+            problem: &OcpProblem,
+            warm_start: Option<&Trajectory>,
+            observer: &mut dyn FnMut(&crate::ocp::IterationReport),
+        ) -> OcpSolution {
+            let count = if warm_start.is_some() {
+                &self.warm
+            } else {
+                &self.cold
+            };
+            count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let solution = self.inner.solve(problem, warm_start, observer);
+            assert!(solution.iterations <= self.inner.settings.max_iterations);
+            solution
+        }
+    }
+
+    impl OcpSolver for Capping {
+        fn name(&self) -> &str {
+            "ddp"
+        }
+        fn solve(
+            &self,
+            problem: &OcpProblem,
+            warm_start: Option<&Trajectory>,
+            observer: &mut dyn FnMut(&crate::ocp::IterationReport),
+        ) -> OcpSolution {
+            let count = if warm_start.is_some() {
+                &self.warm
+            } else {
+                &self.cold
+            };
+            count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            self.inner.solve(problem, warm_start, observer)
+        }
+        fn with_max_iterations_at_most(
+            &self,
+            iterations: usize,
+        ) -> Option<Box<dyn OcpSolver + '_>> {
+            self.asked.lock().unwrap().push(iterations);
+            let mut settings = self.inner.settings.clone();
+            settings.max_iterations = iterations;
+            Some(Box::new(CappedCopy {
+                inner: crate::ocp::ddp::DdpSolver::new(settings),
+                warm: self.capped_warm.clone(),
+                cold: self.capped_cold.clone(),
+            }))
+        }
+    }
+
+    /// [`GradientIrlSettings::trial_iterations`]: every warm-started prediction of the default
+    /// fit (trials, hints) goes to the solver's copy capped at 50 iterations, every cold one
+    /// to the solver itself. With a cap of 1 iteration most trials cannot converge: they are
+    /// rejected like worse trials, and the fit still ends with a result (never an error).
+    #[test]
+    fn warm_started_predictions_are_capped_and_a_capped_failure_rejects_the_trial() {
+        use std::sync::atomic::Ordering::Relaxed;
+        let (demos, mut problems, _) = bent_demonstrations();
+        for cap in [50, 1] {
+            let solver = Capping {
+                inner: crate::ocp::ddp::DdpSolver::default(),
+                cold: Default::default(),
+                warm: Default::default(),
+                capped_warm: Default::default(),
+                capped_cold: Default::default(),
+                asked: Default::default(),
+            };
+            let irl = GradientIrl {
+                settings: GradientIrlSettings {
+                    prediction_tolerance: 0.0,
+                    trial_iterations: cap,
+                    ..GradientIrlSettings::default()
+                },
+            };
+            let fit = irl
+                .fit(&demos, &mut problems, &solver, &mut |_| {})
+                .unwrap();
+            let (cold, warm) = (solver.cold.load(Relaxed), solver.warm.load(Relaxed));
+            let (capped_warm, capped_cold) = (
+                solver.capped_warm.load(Relaxed),
+                solver.capped_cold.load(Relaxed),
+            );
+            eprintln!(
+                "cap {cap}: {cold} cold, {warm} warm by the solver, {capped_warm} warm by the capped copy, stop {:?}",
+                fit.stop
+            );
+            assert_eq!((warm, capped_cold), (0, 0));
+            assert!(capped_warm > 0 && cold > 0);
+            assert_eq!(cold + capped_warm, fit.ocp_solves);
+            assert!(solver.asked.lock().unwrap().iter().all(|&n| n == cap));
+            let accepted = fit
+                .history
+                .iter()
+                .filter(|h| h.kind == IterationKind::Step && h.accepted)
+                .count();
+            if cap == 50 {
+                assert!(accepted > 0);
+            }
+            assert!(fit.schedule.windows.iter().flatten().all(|w| w.is_finite()));
         }
     }
 

@@ -115,6 +115,17 @@ pub trait OcpSolver: Send + Sync {
         let _ = tolerance;
         None
     }
+
+    /// This solver with its iteration limit lowered to at most `iterations`, every other
+    /// setting as it is; None when the solver has no such setting (the default; SQP keeps it:
+    /// capped, its IRL trials fitted worse). For an
+    /// algorithm's tries whose failure it handles, e.g. gradient IRL's trial predictions
+    /// ([`crate::irl::GradientIrlSettings::trial_iterations`]): a solve still wandering after
+    /// that many iterations rejects the try.
+    fn with_max_iterations_at_most(&self, iterations: usize) -> Option<Box<dyn OcpSolver + '_>> {
+        let _ = iterations;
+        None
+    }
 }
 
 /// For unit tests: the 2-DOF reference arm (`tests/data/robots/arm2dof.urdf`) with the seven

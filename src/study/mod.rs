@@ -778,6 +778,15 @@ impl OcpSolver for Interruptible<'_> {
             parent: self,
         }))
     }
+
+    /// The inner solver's copy (if it has one), under the same cancellation.
+    fn with_max_iterations_at_most(&self, iterations: usize) -> Option<Box<dyn OcpSolver + '_>> {
+        let inner = self.inner.with_max_iterations_at_most(iterations)?;
+        Some(Box::new(InterruptibleCopy {
+            inner,
+            parent: self,
+        }))
+    }
 }
 
 /// A solver made from an [`Interruptible`]'s inner one
@@ -800,6 +809,25 @@ impl OcpSolver for InterruptibleCopy<'_> {
     ) -> crate::ocp::OcpSolution {
         self.parent
             .solve_unless_cancelled(self.inner.as_ref(), problem, warm_start, observer)
+    }
+
+    fn with_stationarity_tolerance_at_least(
+        &self,
+        tolerance: f64,
+    ) -> Option<Box<dyn OcpSolver + '_>> {
+        let inner = self.inner.with_stationarity_tolerance_at_least(tolerance)?;
+        Some(Box::new(InterruptibleCopy {
+            inner,
+            parent: self.parent,
+        }))
+    }
+
+    fn with_max_iterations_at_most(&self, iterations: usize) -> Option<Box<dyn OcpSolver + '_>> {
+        let inner = self.inner.with_max_iterations_at_most(iterations)?;
+        Some(Box::new(InterruptibleCopy {
+            inner,
+            parent: self.parent,
+        }))
     }
 }
 

@@ -328,4 +328,11 @@ impl OcpSolver for DdpSolver {
         settings.stationarity_tolerance = settings.stationarity_tolerance.max(tolerance);
         Some(Box::new(DdpSolver::new(settings)))
     }
+
+    /// A copy with [`DdpSettings::max_iterations`] = `min(own, iterations)` (at least 1).
+    fn with_max_iterations_at_most(&self, iterations: usize) -> Option<Box<dyn OcpSolver + '_>> {
+        let mut settings = self.settings.clone();
+        settings.max_iterations = settings.max_iterations.min(iterations).max(1);
+        Some(Box::new(DdpSolver::new(settings)))
+    }
 }

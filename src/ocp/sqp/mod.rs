@@ -356,6 +356,10 @@ impl OcpSolver for SqpSolver {
         settings.stationarity_tolerance = settings.stationarity_tolerance.max(tolerance);
         Some(Box::new(SqpSolver::new(settings)))
     }
+
+    // No `with_max_iterations_at_most`: with gradient IRL's trial cap of 50 iterations the
+    // SQP fits of `bench_study` (4 fits) went from 0.87° to 1.26° held out, so SQP's trials
+    // keep its own limit (the trait's default).
 }
 
 impl SqpSolver {

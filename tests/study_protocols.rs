@@ -254,11 +254,13 @@ fn a_cancelled_run_drops_the_interrupted_fit_and_skips_the_rest() {
     let dir = std::env::temp_dir().join(format!("moirl-study-cancel-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
     let (demos, models) = small_study(&dir);
-    struct Counting {
-        inner: Box<dyn OcpSolver>,
+    struct Counting<'a> {
+        inner: Box<dyn OcpSolver + 'a>,
         solves: AtomicUsize,
+        copies: AtomicUsize,
+        total: Option<&'a AtomicUsize>,
     }
-    impl OcpSolver for Counting {
+    impl OcpSolver for Counting<'_> {
         fn name(&self) -> &str {
             self.inner.name()
         }
@@ -268,12 +270,44 @@ fn a_cancelled_run_drops_the_interrupted_fit_and_skips_the_rest() {
             warm: Option<&Trajectory>,
             observer: &mut dyn FnMut(&IterationReport),
         ) -> OcpSolution {
-            self.solves.fetch_add(1, Ordering::Relaxed);
+            self.total_counter().fetch_add(1, Ordering::Relaxed);
             self.inner.solve(problem, warm, observer)
+        }
+        // the fits' loosened and capped copies count into the same total, so that a copy
+        // that bypassed the cancellation would show
+        fn with_stationarity_tolerance_at_least(
+            &self,
+            tolerance: f64,
+        ) -> Option<Box<dyn OcpSolver + '_>> {
+            self.copies.fetch_add(1, Ordering::Relaxed);
+            Some(Box::new(Counting {
+                inner: self.inner.with_stationarity_tolerance_at_least(tolerance)?,
+                solves: AtomicUsize::new(0),
+                copies: AtomicUsize::new(0),
+                total: Some(self.total_counter()),
+            }))
+        }
+        fn with_max_iterations_at_most(
+            &self,
+            iterations: usize,
+        ) -> Option<Box<dyn OcpSolver + '_>> {
+            self.copies.fetch_add(1, Ordering::Relaxed);
+            Some(Box::new(Counting {
+                inner: self.inner.with_max_iterations_at_most(iterations)?,
+                solves: AtomicUsize::new(0),
+                copies: AtomicUsize::new(0),
+                total: Some(self.total_counter()),
+            }))
+        }
+    }
+    impl Counting<'_> {
+        /// The counter every solve of this solver and its copies adds to.
+        fn total_counter(&self) -> &AtomicUsize {
+            self.total.unwrap_or(&self.solves)
         }
     }
     struct Cancelling<'a> {
-        solver: &'a Counting,
+        solver: &'a Counting<'a>,
         cancel: AtomicBool,
         solves_at_cancel: AtomicUsize,
         finished: AtomicUsize,
@@ -295,6 +329,8 @@ fn a_cancelled_run_drops_the_interrupted_fit_and_skips_the_rest() {
     let solver = Counting {
         inner: solver_by_name("ddp").unwrap(),
         solves: AtomicUsize::new(0),
+        copies: AtomicUsize::new(0),
+        total: None,
     };
     let observer = Cancelling {
         solver: &solver,
@@ -323,6 +359,10 @@ fn a_cancelled_run_drops_the_interrupted_fit_and_skips_the_rest() {
     let at_cancel = observer.solves_at_cancel.load(Ordering::Relaxed);
     assert!(at_cancel > 0);
     assert_eq!(solver.solves.load(Ordering::Relaxed), at_cancel);
+    assert!(
+        solver.copies.load(Ordering::Relaxed) > 0,
+        "the fit solved through copies"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

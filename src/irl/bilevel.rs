@@ -14,8 +14,11 @@
 //! whose inner solve does not converge scores +∞. The inner solves are warm-started from the
 //! last converged prediction of the same demonstration, by the solver's copy with a
 //! stationarity tolerance of at least [`BilevelSettings::prediction_tolerance`] (default
-//! 1e-6; [`OcpSolver::with_stationarity_tolerance_at_least`]), as gradient IRL's: the search
-//! compares merits that differ far above what the solver's last digits (1e-8) move.
+//! 1e-6; [`OcpSolver::with_stationarity_tolerance_at_least`]), as gradient IRL's. Near
+//! convergence two vertices can then score alike to the looser digits (a warm start already
+//! within 1e-6 is returned as it is), which the simplex's spread test may read as converged;
+//! on the learning benchmark's six sets the baseline still used its whole budget of 400
+//! evaluations and its held-out RMSEs moved by at most 0.01°.
 
 use super::demonstration::{fit_basis, merit, Demonstration, FitBasis};
 use super::{IrlAlgorithm, IrlIteration, IrlResult, StopReason};

@@ -227,8 +227,10 @@ pub struct GradientIrlSettings {
     /// Stationarity tolerance of the fit's own predictions: they are solved by the solver's
     /// copy with its tolerance raised to at least this
     /// ([`OcpSolver::with_stationarity_tolerance_at_least`]; 0: by the solver as given). The
-    /// sensitivities accept a solution to 1e-5 ([`SensitivitySettings::stationarity_tolerance`]),
-    /// and the merit's differences between trials are far above what the last digits move;
+    /// sensitivities check their own stationarity measure against 1e-5
+    /// ([`SensitivitySettings::stationarity_tolerance`]; a demonstration failing it is left
+    /// out of that iteration's step), and the merit's differences between accepted trials are
+    /// far above what the last digits move;
     /// the solves of a reference optimum (1e-8) spend a third of their iterations on those
     /// digits. The caller's predictions of the fitted weights (a study's RMSE) use its own
     /// solver. Default 1e-6 (default), 0 (unregularised, also for a settings file without it).
@@ -2584,6 +2586,7 @@ mod tests {
         warm: std::sync::atomic::AtomicUsize,
         capped_warm: std::sync::Arc<std::sync::atomic::AtomicUsize>,
         capped_cold: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+        unconverged: std::sync::Arc<std::sync::atomic::AtomicUsize>,
         asked: std::sync::Mutex<Vec<usize>>,
     }
 
@@ -2591,6 +2594,7 @@ mod tests {
         inner: crate::ocp::ddp::DdpSolver,
         warm: std::sync::Arc<std::sync::atomic::AtomicUsize>,
         cold: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+        unconverged: std::sync::Arc<std::sync::atomic::AtomicUsize>,
     }
 
     impl OcpSolver for CappedCopy {
@@ -2611,6 +2615,10 @@ mod tests {
             count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             let solution = self.inner.solve(problem, warm_start, observer);
             assert!(solution.iterations <= self.inner.settings.max_iterations);
+            if solution.status != SolveStatus::Converged {
+                self.unconverged
+                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
             solution
         }
     }
@@ -2644,6 +2652,7 @@ mod tests {
                 inner: crate::ocp::ddp::DdpSolver::new(settings),
                 warm: self.capped_warm.clone(),
                 cold: self.capped_cold.clone(),
+                unconverged: self.unconverged.clone(),
             }))
         }
     }
@@ -2663,6 +2672,7 @@ mod tests {
                 warm: Default::default(),
                 capped_warm: Default::default(),
                 capped_cold: Default::default(),
+                unconverged: Default::default(),
                 asked: Default::default(),
             };
             let irl = GradientIrl {
@@ -2693,8 +2703,12 @@ mod tests {
                 .iter()
                 .filter(|h| h.kind == IterationKind::Step && h.accepted)
                 .count();
+            let unconverged = solver.unconverged.load(Relaxed);
             if cap == 50 {
                 assert!(accepted > 0);
+            } else {
+                // the capped trials that could not converge were there, and were rejected
+                assert!(unconverged > 0, "cap {cap}: every capped trial converged");
             }
             assert!(fit.schedule.windows.iter().flatten().all(|w| w.is_finite()));
         }

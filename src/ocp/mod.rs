@@ -116,7 +116,8 @@ pub trait OcpSolver: Send + Sync {
         None
     }
 
-    /// This solver with its iteration limit lowered to at most `iterations`, every other
+    /// This solver with its iteration limit lowered to at most `iterations` (and at least 1),
+    /// every other
     /// setting as it is; None when the solver has no such setting (the default; SQP keeps it:
     /// capped, its IRL trials fitted worse). For an
     /// algorithm's tries whose failure it handles, e.g. gradient IRL's trial predictions

@@ -790,7 +790,8 @@ impl OcpSolver for Interruptible<'_> {
 }
 
 /// A solver made from an [`Interruptible`]'s inner one
-/// ([`OcpSolver::with_stationarity_tolerance_at_least`]), cancelled with it.
+/// ([`OcpSolver::with_stationarity_tolerance_at_least`],
+/// [`OcpSolver::with_max_iterations_at_most`]), cancelled with it.
 struct InterruptibleCopy<'a> {
     inner: Box<dyn OcpSolver + 'a>,
     parent: &'a Interruptible<'a>,

@@ -35,22 +35,18 @@ impl OcpSolver for Counting {
     }
 }
 
-#[test]
-fn bilevel_recovers_fixed_weights_from_noiseless_demonstrations() {
-    let truth = vec![1.0, 2.0e-4, 1.5];
-    let solver = Counting {
-        inner: solver_by_name("sqp").unwrap(),
-        calls: AtomicUsize::new(0),
-    };
-    let postures: [[f64; 2]; 2] = [[0.0, 0.5], [0.4, 1.6]];
-    let demos: Vec<Demonstration> = postures
+/// One demonstration per start posture: `solver`'s optimum of the 60-knot arm problem under
+/// the fixed weights `truth` (positions and velocities, without noise).
+fn noiseless_demonstrations(
+    postures: &[[f64; 2]],
+    truth: &[f64],
+    solver: &dyn OcpSolver,
+) -> Vec<Demonstration> {
+    postures
         .iter()
         .map(|q0| {
-            let sol = solver.solve(
-                &arm_problem(q0, &FEATURES, std::slice::from_ref(&truth), 60, false),
-                None,
-                &mut |_| {},
-            );
+            let problem = arm_problem(q0, &FEATURES, &[truth.to_vec()], 60, false);
+            let sol = solver.solve(&problem, None, &mut |_| {});
             assert_eq!(sol.status, SolveStatus::Converged);
             Demonstration {
                 id: format!("{q0:?}"),
@@ -62,7 +58,18 @@ fn bilevel_recovers_fixed_weights_from_noiseless_demonstrations() {
                     .collect(),
             }
         })
-        .collect();
+        .collect()
+}
+
+#[test]
+fn bilevel_recovers_fixed_weights_from_noiseless_demonstrations() {
+    let truth = vec![1.0, 2.0e-4, 1.5];
+    let solver = Counting {
+        inner: solver_by_name("sqp").unwrap(),
+        calls: AtomicUsize::new(0),
+    };
+    let postures: [[f64; 2]; 2] = [[0.0, 0.5], [0.4, 1.6]];
+    let demos = noiseless_demonstrations(&postures, &truth, &solver);
     let before = solver.calls.load(Ordering::Relaxed);
     let mut problems: Vec<OcpProblem> = postures
         .iter()
@@ -346,23 +353,7 @@ fn bilevel_solves_with_the_solver_loosened_to_the_prediction_tolerance() {
     let truth = vec![1.0, 2.0e-4, 1.5];
     let postures: [[f64; 2]; 2] = [[0.0, 0.5], [0.4, 1.6]];
     let ddp = solver_by_name("ddp").unwrap();
-    let demos: Vec<Demonstration> = postures
-        .iter()
-        .map(|q0| {
-            let problem = arm_problem(q0, &FEATURES, std::slice::from_ref(&truth), 60, false);
-            let sol = ddp.solve(&problem, None, &mut |_| {});
-            assert_eq!(sol.status, SolveStatus::Converged);
-            Demonstration {
-                id: format!("{q0:?}"),
-                states: sol
-                    .trajectory
-                    .xs
-                    .iter()
-                    .map(|x| x.rows(0, 4).into_owned())
-                    .collect(),
-            }
-        })
-        .collect();
+    let demos = noiseless_demonstrations(&postures, &truth, ddp.as_ref());
     let mut learned = Vec::new();
     for tolerance in [1e-6, 0.0] {
         let solver = Loosening {

@@ -46,7 +46,7 @@
 //! **Prediction tolerance** (the default, 1e-6). Every prediction of a fit is solved to a
 //! stationarity of at least [`GradientIrlSettings::prediction_tolerance`] (the solver's copy
 //! from [`OcpSolver::with_stationarity_tolerance_at_least`]) instead of the solver's 1e-8: the
-//! sensitivities need 1e-5, and DDP's Gauss–Newton iterations spend their last 2–3 iterations
+//! sensitivities check their own stationarity measure against 1e-5, and DDP's Gauss–Newton iterations spend their last 2–3 iterations
 //! (and the stall that switches to exact Hessians) on those digits. The caller's predictions
 //! of the fitted weights (a study's RMSE tables) keep the solver as it is.
 //!
@@ -231,8 +231,8 @@ pub struct GradientIrlSettings {
     /// ([`SensitivitySettings::stationarity_tolerance`]; a demonstration failing it is left
     /// out of that iteration's step), and the merit's differences between accepted trials are
     /// far above what the last digits move;
-    /// the solves of a reference optimum (1e-8) spend a third of their iterations on those
-    /// digits. The caller's predictions of the fitted weights (a study's RMSE) use its own
+    /// from 1e-6 to 1e-8 took a quarter of the fits' warm DDP iterations (mean 10.7 → 7.9 on
+    /// the realistic set) and 1–2 of a reference DOC's 7–11. The caller's predictions of the fitted weights (a study's RMSE) use its own
     /// solver. Default 1e-6 (default), 0 (unregularised, also for a settings file without it).
     pub prediction_tolerance: f64,
     /// Iterations at most of a warm-started prediction (a Levenberg–Marquardt trial, a hint

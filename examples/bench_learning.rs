@@ -35,6 +35,8 @@
 //!   `gradient_ptol_X` with the fit's predictions solved to stationarity X instead of 1e-6
 //!   (`gradient_ptol_0`: to the solver's own 1e-8, as before), `gradient_titer_X` with the
 //!   trial predictions capped at X iterations instead of 50 (0: the solver's own limit),
+//!   `gradient_ddec_X` / `gradient_dinc_X` with the Levenberg–Marquardt damping multiplied by
+//!   X after an accepted step instead of 0.3 / after a rejected one instead of 10,
 //!   a `_<setting>_X` suffix changes one setting of any gradient variant, e.g.
 //!   `gradient_kfold_mtol_0.001`)
 //! - `--variants rest,free` (default both)
@@ -138,6 +140,14 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
                 },
                 "ptol" => GradientIrlSettings {
                     prediction_tolerance: x,
+                    ..base
+                },
+                "ddec" => GradientIrlSettings {
+                    damping_decrease: x,
+                    ..base
+                },
+                "dinc" => GradientIrlSettings {
+                    damping_increase: x,
                     ..base
                 },
                 "titer" => GradientIrlSettings {

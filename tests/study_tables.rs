@@ -106,6 +106,7 @@ fn iteration(merit: f64, ocp_solves: usize, time_s: f64) -> IrlIteration {
         n_windows: 1,
         kind: moirl::irl::IterationKind::Step,
         selection: false,
+        sensitivity_failures: 0,
     }
 }
 

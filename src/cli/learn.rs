@@ -330,8 +330,12 @@ impl RunObserver for CaseWriter<'_> {
             "{}: merit {:.3e} after {} solves",
             case.id, it.merit, it.ocp_solves
         ));
+        let left_out = match it.sensitivity_failures {
+            0 => String::new(),
+            n => format!(" ({n} demonstrations without sensitivities left out of the step)"),
+        };
         self.progress.detail(&format!(
-            "{}: merit {:.4e}, step {:.2e}, {}, {} solves",
+            "{}: merit {:.4e}, step {:.2e}, {}, {} solves{left_out}",
             case.id,
             it.merit,
             it.step,

@@ -252,6 +252,7 @@ impl IrlAlgorithm for Bilevel {
                 n_windows: inner.n_windows,
                 kind: super::IterationKind::Step,
                 selection: false,
+                sensitivity_failures: 0,
             };
             observer(&entry);
             history.push(entry);

@@ -915,6 +915,19 @@ struct Record<'h, 'o> {
 
 impl Record<'_, '_> {
     fn push(&mut self, fit: &Fit, merit: f64, step: f64, accepted: bool, kind: IterationKind) {
+        self.push_step(fit, merit, step, accepted, kind, 0);
+    }
+
+    /// [`Record::push`] of an entry whose step left out `sensitivity_failures` demonstrations.
+    fn push_step(
+        &mut self,
+        fit: &Fit,
+        merit: f64,
+        step: f64,
+        accepted: bool,
+        kind: IterationKind,
+        sensitivity_failures: usize,
+    ) {
         let entry = IrlIteration {
             merit,
             step,
@@ -924,6 +937,7 @@ impl Record<'_, '_> {
             n_windows: fit.n_windows,
             kind,
             selection: self.selection,
+            sensitivity_failures,
         };
         (self.observer)(&entry);
         self.history.push(entry);
@@ -956,7 +970,14 @@ impl GradientIrl {
         for _ in 0..max_iterations {
             // the problems hold the weights of `current` (the last accepted prediction)
             fit.set_weights(&w);
-            let (mut g, mut gn, _skipped) = fit.derivatives(&current, &set.sensitivity);
+            let (mut g, mut gn, skipped) = fit.derivatives(&current, &set.sensitivity);
+            if skipped == fit.demos.len() {
+                // no demonstration's sensitivities: no step direction (a zero gradient here
+                // is not stationarity)
+                record.push_step(fit, current.merit, 0.0, false, IterationKind::Step, skipped);
+                stop = StopReason::NoAcceptedStep;
+                break;
+            }
             let (_, gs, hs) = prior.terms(&w, nf);
             g += gs;
             gn += hs;
@@ -1001,7 +1022,14 @@ impl GradientIrl {
                 lambda *= set.damping_increase;
             }
             let Some((trial, pred)) = accepted else {
-                record.push(fit, current.merit, tried, false, IterationKind::Step);
+                record.push_step(
+                    fit,
+                    current.merit,
+                    tried,
+                    false,
+                    IterationKind::Step,
+                    skipped,
+                );
                 stop = StopReason::NoAcceptedStep;
                 break;
             };
@@ -1009,7 +1037,14 @@ impl GradientIrl {
             let decrease = (f0 - f1) / f0.max(f64::MIN_POSITIVE);
             w = trial;
             current = pred;
-            record.push(fit, current.merit, lambda, true, IterationKind::Step);
+            record.push_step(
+                fit,
+                current.merit,
+                lambda,
+                true,
+                IterationKind::Step,
+                skipped,
+            );
             lambda *= set.damping_decrease;
             let tolerance = set
                 .merit_tolerance
@@ -2712,6 +2747,46 @@ mod tests {
             }
             assert!(fit.schedule.windows.iter().flatten().all(|w| w.is_finite()));
         }
+    }
+
+    #[test]
+    fn a_step_without_any_sensitivities_is_recorded_and_not_taken_for_stationarity() {
+        let (demos, mut problems, _) = bent_demonstrations();
+        let solver = crate::ocp::ddp::DdpSolver::default();
+        // no solution passes a stationarity check of 0: every demonstration's sensitivities
+        // fail, so no step direction exists at any point
+        let irl = GradientIrl {
+            settings: GradientIrlSettings {
+                sensitivity: SensitivitySettings {
+                    stationarity_tolerance: 0.0,
+                    ..SensitivitySettings::default()
+                },
+                ..GradientIrlSettings::default()
+            },
+        };
+        let fit = irl
+            .fit(&demos, &mut problems, &solver, &mut |_| {})
+            .unwrap();
+        assert_ne!(fit.stop, StopReason::Stationary);
+        let steps: Vec<_> = fit
+            .history
+            .iter()
+            .filter(|h| h.kind == IterationKind::Step)
+            .collect();
+        assert!(!steps.is_empty());
+        for h in steps {
+            assert!(!h.accepted);
+            assert!(h.sensitivity_failures > 0 && h.sensitivity_failures <= demos.len());
+        }
+        // with sensitivities the same fit records none
+        let fit = GradientIrl::default()
+            .fit(&demos, &mut problems, &solver, &mut |_| {})
+            .unwrap();
+        assert!(fit.history.iter().all(|h| h.sensitivity_failures == 0));
+        assert!(fit
+            .history
+            .iter()
+            .any(|h| h.kind == IterationKind::Step && h.accepted));
     }
 
     #[test]

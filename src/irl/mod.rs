@@ -25,7 +25,7 @@ use crate::error::IrlError;
 use crate::ocp::{OcpProblem, OcpSolver};
 
 /// One outer iteration of a fit.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct IrlIteration {
     /// Merit after the iteration (NaN when no prediction could be made; `null` in JSON).
     #[serde(with = "crate::output::non_finite_as_null")]
@@ -53,6 +53,17 @@ pub struct IrlIteration {
     /// [`IterationKind::Validation`], over the held-out demonstrations).
     #[serde(default)]
     pub selection: bool,
+    /// Demonstrations left out of the iteration's step because their solution sensitivities
+    /// could not be computed at its starting point (gradient IRL: a KKT matrix that is
+    /// singular or a prediction not stationary enough; the trial predictions still score every
+    /// demonstration). 0 for the other algorithms and in files written before it was
+    /// recorded; not written when 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub sensitivity_failures: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// What one recorded iteration of a fit did.
@@ -135,10 +146,21 @@ mod tests {
             n_windows: 1,
             kind: IterationKind::Validation,
             selection: true,
+            sensitivity_failures: 2,
         };
         let text = serde_json::to_string(&entry).unwrap();
         let back: IrlIteration = serde_json::from_str(&text).unwrap();
         assert!(back.merit.is_nan() && back.step.is_nan());
         assert_eq!(back.ocp_solves, 3);
+        assert_eq!(back.sensitivity_failures, 2);
+        // an entry without failures does not write the field, and an old file reads as 0
+        let quiet = IrlIteration {
+            sensitivity_failures: 0,
+            ..entry
+        };
+        let text = serde_json::to_string(&quiet).unwrap();
+        assert!(!text.contains("sensitivity_failures"));
+        let back: IrlIteration = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.sensitivity_failures, 0);
     }
 }

@@ -660,6 +660,7 @@ impl MoIrl {
                 n_windows: fit.n_windows,
                 kind,
                 selection: kind_offset,
+                sensitivity_failures: 0,
             };
             observer(&entry);
             history.push(entry);
@@ -928,6 +929,7 @@ impl IrlAlgorithm for MoIrl {
                     n_windows: *n_w,
                     kind: IterationKind::Validation,
                     selection: true,
+                    sensitivity_failures: 0,
                 };
                 observer(&entry);
                 history.push(entry);

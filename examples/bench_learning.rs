@@ -26,6 +26,8 @@
 //!   one-standard-error rule, `gradient_grid` with the denser candidate grid λ ∈ {1, 0.3, 0.1,
 //!   0.03, 0.01} (and the fixed fit) instead of {1, 0.1, 0.01}, `gradient_unregularised` without
 //!   the prior and the early stop (with the default's velocity weight), `gradient_lambda_X` with the prior's strength fixed at λ = X instead of validated,
+//!   `gradient_candidates_A-B-…` with λ validated among A, B, … (and the fixed fit) instead of
+//!   {1, 0.1, 0.01},
 //!   `gradient_ell_X` with the prior's correlation length ℓ = X instead of 0.1,
 //!   `gradient_vw_X` with the merit's velocity weight β = X s², `gradient_vd_X` with β = (X · the
 //!   demonstration's duration)², `gradient_mtol_X` with the merit tolerance X instead of 1e-4 (the early stop's
@@ -99,6 +101,19 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
             ..GradientIrlSettings::default()
         }),
         "moirl" => Algorithm::Moirl(MoIrlSettings::robust()),
+        other if other.starts_with("gradient_candidates_") => {
+            // gradient_candidates_A-B-…: λ validated among A, B, … (and the fixed fit)
+            let list = &other["gradient_candidates_".len()..];
+            let candidates = list
+                .split('-')
+                .map(|x| x.parse::<f64>())
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|e| format!("--algorithms {other}: {e}"))?;
+            Algorithm::Gradient(GradientIrlSettings {
+                shrinkage: Shrinkage::Validated(candidates),
+                ..GradientIrlSettings::default()
+            })
+        }
         other if other.starts_with("gradient_") => {
             // <gradient variant>_<setting>_<number>: that variant (the default when it is
             // `gradient`) with one setting changed

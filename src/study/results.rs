@@ -66,7 +66,18 @@ impl RunManifest {
     /// that differs and, inside it, the first differing value both ways (`settings.seed: 4 in
     /// the folder, 3 requested`).
     pub fn check_same_run(&self, other: &RunManifest, file: &str) -> Result<(), ResultsError> {
-        let json = |v: &RunManifest| serde_json::to_value(v).unwrap_or_default();
+        // the settings are compared through JSON so that every nested field counts, but for
+        // those no fit of these protocols reads
+        let unread = self.unread_settings();
+        let json = |v: &RunManifest| {
+            let mut value = serde_json::to_value(v).unwrap_or_default();
+            if let Some(settings) = value["settings"].as_object_mut() {
+                for field in &unread {
+                    settings.remove(*field);
+                }
+            }
+            value
+        };
         let (mine, theirs) = (json(self), json(other));
         let differs = |field: &str| {
             let detail = first_difference(&theirs[field], &mine[field], field)
@@ -91,7 +102,6 @@ impl RunManifest {
         if self.protocols != other.protocols {
             return Err(differs("protocols"));
         }
-        // Compare the settings through JSON so that every nested field counts.
         if mine["settings"] != theirs["settings"] {
             return Err(differs("settings"));
         }
@@ -102,6 +112,22 @@ impl RunManifest {
             return Err(differs("cases"));
         }
         Ok(())
+    }
+
+    /// The fields of [`StudySettings`] that none of the run's protocols reads: `baseline`
+    /// without [`Protocol::Baseline`], `algorithm` with the baseline alone. Two runs differing
+    /// only there are the same run.
+    fn unread_settings(&self) -> Vec<&'static str> {
+        let baseline = self.protocols.contains(&Protocol::Baseline);
+        let learned = self.protocols.iter().any(|p| *p != Protocol::Baseline);
+        let mut unread = Vec::new();
+        if !baseline {
+            unread.push("baseline");
+        }
+        if !learned {
+            unread.push("algorithm");
+        }
+        unread
     }
 
     /// Checks the manifest read from `file` on its own: at least one trial and one case, unique
@@ -677,4 +703,57 @@ pub fn write_run(out: &Path, run: &LoadedRun, discard: bool) -> Result<(), Resul
         dir.write_case(c)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::irl::bilevel::BilevelSettings;
+    use crate::irl::moirl::MoIrlSettings;
+    use crate::study::Algorithm;
+
+    fn manifest(protocols: Vec<Protocol>) -> RunManifest {
+        RunManifest {
+            generator: "moirl test".into(),
+            dataset: "data".into(),
+            dataset_digest: "0".into(),
+            solver: "ddp".into(),
+            solver_settings: None,
+            protocols,
+            settings: StudySettings::default(),
+            trials: vec!["S01/P1/1".into()],
+            cases: Vec::new(),
+            warnings: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn settings_that_no_protocol_reads_do_not_make_another_run() {
+        // an older run file's baseline settings (before they were recorded) in a run without
+        // the baseline: the same run
+        let requested = manifest(vec![Protocol::Sdpd, Protocol::Sipi]);
+        let mut folder = requested.clone();
+        folder.settings.baseline = BilevelSettings::solver_as_given();
+        assert!(requested.check_same_run(&folder, "run.json").is_ok());
+        // with the baseline among the protocols they are read, so it is another run
+        let requested = manifest(vec![Protocol::Sdpd, Protocol::Baseline]);
+        let mut folder = requested.clone();
+        folder.settings.baseline = BilevelSettings::solver_as_given();
+        let err = requested.check_same_run(&folder, "run.json").unwrap_err();
+        assert!(err.to_string().contains("settings"), "{err}");
+        // the learning algorithm is not read by the baseline alone, and is by a protocol
+        let requested = manifest(vec![Protocol::Baseline]);
+        let mut folder = requested.clone();
+        folder.settings.algorithm = Algorithm::Moirl(MoIrlSettings::robust());
+        assert!(requested.check_same_run(&folder, "run.json").is_ok());
+        let requested = manifest(vec![Protocol::Sdpi]);
+        let mut folder = requested.clone();
+        folder.settings.algorithm = Algorithm::Moirl(MoIrlSettings::robust());
+        assert!(requested.check_same_run(&folder, "run.json").is_err());
+        // any other setting still counts
+        let mut folder = requested.clone();
+        folder.settings.seed += 1;
+        let err = requested.check_same_run(&folder, "run.json").unwrap_err();
+        assert!(err.to_string().contains("seed"), "{err}");
+    }
 }

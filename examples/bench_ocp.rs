@@ -10,7 +10,8 @@
 //! `valgrind --tool=callgrind --toggle-collect='*OcpSolver*solve*' target/release/examples/bench_ocp
 //! --solver ddp --repeats 1 --no-profile --case 'free [1.5'`. `--checksum` prints, per solve, the
 //! bits of the cost and KKT residual and a hash of the trajectory's bits (compare two builds'
-//! outputs to check bit-identical iterates).
+//! outputs to check bit-identical iterates); `--trace` prints every iteration of the first
+//! solve per case and solver (step, cost, KKT residual).
 
 #[path = "common/reference.rs"]
 mod reference;
@@ -160,6 +161,8 @@ fn main() {
     // --checksum: a line per solve with the bits of the cost, the KKT residual and a hash of
     // the trajectory's bits (to check that a change left the iterates bit-identical)
     let checksum = args.iter().any(|a| a == "--checksum");
+    // --trace: every iteration of the first solve per case and solver (step, cost, KKT)
+    let trace = args.iter().any(|a| a == "--trace");
     let solvers: Vec<String> = arg("--solver").map_or(vec!["ddp".into(), "sqp".into()], |s| {
         s.split(',').map(String::from).collect()
     });
@@ -225,9 +228,21 @@ fn main() {
                 let solver = solver_by_name(name).unwrap();
                 let mut times = Vec::new();
                 let mut iterations = 0;
-                for _ in 0..repeats {
+                for repeat in 0..repeats {
                     let start = Instant::now();
-                    let sol = solver.solve(&problem, None, &mut |_| {});
+                    let sol = solver.solve(&problem, None, &mut |it| {
+                        if trace && repeat == 0 {
+                            println!(
+                                "trace {label} {name}: iteration {:>3} step {:.3e} cost {:.6e} stationarity {:.2e} constraints {:.2e} dynamics {:.2e}",
+                                it.iteration,
+                                it.step,
+                                it.cost,
+                                it.kkt.stationarity,
+                                it.kkt.constraints,
+                                it.kkt.dynamics
+                            );
+                        }
+                    });
                     times.push(start.elapsed().as_secs_f64() * 1e3);
                     iterations = sol.iterations;
                     all_converged &= sol.status == SolveStatus::Converged;

@@ -15,7 +15,8 @@
 //!
 //! Observed (seed 7, this machine; the `eprintln!` summaries with `--nocapture`): of 300
 //! problems 253 converge with DDP, 18 are out of reach, 29 not reachable by descent, one
-//! reachable problem fails ([`KNOWN_DDP_FAILURES`]); of the first 80, SQP reaches DDP's optimum
+//! reachable problem fails ([`KNOWN_DDP_FAILURES`]; on broader draws about 1 % of the
+//! reachable problems fail: [`a_failed_cold_solve_is_retried_with_stronger_penalties`]); of the first 80, SQP reaches DDP's optimum
 //! on 68 (states within 1.7e-5), two distinct local optima, one SQP `MaxIterations` (DDP's
 //! optimum accepted at once). About 20 s of CPU in release.
 
@@ -129,13 +130,15 @@ fn max_state_difference(a: &OcpSolution, b: &OcpSolution) -> f64 {
 /// by these draws and left as they are (an open weakness of DDP's globalisation, not understood
 /// yet):
 /// - seed 7, case 15: q0 (−0.21, 2.19), T = 87, rest, target −0.523 m, heavy energy, geodesic
-///   and torque weights (~5): `Infeasible` after 53 iterations, 0.25 m short; SQP converges
-///   on it (cost 15.44, printed by `sqp_agrees_with_ddp_on_random_problems`);
-/// - seed 8, case 19: q0 (1.42, 0.19), T = 33, free, target −0.009 m, only joint-acceleration
-///   and torque-change weights: `MaxIterations` (500), the hand 0.74 m short.
+///   and torque weights (~5): `Infeasible` after 53 iterations, 0.25 m short, also with the
+///   retry's stronger penalties; SQP converges on it (cost 15.44, printed by
+///   `sqp_agrees_with_ddp_on_random_problems`).
 ///
-/// Every other reachable problem of the draws must converge.
-const KNOWN_DDP_FAILURES: [(u64, usize); 2] = [(7, 15), (8, 19)];
+/// (Seed 8, case 19 — q0 (1.42, 0.19), T = 33, free, target −0.009 m, `MaxIterations` with the
+/// hand 0.74 m short — was one until failed cold solves were retried with stronger penalties,
+/// `DdpSettings::retry_penalty`; it converges on the retry.) Every other reachable problem of
+/// the draws must converge.
+const KNOWN_DDP_FAILURES: [(u64, usize); 1] = [(7, 15)];
 
 struct Case {
     problem: OcpProblem,
@@ -225,6 +228,64 @@ fn ddp_converges_on_every_reachable_random_problem() {
 #[ignore]
 fn ddp_converges_on_every_reachable_random_problem_of_another_draw() {
     ddp_cases(120, 8);
+}
+
+/// Problem `case` (from 0) of the draw with `seed`, as [`ddp_cases`] draws them.
+fn drawn_problem(seed: u64, case: usize) -> OcpProblem {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut problem = random_problem(&mut rng);
+    for _ in 0..case {
+        problem = random_problem(&mut rng);
+    }
+    problem
+}
+
+/// A failed cold solve is retried with stronger penalties (`DdpSettings::retry_penalty`). Over
+/// the draws of seeds 100–129 (3 000 problems, 2 478 reachable by descent) DDP failed on 53
+/// reachable problems without the retry and on 27 with it, none of them new; here six of those
+/// it rescues (three `Infeasible` short of the target, three `MaxIterations`): each fails
+/// without the retry, converges to a KKT point with it, and reports both attempts' iterations;
+/// a warm-started solve is not retried.
+#[test]
+fn a_failed_cold_solve_is_retried_with_stronger_penalties() {
+    use moirl::ocp::ddp::{DdpSettings, DdpSolver};
+    use moirl::ocp::OcpSolver;
+    let without = DdpSolver::new(DdpSettings {
+        retry_penalty: 0.0,
+        ..DdpSettings::default()
+    });
+    let with = DdpSolver::default();
+    for (seed, case) in [
+        (100, 19),
+        (103, 90),
+        (105, 36),
+        (100, 98),
+        (111, 48),
+        (117, 46),
+    ] {
+        let problem = drawn_problem(seed, case);
+        let first = without.solve(&problem, None, &mut |_| {});
+        assert_ne!(
+            first.status,
+            SolveStatus::Converged,
+            "seed {seed}, case {case}"
+        );
+        let mut seen = 0;
+        let sol = with.solve(&problem, None, &mut |_| seen += 1);
+        assert_eq!(
+            sol.status,
+            SolveStatus::Converged,
+            "seed {seed}, case {case}"
+        );
+        assert_kkt(&format!("seed {seed}, case {case}"), &sol);
+        assert_eq!(sol.iterations, seen);
+        assert!(sol.iterations > first.iterations);
+        // warm-started from the failed attempt, no retry: the same as without one
+        let warm = with.solve(&problem, Some(&first.trajectory), &mut |_| {});
+        let warm_without = without.solve(&problem, Some(&first.trajectory), &mut |_| {});
+        assert_eq!(warm.status, warm_without.status);
+        assert_eq!(warm.iterations, warm_without.iterations);
+    }
 }
 
 #[test]

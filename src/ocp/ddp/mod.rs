@@ -84,6 +84,19 @@
 //! the bounds active (within 1e-7) at the warm start, so that a warm start at a solution
 //! converges at once.
 //!
+//! # Retry of a failed cold solve
+//! A solve from the default initial guess that does not converge is solved once more from the
+//! same guess with both initial penalties raised to [`DdpSettings::retry_penalty`] (default
+//! 1e5, 100× the default ones; 0: no retry): a stronger pull toward the target from the first
+//! iteration leaves the basins where the augmented Lagrangian settles short of a reachable
+//! target or wanders for the whole iteration budget. The retry's solution is returned if it
+//! converged, else the first attempt's; the iterations reported are both attempts' together.
+//! A warm-started solve is not retried (its caller, e.g. an IRL trial, has a better start to
+//! fall back on). On 3 000 random 2-DOF problems (`tests/solver_robustness.rs`, seeds
+//! 100–129), 53 of the 2 478 reachable ones failed without the retry and 27 with it (none new);
+//! a converged solve is the same as without the retry, bit for bit. A run file's DDP settings
+//! written before the retry existed read with it on.
+//!
 //! Non-convergence is a status: [`SolveStatus::MaxIterations`], [`SolveStatus::Infeasible`],
 //! [`SolveStatus::NumericalFailure`] (a NaN or a dynamics error, or the regularisation
 //! exceeding its maximum); the solver never panics on a valid problem.
@@ -160,6 +173,10 @@ pub struct DdpSettings {
     /// correction to the Gauss–Newton blocks kept while the exact steps contract it (module
     /// doc); back to Gauss–Newton after a failed line search. Default true.
     pub exact_hessian_fallback: bool,
+    /// A solve from the default initial guess that does not converge is solved again from it
+    /// with both initial penalties (`penalty_equality`, `penalty_bound`) raised to at least
+    /// this (module doc, "Retry of a failed cold solve"); 0: no retry. Default 1e5.
+    pub retry_penalty: f64,
 }
 
 impl Default for DdpSettings {
@@ -187,6 +204,7 @@ impl Default for DdpSettings {
             active_set_refinements: 10,
             estimate_multipliers: true,
             exact_hessian_fallback: true,
+            retry_penalty: 1e5,
         }
     }
 }
@@ -251,9 +269,19 @@ impl DdpSettings {
                 ),
             );
         }
+        if !(self.retry_penalty.is_finite() && self.retry_penalty >= 0.0) {
+            return fail(
+                "retry_penalty",
+                format!(
+                    "{} must be finite and ≥ 0 (0: no retry)",
+                    self.retry_penalty
+                ),
+            );
+        }
         for (f, v) in [
             ("penalty_equality", self.penalty_equality),
             ("penalty_bound", self.penalty_bound),
+            ("retry_penalty", self.retry_penalty),
         ] {
             if v > self.penalty_max {
                 return fail(f, format!("{v} exceeds penalty_max = {}", self.penalty_max));
@@ -298,7 +326,51 @@ impl DdpSolver {
         let (solution, profile) = solver::Run::new(problem, &self.settings)
             .profiled()
             .solve_profiled(warm_start, &mut |_| {});
-        (solution, profile.unwrap_or_default())
+        let mut profile = profile.unwrap_or_default();
+        let solution = match self.retry_settings(warm_start, &solution) {
+            Some(settings) => {
+                let (retry, retry_profile) = solver::Run::new(problem, &settings)
+                    .profiled()
+                    .solve_profiled(None, &mut |_| {});
+                profile.merge(&retry_profile.unwrap_or_default());
+                Self::after_retry(solution, retry)
+            }
+            None => solution,
+        };
+        (solution, profile)
+    }
+
+    /// The settings of the retry of a failed cold solve ([`DdpSettings::retry_penalty`]), or
+    /// None when `first` needs none (converged, warm-started, retry off, or penalties already
+    /// at least the retry's).
+    fn retry_settings(
+        &self,
+        warm_start: Option<&Trajectory>,
+        first: &OcpSolution,
+    ) -> Option<DdpSettings> {
+        let s = &self.settings;
+        let stronger = s.retry_penalty > s.penalty_equality || s.retry_penalty > s.penalty_bound;
+        if warm_start.is_some() || first.status == super::SolveStatus::Converged || !stronger {
+            return None;
+        }
+        Some(DdpSettings {
+            penalty_equality: s.penalty_equality.max(s.retry_penalty),
+            penalty_bound: s.penalty_bound.max(s.retry_penalty),
+            ..s.clone()
+        })
+    }
+
+    /// The retry's solution if it converged, else the first attempt's; with both attempts'
+    /// iterations.
+    fn after_retry(first: OcpSolution, retry: OcpSolution) -> OcpSolution {
+        let iterations = first.iterations + retry.iterations;
+        let mut chosen = if retry.status == super::SolveStatus::Converged {
+            retry
+        } else {
+            first
+        };
+        chosen.iterations = iterations;
+        chosen
     }
 }
 
@@ -307,16 +379,25 @@ impl OcpSolver for DdpSolver {
         "ddp"
     }
 
-    /// Solves `problem` from `warm_start` (else [`OcpProblem::initial_guess`]); `observer` is
-    /// called once per DDP iteration with the cost, the KKT residual of the new iterate and the
-    /// accepted step (0 after a failed line search).
+    /// Solves `problem` from `warm_start` (else [`OcpProblem::initial_guess`], retried once
+    /// with stronger penalties if it does not converge: module doc); `observer` is called once
+    /// per DDP iteration with the cost, the KKT residual of the new iterate and the accepted
+    /// step (0 after a failed line search).
     fn solve(
         &self,
         problem: &OcpProblem,
         warm_start: Option<&Trajectory>,
         observer: &mut dyn FnMut(&IterationReport),
     ) -> OcpSolution {
-        solver::Run::new(problem, &self.settings).solve(warm_start, observer)
+        let first = solver::Run::new(problem, &self.settings).solve(warm_start, observer);
+        match self.retry_settings(warm_start, &first) {
+            // the observer sees the retry's iterations numbered from 1 again
+            Some(settings) => {
+                let retry = solver::Run::new(problem, &settings).solve(None, observer);
+                Self::after_retry(first, retry)
+            }
+            None => first,
+        }
     }
 
     /// A copy with [`DdpSettings::stationarity_tolerance`] = `max(own, tolerance)`.

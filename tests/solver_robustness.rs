@@ -131,14 +131,14 @@ fn max_state_difference(a: &OcpSolution, b: &OcpSolution) -> f64 {
 /// yet):
 /// - seed 7, case 15: q0 (−0.21, 2.19), T = 87, rest, target −0.523 m, heavy energy, geodesic
 ///   and torque weights (~5): `Infeasible` after 53 iterations, 0.25 m short, also with the
-///   retry's stronger penalties; SQP converges on it (cost 15.44, printed by
-///   `sqp_agrees_with_ddp_on_random_problems`).
+///   retry's stronger penalties (`DdpSettings::retry_penalty`); SQP converges on it (cost
+///   15.44, printed by `sqp_agrees_with_ddp_on_random_problems`);
+/// - seed 8, case 19: q0 (1.42, 0.19), T = 33, free, target −0.009 m, only joint-acceleration
+///   and torque-change weights: `MaxIterations` (500), the hand 0.74 m short (no iterations
+///   left for a retry; one with its own 500 converges).
 ///
-/// (Seed 8, case 19 — q0 (1.42, 0.19), T = 33, free, target −0.009 m, `MaxIterations` with the
-/// hand 0.74 m short — was one until failed cold solves were retried with stronger penalties,
-/// `DdpSettings::retry_penalty`; it converges on the retry.) Every other reachable problem of
-/// the draws must converge.
-const KNOWN_DDP_FAILURES: [(u64, usize); 1] = [(7, 15)];
+/// Every other reachable problem of the draws must converge.
+const KNOWN_DDP_FAILURES: [(u64, usize); 2] = [(7, 15), (8, 19)];
 
 struct Case {
     problem: OcpProblem,
@@ -242,10 +242,11 @@ fn drawn_problem(seed: u64, case: usize) -> OcpProblem {
 
 /// A failed cold solve is retried with stronger penalties (`DdpSettings::retry_penalty`). Over
 /// the draws of seeds 100–129 (3 000 problems, 2 478 reachable by descent) DDP failed on 53
-/// reachable problems without the retry and on 27 with it, none of them new; here six of those
-/// it rescues (three `Infeasible` short of the target, three `MaxIterations`): each fails
-/// without the retry, converges to a KKT point with it, and reports both attempts' iterations;
-/// a warm-started solve is not retried.
+/// reachable problems without the retry and on 38 with it, none of them new; here six of those
+/// it rescues (each `Infeasible` short of the target without it): each fails without the
+/// retry, converges to a KKT point with it within `max_iterations` in all, and reports both
+/// attempts' iterations; a warm-started solve is not retried, nor a solve that used up its
+/// iterations.
 #[test]
 fn a_failed_cold_solve_is_retried_with_stronger_penalties() {
     use moirl::ocp::ddp::{DdpSettings, DdpSolver};
@@ -259,9 +260,9 @@ fn a_failed_cold_solve_is_retried_with_stronger_penalties() {
         (100, 19),
         (103, 90),
         (105, 36),
-        (100, 98),
-        (111, 48),
-        (117, 46),
+        (105, 77),
+        (106, 89),
+        (111, 20),
     ] {
         let problem = drawn_problem(seed, case);
         let first = without.solve(&problem, None, &mut |_| {});
@@ -280,12 +281,28 @@ fn a_failed_cold_solve_is_retried_with_stronger_penalties() {
         assert_kkt(&format!("seed {seed}, case {case}"), &sol);
         assert_eq!(sol.iterations, seen);
         assert!(sol.iterations > first.iterations);
+        assert!(sol.iterations <= DdpSettings::default().max_iterations);
         // warm-started from the failed attempt, no retry: the same as without one
         let warm = with.solve(&problem, Some(&first.trajectory), &mut |_| {});
         let warm_without = without.solve(&problem, Some(&first.trajectory), &mut |_| {});
         assert_eq!(warm.status, warm_without.status);
         assert_eq!(warm.iterations, warm_without.iterations);
     }
+    // a solve that ran out of iterations has none left for a retry
+    let short = |retry_penalty| {
+        DdpSolver::new(DdpSettings {
+            max_iterations: 5,
+            retry_penalty,
+            ..DdpSettings::default()
+        })
+    };
+    let problem = drawn_problem(100, 19);
+    let (a, b) = (
+        short(1e5).solve(&problem, None, &mut |_| {}),
+        short(0.0).solve(&problem, None, &mut |_| {}),
+    );
+    assert_eq!((a.status, a.iterations), (SolveStatus::MaxIterations, 5));
+    assert_eq!((b.status, b.iterations), (a.status, a.iterations));
 }
 
 #[test]

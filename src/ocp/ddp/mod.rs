@@ -85,17 +85,20 @@
 //! converges at once.
 //!
 //! # Retry of a failed cold solve
-//! A solve from the default initial guess that does not converge is solved once more from the
-//! same guess with both initial penalties raised to [`DdpSettings::retry_penalty`] (default
-//! 1e5, 100× the default ones; 0: no retry): a stronger pull toward the target from the first
-//! iteration leaves the basins where the augmented Lagrangian settles short of a reachable
-//! target or wanders for the whole iteration budget. The retry's solution is returned if it
-//! converged, else the first attempt's; the iterations reported are both attempts' together.
-//! A warm-started solve is not retried (its caller, e.g. an IRL trial, has a better start to
-//! fall back on). On 3 000 random 2-DOF problems (`tests/solver_robustness.rs`, seeds
-//! 100–129), 53 of the 2 478 reachable ones failed without the retry and 27 with it (none new);
-//! a converged solve is the same as without the retry, bit for bit. A run file's DDP settings
-//! written before the retry existed read with it on.
+//! A solve from the default initial guess that ends `Infeasible` or `NumericalFailure` before
+//! [`DdpSettings::max_iterations`] is solved once more from the same guess, with both initial
+//! penalties raised to [`DdpSettings::retry_penalty`] (default 1e5, 100× the default ones; 0:
+//! no retry) and the iterations the first attempt left (`max_iterations` bounds both
+//! together, so a `MaxIterations` solve is not retried): a stronger pull toward the target from
+//! the first iteration leaves the basins where the augmented Lagrangian settles short of a
+//! reachable target. The retry's solution is returned if it converged, else the first
+//! attempt's; the iterations reported (and seen by the observer, numbered from 1 again for the
+//! retry) are both attempts'. A warm-started solve is not retried (its caller, e.g. an IRL
+//! trial, has a better start to fall back on). On 3 000 random 2-DOF problems
+//! (`tests/solver_robustness.rs`, seeds 100–129), 53 of the 2 478 reachable ones failed
+//! without the retry and 38 with it (none new); a converged solve is the same as without the
+//! retry, bit for bit. A run file's DDP settings written before the retry existed read with it
+//! on.
 //!
 //! Non-convergence is a status: [`SolveStatus::MaxIterations`], [`SolveStatus::Infeasible`],
 //! [`SolveStatus::NumericalFailure`] (a NaN or a dynamics error, or the regularisation
@@ -173,9 +176,10 @@ pub struct DdpSettings {
     /// correction to the Gauss–Newton blocks kept while the exact steps contract it (module
     /// doc); back to Gauss–Newton after a failed line search. Default true.
     pub exact_hessian_fallback: bool,
-    /// A solve from the default initial guess that does not converge is solved again from it
-    /// with both initial penalties (`penalty_equality`, `penalty_bound`) raised to at least
-    /// this (module doc, "Retry of a failed cold solve"); 0: no retry. Default 1e5.
+    /// A solve from the default initial guess that ends `Infeasible` or `NumericalFailure` is
+    /// solved again from it, within the iterations left of `max_iterations`, with both initial
+    /// penalties (`penalty_equality`, `penalty_bound`) raised to at least this (module doc,
+    /// "Retry of a failed cold solve"); 0: no retry. Default 1e5.
     pub retry_penalty: f64,
 }
 
@@ -340,9 +344,9 @@ impl DdpSolver {
         (solution, profile)
     }
 
-    /// The settings of the retry of a failed cold solve ([`DdpSettings::retry_penalty`]), or
-    /// None when `first` needs none (converged, warm-started, retry off, or penalties already
-    /// at least the retry's).
+    /// The settings of the retry of a failed cold solve ([`DdpSettings::retry_penalty`]; the
+    /// iterations `first` left of `max_iterations`), or None when there is none (converged,
+    /// warm-started, retry off, penalties already at least the retry's, or no iterations left).
     fn retry_settings(
         &self,
         warm_start: Option<&Trajectory>,
@@ -350,12 +354,19 @@ impl DdpSolver {
     ) -> Option<DdpSettings> {
         let s = &self.settings;
         let stronger = s.retry_penalty > s.penalty_equality || s.retry_penalty > s.penalty_bound;
-        if warm_start.is_some() || first.status == super::SolveStatus::Converged || !stronger {
+        // max_iterations bounds both attempts together
+        let left = s.max_iterations.saturating_sub(first.iterations);
+        if warm_start.is_some()
+            || first.status == super::SolveStatus::Converged
+            || !stronger
+            || left == 0
+        {
             return None;
         }
         Some(DdpSettings {
             penalty_equality: s.penalty_equality.max(s.retry_penalty),
             penalty_bound: s.penalty_bound.max(s.retry_penalty),
+            max_iterations: left,
             ..s.clone()
         })
     }

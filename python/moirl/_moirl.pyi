@@ -302,7 +302,8 @@ class Run:
     @property
     def fits(self) -> List[Dict[str, Any]]:
         """One dict per fit: id, protocol, error, ocp_solves, time_s, training, covered,
-        history (merit, step, accepted, ocp_solves, time_s, n_windows, kind, selection; sensitivity_failures when not 0)."""
+        history (merit, step, accepted, ocp_solves, time_s, n_windows, kind, selection;
+        sensitivity_failures when not 0)."""
     @property
     def predictions(self) -> List[Dict[str, Any]]:
         """The converged predictions: fit, subject, posture, trial, q (T_d+1, n) rad."""

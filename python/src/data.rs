@@ -229,7 +229,8 @@ impl Run {
 
     /// One dict per fit: id, protocol, error (None unless it failed), ocp_solves, time_s,
     /// training and covered (trial ids `subject/posture/trial`), history (one dict per IRL
-    /// iteration: merit, step, accepted, ocp_solves, time_s, n_windows, kind, selection, and sensitivity_failures when not 0).
+    /// iteration: merit, step, accepted, ocp_solves, time_s, n_windows, kind, selection, and
+    /// sensitivity_failures when not 0).
     #[getter]
     fn fits<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         let trials = &self.run.manifest.trials;

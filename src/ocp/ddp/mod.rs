@@ -391,9 +391,10 @@ impl OcpSolver for DdpSolver {
     }
 
     /// Solves `problem` from `warm_start` (else [`OcpProblem::initial_guess`], retried once
-    /// with stronger penalties if it does not converge: module doc); `observer` is called once
-    /// per DDP iteration with the cost, the KKT residual of the new iterate and the accepted
-    /// step (0 after a failed line search).
+    /// with stronger penalties if it ends `Infeasible` or `NumericalFailure` with iterations
+    /// left: module doc); `observer` is called once per DDP iteration of either attempt with
+    /// the cost, the KKT residual of the new iterate and the accepted step (0 after a failed
+    /// line search).
     fn solve(
         &self,
         problem: &OcpProblem,

@@ -2514,22 +2514,84 @@ mod tests {
         }
     }
 
-    /// A solver that counts its solves and hands out a DDP copy (counting in `copies`) when
-    /// asked for a looser tolerance, recording what it was asked.
-    struct Recording {
-        inner: crate::ocp::ddp::DdpSolver,
-        solves: std::sync::atomic::AtomicUsize,
-        copies: std::sync::Arc<std::sync::atomic::AtomicUsize>,
-        asked: std::sync::Mutex<Vec<f64>>,
+    /// Solves of a [`Counting`] solver: cold, warm-started, and those that did not converge.
+    #[derive(Default)]
+    struct Counts {
+        cold: std::sync::atomic::AtomicUsize,
+        warm: std::sync::atomic::AtomicUsize,
+        unconverged: std::sync::atomic::AtomicUsize,
     }
 
-    /// A DDP solver that adds its solves to a shared count.
-    struct CountingCopy<'a> {
+    impl Counts {
+        fn cold(&self) -> usize {
+            self.cold.load(std::sync::atomic::Ordering::Relaxed)
+        }
+        fn warm(&self) -> usize {
+            self.warm.load(std::sync::atomic::Ordering::Relaxed)
+        }
+        fn unconverged(&self) -> usize {
+            self.unconverged.load(std::sync::atomic::Ordering::Relaxed)
+        }
+        fn all(&self) -> usize {
+            self.cold() + self.warm()
+        }
+    }
+
+    /// A solver that counts its solves in `counts` and, when `copies` is set, hands out the
+    /// inner solver's loosened or capped copies counting theirs there (a copy hands out none),
+    /// recording what it was asked; a capped copy checks that no solve exceeds its cap.
+    struct Counting<'a> {
         inner: Box<dyn OcpSolver + 'a>,
-        solves: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+        counts: std::sync::Arc<Counts>,
+        copies: Option<std::sync::Arc<Counts>>,
+        cap: Option<usize>,
+        asked_tolerances: std::sync::Mutex<Vec<f64>>,
+        asked_caps: std::sync::Mutex<Vec<usize>>,
     }
 
-    impl OcpSolver for CountingCopy<'_> {
+    impl<'a> Counting<'a> {
+        /// DDP with its default settings, handing out copies.
+        fn ddp() -> Self {
+            Self::wrapping(
+                Box::new(crate::ocp::ddp::DdpSolver::default()),
+                Some(Default::default()),
+                None,
+            )
+        }
+
+        fn wrapping(
+            inner: Box<dyn OcpSolver + 'a>,
+            copies: Option<std::sync::Arc<Counts>>,
+            cap: Option<usize>,
+        ) -> Self {
+            Self {
+                inner,
+                counts: Default::default(),
+                copies,
+                cap,
+                asked_tolerances: Default::default(),
+                asked_caps: Default::default(),
+            }
+        }
+
+        /// A copy of `inner` counting into `copies` (None when this solver hands out none).
+        fn copy<'s>(
+            &'s self,
+            inner: Option<Box<dyn OcpSolver + 's>>,
+            cap: Option<usize>,
+        ) -> Option<Box<dyn OcpSolver + 's>> {
+            let copies = self.copies.as_ref()?;
+            let mut copy = Counting::wrapping(inner?, None, cap);
+            copy.counts = copies.clone();
+            Some(Box::new(copy))
+        }
+
+        fn copies(&self) -> &Counts {
+            self.copies.as_deref().expect("a solver handing out copies")
+        }
+    }
+
+    impl OcpSolver for Counting<'_> {
         fn name(&self) -> &str {
             "ddp"
         }
@@ -2539,35 +2601,43 @@ mod tests {
             warm_start: Option<&Trajectory>,
             observer: &mut dyn FnMut(&crate::ocp::IterationReport),
         ) -> OcpSolution {
-            self.solves
-                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            self.inner.solve(problem, warm_start, observer)
-        }
-    }
-
-    impl OcpSolver for Recording {
-        fn name(&self) -> &str {
-            "ddp"
-        }
-        fn solve(
-            &self,
-            problem: &OcpProblem,
-            warm_start: Option<&Trajectory>,
-            observer: &mut dyn FnMut(&crate::ocp::IterationReport),
-        ) -> OcpSolution {
-            self.solves
-                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            self.inner.solve(problem, warm_start, observer)
+            use std::sync::atomic::Ordering::Relaxed;
+            let count = if warm_start.is_some() {
+                &self.counts.warm
+            } else {
+                &self.counts.cold
+            };
+            count.fetch_add(1, Relaxed);
+            let solution = self.inner.solve(problem, warm_start, observer);
+            if let Some(cap) = self.cap {
+                assert!(solution.iterations <= cap);
+            }
+            if solution.status != SolveStatus::Converged {
+                self.counts.unconverged.fetch_add(1, Relaxed);
+            }
+            solution
         }
         fn with_stationarity_tolerance_at_least(
             &self,
             tolerance: f64,
         ) -> Option<Box<dyn OcpSolver + '_>> {
-            self.asked.lock().unwrap().push(tolerance);
-            Some(Box::new(CountingCopy {
-                inner: self.inner.with_stationarity_tolerance_at_least(tolerance)?,
-                solves: self.copies.clone(),
-            }))
+            self.copies.as_ref()?;
+            self.asked_tolerances.lock().unwrap().push(tolerance);
+            self.copy(
+                self.inner.with_stationarity_tolerance_at_least(tolerance),
+                None,
+            )
+        }
+        fn with_max_iterations_at_most(
+            &self,
+            iterations: usize,
+        ) -> Option<Box<dyn OcpSolver + '_>> {
+            self.copies.as_ref()?;
+            self.asked_caps.lock().unwrap().push(iterations);
+            self.copy(
+                self.inner.with_max_iterations_at_most(iterations),
+                Some(iterations),
+            )
         }
     }
 
@@ -2577,32 +2647,28 @@ mod tests {
     /// demonstrations learn the same weights to 1e-3 (relative to the largest).
     #[test]
     fn the_fit_predicts_with_the_solver_loosened_to_the_prediction_tolerance() {
-        use std::sync::atomic::Ordering::Relaxed;
         let (demos, mut problems, _) = bent_demonstrations();
         let mut learned = Vec::new();
         for tolerance in [1e-6, 0.0] {
-            let solver = Recording {
-                inner: crate::ocp::ddp::DdpSolver::default(),
-                solves: Default::default(),
-                copies: Default::default(),
-                asked: Default::default(),
-            };
+            let solver = Counting::ddp();
             let irl = GradientIrl {
                 settings: GradientIrlSettings {
                     prediction_tolerance: tolerance,
+                    // the trial cap's copies apart (its own test below)
+                    trial_iterations: 0,
                     ..GradientIrlSettings::default()
                 },
             };
             let fit = irl
                 .fit(&demos, &mut problems, &solver, &mut |_| {})
                 .unwrap();
-            let (direct, copies) = (solver.solves.load(Relaxed), solver.copies.load(Relaxed));
+            let (direct, copies) = (solver.counts.all(), solver.copies().all());
             eprintln!("tolerance {tolerance}: {direct} direct, {copies} loosened solves");
             if tolerance > 0.0 {
-                assert_eq!(*solver.asked.lock().unwrap(), vec![1e-6]);
+                assert_eq!(*solver.asked_tolerances.lock().unwrap(), vec![1e-6]);
                 assert_eq!((direct, copies), (0, fit.ocp_solves));
             } else {
-                assert!(solver.asked.lock().unwrap().is_empty());
+                assert!(solver.asked_tolerances.lock().unwrap().is_empty());
                 assert_eq!((direct, copies), (fit.ocp_solves, 0));
             }
             learned.push(fit.schedule.windows.concat());
@@ -2613,103 +2679,15 @@ mod tests {
         }
     }
 
-    /// A DDP solver that counts its cold and warm solves, and hands out capped copies that
-    /// count theirs (warm ones apart), recording the caps asked for.
-    struct Capping {
-        inner: crate::ocp::ddp::DdpSolver,
-        cold: std::sync::atomic::AtomicUsize,
-        warm: std::sync::atomic::AtomicUsize,
-        capped_warm: std::sync::Arc<std::sync::atomic::AtomicUsize>,
-        capped_cold: std::sync::Arc<std::sync::atomic::AtomicUsize>,
-        unconverged: std::sync::Arc<std::sync::atomic::AtomicUsize>,
-        asked: std::sync::Mutex<Vec<usize>>,
-    }
-
-    struct CappedCopy {
-        inner: crate::ocp::ddp::DdpSolver,
-        warm: std::sync::Arc<std::sync::atomic::AtomicUsize>,
-        cold: std::sync::Arc<std::sync::atomic::AtomicUsize>,
-        unconverged: std::sync::Arc<std::sync::atomic::AtomicUsize>,
-    }
-
-    impl OcpSolver for CappedCopy {
-        fn name(&self) -> &str {
-            "ddp"
-        }
-        fn solve(
-            &self,
-            problem: &OcpProblem,
-            warm_start: Option<&Trajectory>,
-            observer: &mut dyn FnMut(&crate::ocp::IterationReport),
-        ) -> OcpSolution {
-            let count = if warm_start.is_some() {
-                &self.warm
-            } else {
-                &self.cold
-            };
-            count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            let solution = self.inner.solve(problem, warm_start, observer);
-            assert!(solution.iterations <= self.inner.settings.max_iterations);
-            if solution.status != SolveStatus::Converged {
-                self.unconverged
-                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            }
-            solution
-        }
-    }
-
-    impl OcpSolver for Capping {
-        fn name(&self) -> &str {
-            "ddp"
-        }
-        fn solve(
-            &self,
-            problem: &OcpProblem,
-            warm_start: Option<&Trajectory>,
-            observer: &mut dyn FnMut(&crate::ocp::IterationReport),
-        ) -> OcpSolution {
-            let count = if warm_start.is_some() {
-                &self.warm
-            } else {
-                &self.cold
-            };
-            count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            self.inner.solve(problem, warm_start, observer)
-        }
-        fn with_max_iterations_at_most(
-            &self,
-            iterations: usize,
-        ) -> Option<Box<dyn OcpSolver + '_>> {
-            self.asked.lock().unwrap().push(iterations);
-            let mut settings = self.inner.settings.clone();
-            settings.max_iterations = iterations;
-            Some(Box::new(CappedCopy {
-                inner: crate::ocp::ddp::DdpSolver::new(settings),
-                warm: self.capped_warm.clone(),
-                cold: self.capped_cold.clone(),
-                unconverged: self.unconverged.clone(),
-            }))
-        }
-    }
-
     /// [`GradientIrlSettings::trial_iterations`]: every warm-started prediction of the default
     /// fit (trials, hints) goes to the solver's copy capped at 50 iterations, every cold one
     /// to the solver itself. With a cap of 1 iteration most trials cannot converge: they are
     /// rejected like worse trials, and the fit still ends with a result (never an error).
     #[test]
     fn warm_started_predictions_are_capped_and_a_capped_failure_rejects_the_trial() {
-        use std::sync::atomic::Ordering::Relaxed;
         let (demos, mut problems, _) = bent_demonstrations();
         for cap in [50, 1] {
-            let solver = Capping {
-                inner: crate::ocp::ddp::DdpSolver::default(),
-                cold: Default::default(),
-                warm: Default::default(),
-                capped_warm: Default::default(),
-                capped_cold: Default::default(),
-                unconverged: Default::default(),
-                asked: Default::default(),
-            };
+            let solver = Counting::ddp();
             let irl = GradientIrl {
                 settings: GradientIrlSettings {
                     prediction_tolerance: 0.0,
@@ -2720,11 +2698,8 @@ mod tests {
             let fit = irl
                 .fit(&demos, &mut problems, &solver, &mut |_| {})
                 .unwrap();
-            let (cold, warm) = (solver.cold.load(Relaxed), solver.warm.load(Relaxed));
-            let (capped_warm, capped_cold) = (
-                solver.capped_warm.load(Relaxed),
-                solver.capped_cold.load(Relaxed),
-            );
+            let (cold, warm) = (solver.counts.cold(), solver.counts.warm());
+            let (capped_warm, capped_cold) = (solver.copies().warm(), solver.copies().cold());
             eprintln!(
                 "cap {cap}: {cold} cold, {warm} warm by the solver, {capped_warm} warm by the capped copy, stop {:?}",
                 fit.stop
@@ -2732,13 +2707,14 @@ mod tests {
             assert_eq!((warm, capped_cold), (0, 0));
             assert!(capped_warm > 0 && cold > 0);
             assert_eq!(cold + capped_warm, fit.ocp_solves);
-            assert!(solver.asked.lock().unwrap().iter().all(|&n| n == cap));
+            assert!(solver.asked_caps.lock().unwrap().iter().all(|&n| n == cap));
+            assert!(solver.asked_tolerances.lock().unwrap().is_empty());
             let accepted = fit
                 .history
                 .iter()
                 .filter(|h| h.kind == IterationKind::Step && h.accepted)
                 .count();
-            let unconverged = solver.unconverged.load(Relaxed);
+            let unconverged = solver.copies().unconverged();
             if cap == 50 {
                 assert!(accepted > 0);
             } else {

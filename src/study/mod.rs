@@ -772,20 +772,12 @@ impl OcpSolver for Interruptible<'_> {
         &self,
         tolerance: f64,
     ) -> Option<Box<dyn OcpSolver + '_>> {
-        let inner = self.inner.with_stationarity_tolerance_at_least(tolerance)?;
-        Some(Box::new(InterruptibleCopy {
-            inner,
-            parent: self,
-        }))
+        self.cancelled_with(self.inner.with_stationarity_tolerance_at_least(tolerance))
     }
 
     /// The inner solver's copy (if it has one), under the same cancellation.
     fn with_max_iterations_at_most(&self, iterations: usize) -> Option<Box<dyn OcpSolver + '_>> {
-        let inner = self.inner.with_max_iterations_at_most(iterations)?;
-        Some(Box::new(InterruptibleCopy {
-            inner,
-            parent: self,
-        }))
+        self.cancelled_with(self.inner.with_max_iterations_at_most(iterations))
     }
 }
 
@@ -816,23 +808,28 @@ impl OcpSolver for InterruptibleCopy<'_> {
         &self,
         tolerance: f64,
     ) -> Option<Box<dyn OcpSolver + '_>> {
-        let inner = self.inner.with_stationarity_tolerance_at_least(tolerance)?;
-        Some(Box::new(InterruptibleCopy {
-            inner,
-            parent: self.parent,
-        }))
+        self.parent
+            .cancelled_with(self.inner.with_stationarity_tolerance_at_least(tolerance))
     }
 
     fn with_max_iterations_at_most(&self, iterations: usize) -> Option<Box<dyn OcpSolver + '_>> {
-        let inner = self.inner.with_max_iterations_at_most(iterations)?;
-        Some(Box::new(InterruptibleCopy {
-            inner,
-            parent: self.parent,
-        }))
+        self.parent
+            .cancelled_with(self.inner.with_max_iterations_at_most(iterations))
     }
 }
 
 impl Interruptible<'_> {
+    /// `copy` (a solver's copy, if it has one) cancelled with this run.
+    fn cancelled_with<'s>(
+        &'s self,
+        copy: Option<Box<dyn OcpSolver + 's>>,
+    ) -> Option<Box<dyn OcpSolver + 's>> {
+        Some(Box::new(InterruptibleCopy {
+            inner: copy?,
+            parent: self,
+        }))
+    }
+
     /// `solver`'s solve, or, once the run is cancelled, an unsolved failure at once (and the
     /// case marked interrupted).
     fn solve_unless_cancelled(

@@ -10,17 +10,17 @@ use moirl::ocp::{
     solver_by_name, IterationReport, OcpProblem, OcpSolution, OcpSolver, SolveStatus, Trajectory,
 };
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 const FEATURES: [&str; 3] = ["joint_acceleration", "torque_change", "hand_velocity"];
 
-/// Counts the solves it forwards.
-struct Counting {
-    inner: Box<dyn OcpSolver>,
-    calls: AtomicUsize,
+/// Counts the solves it forwards into `calls` (shared with whoever made it).
+struct Counting<'a> {
+    inner: Box<dyn OcpSolver + 'a>,
+    calls: Arc<AtomicUsize>,
 }
 
-impl OcpSolver for Counting {
+impl OcpSolver for Counting<'_> {
     fn name(&self) -> &str {
         "counting"
     }
@@ -66,7 +66,7 @@ fn bilevel_recovers_fixed_weights_from_noiseless_demonstrations() {
     let truth = vec![1.0, 2.0e-4, 1.5];
     let solver = Counting {
         inner: solver_by_name("sqp").unwrap(),
-        calls: AtomicUsize::new(0),
+        calls: Default::default(),
     };
     let postures: [[f64; 2]; 2] = [[0.0, 0.5], [0.4, 1.6]];
     let demos = noiseless_demonstrations(&postures, &truth, &solver);
@@ -289,32 +289,12 @@ fn bilevel_joint_rmse_objective_is_the_joint_angle_rmse() {
 }
 
 /// A DDP solver that counts its solves and, asked for a looser tolerance, records it and hands
-/// out a DDP copy that counts into `copies`.
+/// out DDP's copy counting into `copies`.
 struct Loosening {
     inner: moirl::ocp::ddp::DdpSolver,
     direct: AtomicUsize,
-    copies: std::sync::Arc<AtomicUsize>,
+    copies: Arc<AtomicUsize>,
     asked: Mutex<Vec<f64>>,
-}
-
-struct CountingCopy {
-    inner: moirl::ocp::ddp::DdpSolver,
-    calls: std::sync::Arc<AtomicUsize>,
-}
-
-impl OcpSolver for CountingCopy {
-    fn name(&self) -> &str {
-        "ddp"
-    }
-    fn solve(
-        &self,
-        p: &OcpProblem,
-        warm: Option<&Trajectory>,
-        obs: &mut dyn FnMut(&IterationReport),
-    ) -> OcpSolution {
-        self.calls.fetch_add(1, Ordering::Relaxed);
-        self.inner.solve(p, warm, obs)
-    }
 }
 
 impl OcpSolver for Loosening {
@@ -335,10 +315,8 @@ impl OcpSolver for Loosening {
         tolerance: f64,
     ) -> Option<Box<dyn OcpSolver + '_>> {
         self.asked.lock().unwrap().push(tolerance);
-        let mut settings = self.inner.settings.clone();
-        settings.stationarity_tolerance = settings.stationarity_tolerance.max(tolerance);
-        Some(Box::new(CountingCopy {
-            inner: moirl::ocp::ddp::DdpSolver::new(settings),
+        Some(Box::new(Counting {
+            inner: self.inner.with_stationarity_tolerance_at_least(tolerance)?,
             calls: self.copies.clone(),
         }))
     }

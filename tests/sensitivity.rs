@@ -49,9 +49,13 @@ fn solvers_under_test() -> Vec<Vec<Box<dyn OcpSolver>>> {
 /// The re-solves of the finite differences: the tightest tolerance either solver reaches
 /// (the DDP stalls near 1e-9 on some rest cases, the SQP goes to 1e-11).
 fn oracle_solvers() -> Vec<Box<dyn OcpSolver>> {
-    // warm-started next to the solution: a few iterations or none
+    // warm-started next to the solution: a few iterations or none. SQP at 1e-10 before DDP:
+    // on case c (the weight of feature 1) SQP does not reach 1e-11 in 20 iterations, and DDP's
+    // re-solve at 1e-10 stops with a KKT residual of 3e-10 (with its secant correction;
+    // 6e-11 without), differences good to 2e-5; SQP's at 1e-10 reaches 2e-11 (2e-7)
     vec![
         sqp(1e-11, 20),
+        sqp(1e-10, 40),
         ddp(1e-10, 60),
         ddp(1e-9, 200),
         sqp(3e-9, 100),

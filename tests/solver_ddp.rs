@@ -141,6 +141,52 @@ fn reaches_the_reference_optima_with_active_bounds() {
     check_reference_rows("ocp_active_bounds.json", &["b_strong"]);
 }
 
+/// The secant correction of the Gauss–Newton blocks (`DdpSettings::secant_correction`, on by
+/// default) shortens the linear tail of the iteration: on every reference DOC it reaches the
+/// reference optimum in at most the iterations of the solve without it, and in fewer over all
+/// (observed 150 against 173: b_strong 26 → 22, free (1.5, 2.0) 9 → 7).
+#[test]
+fn the_secant_correction_reaches_the_optima_in_fewer_iterations() {
+    let with = DdpSolver::default();
+    assert!(with.settings.secant_correction);
+    let without = DdpSolver::new(DdpSettings {
+        secant_correction: false,
+        ..DdpSettings::default()
+    });
+    let (mut total_with, mut total_without) = (0, 0);
+    for file in ["ocp_solutions.json", "ocp_active_bounds.json"] {
+        for (label, row) in reference_rows(file) {
+            let problem = reference_problem(&row);
+            let reference = reference_trajectory(&row);
+            let a = with.solve(&problem, None, &mut |_| {});
+            let b = without.solve(&problem, None, &mut |_| {});
+            println!(
+                "  {label:34} {} it with the secant correction, {} without",
+                a.iterations, b.iterations
+            );
+            assert_eq!(a.status, SolveStatus::Converged, "{label}");
+            assert_eq!(b.status, SolveStatus::Converged, "{label}");
+            assert!(a.iterations <= b.iterations, "{label}");
+            let (dcost, dqv, du) = deviations(&a, &row, &reference, problem.nv());
+            let lower =
+                row.get("case").and_then(|c| c.as_str()) == Some("b_strong") && dcost < -1e-6;
+            assert!(
+                lower || (dcost.abs() <= COST_TOL && dqv <= QV_TOL && du <= U_TOL),
+                "{label}: cost {dcost:e}, q,v {dqv:e}, u {du:e}"
+            );
+            let (_, dqv_ab, du_ab) = deviations(&a, &row, &b.trajectory, problem.nv());
+            assert!(
+                dqv_ab <= 1e-6 && du_ab <= 1e-5,
+                "{label}: the two optima differ"
+            );
+            total_with += a.iterations;
+            total_without += b.iterations;
+        }
+    }
+    println!("  total {total_with} iterations with, {total_without} without");
+    assert!(total_with < total_without);
+}
+
 #[test]
 fn warm_start_at_the_reference_converges_at_once() {
     let solver = DdpSolver::default();

@@ -385,3 +385,43 @@ fn sqp_agrees_with_ddp_on_random_problems() {
     // same optimum: same trajectory (observed 1.7e-5)
     assert!(worst_same <= 2e-3, "{worst_same}");
 }
+
+/// The secant correction of DDP's Gauss–Newton blocks (`DdpSettings::secant_correction`) on
+/// the draws of seeds 100–129: the same 38 of the 2 478 reachable problems fail with it as
+/// without it, in 55 669 iterations over the converged ones against 60 411. Two draws failed
+/// with first versions of it and converge now: seed 115, case 43 when it was learnt while the
+/// augmented Lagrangian still moved the multipliers (violation 0.28; now only below 1e-4), and
+/// seed 125, case 30 when the line search refused a step at the round-off floor (its band now
+/// 1e-13 of the merit instead of 1e-14). Each converges to a KKT point with and without it, to
+/// the same optimum.
+#[test]
+fn the_secant_correction_keeps_two_hard_draws_converging() {
+    use moirl::ocp::ddp::{DdpSettings, DdpSolver};
+    use moirl::ocp::OcpSolver;
+    let with = DdpSolver::default();
+    assert!(with.settings.secant_correction);
+    let without = DdpSolver::new(DdpSettings {
+        secant_correction: false,
+        ..DdpSettings::default()
+    });
+    for (seed, case) in [(115, 43), (125, 30)] {
+        let problem = drawn_problem(seed, case);
+        let tag = format!("seed {seed}, case {case}");
+        let a = with.solve(&problem, None, &mut |_| {});
+        let b = without.solve(&problem, None, &mut |_| {});
+        println!(
+            "{tag}: {} iterations with the correction, {} without",
+            a.iterations, b.iterations
+        );
+        for sol in [&a, &b] {
+            assert_eq!(sol.status, SolveStatus::Converged, "{tag}");
+            assert_kkt(&tag, sol);
+        }
+        assert!(
+            (a.cost - b.cost).abs() <= 1e-8 * b.cost.abs(),
+            "{tag}: costs {} and {}",
+            a.cost,
+            b.cost
+        );
+    }
+}

@@ -33,6 +33,17 @@
 //!    contracts the stationarity by less than ½, which differences anew. Warm-started solves of
 //!    inverse optimal control (the DOC again with slightly other weights) stall this way after
 //!    about five Gauss–Newton steps and then converge in two or three exact ones.
+//!    Otherwise, near the solution (stationarity ≤ 1e-2 · s_d and every equality and bound
+//!    violated by at most 1e-4), the Gauss–Newton blocks get a **secant correction** `C_k`
+//!    (module `secant`, [`DdpSettings::secant_correction`]): after each step, the symmetric
+//!    rank-one update that makes `(G_k + C_k) s_k = y_k`, `s_k` the knot's step and `y_k` the
+//!    change of its Lagrangian gradient `∇(l_k + λ_{k+1}ᵀF)` along it (costates of the previous
+//!    iterate) — the curvature the Gauss–Newton blocks leave out, learnt from the derivatives
+//!    the iteration computes anyway. It shortens the linear tail (on the reference DOCs 173 →
+//!    150 iterations, −6 % instructions); a step taken with it that is not a full step
+//!    contracting the stationarity by ½, or a `Q_uu` it makes indefinite, ends it for the
+//!    solve (the step re-solved with the Gauss–Newton blocks), and a failed line search resets
+//!    it.
 //! 2. **Backward pass** (FDDP Riccati recursion, Levenberg–Marquardt regularisation `r`):
 //!    `V_x(T) = C_xᵀμ̃ + ∂ψ_b/∂x_T`,
 //!    `V_xx(T) = ρ_e C_xᵀC_x + PSD(Σ μ̃_i ∇²c_i) + ∂²ψ_b/∂x_T²`; for k = T−1…0, with
@@ -107,6 +118,7 @@
 mod augmented;
 mod fixed;
 mod linalg;
+mod secant;
 mod solver;
 
 #[cfg(doc)]
@@ -181,6 +193,11 @@ pub struct DdpSettings {
     /// penalties (`penalty_equality`, `penalty_bound`) raised to at least this (module doc,
     /// "Retry of a failed cold solve"); 0: no retry. Default 1e5.
     pub retry_penalty: f64,
+    /// Add a secant (SR1) correction of the Gauss–Newton knot blocks near the solution,
+    /// learnt from the iteration’s own steps (module doc, step 1), while the
+    /// exact-Hessian fallback is not in use. Default true; a settings or run file without it
+    /// reads true.
+    pub secant_correction: bool,
 }
 
 impl Default for DdpSettings {
@@ -209,6 +226,7 @@ impl Default for DdpSettings {
             estimate_multipliers: true,
             exact_hessian_fallback: true,
             retry_penalty: 1e5,
+            secant_correction: true,
         }
     }
 }

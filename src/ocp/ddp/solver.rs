@@ -7,6 +7,7 @@ use super::linalg::{
     cholesky_in_place, cholesky_solve, gemm_nn, gemm_nn_block, gemm_tn, gemm_tn_block, gemv_n,
     gemv_t, neg_solve_matrix, neg_solve_vector, psd_part, symmetrize,
 };
+use super::secant::{add_block_correction, lagrangian_gradient, sr1_update};
 use super::DdpSettings;
 use crate::ocp::profile::Profiler;
 use crate::ocp::{
@@ -18,6 +19,19 @@ use nalgebra::{DMatrix, DVector};
 /// An exact-Hessian iteration reuses the last differenced Hessian correction while its steps
 /// multiply the stationarity by at most this factor (see `Run::exact_hessians_inner`).
 const HESSIAN_REUSE_CONTRACTION: f64 = 0.5;
+
+/// The secant correction ([`super::secant`]) is learnt and used only while the stationarity is
+/// at most this (times the stopping test's scale `s_d`): far from the solution the steps and
+/// costates change too much between iterations for a secant pair to describe the curvature at
+/// the next iterate (used from the first iteration, it doubled the iterations on the reference
+/// DOCs).
+const SECANT_START: f64 = 1e-2;
+
+/// … and while the largest violation of the terminal equalities and bounds is at most this
+/// (m, rad, rad/s, N·m): while the augmented Lagrangian's outer loop still moves the
+/// multipliers, a secant pair mixes two subproblems (on 3 000 random problems, without this
+/// test one more solve failed than without the correction).
+const SECANT_FEASIBILITY: f64 = 1e-4;
 
 /// Everything one solve needs: the problem-specific parts, the iteration state, and the
 /// buffers [`Buffers`] whose sizes depend only on the dimensions (kept across solves, see
@@ -52,6 +66,13 @@ pub(crate) struct Run<'a> {
     correction_valid: bool,
     correction_refresh: bool,
     correction_uses: usize,
+    /// Secant correction ([`super::secant`]): how many SR1 updates `b.secant_correction`
+    /// holds since it was last reset, and whether the knot blocks include it now.
+    secant_updates: usize,
+    secant_applied: bool,
+    /// Set for the rest of the solve once a step taken with the correction was not a full
+    /// step contracting the stationarity by at least ½.
+    secant_off: bool,
     /// μ̃ = μ + ρ_e c (given away with the solution).
     mu_tilde: Vec<f64>,
     /// The buffers of the recursion, line search and multiplier sweeps.
@@ -188,6 +209,14 @@ struct Buffers {
     /// they contract the stationarity ([`HESSIAN_REUSE_CONTRACTION`]). Read only after this
     /// solve wrote it (`Run::correction_valid`), so not zeroed between solves.
     hessian_correction: Vec<f64>,
+    /// Per running knot, the secant correction `C_k` ([`super::secant`]; layout as
+    /// `hessian_correction`), the knot Lagrangian gradient at the iterate with its costates
+    /// (`(nx+nu)` each, recorded before the line search), and scratch.
+    secant_correction: Vec<f64>,
+    secant_gradient: Vec<f64>,
+    secant_s: Vec<f64>,
+    secant_y: Vec<f64>,
+    secant_r: Vec<f64>,
 }
 
 impl Buffers {
@@ -262,6 +291,11 @@ impl Buffers {
             jac_m: DMatrix::zeros(m, nx),
             xpert: zx,
             hessian_correction: vec![0.0; t * (nx + nu) * (nx + nu)],
+            secant_correction: vec![0.0; t * (nx + nu) * (nx + nu)],
+            secant_gradient: vec![0.0; t * (nx + nu)],
+            secant_s: vec![0.0; nx + nu],
+            secant_y: vec![0.0; nx + nu],
+            secant_r: vec![0.0; nx + nu],
         }
     }
 
@@ -360,6 +394,11 @@ impl Buffers {
             &mut b.dmu,
             &mut b.ctry,
             &mut b.mu_saved,
+            &mut b.secant_correction,
+            &mut b.secant_gradient,
+            &mut b.secant_s,
+            &mut b.secant_y,
+            &mut b.secant_r,
         ] {
             v.fill(0.0);
         }
@@ -449,6 +488,9 @@ impl<'a> Run<'a> {
             correction_valid: false,
             correction_refresh: true,
             correction_uses: 0,
+            secant_updates: 0,
+            secant_applied: false,
+            secant_off: false,
             mu_tilde: vec![0.0; m],
             b: take_buffers(problem),
             cost: 0.0,
@@ -716,20 +758,7 @@ impl<'a> Run<'a> {
         if self.correction_valid && !self.correction_refresh {
             let kept = self.b.hessian_correction.chunks_exact(n * n);
             for (kd, e) in self.b.kd.iter_mut().zip(kept) {
-                let e = |i: usize, j: usize| e[i + j * n];
-                for a in 0..nx {
-                    for b in 0..nx {
-                        kd.lxx[(a, b)] += e(a, b);
-                    }
-                }
-                for a in 0..nu {
-                    for b in 0..nx {
-                        kd.lux[(a, b)] += e(nx + a, b);
-                    }
-                    for b in 0..nu {
-                        kd.luu[(a, b)] += e(nx + a, nx + b);
-                    }
-                }
+                add_block_correction(kd, e, 1.0);
             }
             return Ok(());
         }
@@ -814,6 +843,67 @@ impl<'a> Run<'a> {
         self.correction_refresh = false;
         self.correction_uses = 0;
         Ok(())
+    }
+
+    /// Records every knot's Lagrangian gradient `∇L_k(z_k; λ_{k+1})` at the iterate with its
+    /// costates, for the secant update after the step ([`super::secant`]).
+    fn secant_record(&mut self) {
+        let n = self.nx + self.nu;
+        let grads = self.b.secant_gradient.chunks_exact_mut(n);
+        for (k, g) in grads.enumerate() {
+            lagrangian_gradient(&self.b.kd[k], &self.b.lam[k + 1], g);
+        }
+    }
+
+    /// After an accepted step (the new iterate linearised, the previous one in the trial
+    /// buffers, the costates still the previous iterate's): the SR1 update of every knot's
+    /// correction from its step and Lagrangian gradient change, then the correction added to
+    /// the fresh Gauss–Newton blocks.
+    fn secant_update_and_apply(&mut self) {
+        let t0 = self.prof.start();
+        let (nx, nu) = (self.nx, self.nu);
+        let n = nx + nu;
+        let b = &mut self.b;
+        for k in 0..self.horizon {
+            let kd = &b.kd[k];
+            lagrangian_gradient(kd, &b.lam[k + 1], &mut b.secant_y);
+            for (y, g0) in b
+                .secant_y
+                .iter_mut()
+                .zip(&b.secant_gradient[k * n..(k + 1) * n])
+            {
+                *y -= g0;
+            }
+            for i in 0..nx {
+                b.secant_s[i] = self.xs[k][i] - b.xs_try[k][i];
+            }
+            for i in 0..nu {
+                b.secant_s[nx + i] = self.us[k][i] - b.us_try[k][i];
+            }
+            let c = &mut b.secant_correction[k * n * n..(k + 1) * n * n];
+            sr1_update(c, kd, &b.secant_s, &b.secant_y, &mut b.secant_r);
+        }
+        self.secant_updates += 1;
+        for (kd, c) in b.kd.iter_mut().zip(b.secant_correction.chunks_exact(n * n)) {
+            add_block_correction(kd, c, 1.0);
+        }
+        self.secant_applied = true;
+        self.prof.stop("secant correction", t0);
+    }
+
+    /// Forgets the secant correction (after a failed line search), taking it out of the knot
+    /// blocks if they include it.
+    fn secant_reset(&mut self) {
+        let n = self.nx + self.nu;
+        if self.secant_applied {
+            let b = &mut self.b;
+            for (kd, c) in b.kd.iter_mut().zip(b.secant_correction.chunks_exact(n * n)) {
+                add_block_correction(kd, c, -1.0);
+            }
+            self.secant_applied = false;
+        }
+        self.b.secant_correction.fill(0.0);
+        self.secant_updates = 0;
     }
 
     /// Largest violation of the terminal equalities and of the bounds.
@@ -1311,7 +1401,9 @@ impl<'a> Run<'a> {
     /// Backtracking line search on the AL merit from α = 1, halving down to `min_step`. A trial
     /// `Δ = φ(α) − φ(0)` is accepted when `Δ ≤ armijo · m(α)` for a predicted decrease
     /// `m(α) < 0`; with gaps (infeasible start), also when `m(α) ≥ 0` and `Δ ≤ 2 m(α)`
-    /// (closing gaps may cost); and when both are at round-off level (|m|, Δ ≤ 1e-14 (1 + |φ|)).
+    /// (closing gaps may cost); and when both are at round-off level (|m|, Δ ≤ 1e-13 (1 + |φ|):
+    /// a sum of ≈ 100 knot costs is exact to about that, and with 1e-14 a step at the
+    /// round-off floor could be refused for the noise of the sum).
     /// Returns the accepted α and the ratio of the actual to the predicted change, with the
     /// trial trajectory in the trial buffers.
     fn line_search(&mut self) -> Option<(f64, f64)> {
@@ -1334,7 +1426,7 @@ impl<'a> Run<'a> {
             self.prof.stop("line search: model", t0);
             if trial.is_finite() {
                 let change = trial - self.merit;
-                let tiny = 1e-14 * (1.0 + self.merit.abs());
+                let tiny = 1e-13 * (1.0 + self.merit.abs());
                 let ok = if -expected <= tiny && change <= tiny {
                     true
                 } else if expected < 0.0 {
@@ -1382,6 +1474,12 @@ impl<'a> Run<'a> {
         for refinement in 0..=s.active_set_refinements {
             let t0 = self.prof.start();
             let mut ok = self.backward();
+            if !ok && self.secant_applied {
+                // an indefinite correction: the Gauss–Newton blocks at the same regularisation
+                self.secant_off = true;
+                self.secant_reset();
+                ok = self.backward();
+            }
             while !ok && self.reg < s.regularization_max {
                 self.reg = (self.reg * s.regularization_factor).max(s.regularization_min);
                 ok = self.backward();
@@ -1571,6 +1669,20 @@ impl<'a> Run<'a> {
                 *mu += d;
             }
             self.merit = self.cost + self.bound_value + self.al.terminal_value(&self.b.c);
+            // the secant correction: learnt from this step if near enough the solution (its
+            // pair needs the Lagrangian gradients at the iterate, recorded now)
+            let secant_step = self.secant_applied;
+            let secant = s.secant_correction
+                && !self.secant_off
+                && !self.exact_hessian
+                && self.stationarity <= SECANT_START * scale
+                && self.violation <= SECANT_FEASIBILITY;
+            if !secant && self.secant_updates > 0 {
+                self.secant_reset();
+            }
+            if secant {
+                self.secant_record();
+            }
             let step = self.line_search();
             match step {
                 Some((a, ratio)) => {
@@ -1578,6 +1690,10 @@ impl<'a> Run<'a> {
                     std::mem::swap(&mut self.us, &mut self.b.us_try);
                     if self.linearize(self.trial_derivatives).is_err() {
                         break SolveStatus::NumericalFailure;
+                    }
+                    self.secant_applied = false;
+                    if secant {
+                        self.secant_update_and_apply();
                     }
                     if self.exact_hessian && self.exact_hessians().is_err() {
                         break SolveStatus::NumericalFailure;
@@ -1588,11 +1704,13 @@ impl<'a> Run<'a> {
                     if a >= 0.5 && ratio >= 0.5 {
                         self.reg = (self.reg / s.regularization_factor).max(s.regularization_min);
                     } else if a <= 0.125 || ratio < 0.1 {
-                        self.reg = (self.reg * s.regularization_factor).max(s.regularization_min);
+                        self.reg = (self.reg * s.regularization_factor)
+                            .clamp(s.regularization_min, s.regularization_max);
                     }
                 }
                 None => {
                     self.al.mu.copy_from_slice(&self.b.mu_saved);
+                    self.secant_reset();
                     if self.exact_hessian {
                         // back to the (positive semidefinite) Gauss–Newton model
                         self.exact_hessian = false;
@@ -1614,6 +1732,24 @@ impl<'a> Run<'a> {
             if !self.compute_step() {
                 observer(&self.report(iteration, step.map_or(0.0, |(a, _)| a)));
                 break SolveStatus::NumericalFailure;
+            }
+            // a step taken with the correction that is not a full step contracting the
+            // stationarity by ½ ends the correction for this solve (the step of the new
+            // iterate again without it)
+            if secant_step
+                && !(matches!(step, Some((a, _)) if a == 1.0)
+                    && self.stationarity <= 0.5 * stationarity_before)
+            {
+                self.secant_off = true;
+                if self.secant_applied {
+                    self.secant_reset();
+                    if !self.compute_step() {
+                        observer(&self.report(iteration, step.map_or(0.0, |(a, _)| a)));
+                        break SolveStatus::NumericalFailure;
+                    }
+                } else {
+                    self.secant_reset();
+                }
             }
             // Gauss–Newton stall: full steps that contract the stationarity by less than ½,
             // five times in a row, switch to the exact Hessians

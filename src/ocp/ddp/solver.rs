@@ -71,7 +71,8 @@ pub(crate) struct Run<'a> {
     secant_updates: usize,
     secant_applied: bool,
     /// Set for the rest of the solve once a step taken with the correction was not a full
-    /// step contracting the stationarity by at least ½.
+    /// step contracting the stationarity by at least ½, or the correction made a `Q_uu`
+    /// indefinite.
     secant_off: bool,
     /// μ̃ = μ + ρ_e c (given away with the solution).
     mu_tilde: Vec<f64>,
@@ -891,8 +892,8 @@ impl<'a> Run<'a> {
         self.prof.stop("secant correction", t0);
     }
 
-    /// Forgets the secant correction (after a failed line search), taking it out of the knot
-    /// blocks if they include it.
+    /// Forgets the secant correction (after a failed line search, or once it no longer applies
+    /// or is ended), taking it out of the knot blocks if they include it.
     fn secant_reset(&mut self) {
         let n = self.nx + self.nu;
         if self.secant_applied {

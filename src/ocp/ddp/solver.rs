@@ -764,17 +764,9 @@ impl<'a> Run<'a> {
             return Ok(());
         }
         let p = self.problem;
-        let grad = |kd: &KnotDerivatives, lam: &DVector<f64>, g: &mut DVector<f64>| {
-            for i in 0..nx {
-                g[i] = kd.lx[i] + kd.fx.column(i).dot(lam);
-            }
-            for i in 0..nu {
-                g[nx + i] = kd.lu[i] + kd.fu.column(i).dot(lam);
-            }
-        };
         for k in 0..self.horizon {
             let lam = &self.b.lam[k + 1];
-            grad(&self.b.kd[k], lam, &mut self.b.g0);
+            lagrangian_gradient(&self.b.kd[k], lam, self.b.g0.as_mut_slice());
             {
                 let kd = &self.b.kd[k];
                 let h = &mut self.b.hfd;
@@ -811,7 +803,7 @@ impl<'a> Run<'a> {
                     &mut self.b.kd_fd,
                 )
                 .map_err(|_| Failed)?;
-                grad(&self.b.kd_fd, lam, &mut self.b.g1);
+                lagrangian_gradient(&self.b.kd_fd, lam, self.b.g1.as_mut_slice());
                 for i in 0..nx + nu {
                     self.b.hfd[(i, j)] = (self.b.g1[i] - self.b.g0[i]) / step;
                 }

@@ -1,7 +1,9 @@
 //! Benchmark: time of one knot's discrete dynamics `f(x, u)` with all its Jacobians
 //! (`Dynamics::step_derivatives`, semi-implicit Euler and RK4), for the 2-DOF human arm and the
 //! UR5. Targets (release): ≤ 0.4 µs per knot for the arm (issue 19), ≤ 5 µs for the UR5
-//! (Euler).
+//! (Euler). The arm is a planar serial chain, whose derivative pass runs in planar algebra
+//! (`dynamics::planar`); the "arm, general" lines time the same model with the 3-D algorithms
+//! (`DynamicsData::use_general_algorithms`), and the last line prints their ratio.
 //!
 //! Run: `cargo run --release --example bench_dynamics`. For instruction counts (repeatable on a
 //! loaded machine): `valgrind --tool=callgrind --toggle-collect='*step_derivatives*'
@@ -15,9 +17,12 @@ use std::hint::black_box;
 use std::sync::Arc;
 use std::time::Instant;
 
-fn time_per_call(dynamics: &RigidBodyDynamics, derivatives: bool) -> f64 {
+fn time_per_call(dynamics: &RigidBodyDynamics, derivatives: bool, general: bool) -> f64 {
     let (nx, nu) = (dynamics.nx(), dynamics.nu());
     let mut data = dynamics.create_data();
+    if general {
+        data.use_general_algorithms();
+    }
     let n = nu;
     let x: Vec<f64> = (0..nx).map(|i| 0.1 + 0.05 * i as f64).collect();
     let u: Vec<f64> = (0..n).map(|i| 0.5 - 0.1 * i as f64).collect();
@@ -49,9 +54,12 @@ fn time_per_call(dynamics: &RigidBodyDynamics, derivatives: bool) -> f64 {
 }
 
 /// `--calls N`: N untimed calls of `step` and of `step_derivatives` (for callgrind).
-fn count_calls(dynamics: &RigidBodyDynamics, calls: usize) {
+fn count_calls(dynamics: &RigidBodyDynamics, calls: usize, general: bool) {
     let (nx, nu) = (dynamics.nx(), dynamics.nu());
     let mut data = dynamics.create_data();
+    if general {
+        data.use_general_algorithms();
+    }
     let x: Vec<f64> = (0..nx).map(|i| 0.1 + 0.05 * i as f64).collect();
     let u: Vec<f64> = (0..nu).map(|i| 0.5 - 0.1 * i as f64).collect();
     let mut xn = vec![0.0; nx];
@@ -81,15 +89,24 @@ fn main() {
         .iter()
         .position(|a| a == "--only")
         .map(|i| &args[i + 1]);
+    // the arm is a planar serial chain: its derivative pass runs in planar algebra; the
+    // "general" line forces the 3-D algorithms on the same model, for the ratio
     let robots = [
-        ("human arm (2 DOF)", "robots/human_arm_planar.urdf", 0.4e-6),
-        ("UR5 (6 DOF)", "robots/ur5_robot.urdf", 5e-6),
+        (
+            "human arm (2 DOF)",
+            "robots/human_arm_planar.urdf",
+            0.4e-6,
+            false,
+        ),
+        ("arm, general", "robots/human_arm_planar.urdf", 0.4e-6, true),
+        ("UR5 (6 DOF)", "robots/ur5_robot.urdf", 5e-6, false),
     ];
     println!(
         "{:<20} {:<20} {:>14} {:>14} {:>10} {:>8}",
         "robot", "integrator", "f(x,u) [µs]", "f + Jac [µs]", "target", "ok"
     );
-    for (label, path, target) in robots {
+    let mut arm_full = [f64::NAN; 2];
+    for (label, path, target, general) in robots {
         let model = Arc::new(load_urdf(format!("{root}/{path}")).expect("robot"));
         for integrator in [Integrator::SemiImplicitEuler, Integrator::Rk4] {
             if only.is_some_and(|t| !format!("{label} {integrator:?}").contains(t.as_str())) {
@@ -97,13 +114,17 @@ fn main() {
             }
             let dynamics = RigidBodyDynamics::new(model.clone(), 0.01, integrator).unwrap();
             if let Some(calls) = calls {
-                count_calls(&dynamics, calls);
+                count_calls(&dynamics, calls, general);
                 println!("{label:<20} {integrator:?}: {calls} calls");
                 continue;
             }
-            let plain = time_per_call(&dynamics, false);
-            let full = time_per_call(&dynamics, true);
-            let (target_text, ok) = if integrator == Integrator::SemiImplicitEuler {
+            let plain = time_per_call(&dynamics, false, general);
+            let full = time_per_call(&dynamics, true, general);
+            let euler = integrator == Integrator::SemiImplicitEuler;
+            if euler && path.contains("human_arm") {
+                arm_full[usize::from(general)] = full;
+            }
+            let (target_text, ok) = if euler && !general {
                 (
                     format!("{:.2}", target * 1e6),
                     if full <= target { "yes" } else { "NO" },
@@ -120,5 +141,11 @@ fn main() {
                 ok
             );
         }
+    }
+    if arm_full.iter().all(|t| t.is_finite()) {
+        println!(
+            "arm, f + Jac (Euler): general / planar derivative pass {:.2}x",
+            arm_full[1] / arm_full[0]
+        );
     }
 }

@@ -6,6 +6,7 @@
 //! acceleration of the base).
 
 use super::model::{JointKind, Model};
+use super::planar::PlanarChain;
 use super::spatial::{cast3, Force, Motion, OriginInertia, SpatialInertia, Transform};
 use nalgebra::{DMatrix, DVector, RealField, Vector3};
 
@@ -110,6 +111,10 @@ pub struct Data<T: RealField + Copy> {
     pub(crate) world: Vec<WorldBody<T>>,
     /// Scratch vector of length nv.
     pub(crate) tmp: DVector<T>,
+    /// The planar-chain constants when the model is one (the derivative pass then runs in
+    /// planar algebra, module `planar`); `None` for every other model or after
+    /// [`Data::use_general_algorithms`].
+    pub(crate) planar: Option<PlanarChain<T>>,
 }
 
 impl<T: RealField + Copy> Data<T> {
@@ -170,6 +175,18 @@ impl<T: RealField + Copy> Data<T> {
             df: vec![Force::zero(); n],
             world: vec![WorldBody::zero(); n],
             tmp: DVector::zeros(n),
+            planar: PlanarChain::detect(model).map(|c| c.cast()),
         }
+    }
+
+    /// Makes the derivative pass use the general (3-D) algorithms even where the model is a
+    /// planar serial chain: the same quantities to round-off, for comparisons and benchmarks.
+    pub fn use_general_algorithms(&mut self) {
+        self.planar = None;
+    }
+
+    /// True when the derivative pass runs in planar algebra (a planar serial chain).
+    pub fn uses_planar_algorithms(&self) -> bool {
+        self.planar.is_some()
     }
 }

@@ -106,13 +106,18 @@ impl Model {
     /// The derivative pass of the module doc, after an RNEA at `(q, v, a)` (kinematics, body
     /// twists and subtree wrenches in `data`): `∂ID/∂q`, `∂ID/∂v`, `∂(vᵀMv)/∂q = 2 β_j·H_j` and
     /// the body-twist Jacobians `∂v_i/∂q̇_j = X_i⁻¹ S_j`, `∂v_i/∂q_j = X_i⁻¹ β_j` (body frame i,
-    /// j an ancestor of i or i; zero otherwise).
+    /// j an ancestor of i or i; zero otherwise). A planar serial chain (module `planar`) runs
+    /// the same formulas in planar algebra.
     fn inverse_dynamics_derivatives_pass<T: RealField + Copy>(
         &self,
         data: &mut Data<T>,
         v: &[T],
         a: &[T],
     ) {
+        if data.planar.is_some() {
+            self.planar_derivatives_pass(data, v, a);
+            return;
+        }
         let n = self.nv();
         let two = T::one() + T::one();
         let base_acc = Motion::new(Vector3::zeros(), -data.gravity);

@@ -43,6 +43,16 @@ pub struct DynamicsData {
     dus: DMatrix<f64>,
 }
 
+impl DynamicsData {
+    /// Makes every evaluation with these buffers use the general (3-D) rigid-body algorithms,
+    /// also where the model is a planar serial chain ([`Data::use_general_algorithms`]): the
+    /// same results to round-off, for comparisons and benchmarks.
+    pub fn use_general_algorithms(&mut self) {
+        self.knot.use_general_algorithms();
+        self.stage.use_general_algorithms();
+    }
+}
+
 /// Discrete rigid-body dynamics: a model, a time step `dt` (s) and an integrator.
 /// State `x = (q, v)`, control `u = τ`.
 #[derive(Clone, Debug)]

@@ -10,6 +10,7 @@ mod frames;
 pub mod human_arm;
 mod integrator;
 mod model;
+mod planar;
 pub mod spatial;
 mod urdf;
 

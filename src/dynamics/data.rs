@@ -113,7 +113,8 @@ pub struct Data<T: RealField + Copy> {
     pub(crate) tmp: DVector<T>,
     /// The planar-chain constants when the model is one (the derivative pass then runs in
     /// planar algebra, module `planar`); `None` for every other model or after
-    /// [`Data::use_general_algorithms`].
+    /// [`Data::use_general_algorithms`]. Taken from the model when the `Data` is allocated,
+    /// like `inertia` and `placement`: editing those afterwards does not update it.
     pub(crate) planar: Option<PlanarChain<T>>,
 }
 

@@ -273,6 +273,15 @@ impl Tangents {
             jacobian6: DMatrix::from_element(6, n, zero),
         }
     }
+
+    /// Makes these tangents use the general (3-D) derivative pass also where the model is a
+    /// planar serial chain ([`Data::use_general_algorithms`]).
+    pub fn use_general_algorithms(&mut self) {
+        for d in &mut self.data {
+            d.use_general_algorithms();
+        }
+        self.position.use_general_algorithms();
+    }
 }
 
 impl Model {

@@ -41,15 +41,22 @@ pub struct DynamicsData {
     ku: [DMatrix<f64>; 4],
     dxs: DMatrix<f64>,
     dus: DMatrix<f64>,
+    /// Set by [`DynamicsData::use_general_algorithms`] (applied to `tangents` when allocated).
+    general: bool,
 }
 
 impl DynamicsData {
-    /// Makes every evaluation with these buffers use the general (3-D) rigid-body algorithms,
-    /// also where the model is a planar serial chain ([`Data::use_general_algorithms`]): the
-    /// same results to round-off, for comparisons and benchmarks.
+    /// Makes every evaluation with these buffers (steps, Jacobians and the tangents of
+    /// [`Dynamics::add_step_hessian`]) use the general (3-D) rigid-body algorithms, also where
+    /// the model is a planar serial chain ([`Data::use_general_algorithms`]): the same results
+    /// to round-off, for comparisons and benchmarks.
     pub fn use_general_algorithms(&mut self) {
+        self.general = true;
         self.knot.use_general_algorithms();
         self.stage.use_general_algorithms();
+        if let Some(t) = self.tangents.as_mut() {
+            t.use_general_algorithms();
+        }
     }
 }
 
@@ -348,6 +355,7 @@ impl Dynamics for RigidBodyDynamics {
             ku: std::array::from_fn(|_| mat(nx, n)),
             dxs: mat(nx, nx),
             dus: mat(nx, n),
+            general: false,
         }
     }
 
@@ -388,9 +396,14 @@ impl Dynamics for RigidBodyDynamics {
             return Ok(false);
         }
         let n = self.model.nv();
-        let t = data
-            .tangents
-            .get_or_insert_with(|| Tangents::new(&self.model));
+        let general = data.general;
+        let t = data.tangents.get_or_insert_with(|| {
+            let mut t = Tangents::new(&self.model);
+            if general {
+                t.use_general_algorithms();
+            }
+            t
+        });
         if !self.model.tangents(t, &x[..n], &x[n..2 * n], u) {
             return Err(DynamicsError::SingularMassMatrix);
         }

@@ -2,7 +2,7 @@
 //! algebra: three-component twists and wrenches instead of six.
 //!
 //! A chain qualifies when joint i's parent is joint i − 1 (joint 0 on the base), every joint is
-//! revolute, and every joint axis is parallel (or anti-parallel) to one world axis `n̂` at
+//! revolute, and every joint axis is parallel (or anti-parallel) to one world direction `n̂` at
 //! `q = 0` — then at every `q` too: with `R_i(0) a_i = σ_i n̂` (σ_i = ±1),
 //! `R_i(q) = Rot(n̂, Σ_{j≤i} σ_j q_j) R_i(0)`, so the bodies move in planes normal to `n̂`
 //! (the human arm of `human_arm`, planar test arms). Offsets along `n̂`, products of inertia
@@ -28,7 +28,8 @@ use super::model::{JointKind, Model};
 use super::spatial::{cast3, mat_t_vec, scalar, Motion, Transform};
 use nalgebra::{RealField, Vector3};
 
-/// Where the parallel-axis test of [`PlanarChain::detect`] draws the line: `|n̂ × R_i(0) a_i|`.
+/// Where the axis-alignment test of [`PlanarChain::detect`] draws the line:
+/// `|σ_i R_i(0) a_i − n̂|` (unit vectors, so about the angle between the axes in rad).
 const PARALLEL_TOLERANCE: f64 = 1e-12;
 
 /// The constants of a planar serial chain (see the module doc), in scalar type `T`.
@@ -208,7 +209,7 @@ impl PlanarChain<f64> {
             };
             world = world.compose(&joint.placement);
             let axis_world = world.rotation * axis;
-            let nhat = *normal.get_or_insert(axis_world);
+            let nhat = *normal.get_or_insert_with(|| axis_world.normalize());
             let s = nhat.dot(&axis_world).signum();
             if (axis_world * s - nhat).norm() > PARALLEL_TOLERANCE {
                 return None;
@@ -487,7 +488,8 @@ mod tests {
     }
 
     /// Which models are planar chains: the arms and the tilted chain are; the UR5, a branching
-    /// tree and the tilted chain with a third axis off the normal are not.
+    /// tree (with a prismatic joint) and the tilted chain with a third axis off the normal, by
+    /// 90° or by 1e-6 rad, are not.
     #[test]
     fn planar_chains_are_recognised_and_others_are_not() {
         let root = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/robots/");
@@ -501,6 +503,10 @@ mod tests {
         assert!(!planar(
             &parse_urdf(&tilted_chain("0 1 0"), "tilted").unwrap()
         ));
+        // an axis a micro-radian off the others: not planar
+        assert!(!planar(
+            &parse_urdf(&tilted_chain("1 0.000001 0"), "tilted").unwrap()
+        ));
         assert!(!planar(
             &load_urdf(format!("{root}ur5_robot.urdf")).unwrap()
         ));
@@ -513,8 +519,9 @@ mod tests {
 
     /// The planar pass gives the general pass's `∂ID/∂q`, `∂ID/∂v`, `∂(vᵀMv)/∂q`, body-twist
     /// Jacobians and `∂a/∂(q, v)` to round-off (1e-12 relative), through both
-    /// `rnea_derivatives` and `forward_dynamics_derivatives`, in `f64` and in dual numbers, on
-    /// the human arm, the 2-DOF test arm and the tilted chain.
+    /// `rnea_derivatives` and `forward_dynamics_derivatives` in `f64`, and `∂a/∂q` with its
+    /// derivative along `q_0` in dual numbers, on the human arm, the 2-DOF test arm and the
+    /// tilted chain.
     #[test]
     fn the_planar_pass_equals_the_general_pass() {
         let root = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/robots/");
@@ -601,5 +608,37 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `DynamicsData::use_general_algorithms` reaches the tangents of `add_step_hessian` too
+    /// (allocated on its first call), and the exact step Hessian is the same to round-off with
+    /// either pass.
+    #[test]
+    fn the_step_hessian_is_the_same_with_the_general_pass() {
+        use crate::dynamics::{Dynamics, Integrator, RigidBodyDynamics};
+        use nalgebra::DMatrix;
+        let arm = concat!(env!("CARGO_MANIFEST_DIR"), "/robots/human_arm_planar.urdf");
+        let model = std::sync::Arc::new(load_urdf(arm).unwrap());
+        let dynamics = RigidBodyDynamics::new(model, 0.01, Integrator::SemiImplicitEuler).unwrap();
+        let (mut fast, mut general) = (dynamics.create_data(), dynamics.create_data());
+        general.use_general_algorithms();
+        let [q, v, u] = states(2, 1);
+        let x = [q, v].concat();
+        let lam = [0.3, -1.2, 0.7, 2.1];
+        let (mut a, mut b) = (DMatrix::zeros(6, 6), DMatrix::zeros(6, 6));
+        assert!(dynamics
+            .add_step_hessian(&mut fast, &x, &u, &lam, &mut a)
+            .unwrap());
+        assert!(dynamics
+            .add_step_hessian(&mut general, &x, &u, &lam, &mut b)
+            .unwrap());
+        let planar = |d: &crate::dynamics::DynamicsData| {
+            d.tangents.as_ref().unwrap().data[0].uses_planar_algorithms()
+        };
+        assert!(planar(&fast) && !planar(&general));
+        for (a, b) in a.iter().zip(b.iter()) {
+            assert!((a - b).abs() <= 1e-12 * (1.0 + b.abs()), "{a} vs {b}");
+        }
+        assert!(b.amax() > 0.0);
     }
 }

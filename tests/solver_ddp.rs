@@ -440,6 +440,48 @@ fn a_second_solve_of_the_same_dimensions_reuses_the_buffers() {
     );
 }
 
+#[test]
+fn buffers_kept_for_another_horizon_give_the_bits_of_fresh_ones() {
+    // One thread solves reference problems at horizons 100, 80, 120, 90 and 100 in turn, so
+    // that each solve fits a set kept for another horizon (cut, extended, ...); each must
+    // equal, bit for bit, the same solve on a new thread. Then, on a new thread, a solve after
+    // one of another horizon allocates far less than the first.
+    let rows = reference_rows("ocp_solutions.json");
+    let solver = DdpSolver::default();
+    for (k, t) in [100, 80, 120, 90, 100].into_iter().enumerate() {
+        let row = rows[k % rows.len()].1.clone();
+        let here = solver.solve(&reference_problem_with_horizon(&row, t), None, &mut |_| {});
+        assert_eq!(here.status, SolveStatus::Converged, "T = {t}");
+        let fresh = std::thread::spawn(move || {
+            let problem = reference_problem_with_horizon(&row, t);
+            solution_bits(&DdpSolver::default().solve(&problem, None, &mut |_| {}))
+        })
+        .join()
+        .unwrap();
+        assert_eq!(solution_bits(&here), fresh, "T = {t}");
+    }
+    let (a, b) = (
+        reference_problem_with_horizon(&rows[0].1, 100),
+        reference_problem_with_horizon(&rows[1].1, 90),
+    );
+    let (first, second) = std::thread::spawn(move || {
+        let solver = DdpSolver::default();
+        let before = allocations();
+        solver.solve(&a, None, &mut |_| {});
+        let first = allocations() - before;
+        let before = allocations();
+        solver.solve(&b, None, &mut |_| {});
+        (first, allocations() - before)
+    })
+    .join()
+    .unwrap();
+    println!("allocations: first solve (T = 100) {first}, second (T = 90) {second}");
+    assert!(
+        second * 4 < first,
+        "allocations: first solve {first}, second {second}"
+    );
+}
+
 /// A random problem: start posture within (−1.5, 3.0) × (0.05, 2.5) rad, free or rest, 1–4
 /// windows of the uniform weights each scaled by 10^U(−1.5, 1.5).
 fn random_problem(rng: &mut impl rand::RngExt, base: &Value) -> OcpProblem {

@@ -73,6 +73,23 @@ impl KnotDerivatives {
             fu: DMatrix::zeros(nx, nu),
         }
     }
+
+    /// Every entry back to zero (the state of [`KnotDerivatives::new`], the sizes kept).
+    pub fn zero(&mut self) {
+        self.cost = 0.0;
+        for x in [&mut self.lx, &mut self.lu, &mut self.x_next] {
+            x.as_mut_slice().fill(0.0);
+        }
+        for x in [
+            &mut self.lxx,
+            &mut self.lux,
+            &mut self.luu,
+            &mut self.fx,
+            &mut self.fu,
+        ] {
+            x.as_mut_slice().fill(0.0);
+        }
+    }
 }
 
 /// Multipliers of a candidate solution (see the module doc for the sign convention).

@@ -50,6 +50,12 @@ pub fn assert_close(what: &str, got: &[f64], want: &[f64], rel: f64, abs: f64) {
 /// dt = 0.01, T = 100, hand x = 0.6375 m at knot T, the row's start posture, variant, weights and
 /// (when present) bounds.
 pub fn reference_problem(row: &Value) -> moirl::ocp::OcpProblem {
+    reference_problem_with_horizon(row, 100)
+}
+
+/// [`reference_problem`] with `horizon` knots instead of 100 (the weight windows spread over
+/// them).
+pub fn reference_problem_with_horizon(row: &Value, horizon: usize) -> moirl::ocp::OcpProblem {
     let q0 = vec_of(&row["q0"]);
     let rest = row["variant"].as_str() == Some("rest");
     let weights: Vec<Vec<f64>> = row["weights"]
@@ -82,7 +88,7 @@ pub fn reference_problem(row: &Value) -> moirl::ocp::OcpProblem {
     .map(|f| format!("[[features]]\ntype = \"{f}\"\n"))
     .collect();
     let text = format!(
-        "robot = \"{}\"\nframe = \"hand\"\ndt = 0.01\nhorizon = 100\nq0 = {q0:?}\n[target]\naxis = \"x\"\nvalue = 0.6375\nrest = {rest}\n{bounds}{features}[weights]\nwindows = [{}]\n",
+        "robot = \"{}\"\nframe = \"hand\"\ndt = 0.01\nhorizon = {horizon}\nq0 = {q0:?}\n[target]\naxis = \"x\"\nvalue = 0.6375\nrest = {rest}\n{bounds}{features}[weights]\nwindows = [{}]\n",
         data_path("robots/arm2dof.urdf").display(),
         rows.join(", ")
     );

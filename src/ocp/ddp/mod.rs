@@ -321,8 +321,10 @@ impl DdpSettings {
 /// The iteration loop does not allocate. The ≈ 50 buffers per knot of a solve whose sizes
 /// depend only on the dimensions (nx, nu, T, number of terminal equalities) are kept per
 /// thread after it, up to 4 sets of distinct dimensions, and zeroed for the next solve of the
-/// same dimensions on that thread — by this or any other `DdpSolver` — so that a solve gives
-/// the same bits whatever ran before it; only the problem's workspace, the bounds and the
+/// same dimensions on that thread — by this or any other `DdpSolver`; a set of another horizon
+/// (the other dimensions the same) is cut or extended to the solve's first, as the
+/// demonstrations of an IRL fit have many horizons — so that a solve gives the same bits
+/// whatever ran before it, and allocates only for knots beyond the kept horizon; only the problem's workspace, the bounds and the
 /// returned trajectory and multipliers are allocated per solve. `solve` takes `&self`, so one
 /// solver can serve several threads (each of rayon's workers keeps its own sets).
 #[derive(Clone, Debug, Default)]

@@ -120,8 +120,9 @@ fn dims_of(problem: &OcpProblem) -> Dims {
 
 /// The buffers of one solve whose sizes depend only on [`Dims`] (≈ 50 per knot: ≈ 5 000
 /// allocations for 100 knots). A solve starts from them all zero — freshly allocated, or kept
-/// from an earlier solve of the same dimensions and zeroed ([`Buffers::zero`]) — so that a solve
-/// does not depend on what ran before it.
+/// from an earlier solve of the same dimensions (or of another horizon, fitted to this one by
+/// [`Buffers::fit_horizon`]) and zeroed ([`Buffers::zero`]) — so that a solve does not depend
+/// on what ran before it.
 struct Buffers {
     dims: Dims,
     /// The line search's trial trajectory.
@@ -300,6 +301,67 @@ impl Buffers {
         }
     }
 
+    /// Gives a set kept for another horizon `problem`'s horizon: every per-knot list cut or
+    /// extended (new entries zero) to the lengths [`Buffers::new`] gives, so that only the
+    /// knots beyond the kept horizon are allocated. The other dimensions must be the same.
+    fn fit_horizon(&mut self, problem: &OcpProblem) {
+        let dims = dims_of(problem);
+        let (nx, nu, _, t, m) = dims;
+        debug_assert_eq!(
+            (self.dims.0, self.dims.1, self.dims.2, self.dims.4),
+            (nx, nu, dims.2, m)
+        );
+        if self.dims.3 == t {
+            return;
+        }
+        fn fit<T: Clone>(v: &mut Vec<T>, len: usize, zero: impl Fn() -> T) {
+            v.truncate(len);
+            while v.len() < len {
+                v.push(zero());
+            }
+        }
+        let b = self;
+        for v in [
+            &mut b.xs_try,
+            &mut b.gaps,
+            &mut b.agx,
+            &mut b.ahx,
+            &mut b.mgx,
+            &mut b.mhx,
+            &mut b.vx,
+            &mut b.lin_dx,
+            &mut b.lam,
+        ] {
+            fit(v, t + 1, || DVector::zeros(nx));
+        }
+        for v in [
+            &mut b.us_try,
+            &mut b.agu,
+            &mut b.ahu,
+            &mut b.mgu,
+            &mut b.mhu,
+            &mut b.kff,
+            &mut b.lin_du,
+        ] {
+            fit(v, t, || DVector::zeros(nu));
+        }
+        for v in [&mut b.kd, &mut b.kd_try] {
+            fit(v, t, || KnotDerivatives::new(problem));
+        }
+        fit(&mut b.sides_x, t + 1, || vec![0; nx]);
+        fit(&mut b.sides_u, t, || vec![0; nu]);
+        fit(&mut b.vxx, t + 1, || DMatrix::zeros(nx, nx));
+        fit(&mut b.kfb, t, || DMatrix::zeros(nu, nx));
+        fit(&mut b.luu, t, || DMatrix::zeros(nu, nu));
+        fit(&mut b.kmu, t, || DMatrix::zeros(nu, m));
+        let block = (nx + nu) * (nx + nu);
+        for v in [&mut b.hessian_correction, &mut b.secant_correction] {
+            v.resize(t * block, 0.0);
+        }
+        b.secant_gradient.resize(t * (nx + nu), 0.0);
+        b.dims = dims;
+    }
+
     /// Every entry back to zero (the state of [`Buffers::new`]; the sizes are those of
     /// `self.dims` already).
     fn zero(&mut self) {
@@ -310,22 +372,7 @@ impl Buffers {
             v.iter_mut().for_each(|x| x.as_mut_slice().fill(0.0));
         }
         fn knots(v: &mut [KnotDerivatives]) {
-            v.iter_mut().for_each(zero_knot);
-        }
-        fn zero_knot(kd: &mut KnotDerivatives) {
-            kd.cost = 0.0;
-            for x in [&mut kd.lx, &mut kd.lu, &mut kd.x_next] {
-                x.as_mut_slice().fill(0.0);
-            }
-            for x in [
-                &mut kd.lxx,
-                &mut kd.lux,
-                &mut kd.luu,
-                &mut kd.fx,
-                &mut kd.fu,
-            ] {
-                x.as_mut_slice().fill(0.0);
-            }
+            v.iter_mut().for_each(KnotDerivatives::zero);
         }
         let b = self;
         for v in [
@@ -408,7 +455,7 @@ impl Buffers {
         }
         knots(&mut b.kd);
         knots(&mut b.kd_try);
-        zero_knot(&mut b.kd_fd);
+        b.kd_fd.zero();
     }
 }
 
@@ -422,19 +469,30 @@ thread_local! {
     static KEPT: std::cell::RefCell<Vec<Buffers>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// Zeroed buffers for `problem`: a set of the same [`Dims`] kept by this thread, else new ones.
+/// Zeroed buffers for `problem`: a set of the same [`Dims`] kept by this thread, else one
+/// kept for another horizon (the same other dimensions) fitted to this one
+/// ([`Buffers::fit_horizon`]: the demonstrations of a fit have as many horizons as trials, more
+/// than [`KEPT_PER_THREAD`]), else new ones.
 fn take_buffers(problem: &OcpProblem) -> Buffers {
     let dims = dims_of(problem);
+    let same_but_horizon = |b: &Buffers| {
+        let d = b.dims;
+        (d.0, d.1, d.2, d.4) == (dims.0, dims.1, dims.2, dims.4)
+    };
     let kept = KEPT
         .try_with(|kept| {
             let mut kept = kept.borrow_mut();
-            let i = kept.iter().rposition(|b| b.dims == dims)?;
+            let i = kept
+                .iter()
+                .rposition(|b| b.dims == dims)
+                .or_else(|| kept.iter().rposition(same_but_horizon))?;
             Some(kept.remove(i))
         })
         .ok()
         .flatten();
     match kept {
         Some(mut b) => {
+            b.fit_horizon(problem);
             b.zero();
             b
         }

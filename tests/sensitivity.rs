@@ -388,6 +388,30 @@ fn sensitivities_equal_finite_differences_with_active_bounds() {
 }
 
 #[test]
+fn kept_knot_buffers_give_the_bits_of_fresh_ones() {
+    // One thread evaluates the sensitivities of reference optima at horizons 100, 80, 120 and
+    // 100, so that each evaluation reuses the knot buffers of one at another horizon (cut,
+    // extended); each must equal, bit for bit, the same evaluation on a new thread.
+    let rows = reference_rows("ocp_solutions.json");
+    let bits = |row: &Value, t: usize| -> Vec<u64> {
+        let problem = reference_problem_with_horizon(row, t);
+        let sol = ddp(1e-10, 200).solve(&problem, None, &mut |_| {});
+        assert_eq!(sol.status, SolveStatus::Converged, "T = {t}");
+        let s = SolutionSensitivity::new(&problem, &sol, &SensitivitySettings::default()).unwrap();
+        let tangents = s.weight_state_tangents(2 * problem.nv()).unwrap();
+        let mut out: Vec<u64> = tangents.iter().map(|v| v.to_bits()).collect();
+        out.push(s.stationarity().to_bits());
+        out
+    };
+    for (k, t) in [100, 80, 120, 100].into_iter().enumerate() {
+        let row = rows[k % rows.len()].1.clone();
+        let here = bits(&row, t);
+        let fresh = std::thread::spawn(move || bits(&row, t)).join().unwrap();
+        assert_eq!(here, fresh, "T = {t}");
+    }
+}
+
+#[test]
 fn a_solution_that_did_not_converge_has_no_sensitivities() {
     let (_, row) = reference_rows("ocp_solutions.json").remove(0);
     let problem = reference_problem(&row);

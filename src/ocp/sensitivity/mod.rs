@@ -218,6 +218,60 @@ pub struct SolutionSensitivity {
     stationarity: f64,
 }
 
+thread_local! {
+    /// The knot derivatives of this thread's last [`SolutionSensitivity::at`], kept for the
+    /// next one (see [`KeptKnots`]).
+    static KEPT_KNOTS: std::cell::RefCell<Vec<KnotDerivatives>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The `T` zeroed [`KnotDerivatives`] one [`SolutionSensitivity::at`] fills: the ones this
+/// thread's previous evaluation used, cut or extended to this horizon (new ones only beyond
+/// it), given back when dropped. An IRL fit evaluates the sensitivities of every
+/// demonstration at every step, whose horizons differ; allocating the ≈ 9 buffers of each knot
+/// anew each time was a third of a learning run's allocations.
+struct KeptKnots(Vec<KnotDerivatives>);
+
+impl KeptKnots {
+    fn take(problem: &OcpProblem) -> Self {
+        let (nx, nu, t) = (problem.nx(), problem.nu(), problem.horizon);
+        let mut v = KEPT_KNOTS
+            .try_with(|k| std::mem::take(&mut *k.borrow_mut()))
+            .unwrap_or_default();
+        if v.first()
+            .is_some_and(|kd| kd.lx.len() != nx || kd.lu.len() != nu)
+        {
+            v.clear();
+        }
+        v.truncate(t);
+        v.iter_mut().for_each(KnotDerivatives::zero);
+        while v.len() < t {
+            v.push(KnotDerivatives::new(problem));
+        }
+        Self(v)
+    }
+}
+
+impl Drop for KeptKnots {
+    fn drop(&mut self) {
+        let v = std::mem::take(&mut self.0);
+        let _ = KEPT_KNOTS.try_with(|k| *k.borrow_mut() = v);
+    }
+}
+
+impl std::ops::Deref for KeptKnots {
+    type Target = [KnotDerivatives];
+    fn deref(&self) -> &[KnotDerivatives] {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for KeptKnots {
+    fn deref_mut(&mut self) -> &mut [KnotDerivatives] {
+        &mut self.0
+    }
+}
+
 /// Entries of a symmetric KKT matrix before it is put into band storage.
 struct Triplets {
     entries: Vec<(usize, usize, f64)>,
@@ -298,7 +352,7 @@ impl SolutionSensitivity {
             });
         }
         let mut ws = problem.create_workspace();
-        let mut kds: Vec<KnotDerivatives> = (0..t).map(|_| KnotDerivatives::new(problem)).collect();
+        let mut kds = KeptKnots::take(problem);
         // per-feature gradients (the weights' right-hand sides) from the same knot evaluation
         let nf = problem.features.features.len();
         let mut feature_gradients = Vec::with_capacity(t);

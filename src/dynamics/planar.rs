@@ -248,7 +248,7 @@ impl PlanarChain<f64> {
     /// The chain in scalar type `T`, with its scratch allocated.
     pub(crate) fn cast<T: RealField + Copy>(&self) -> PlanarChain<T> {
         let z = T::zero();
-        let (tw, wr) = (Twist { w: z, x: z, y: z }, Wrench { n: z, x: z, y: z });
+        let (tw, wr) = (Twist::zero(), Wrench { n: z, x: z, y: z });
         let inertia = Inertia {
             m: z,
             hx: z,
@@ -289,9 +289,7 @@ impl<T: RealField + Copy> PlanarChain<T> {
         let (lx, ly) = (t.x - t.w * b.oy, t.y + t.w * b.ox);
         Motion::new(self.normal_in_body[i] * t.w, b.b1 * lx + b.b2 * ly)
     }
-}
 
-impl<T: RealField + Copy> PlanarChain<T> {
     /// Body i's geometry at the configuration of `world_m_body`: `R_iᵀe₁`, `R_iᵀe₂`, the
     /// in-plane origin, and the planar inertia at the world origin.
     #[inline(always)]

@@ -301,8 +301,8 @@ impl Buffers {
         }
     }
 
-    /// Gives a set kept for another horizon `problem`'s horizon: every per-knot list cut or
-    /// extended (new entries zero) to the lengths [`Buffers::new`] gives, so that only the
+    /// Fits a set kept for another horizon to `problem`'s: every per-knot list cut or
+    /// extended (new entries zero) to the length [`Buffers::new`] gives it, so that only the
     /// knots beyond the kept horizon are allocated. The other dimensions must be the same.
     fn fit_horizon(&mut self, problem: &OcpProblem) {
         let dims = dims_of(problem);
@@ -313,12 +313,6 @@ impl Buffers {
         );
         if self.dims.3 == t {
             return;
-        }
-        fn fit<T: Clone>(v: &mut Vec<T>, len: usize, zero: impl Fn() -> T) {
-            v.truncate(len);
-            while v.len() < len {
-                v.push(zero());
-            }
         }
         let b = self;
         for v in [
@@ -332,7 +326,7 @@ impl Buffers {
             &mut b.lin_dx,
             &mut b.lam,
         ] {
-            fit(v, t + 1, || DVector::zeros(nx));
+            v.resize_with(t + 1, || DVector::zeros(nx));
         }
         for v in [
             &mut b.us_try,
@@ -343,17 +337,17 @@ impl Buffers {
             &mut b.kff,
             &mut b.lin_du,
         ] {
-            fit(v, t, || DVector::zeros(nu));
+            v.resize_with(t, || DVector::zeros(nu));
         }
         for v in [&mut b.kd, &mut b.kd_try] {
-            fit(v, t, || KnotDerivatives::new(problem));
+            v.resize_with(t, || KnotDerivatives::new(problem));
         }
-        fit(&mut b.sides_x, t + 1, || vec![0; nx]);
-        fit(&mut b.sides_u, t, || vec![0; nu]);
-        fit(&mut b.vxx, t + 1, || DMatrix::zeros(nx, nx));
-        fit(&mut b.kfb, t, || DMatrix::zeros(nu, nx));
-        fit(&mut b.luu, t, || DMatrix::zeros(nu, nu));
-        fit(&mut b.kmu, t, || DMatrix::zeros(nu, m));
+        b.sides_x.resize_with(t + 1, || vec![0; nx]);
+        b.sides_u.resize_with(t, || vec![0; nu]);
+        b.vxx.resize_with(t + 1, || DMatrix::zeros(nx, nx));
+        b.kfb.resize_with(t, || DMatrix::zeros(nu, nx));
+        b.luu.resize_with(t, || DMatrix::zeros(nu, nu));
+        b.kmu.resize_with(t, || DMatrix::zeros(nu, m));
         let block = (nx + nu) * (nx + nu);
         for v in [&mut b.hessian_correction, &mut b.secant_correction] {
             v.resize(t * block, 0.0);

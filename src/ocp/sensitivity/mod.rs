@@ -245,9 +245,7 @@ impl KeptKnots {
         }
         v.truncate(t);
         v.iter_mut().for_each(KnotDerivatives::zero);
-        while v.len() < t {
-            v.push(KnotDerivatives::new(problem));
-        }
+        v.resize_with(t, || KnotDerivatives::new(problem));
         Self(v)
     }
 }

@@ -49,18 +49,6 @@ impl Model {
         true
     }
 
-    /// [`Model::forward_dynamics_derivatives`] after [`Model::forward_dynamics_position`] at
-    /// the same `q` (its q-only quantities already in `data`).
-    fn forward_dynamics_derivatives_at_position<T: RealField + Copy>(
-        &self,
-        data: &mut Data<T>,
-        v: &[T],
-        tau: &[T],
-    ) {
-        self.forward_dynamics_velocity(data, v, tau);
-        self.forward_dynamics_derivatives_tail(data, v);
-    }
-
     /// The derivatives part of [`Model::forward_dynamics_derivatives`], after the forward
     /// dynamics at `(q, v, τ)`.
     fn forward_dynamics_derivatives_tail<T: RealField + Copy>(&self, data: &mut Data<T>, v: &[T]) {
@@ -239,6 +227,13 @@ impl Model {
 /// Along a v direction the quantities of q alone (kinematics, `M(q)`, its factor and inverse)
 /// have zero derivative: [`Model::tangents`] computes them once in `f64` and copies them into
 /// the n v-direction data (with `eps = 0`) instead of n dual passes of them.
+///
+/// For a planar serial chain (module `planar`, unless [`Tangents::use_general_algorithms`])
+/// the mass matrix of each q direction and the velocity part of each direction's forward
+/// dynamics run in planar algebra: `M`, its factor and inverse, `a`, `b`, `τ`, the body twists
+/// `v` and everything the derivative pass gives are filled as above, but not the 6-D
+/// composite inertias of the q directions (`composite`) nor the RNEA's body accelerations,
+/// momenta and wrenches (`a`, `a_parent`, `h`, `f`), which no exact Hessian reads.
 #[derive(Clone, Debug)]
 pub struct Tangents {
     /// The dual-number data per direction (2·nv entries).
@@ -300,7 +295,16 @@ impl Model {
             for i in 0..n {
                 t.q[i] = Dual64::new(q[i], if i == d { 1.0 } else { 0.0 });
             }
-            if !self.forward_dynamics_derivatives(&mut t.data[d], &t.q, &t.v[d], &t.tau) {
+            let data = &mut t.data[d];
+            if data.uses_planar_algorithms() {
+                self.forward_kinematics(data, &t.q);
+                self.planar_mass_matrix(data);
+                if !self.invert_mass_matrix(data) {
+                    return false;
+                }
+                self.planar_forward_dynamics_velocity(data, &t.v[d], &t.tau);
+                self.forward_dynamics_derivatives_tail(data, &t.v[d]);
+            } else if !self.forward_dynamics_derivatives(data, &t.q, &t.v[d], &t.tau) {
                 return false;
             }
         }
@@ -337,7 +341,10 @@ impl Model {
                     *a = real(*b);
                 }
             }
-            self.forward_dynamics_derivatives_at_position(data, &t.v[d], &t.tau);
+            if !self.planar_forward_dynamics_velocity(data, &t.v[d], &t.tau) {
+                self.forward_dynamics_velocity(data, &t.v[d], &t.tau);
+            }
+            self.forward_dynamics_derivatives_tail(data, &t.v[d]);
         }
         true
     }
@@ -680,9 +687,15 @@ mod tests {
                 ] {
                     assert!(same(x, y), "{file}, direction {d}: {what}\n{x:?}\n{y:?}");
                 }
+                // the RNEA accelerations are not part of a planar chain's tangents
+                let accelerations = if a.uses_planar_algorithms() {
+                    (Vec::new(), Vec::new())
+                } else {
+                    (motions(&a.a), motions(&full.a))
+                };
                 for (what, x, y) in [
                     ("v", motions(&a.v), motions(&full.v)),
-                    ("a", motions(&a.a), motions(&full.a)),
+                    ("a", accelerations.0, accelerations.1),
                     (
                         "body_twist_dq",
                         motions(&a.body_twist_dq),

@@ -323,6 +323,114 @@ impl<T: RealField + Copy> PlanarChain<T> {
 }
 
 impl Model {
+    /// The joint-space mass matrix of a planar serial chain in planar algebra, at the
+    /// configuration of the last [`Model::forward_kinematics`]: `M_ji = M_ij = S_j·(I^C_i S_i)`
+    /// for `j ≤ i`, with `I^C_i = Σ_{l≥i} I_l` the subtree's inertia at the world origin, into
+    /// `data.mass_matrix`. Unlike the composite-rigid-body pass it leaves `data.composite` as it
+    /// was (the dual-number [`super::Tangents`] use it). Returns false (nothing done) unless
+    /// `data` runs the planar algorithms.
+    pub(crate) fn planar_mass_matrix<T: RealField + Copy>(&self, data: &mut Data<T>) -> bool {
+        let n = self.nv();
+        let Data {
+            world_m_body,
+            planar,
+            mass_matrix,
+            ..
+        } = data;
+        let Some(chain) = planar.as_mut() else {
+            return false;
+        };
+        for i in 0..n {
+            let (b1, b2, ox, oy, inertia) = chain.geometry(i, &world_m_body[i]);
+            let s = chain.axis(i, ox, oy);
+            let body = &mut chain.bodies[i];
+            (body.s, body.b1, body.b2, body.ox, body.oy) = (s, b1, b2, ox, oy);
+            body.composite = inertia;
+        }
+        for i in (1..n).rev() {
+            let c = chain.bodies[i].composite;
+            chain.bodies[i - 1].composite.add_assign(&c);
+        }
+        for i in 0..n {
+            let p = chain.bodies[i].composite.mul(chain.bodies[i].s);
+            for j in 0..=i {
+                let m = chain.bodies[j].s.dot(p);
+                mass_matrix[(j, i)] = m;
+                mass_matrix[(i, j)] = m;
+            }
+        }
+        true
+    }
+
+    /// The velocity part of the forward dynamics for a planar serial chain, in planar algebra,
+    /// after [`Model::forward_dynamics_position`] at the same `q`: the nonlinear effects
+    /// `b(q, v) = ID(q, v, 0)` (planar RNEA: `v_i = v_{i−1} + S_i q̇_i`,
+    /// `a_i = a_{i−1} + β_i q̇_i`, `f_i = I_i a_i + v_i ×* I_i v_i`, `b_i = S_i·Σ_{l≥i} f_l`)
+    /// into `data.nle`, `a = M⁻¹(τ − b)` into `data.ddq`, `τ` into `data.tau` and the body
+    /// twists `v_i` (body frames) into `data.v`. Unlike [`Model::forward_dynamics`] it leaves
+    /// the other RNEA body quantities (accelerations, momenta, wrenches) as they were: the
+    /// dual-number [`super::Tangents`] use it, whose readers (the exact Hessians) need `a`, the
+    /// twists and the derivative pass only. Returns false (nothing done) unless `data` runs
+    /// the planar algorithms.
+    pub(crate) fn planar_forward_dynamics_velocity<T: RealField + Copy>(
+        &self,
+        data: &mut Data<T>,
+        v: &[T],
+        tau: &[T],
+    ) -> bool {
+        let n = self.nv();
+        let Data {
+            world_m_body,
+            gravity,
+            planar,
+            nle,
+            ddq,
+            v: twists,
+            tau: data_tau,
+            mass_inverse,
+            ..
+        } = data;
+        let Some(chain) = planar.as_mut() else {
+            return false;
+        };
+        let (mut vp, mut ap) = (
+            Twist::zero(),
+            Twist {
+                w: T::zero(),
+                x: -chain.e1.dot(gravity),
+                y: -chain.e2.dot(gravity),
+            },
+        );
+        for i in 0..n {
+            let (b1, b2, ox, oy, inertia) = chain.geometry(i, &world_m_body[i]);
+            let s = chain.axis(i, ox, oy);
+            let vi = vp.add(s.scale(v[i]));
+            let ai = ap.add(vp.cross(s).scale(v[i]));
+            let body = &mut chain.bodies[i];
+            (body.s, body.b1, body.b2, body.ox, body.oy) = (s, b1, b2, ox, oy);
+            body.f = inertia.mul(ai).add(vi.cross_force(inertia.mul(vi)));
+            twists[i] = chain.lift(i, vi);
+            (vp, ap) = (vi, ai);
+        }
+        for i in (0..n).rev() {
+            let f = chain.bodies[i].f;
+            nle[i] = chain.bodies[i].s.dot(f);
+            if i > 0 {
+                let up = &mut chain.bodies[i - 1];
+                up.f = up.f.add(f);
+            }
+        }
+        for i in 0..n {
+            let mut a = T::zero();
+            for k in 0..n {
+                a += mass_inverse[(i, k)] * (tau[k] - nle[k]);
+            }
+            ddq[i] = a;
+            data_tau[i] = tau[i];
+        }
+        true
+    }
+
     /// The derivative pass of [`super::derivatives`] (`∂ID/∂q`, `∂ID/∂v`, `∂(vᵀMv)/∂q` and the
     /// body-twist Jacobians at `(q, v, a)`, `q` that of the last forward kinematics) for a
     /// planar serial chain, in planar algebra (module doc), from `world_m_body`, the joint
@@ -604,6 +712,115 @@ mod tests {
                         model.name
                     );
                 }
+            }
+        }
+    }
+
+    /// The dual-number tangents of a planar chain (the q directions' mass matrix by
+    /// `planar_mass_matrix`, every direction's velocity part by
+    /// `planar_forward_dynamics_velocity`) equal those of the general algorithms, along every q
+    /// and v direction, to round-off (1e-12 relative, values and derivatives): `a`, `∂a/∂(q,
+    /// v)`, `M`, `M⁻¹`, `b`, `τ`, `∂ID/∂(q, v)`, `∂(vᵀMv)/∂q`, the body twists and their Jacobians,
+    /// on the human arm, the 2-DOF test arm and the tilted chain (gravity out of the plane).
+    #[test]
+    fn the_tangents_equal_those_of_the_general_algorithms() {
+        use crate::dynamics::Tangents;
+        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/robots/");
+        let arm = concat!(env!("CARGO_MANIFEST_DIR"), "/robots/human_arm_planar.urdf");
+        let models = [
+            load_urdf(arm).unwrap(),
+            load_urdf(format!("{root}arm2dof.urdf")).unwrap(),
+            parse_urdf(&tilted_chain("1 0 0"), "tilted").unwrap(),
+        ];
+        for model in &models {
+            let n = model.nv();
+            for k in 0..3 {
+                let [q, v, tau] = states(n, k);
+                let (mut fast, mut general) = (Tangents::new(model), Tangents::new(model));
+                general.use_general_algorithms();
+                assert!(model.tangents(&mut fast, &q, &v, &tau));
+                assert!(model.tangents(&mut general, &q, &v, &tau));
+                let close = |x: &Dual64, y: &Dual64| {
+                    (x.re - y.re).abs() <= 1e-12 * (1.0 + y.re.abs())
+                        && (x.eps - y.eps).abs() <= 1e-12 * (1.0 + y.eps.abs())
+                };
+                let motions = |m: &[Motion<Dual64>]| -> Vec<Dual64> {
+                    m.iter()
+                        .flat_map(|m| m.angular.iter().chain(m.linear.iter()).copied())
+                        .collect()
+                };
+                // the fields with a non-zero derivative along some direction
+                let mut moving = std::collections::BTreeSet::new();
+                for d in 0..2 * n {
+                    let (a, b) = (&fast.data[d], &general.data[d]);
+                    assert!(a.uses_planar_algorithms() && !b.uses_planar_algorithms());
+                    for (what, x, y) in [
+                        ("ddq", a.ddq.as_slice().to_vec(), b.ddq.as_slice().to_vec()),
+                        (
+                            "da_dq",
+                            a.da_dq.as_slice().to_vec(),
+                            b.da_dq.as_slice().to_vec(),
+                        ),
+                        (
+                            "da_dv",
+                            a.da_dv.as_slice().to_vec(),
+                            b.da_dv.as_slice().to_vec(),
+                        ),
+                        (
+                            "mass_matrix",
+                            a.mass_matrix.as_slice().to_vec(),
+                            b.mass_matrix.as_slice().to_vec(),
+                        ),
+                        (
+                            "mass_inverse",
+                            a.mass_inverse.as_slice().to_vec(),
+                            b.mass_inverse.as_slice().to_vec(),
+                        ),
+                        ("nle", a.nle.as_slice().to_vec(), b.nle.as_slice().to_vec()),
+                        ("tau", a.tau.as_slice().to_vec(), b.tau.as_slice().to_vec()),
+                        (
+                            "did_dq",
+                            a.did_dq.as_slice().to_vec(),
+                            b.did_dq.as_slice().to_vec(),
+                        ),
+                        (
+                            "did_dv",
+                            a.did_dv.as_slice().to_vec(),
+                            b.did_dv.as_slice().to_vec(),
+                        ),
+                        (
+                            "dkinetic_dq",
+                            a.dkinetic_dq.as_slice().to_vec(),
+                            b.dkinetic_dq.as_slice().to_vec(),
+                        ),
+                        ("v", motions(&a.v), motions(&b.v)),
+                        (
+                            "body_twist_dq",
+                            motions(&a.body_twist_dq),
+                            motions(&b.body_twist_dq),
+                        ),
+                        (
+                            "body_twist_dv",
+                            motions(&a.body_twist_dv),
+                            motions(&b.body_twist_dv),
+                        ),
+                    ] {
+                        assert_eq!(x.len(), y.len());
+                        for (x, y) in x.iter().zip(&y) {
+                            assert!(
+                                close(x, y),
+                                "{}, state {k}, direction {d}: {what}: {x:?} vs {y:?}",
+                                model.name
+                            );
+                        }
+                        if y.iter().any(|y| y.eps != 0.0) {
+                            moving.insert(what);
+                        }
+                    }
+                }
+                // every field but τ (an input) moves along some direction
+                moving.insert("tau");
+                assert_eq!(moving.len(), 13, "{}: {moving:?}", model.name);
             }
         }
     }

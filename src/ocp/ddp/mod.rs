@@ -26,9 +26,11 @@
 //!    (`f̄_0 = x̄_0 − x_0`); `c`, `C_x` and the constraint curvature `∇²c_i` (central differences
 //!    of `C_x`, step 1e-6 rad). If the Gauss–Newton iteration stalls (five consecutive full
 //!    steps contracting the stationarity by less than ½), the blocks become the exact Hessian of
-//!    the knot Lagrangian `l_k + λ_{k+1}ᵀF` by forward differences of its gradient (3·nv extra
-//!    evaluations per knot), until a line search fails. The correction `E_k = H_k − G_k`
-//!    (differenced minus Gauss–Newton block) is kept: the next exact iterations use their own
+//!    the knot Lagrangian `l_k + λ_{k+1}ᵀF` ([`OcpProblem::lagrangian_hessian`]: analytic, from
+//!    the features' exact curvature and the dual-number tangents of the dynamics; by forward
+//!    differences of its gradient, 3·nv extra evaluations per knot, where a feature or the
+//!    integrator has no second derivatives), until a line search fails. The correction
+//!    `E_k = H_k − G_k` (exact minus Gauss–Newton block) is kept: the next exact iterations use their own
 //!    Gauss–Newton blocks plus `E_k` (no extra evaluation) until one after the first
 //!    contracts the stationarity by less than ½, which differences anew. Warm-started solves of
 //!    inverse optimal control (the DOC again with slightly other weights) stall this way after
@@ -183,7 +185,7 @@ pub struct DdpSettings {
     pub active_set_refinements: usize,
     /// Estimate the multipliers of a warm start by least squares. Default true.
     pub estimate_multipliers: bool,
-    /// Switch to exact (finite-difference) Lagrangian Hessians when five consecutive full steps
+    /// Switch to exact Lagrangian Hessians (analytic, else by differences) when five consecutive full steps
     /// contract the stationarity by less than ½ (a stalled Gauss–Newton iteration), their
     /// correction to the Gauss–Newton blocks kept while the exact steps contract it (module
     /// doc); back to Gauss–Newton after a failed line search. Default true.

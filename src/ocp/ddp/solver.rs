@@ -16,7 +16,7 @@ use crate::ocp::{
 };
 use nalgebra::{DMatrix, DVector};
 
-/// An exact-Hessian iteration reuses the last differenced Hessian correction while its steps
+/// An exact-Hessian iteration reuses the last computed Hessian correction while its steps
 /// multiply the stationarity by at most this factor (see `Run::exact_hessians_inner`).
 const HESSIAN_REUSE_CONTRACTION: f64 = 0.5;
 
@@ -56,15 +56,19 @@ pub(crate) struct Run<'a> {
     /// the augmented state, the p rows and columns): the recursion skips the zero block.
     fx_rows: usize,
     fx_cols: usize,
-    /// Exact (finite-difference) Lagrangian Hessians in use, and how many consecutive full
+    /// Exact Lagrangian Hessians in use, and how many consecutive full
     /// steps contracted the stationarity by less than ½ (the Gauss–Newton stall detector).
     exact_hessian: bool,
     slow_steps: usize,
-    /// Whether `b.hessian_correction` holds this solve's last differenced correction, whether
-    /// the next exact iteration must difference anew, and the exact iterations since the last
-    /// differencing.
+    /// Whether `b.hessian_correction` holds this solve's last computed correction, whether
+    /// the next exact iteration must compute it anew, and the exact iterations since the last
+    /// computation.
     correction_valid: bool,
     correction_refresh: bool,
+    /// Whether the exact Hessians are still tried analytically
+    /// ([`OcpProblem::lagrangian_hessian`]); false once a knot had none (a plugin feature
+    /// without second derivatives, RK4), which then differences for the rest of the solve.
+    analytic_hessians: bool,
     correction_uses: usize,
     /// Secant correction ([`super::secant`]): how many SR1 updates `b.secant_correction`
     /// holds since it was last reset, and whether the knot blocks include it now.
@@ -151,7 +155,7 @@ struct Buffers {
     sides_u: Vec<Vec<u8>>,
     /// Zero steps (for the sides at the current iterate).
     zero_x: Vec<f64>,
-    /// Scratch of the exact (finite-difference) Lagrangian Hessians.
+    /// Scratch of the exact Lagrangian Hessians (and of their differences, where not analytic).
     kd_fd: KnotDerivatives,
     g0: DVector<f64>,
     g1: DVector<f64>,
@@ -205,9 +209,9 @@ struct Buffers {
     jac_p: DMatrix<f64>,
     jac_m: DMatrix<f64>,
     xpert: DVector<f64>,
-    /// Per running knot, the differenced Lagrangian Hessian minus the Gauss–Newton one
+    /// Per running knot, the exact Lagrangian Hessian minus the Gauss–Newton one
     /// ((nx+nu)², order (x, u), knot k's block at `k·(nx+nu)²`, column-major) of the last
-    /// differencing, added to the fresh Gauss–Newton blocks of the next exact iterations while
+    /// computation, added to the fresh Gauss–Newton blocks of the next exact iterations while
     /// they contract the stationarity ([`HESSIAN_REUSE_CONTRACTION`]). Read only after this
     /// solve wrote it (`Run::correction_valid`), so not zeroed between solves.
     hessian_correction: Vec<f64>,
@@ -540,6 +544,7 @@ impl<'a> Run<'a> {
             slow_steps: 0,
             correction_valid: false,
             correction_refresh: true,
+            analytic_hessians: true,
             correction_uses: 0,
             secant_updates: 0,
             secant_applied: false,
@@ -788,16 +793,16 @@ impl<'a> Run<'a> {
     }
 
     /// Replaces the Gauss–Newton blocks of every knot by the Hessian of the knot Lagrangian
-    /// `l_k + λ_{k+1}ᵀF(x, u)` (λ the costates of the previous iterate), by forward differences
-    /// (step `1e-7 (1 + |z_j|)`) of its gradient `(l_x + F_xᵀλ, l_u + F_uᵀλ)` in the q, v and u
-    /// directions (3·nv extra evaluations per knot); the p rows and columns keep the exact
-    /// torque-change curvature. Used only when the Gauss–Newton iteration stalls.
+    /// `l_k + λ_{k+1}ᵀF(x, u)` (λ the costates of the previous iterate): analytic
+    /// ([`OcpProblem::lagrangian_hessian`]) where the features and the dynamics have second
+    /// derivatives, else by forward differences ([`Run::difference_hessian`]). Used only when
+    /// the Gauss–Newton iteration stalls.
     fn exact_hessians(&mut self) -> Result<(), Failed> {
         let t0 = self.prof.start();
-        let differenced = !self.correction_valid || self.correction_refresh;
+        let computed = !self.correction_valid || self.correction_refresh;
         let r = self.exact_hessians_inner();
-        let phase = if differenced {
-            "exact Lagrangian Hessians (differenced)"
+        let phase = if computed {
+            "exact Lagrangian Hessians (computed)"
         } else {
             "exact Lagrangian Hessians (kept correction)"
         };
@@ -806,7 +811,7 @@ impl<'a> Run<'a> {
     }
 
     fn exact_hessians_inner(&mut self) -> Result<(), Failed> {
-        let (nx, nu, nv) = (self.nx, self.nu, self.nv);
+        let (nx, nu) = (self.nx, self.nu);
         let n = nx + nu;
         if self.correction_valid && !self.correction_refresh {
             let kept = self.b.hessian_correction.chunks_exact(n * n);
@@ -817,6 +822,62 @@ impl<'a> Run<'a> {
         }
         let p = self.problem;
         for k in 0..self.horizon {
+            let lam = &self.b.lam[k + 1];
+            // analytic where the features and the dynamics have exact second derivatives
+            // (every built-in feature, semi-implicit Euler), else forward differences
+            let analytic = self.analytic_hessians
+                && p.lagrangian_hessian(
+                    &mut self.ws,
+                    k,
+                    self.xs[k].as_slice(),
+                    self.us[k].as_slice(),
+                    lam.as_slice(),
+                    &self.b.kd[k],
+                    &mut self.b.hfd,
+                )
+                .map_err(|_| Failed)?;
+            if !analytic {
+                self.analytic_hessians = false;
+                self.difference_hessian(k)?;
+            }
+            symmetrize(&mut self.b.hfd);
+            if self.b.hfd.iter().any(|v| !v.is_finite()) {
+                return Err(Failed);
+            }
+            let kd = &mut self.b.kd[k];
+            let h = &self.b.hfd;
+            let e = &mut self.b.hessian_correction[k * n * n..(k + 1) * n * n];
+            for a in 0..nx {
+                for b in 0..nx {
+                    e[a + b * n] = h[(a, b)] - kd.lxx[(a, b)];
+                    kd.lxx[(a, b)] = h[(a, b)];
+                }
+            }
+            for a in 0..nu {
+                for b in 0..nx {
+                    e[nx + a + b * n] = h[(nx + a, b)] - kd.lux[(a, b)];
+                    kd.lux[(a, b)] = h[(nx + a, b)];
+                }
+                for b in 0..nu {
+                    e[nx + a + (nx + b) * n] = h[(nx + a, nx + b)] - kd.luu[(a, b)];
+                    kd.luu[(a, b)] = h[(nx + a, nx + b)];
+                }
+            }
+        }
+        self.correction_valid = true;
+        self.correction_refresh = false;
+        self.correction_uses = 0;
+        Ok(())
+    }
+
+    /// The Lagrangian Hessian of knot k into `b.hfd` (unsymmetrised) by forward differences of
+    /// its gradient `(l_x + F_xᵀλ, l_u + F_uᵀλ)` in the q, v and u directions (step
+    /// `1e-7 (1 + |z_j|)`, 3·nv evaluations); the p rows and columns keep the features' exact
+    /// torque-change curvature from the Gauss–Newton blocks.
+    fn difference_hessian(&mut self, k: usize) -> Result<(), Failed> {
+        let (nx, nu, nv) = (self.nx, self.nu, self.nv);
+        let p = self.problem;
+        {
             let lam = &self.b.lam[k + 1];
             lagrangian_gradient(&self.b.kd[k], lam, self.b.g0.as_mut_slice());
             {
@@ -860,33 +921,7 @@ impl<'a> Run<'a> {
                     self.b.hfd[(i, j)] = (self.b.g1[i] - self.b.g0[i]) / step;
                 }
             }
-            symmetrize(&mut self.b.hfd);
-            if self.b.hfd.iter().any(|v| !v.is_finite()) {
-                return Err(Failed);
-            }
-            let kd = &mut self.b.kd[k];
-            let h = &self.b.hfd;
-            let e = &mut self.b.hessian_correction[k * n * n..(k + 1) * n * n];
-            for a in 0..nx {
-                for b in 0..nx {
-                    e[a + b * n] = h[(a, b)] - kd.lxx[(a, b)];
-                    kd.lxx[(a, b)] = h[(a, b)];
-                }
-            }
-            for a in 0..nu {
-                for b in 0..nx {
-                    e[nx + a + b * n] = h[(nx + a, b)] - kd.lux[(a, b)];
-                    kd.lux[(a, b)] = h[(nx + a, b)];
-                }
-                for b in 0..nu {
-                    e[nx + a + (nx + b) * n] = h[(nx + a, nx + b)] - kd.luu[(a, b)];
-                    kd.luu[(a, b)] = h[(nx + a, nx + b)];
-                }
-            }
         }
-        self.correction_valid = true;
-        self.correction_refresh = false;
-        self.correction_uses = 0;
         Ok(())
     }
 
@@ -1805,8 +1840,8 @@ impl<'a> Run<'a> {
             } else {
                 self.slow_steps = 0;
             }
-            // a kept Hessian correction is differenced anew once an exact step after the
-            // first since the last differencing contracts the stationarity by less than
+            // a kept Hessian correction is computed anew once an exact step after the
+            // first since the last computation contracts the stationarity by less than
             // HESSIAN_REUSE_CONTRACTION (the first exact step often does not: the multipliers
             // move with it)
             if self.exact_hessian {
@@ -1942,11 +1977,11 @@ mod tests {
         (diff, scale)
     }
 
-    /// At the point where it was differenced, the Gauss–Newton blocks plus the kept correction
-    /// are the differenced blocks; at another point they are that point's Gauss–Newton blocks
-    /// plus the same correction; a refresh differences anew.
+    /// At the point where it was computed, the Gauss–Newton blocks plus the kept correction
+    /// are the exact blocks; at another point they are that point's Gauss–Newton blocks
+    /// plus the same correction; a refresh computes them anew.
     #[test]
-    fn a_kept_hessian_correction_is_the_differenced_minus_the_gauss_newton_blocks() {
+    fn a_kept_hessian_correction_is_the_exact_minus_the_gauss_newton_blocks() {
         let p = problem();
         let settings = DdpSettings::default();
         let mut run = Run::new(&p, &settings);
@@ -1988,12 +2023,63 @@ mod tests {
                 assert!((m - n).amax() <= 1e-12 * scale);
             }
         }
-        // a refresh differences at the new point: not the kept blocks
+        // a refresh computes them at the new point: not the kept blocks
         assert!(run.linearize(false).is_ok());
         run.correction_refresh = true;
         assert!(run.exact_hessians().is_ok());
         let fresh = blocks(&run);
         assert!(largest_difference(&fresh, &kept).0 > 1e-9 * scale);
         assert!(run.correction_valid && !run.correction_refresh);
+    }
+
+    /// The analytic exact Hessian blocks (the default: every built-in feature, semi-implicit
+    /// Euler) equal the forward differences of the Lagrangian gradient to the differences'
+    /// accuracy (1e-5 of the largest entry; the features' second-order terms alone are 1e-2 of
+    /// it), on the arm test problem (all seven study features weighted) at a rolled-out point
+    /// away from the default guess, with non-zero costates; with an RK4 integrator (no second derivatives) they
+    /// are differenced.
+    #[test]
+    fn analytic_exact_hessians_equal_the_differenced_ones() {
+        for (integrator, analytic) in [("semi_implicit_euler", true), ("rk4", false)] {
+            let p = crate::ocp::arm_test_problem(integrator, 30);
+            let settings = DdpSettings::default();
+            let blocks_of = |differenced: bool| {
+                let mut run = Run::new(&p, &settings);
+                assert!(run.set_start(None));
+                // away from the default guess, where the features' second-order terms count
+                for (k, u) in run.us.iter_mut().enumerate() {
+                    for (i, v) in u.iter_mut().enumerate() {
+                        *v = *v * 1.5 + 3.0 * (0.3 * k as f64 + i as f64).sin();
+                    }
+                }
+                let xs = p.rollout(&mut run.ws, &run.us).unwrap();
+                for (x, y) in run.xs.iter_mut().zip(&xs) {
+                    x.copy_from(y);
+                }
+                assert!(run.linearize(false).is_ok());
+                run.augment();
+                assert!(run.compute_step());
+                assert!(run.b.lam.iter().any(|l| l.amax() > 0.0));
+                run.analytic_hessians = !differenced;
+                let gauss_newton = blocks(&run);
+                assert!(run.exact_hessians().is_ok());
+                (blocks(&run), gauss_newton, run.analytic_hessians)
+            };
+            let (exact, gauss_newton, kept_analytic) = blocks_of(false);
+            let (differenced, _, _) = blocks_of(true);
+            assert_eq!(kept_analytic, analytic, "{integrator}");
+            let (moved, scale) = largest_difference(&exact, &gauss_newton);
+            assert!(
+                moved > 1e-4 * scale,
+                "{integrator}: no curvature: {moved:e}"
+            );
+            let (err, size) = largest_difference(&exact, &differenced);
+            if analytic {
+                assert!(err <= 1e-5 * size, "{integrator}: {err:e} of {size:e}");
+                assert!(err > 0.0, "{integrator}: the same bits: not analytic");
+            } else {
+                assert_eq!(err, 0.0, "{integrator}");
+            }
+        }
     }
 }

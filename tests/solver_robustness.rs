@@ -141,7 +141,8 @@ fn max_state_difference(a: &OcpSolution, b: &OcpSolution) -> f64 {
 ///   velocity weight): the slow crawl of "Benchmarks", ninth step. It took 417 of the 500
 ///   iterations before the arm's derivative pass ran in planar algebra (2026-12-24); with that
 ///   pass's round-off it ends `MaxIterations` at a stationarity of 2e-3, 1e-9 from the target
-///   (over seeds 100–129 the same change turned 38 failures of 2 478 into 39).
+///   (over seeds 100–129 the same change turned 38 failures of 2 478 into 39; DDP's analytic
+///   exact Hessians, 2026-12-24, brought them back to 38 and left this one failing).
 ///
 /// Every other reachable problem of the draws must converge.
 const KNOWN_DDP_FAILURES: [(u64, usize); 3] = [(7, 15), (8, 19), (7, 268)];

@@ -310,6 +310,18 @@ impl<T: RealField + Copy> PlanarChain<T> {
         (b1, b2, ox, oy, inertia)
     }
 
+    /// Body i's lift geometry and axis at the configuration of `x` (its `world_m_body`) into
+    /// the pass's scratch (`s`, `b1`, `b2`, `ox`, `oy` of `bodies[i]`, so that [`Self::lift`]
+    /// works for body i); returns the axis `S_i` and the planar inertia at the world origin.
+    #[inline]
+    fn place(&mut self, i: usize, x: &Transform<T>) -> (Twist<T>, Inertia<T>) {
+        let (b1, b2, ox, oy, inertia) = self.geometry(i, x);
+        let s = self.axis(i, ox, oy);
+        let body = &mut self.bodies[i];
+        (body.s, body.b1, body.b2, body.ox, body.oy) = (s, b1, b2, ox, oy);
+        (s, inertia)
+    }
+
     /// Joint i's axis `S_i = σ_i (1, o_y, −o_x)` (rotation about its origin).
     #[inline]
     fn axis(&self, i: usize, ox: T, oy: T) -> Twist<T> {
@@ -341,11 +353,8 @@ impl Model {
             return false;
         };
         for i in 0..n {
-            let (b1, b2, ox, oy, inertia) = chain.geometry(i, &world_m_body[i]);
-            let s = chain.axis(i, ox, oy);
-            let body = &mut chain.bodies[i];
-            (body.s, body.b1, body.b2, body.ox, body.oy) = (s, b1, b2, ox, oy);
-            body.composite = inertia;
+            let (_, inertia) = chain.place(i, &world_m_body[i]);
+            chain.bodies[i].composite = inertia;
         }
         for i in (1..n).rev() {
             let c = chain.bodies[i].composite;
@@ -402,13 +411,10 @@ impl Model {
             },
         );
         for i in 0..n {
-            let (b1, b2, ox, oy, inertia) = chain.geometry(i, &world_m_body[i]);
-            let s = chain.axis(i, ox, oy);
+            let (s, inertia) = chain.place(i, &world_m_body[i]);
             let vi = vp.add(s.scale(v[i]));
             let ai = ap.add(vp.cross(s).scale(v[i]));
-            let body = &mut chain.bodies[i];
-            (body.s, body.b1, body.b2, body.ox, body.oy) = (s, b1, b2, ox, oy);
-            body.f = inertia.mul(ai).add(vi.cross_force(inertia.mul(vi)));
+            chain.bodies[i].f = inertia.mul(ai).add(vi.cross_force(inertia.mul(vi)));
             twists[i] = chain.lift(i, vi);
             (vp, ap) = (vi, ai);
         }
@@ -749,62 +755,33 @@ mod tests {
                         .flat_map(|m| m.angular.iter().chain(m.linear.iter()).copied())
                         .collect()
                 };
+                // the tangents' fields (all but the RNEA accelerations, momenta, wrenches and
+                // composite inertias), each flattened
+                let fields = |d: &Data<Dual64>| -> Vec<(&'static str, Vec<Dual64>)> {
+                    let m = |x: &nalgebra::DMatrix<Dual64>| x.as_slice().to_vec();
+                    let c = |x: &nalgebra::DVector<Dual64>| x.as_slice().to_vec();
+                    vec![
+                        ("ddq", c(&d.ddq)),
+                        ("da_dq", m(&d.da_dq)),
+                        ("da_dv", m(&d.da_dv)),
+                        ("mass_matrix", m(&d.mass_matrix)),
+                        ("mass_inverse", m(&d.mass_inverse)),
+                        ("nle", c(&d.nle)),
+                        ("tau", c(&d.tau)),
+                        ("did_dq", m(&d.did_dq)),
+                        ("did_dv", m(&d.did_dv)),
+                        ("dkinetic_dq", c(&d.dkinetic_dq)),
+                        ("v", motions(&d.v)),
+                        ("body_twist_dq", motions(&d.body_twist_dq)),
+                        ("body_twist_dv", motions(&d.body_twist_dv)),
+                    ]
+                };
                 // the fields with a non-zero derivative along some direction
                 let mut moving = std::collections::BTreeSet::new();
                 for d in 0..2 * n {
                     let (a, b) = (&fast.data[d], &general.data[d]);
                     assert!(a.uses_planar_algorithms() && !b.uses_planar_algorithms());
-                    for (what, x, y) in [
-                        ("ddq", a.ddq.as_slice().to_vec(), b.ddq.as_slice().to_vec()),
-                        (
-                            "da_dq",
-                            a.da_dq.as_slice().to_vec(),
-                            b.da_dq.as_slice().to_vec(),
-                        ),
-                        (
-                            "da_dv",
-                            a.da_dv.as_slice().to_vec(),
-                            b.da_dv.as_slice().to_vec(),
-                        ),
-                        (
-                            "mass_matrix",
-                            a.mass_matrix.as_slice().to_vec(),
-                            b.mass_matrix.as_slice().to_vec(),
-                        ),
-                        (
-                            "mass_inverse",
-                            a.mass_inverse.as_slice().to_vec(),
-                            b.mass_inverse.as_slice().to_vec(),
-                        ),
-                        ("nle", a.nle.as_slice().to_vec(), b.nle.as_slice().to_vec()),
-                        ("tau", a.tau.as_slice().to_vec(), b.tau.as_slice().to_vec()),
-                        (
-                            "did_dq",
-                            a.did_dq.as_slice().to_vec(),
-                            b.did_dq.as_slice().to_vec(),
-                        ),
-                        (
-                            "did_dv",
-                            a.did_dv.as_slice().to_vec(),
-                            b.did_dv.as_slice().to_vec(),
-                        ),
-                        (
-                            "dkinetic_dq",
-                            a.dkinetic_dq.as_slice().to_vec(),
-                            b.dkinetic_dq.as_slice().to_vec(),
-                        ),
-                        ("v", motions(&a.v), motions(&b.v)),
-                        (
-                            "body_twist_dq",
-                            motions(&a.body_twist_dq),
-                            motions(&b.body_twist_dq),
-                        ),
-                        (
-                            "body_twist_dv",
-                            motions(&a.body_twist_dv),
-                            motions(&b.body_twist_dv),
-                        ),
-                    ] {
+                    for ((what, x), (_, y)) in fields(a).into_iter().zip(fields(b)) {
                         assert_eq!(x.len(), y.len());
                         for (x, y) in x.iter().zip(&y) {
                             assert!(

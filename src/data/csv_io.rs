@@ -78,15 +78,14 @@ type HeaderCheck<'a> = &'a dyn Fn(&[String]) -> Result<(), (String, String)>;
 fn read_table(path: &Path, expected: &str, check_header: HeaderCheck) -> Result<Table, DataError> {
     let file = path.display().to_string();
     let f = File::open(path).map_err(|e| DataError::read(&file, e))?;
-    let mut reader = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .comment(Some(b'#'))
-        .from_reader(f);
+    // fields are trimmed here (`str::trim`, as `csv::Trim::All` does) rather than by the
+    // reader, which would rebuild every record
+    let mut reader = csv::ReaderBuilder::new().comment(Some(b'#')).from_reader(f);
     let header_record = reader.headers().map_err(|e| csv_error(&file, &e))?;
     let header_line = header_record
         .position()
         .map_or(1, |p| p.line().max(1) as usize);
-    let header: Vec<String> = header_record.iter().map(str::to_string).collect();
+    let header: Vec<String> = header_record.iter().map(|h| h.trim().to_string()).collect();
     if header.iter().all(|h| h.is_empty()) {
         return Err(DataError::invalid(
             &file,
@@ -121,11 +120,16 @@ fn read_table(path: &Path, expected: &str, check_header: HeaderCheck) -> Result<
     })?;
     let mut columns = vec![Vec::new(); header.len()];
     let mut rows = Vec::new();
-    for record in reader.records() {
-        let record = record.map_err(|e| csv_error(&file, &e))?;
+    // one record, reused for every row
+    let mut record = csv::StringRecord::new();
+    while reader
+        .read_record(&mut record)
+        .map_err(|e| csv_error(&file, &e))?
+    {
         let line = record.position().map(|p| p.line() as usize).unwrap_or(0);
         let loc = Location::Line(line);
         for (j, field) in record.iter().enumerate() {
+            let field = field.trim();
             let name = header[j].as_str();
             if field.is_empty() {
                 return Err(DataError::invalid(

@@ -424,7 +424,21 @@ impl Dataset {
         // subjects with a marker trial that could not be read (their lengths may be missing
         // only because of it: that error is the one to report)
         let mut unread_markers = vec![false; manifest.subjects.len()];
-        for (i, t) in manifest.trials.iter().enumerate() {
+        // every existing trial file is read first, in parallel (the files are independent);
+        // the checks below then report in the manifest's order as before
+        let reads: Vec<Option<Result<Recording, DataError>>> = {
+            use rayon::prelude::*;
+            manifest
+                .trials
+                .par_iter()
+                .map(|t| {
+                    let path = dir.join(&t.file);
+                    (!t.file.trim().is_empty() && path.is_file())
+                        .then(|| read_recording(&path, t.kind, &manifest.markers))
+                })
+                .collect()
+        };
+        for ((i, t), read) in manifest.trials.iter().enumerate().zip(reads) {
             let p = |f: &'static str| [Seg::Key("trials"), Seg::Index(i), Seg::Key(f)];
             let subject = subject_index.get(t.subject.as_str()).copied();
             if subject.is_none() {
@@ -490,7 +504,7 @@ impl Dataset {
                 }
             }
             let path = dir.join(&t.file);
-            if t.file.trim().is_empty() || !path.is_file() {
+            let Some(read) = read else {
                 errors.push(DataError::invalid(
                     &mfile,
                     at(&p("file")),
@@ -503,8 +517,8 @@ impl Dataset {
                 ));
                 parsed.push(None);
                 continue;
-            }
-            match read_recording(&path, t.kind, &manifest.markers) {
+            };
+            match read {
                 Ok(rec) => parsed.push(subject.map(|s| (s, path, rec))),
                 Err(e) => {
                     errors.push(e);
@@ -617,17 +631,27 @@ impl Dataset {
                 reason,
             )
         })?;
+        // the trials are independent: processed in parallel, collected in order
+        let processed: Vec<Result<Demonstration, DataError>> = {
+            use rayon::prelude::*;
+            self.trials
+                .par_iter()
+                .map(|t| {
+                    let file = t.path.display().to_string();
+                    process_recording(
+                        &t.recording,
+                        &self.subjects[t.subject],
+                        &t.entry,
+                        &file,
+                        config,
+                    )
+                })
+                .collect()
+        };
         let mut out = Vec::with_capacity(self.trials.len());
         let mut errors = Vec::new();
-        for t in &self.trials {
-            let file = t.path.display().to_string();
-            match process_recording(
-                &t.recording,
-                &self.subjects[t.subject],
-                &t.entry,
-                &file,
-                config,
-            ) {
+        for p in processed {
+            match p {
                 Ok(d) => out.push(d),
                 Err(e) => errors.push(e),
             }

@@ -9,13 +9,20 @@ pub fn median(xs: &[f64]) -> f64 {
     if xs.is_empty() {
         return f64::NAN;
     }
+    // the middle order statistics by selection (linear time), the values a full sort by
+    // `total_cmp` puts there
     let mut v = xs.to_vec();
-    v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
+    let (below, &mut upper, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
     if n % 2 == 1 {
-        v[n / 2]
+        upper
     } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
+        let lower = below
+            .iter()
+            .copied()
+            .max_by(f64::total_cmp)
+            .expect("an even, non-empty count has a lower half");
+        0.5 * (lower + upper)
     }
 }
 
@@ -315,4 +322,49 @@ pub fn resample2(t: &[f64], y: &[[f64; 2]], times: &[f64], method: Interpolation
         method,
     );
     c0.into_iter().zip(c1).map(|(a, b)| [a, b]).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::median;
+    use rand::rngs::StdRng;
+    use rand::{RngExt, SeedableRng};
+
+    /// The median of the full sort by `total_cmp`, which the selection replaces.
+    fn sorted_median(xs: &[f64]) -> f64 {
+        let mut v = xs.to_vec();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        }
+    }
+
+    #[test]
+    fn the_median_by_selection_is_the_sorted_median_to_the_bit() {
+        let mut rng = StdRng::seed_from_u64(5);
+        for n in 1..60 {
+            for _ in 0..20 {
+                // coarse values, so that ties and repeated middles occur
+                let xs: Vec<f64> = (0..n)
+                    .map(|_| f64::from(rng.random_range(-20..20_i32)) * 0.25)
+                    .collect();
+                assert_eq!(
+                    median(&xs).to_bits(),
+                    sorted_median(&xs).to_bits(),
+                    "{xs:?}"
+                );
+                let ys: Vec<f64> = (0..n).map(|_| rng.random::<f64>() - 0.5).collect();
+                assert_eq!(
+                    median(&ys).to_bits(),
+                    sorted_median(&ys).to_bits(),
+                    "{ys:?}"
+                );
+            }
+        }
+        assert!(median(&[]).is_nan());
+        assert_eq!(median(&[3.0, 1.0]), 2.0);
+    }
 }

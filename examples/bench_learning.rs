@@ -10,8 +10,10 @@
 //! runs SDPD, SDPI and SIPI. Printed per row: held-out RMSE (deg, mean of q1 and q2), its ratio
 //! to the oracle and to the baseline, in-sample RMSE, profile correlation with the truth (mean
 //! and lowest over fits), OCP solves per fit and in all (SIPI is one fit, the baseline one per
-//! subject) with the baseline's over them, time per fit, and the subjects for whom the
-//! protocol's held-out RMSE is above the baseline's (by how much). The same table goes to
+//! subject) with the baseline's over them, time per fit, the subjects for whom the
+//! protocol's held-out RMSE is above the baseline's (by how much; each over its own held-out
+//! trials), and those above it on the trials both hold out (the paired mean difference ± its
+//! standard error, `*` beyond two standard errors: `moirl::study::PairedDifference`). The same table goes to
 //! `moirl-out/bench_learning/report.md`, and one boxplot figure per dataset × variant (held-out
 //! RMSE per trial, by protocol, one box per algorithm, baseline and oracle).
 //!
@@ -248,7 +250,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "| dataset | DOC | algorithm | protocol | per subject |\n|---|---|---|---|---|\n",
     );
     let mut report = String::from(
-        "| dataset | DOC | algorithm | protocol | held-out RMSE | / oracle | / baseline | in-sample RMSE | profile r (lowest) | solves per fit | baseline / it | solves in all | baseline / it | time per fit (s) | subjects above baseline |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| dataset | DOC | algorithm | protocol | held-out RMSE | / oracle | / baseline | in-sample RMSE | profile r (lowest) | solves per fit | baseline / it | solves in all | baseline / it | time per fit (s) | subjects above baseline | above baseline on the same trials (± se; `*`: > 2 se) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (name, dir) in &datasets {
         let dataset = Dataset::load(dir)?;
@@ -338,11 +340,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         }
                         _ => Vec::new(),
                     };
+                    // the paired comparison on the trials both hold out
+                    let paired: Vec<String> = r
+                        .paired_vs_baseline
+                        .iter()
+                        .filter(|(_, d)| d.above())
+                        .map(|(s, d)| {
+                            let mark = if d.resolved_above() { "*" } else { "" };
+                            format!(
+                                "{s} (+{:.2} ± {:.2}, {} trials){mark}",
+                                d.mean, d.standard_error, d.n
+                            )
+                        })
+                        .collect();
+                    let paired = if r.paired_vs_baseline.is_empty() {
+                        String::new()
+                    } else if paired.is_empty() {
+                        "none".to_string()
+                    } else {
+                        paired.join(" ")
+                    };
                     let ratio = baseline.map_or(f64::NAN, |b| b.solves_per_fit / r.solves_per_fit);
                     let ratio_all =
                         baseline.map_or(f64::NAN, |b| b.solves_in_all / r.solves_in_all);
                     format!(
-                        "| {name} | {variant} | {label} | {} | {} | {} | {} | {} | {} ({}) | {:.0} | {} | {:.0} | {} | {:.1} | {} |\n",
+                        "| {name} | {variant} | {label} | {} | {} | {} | {} | {} | {} ({}) | {:.0} | {} | {:.0} | {} | {:.1} | {} | {paired} |\n",
                         r.protocol.name(),
                         cell(r.held_out_rmse),
                         cell(r.vs_oracle),

@@ -37,7 +37,8 @@ pub use config::{AlgorithmChoice, StudyConfig, StudyModel, StudyTask};
 pub use figures::{trial_figure, write_figures};
 pub use report::{
     calibration_markdown, compare_report, history_json, profile_correlation, rmse_csv, run_summary,
-    summary_markdown, truth_markdown, truth_rows, weights_json, write_tables, TruthRow,
+    summary_markdown, truth_markdown, truth_rows, weights_json, write_tables, PairedDifference,
+    TruthRow,
 };
 pub use results::{load_run, merge, LoadedRun, Recordings, RunDir, RunManifest, Shard};
 

@@ -427,6 +427,62 @@ pub struct TruthRow {
     pub time_per_fit_s: f64,
     /// Held-out RMSE per subject, in subject order (NaN where it has none).
     pub per_subject: Vec<(String, f64)>,
+    /// Per subject, in subject order, the paired comparison with the baseline on the trials
+    /// both hold out (empty for the oracle's and the baseline's rows and without a baseline).
+    pub paired_vs_baseline: Vec<(String, PairedDifference)>,
+}
+
+/// A protocol against the baseline on the same trials: the mean over the `n` trials both hold
+/// out of the per-trial difference of held-out RMSE, `d̄ = mean(e_p − e_b)` (deg, mean of the
+/// joints; positive: the protocol is worse), and its standard error `s_d / √n` (`s_d` the
+/// sample standard deviation of the differences; NaN for n < 2). Trials differ far more from
+/// each other than the protocols do on one trial, so pairing takes that spread out of the
+/// comparison; `d̄ / se` above 2 is a difference the trials resolve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairedDifference {
+    /// `d̄` (deg; NaN when no trial is held out by both).
+    pub mean: f64,
+    /// Its standard error (deg).
+    pub standard_error: f64,
+    /// Trials held out by both with a finite RMSE in both.
+    pub n: usize,
+}
+
+impl PairedDifference {
+    /// The paired difference of `pairs` `(e_p, e_b)`.
+    pub fn of(pairs: &[(f64, f64)]) -> Self {
+        let n = pairs.len();
+        if n == 0 {
+            return Self {
+                mean: f64::NAN,
+                standard_error: f64::NAN,
+                n,
+            };
+        }
+        let d: Vec<f64> = pairs.iter().map(|(a, b)| a - b).collect();
+        let mean = d.iter().sum::<f64>() / n as f64;
+        let standard_error = if n < 2 {
+            f64::NAN
+        } else {
+            let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+            (var / n as f64).sqrt()
+        };
+        Self {
+            mean,
+            standard_error,
+            n,
+        }
+    }
+
+    /// Above the baseline: `d̄ > 0`.
+    pub fn above(&self) -> bool {
+        self.mean > 0.0
+    }
+
+    /// Above the baseline by more than two standard errors.
+    pub fn resolved_above(&self) -> bool {
+        self.mean > 2.0 * self.standard_error
+    }
 }
 
 /// "Against the truth" as numbers: for a run with an oracle case, the oracle's row then, per
@@ -461,6 +517,12 @@ pub fn truth_rows(cases: &[CaseResult]) -> Option<Vec<TruthRow>> {
     subjects.sort();
     subjects.dedup();
     let baseline_held = held_by(Protocol::Baseline);
+    // the baseline's held-out RMSE by trial, for the paired comparisons
+    let baseline_by_trial: std::collections::BTreeMap<(String, String, u32), f64> = errors
+        .iter()
+        .filter(|e| e.protocol == Protocol::Baseline && e.held_out && e.mean_deg().is_finite())
+        .map(|e| (key(e), e.mean_deg()))
+        .collect();
     let rows = protocols
         .iter()
         .map(|&p| {
@@ -522,6 +584,27 @@ pub fn truth_rows(cases: &[CaseResult]) -> Option<Vec<TruthRow>> {
                     .iter()
                     .map(|s| (s.clone(), held_mean(&errors, p, &|e| &e.subject == s).0))
                     .collect(),
+                paired_vs_baseline: if p == Protocol::Oracle
+                    || p == Protocol::Baseline
+                    || baseline_by_trial.is_empty()
+                {
+                    Vec::new()
+                } else {
+                    subjects
+                        .iter()
+                        .map(|s| {
+                            let pairs: Vec<(f64, f64)> = errors
+                                .iter()
+                                .filter(|e| e.protocol == p && e.held_out && &e.subject == s)
+                                .filter(|e| e.mean_deg().is_finite())
+                                .filter_map(|e| {
+                                    baseline_by_trial.get(&key(e)).map(|&b| (e.mean_deg(), b))
+                                })
+                                .collect();
+                            (s.clone(), PairedDifference::of(&pairs))
+                        })
+                        .collect()
+                },
             }
         })
         .collect();
@@ -598,6 +681,34 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
             out.push_str(&format!(" {v:.2}{mark} |"));
         }
         out.push('\n');
+    }
+    let paired: Vec<&TruthRow> = protocols
+        .iter()
+        .copied()
+        .filter(|r| !r.paired_vs_baseline.is_empty())
+        .collect();
+    if !paired.is_empty() {
+        out.push_str("\n### Against the baseline per subject, on the same trials\n\nMean over the trials both hold out of the protocol's held-out RMSE minus the baseline's (deg; negative: better than the baseline) ± its standard error, and the number of those trials; `*`: above the baseline by more than two standard errors.\n\n| subject |");
+        for p in &paired {
+            out.push_str(&format!(" {} |", p.protocol.name()));
+        }
+        out.push_str(&format!("\n|---|{}\n", "---|".repeat(paired.len())));
+        for (i, (s, _)) in paired[0].paired_vs_baseline.iter().enumerate() {
+            out.push_str(&format!("| {s} |"));
+            for p in &paired {
+                let d = p.paired_vs_baseline[i].1;
+                if d.n == 0 {
+                    out.push_str(" |");
+                } else {
+                    let mark = if d.resolved_above() { "*" } else { "" };
+                    out.push_str(&format!(
+                        " {:+.2} ± {:.2} ({}){mark} |",
+                        d.mean, d.standard_error, d.n
+                    ));
+                }
+            }
+            out.push('\n');
+        }
     }
     Some(out)
 }
@@ -720,6 +831,37 @@ mod tests {
         // per subject: S1 sdpi 3.00 above the baseline's 2.50, S2 below
         assert!(md.contains("| S1 | 1.50 | 3.00* | 2.50 |"), "{md}");
         assert!(md.contains("| S2 | 1.00 | 1.00 | 2.00 |"), "{md}");
+        // paired on the trials both hold out: S1/2 (3.0 against 2.5), S2/1 (1.0 against 2.0),
+        // one trial each: no standard error
+        let rows = truth_rows(&cases).unwrap();
+        let sdpi = rows.iter().find(|r| r.protocol == Protocol::Sdpi).unwrap();
+        assert_eq!(sdpi.paired_vs_baseline[0].0, "S1");
+        assert_eq!(sdpi.paired_vs_baseline[0].1.mean, 0.5);
+        assert_eq!(sdpi.paired_vs_baseline[0].1.n, 1);
+        assert!(sdpi.paired_vs_baseline[0].1.standard_error.is_nan());
+        assert_eq!(sdpi.paired_vs_baseline[1].1.mean, -1.0);
+        assert!(rows[0].paired_vs_baseline.is_empty());
+        assert!(md.contains("| S1 | +0.50 ± NaN (1) |"), "{md}");
+        assert!(md.contains("| S2 | -1.00 ± NaN (1) |"), "{md}");
+    }
+
+    #[test]
+    fn a_paired_difference_has_the_mean_and_standard_error_of_the_differences() {
+        // differences 0.5, 0.3, 0.4, 0.6: mean 0.45, sample sd sqrt(0.05/3), se sd/2
+        let d = PairedDifference::of(&[(1.5, 1.0), (1.3, 1.0), (2.4, 2.0), (1.6, 1.0)]);
+        assert_eq!(d.n, 4);
+        assert!((d.mean - 0.45).abs() < 1e-12);
+        assert!((d.standard_error - (0.05f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
+        assert!(d.above());
+        assert!(d.resolved_above()); // 0.45 > 2 · 0.065
+                                     // differences 0.5, -0.1, 0.2, 0.6: mean 0.3, se sqrt(0.30/3)/2 = 0.158: not resolved
+        let noisy = PairedDifference::of(&[(1.5, 1.0), (0.9, 1.0), (2.2, 2.0), (1.6, 1.0)]);
+        assert!((noisy.standard_error - 0.1f64.sqrt() / 2.0).abs() < 1e-12);
+        assert!(noisy.above() && !noisy.resolved_above());
+        let close = PairedDifference::of(&[(1.5, 1.0), (0.5, 1.0), (1.1, 1.0)]);
+        assert!(close.above() && !close.resolved_above());
+        let none = PairedDifference::of(&[]);
+        assert!(none.mean.is_nan() && none.n == 0 && !none.above());
     }
 
     #[test]

@@ -13,9 +13,9 @@
 //! subject) with the baseline's over them, time per fit, the subjects for whom the
 //! protocol's held-out RMSE is above the baseline's (by how much; each over its own held-out
 //! trials), and those above it on the trials both hold out (the paired mean difference ± its
-//! standard error, `*` beyond two standard errors: `moirl::study::PairedDifference`). The same table goes to
-//! `moirl-out/bench_learning/report.md`, and one boxplot figure per dataset × variant (held-out
-//! RMSE per trial, by protocol, one box per algorithm, baseline and oracle).
+//! standard error, `*` beyond two standard errors: `moirl::study::PairedDifference`). The same
+//! table goes to `moirl-out/bench_learning/report.md`, and one boxplot figure per dataset ×
+//! variant (held-out RMSE per trial, by protocol, one box per algorithm, baseline and oracle).
 //!
 //! Run: `cargo run --release --example bench_learning [-- OPTIONS]`
 //! - `--datasets realistic,devset` (default both; `PATH` for any dataset folder with `truth/`)

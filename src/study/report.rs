@@ -437,7 +437,9 @@ pub struct TruthRow {
 /// joints; positive: the protocol is worse), and its standard error `s_d / √n` (`s_d` the
 /// sample standard deviation of the differences; NaN for n < 2). Trials differ far more from
 /// each other than the protocols do on one trial, so pairing takes that spread out of the
-/// comparison; `d̄ / se` above 2 is a difference the trials resolve.
+/// comparison; `d̄ / se` above 2 is a difference the trials resolve. The standard error treats
+/// the trials as independent given the fits (trials of one fit share its weights): it
+/// measures which trials were held out, not how much the fits themselves would vary.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PairedDifference {
     /// `d̄` (deg; NaN when no trial is held out by both).
@@ -489,8 +491,9 @@ impl PairedDifference {
 /// protocol, the held-out RMSE, its ratio to the oracle's RMSE on the same trials and to the
 /// baseline's (trials held out by both), the in-sample RMSE (trials fitted on), the mean (and
 /// lowest) correlation of its fits' profiles with the truth ([`profile_correlation`], the
-/// scale `c_i` from the oracle's predictions), OCP solves and time per fit, and the held-out
-/// RMSE per subject. None without an oracle case.
+/// scale `c_i` from the oracle's predictions), OCP solves and time per fit, the held-out
+/// RMSE per subject, and per subject the [`PairedDifference`] against the baseline on the
+/// trials both hold out. None without an oracle case.
 pub fn truth_rows(cases: &[CaseResult]) -> Option<Vec<TruthRow>> {
     let oracle = cases
         .iter()
@@ -613,7 +616,9 @@ pub fn truth_rows(cases: &[CaseResult]) -> Option<Vec<TruthRow>> {
 
 /// "Against the truth" ([`truth_rows`]) as Markdown: the table of protocols against the oracle
 /// and the baseline, then the held-out RMSE per subject (a `*` marks a time-varying protocol
-/// above the baseline for that subject). None without an oracle case.
+/// above the baseline for that subject), then (with a baseline) each protocol's
+/// [`PairedDifference`] against it per subject (`*`: above by more than two standard errors).
+/// None without an oracle case.
 pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
     let rows = truth_rows(cases)?;
     let cell = |v: f64| {
@@ -701,10 +706,12 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
                     out.push_str(" |");
                 } else {
                     let mark = if d.resolved_above() { "*" } else { "" };
-                    out.push_str(&format!(
-                        " {:+.2} ± {:.2} ({}){mark} |",
-                        d.mean, d.standard_error, d.n
-                    ));
+                    let se = if d.standard_error.is_finite() {
+                        format!(" ± {:.2}", d.standard_error)
+                    } else {
+                        String::new()
+                    };
+                    out.push_str(&format!(" {:+.2}{se} ({}){mark} |", d.mean, d.n));
                 }
             }
             out.push('\n');
@@ -841,8 +848,8 @@ mod tests {
         assert!(sdpi.paired_vs_baseline[0].1.standard_error.is_nan());
         assert_eq!(sdpi.paired_vs_baseline[1].1.mean, -1.0);
         assert!(rows[0].paired_vs_baseline.is_empty());
-        assert!(md.contains("| S1 | +0.50 ± NaN (1) |"), "{md}");
-        assert!(md.contains("| S2 | -1.00 ± NaN (1) |"), "{md}");
+        assert!(md.contains("| S1 | +0.50 (1) |"), "{md}");
+        assert!(md.contains("| S2 | -1.00 (1) |"), "{md}");
     }
 
     #[test]
@@ -853,8 +860,9 @@ mod tests {
         assert!((d.mean - 0.45).abs() < 1e-12);
         assert!((d.standard_error - (0.05f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
         assert!(d.above());
-        assert!(d.resolved_above()); // 0.45 > 2 · 0.065
-                                     // differences 0.5, -0.1, 0.2, 0.6: mean 0.3, se sqrt(0.30/3)/2 = 0.158: not resolved
+        // 0.45 > 2 · 0.065
+        assert!(d.resolved_above());
+        // differences 0.5, -0.1, 0.2, 0.6: mean 0.3, se sqrt(0.30/3)/2 = 0.158: not resolved
         let noisy = PairedDifference::of(&[(1.5, 1.0), (0.9, 1.0), (2.2, 2.0), (1.6, 1.0)]);
         assert!((noisy.standard_error - 0.1f64.sqrt() / 2.0).abs() < 1e-12);
         assert!(noisy.above() && !noisy.resolved_above());

@@ -58,6 +58,13 @@
 //! solves ran for 50–500 iterations at the weights of a too long step (cold solves there are as
 //! slow), holding 40 % of all DDP iterations; the cold predictions keep the solver's limit.
 //!
+//! **A failed prediction set stops.** One unconverged solve rejects a whole set of
+//! predictions (a trial, a hint, a held-out scoring), so the demonstrations after the first
+//! one that fails, in demonstration order, are not solved once it is known to have failed;
+//! those before it always are, so which failure decides, and the solves counted (up to and
+//! including it), are the same on any number of threads. The fits are the same bits as when
+//! every demonstration was solved.
+//!
 //! # Shrinkage toward the fixed-weight fit (the default, [`Shrinkage::Validated`])
 //! On recorded data — noise, drift, another arm than the model — an unregularised
 //! time-varying fit of N_w·N_Φ weights to a few demonstrations fits the noise (in-sample RMSE
@@ -552,6 +559,13 @@ impl Fit<'_> {
     /// Every demonstration's prediction under `w` (warm-started from `warm`, else cold), the
     /// demonstrations solved in parallel (rayon; the result does not depend on the thread
     /// count); None if a solve does not converge.
+    ///
+    /// A solve that does not converge decides the outcome, so the demonstrations after the
+    /// first one that fails (in demonstration order) are not solved once that failure is
+    /// known: those before it always are, so the first failure found is the same on any
+    /// number of threads. [`Fit::solves`] counts the solves up to and including that first
+    /// failure (all D when none fails) — what one thread runs; on more threads a few later
+    /// ones may have started before the failure was known and are not counted.
     fn predict(&mut self, w: &DVector<f64>, warm: Option<&[OcpSolution]>) -> Option<Predictions> {
         use rayon::prelude::*;
         let schedule = self.schedule(w);
@@ -564,6 +578,8 @@ impl Fit<'_> {
         };
         let solver: &dyn OcpSolver = capped.as_deref().unwrap_or(self.solver);
         let velocity_weight = self.velocity_weight;
+        // the lowest index of a demonstration whose solve failed (usize::MAX: none so far)
+        let first_failure = std::sync::atomic::AtomicUsize::new(usize::MAX);
         let solved: Vec<Option<(OcpSolution, f64)>> = self
             .problems
             .par_iter_mut()
@@ -571,15 +587,30 @@ impl Fit<'_> {
             .enumerate()
             .map(|(d, (problem, demo))| {
                 problem.weights = schedule.clone();
+                if d > first_failure.load(std::sync::atomic::Ordering::Relaxed) {
+                    return None; // an earlier demonstration's failure decides the outcome
+                }
                 let start: Option<&Trajectory> = warm.map(|w| &w[d].trajectory);
                 let solution = solver.solve(problem, start, &mut |_| {});
-                (solution.status == SolveStatus::Converged).then(|| {
+                let converged = (solution.status == SolveStatus::Converged).then(|| {
                     let m = weighted_merit(demo, &solution.trajectory, velocity_weight.of(problem));
                     (solution, m)
-                })
+                });
+                if converged.is_none() {
+                    first_failure.fetch_min(d, std::sync::atomic::Ordering::Relaxed);
+                }
+                converged
             })
             .collect();
-        self.solves += solved.len();
+        let first_failure = first_failure.into_inner();
+        self.solves += if first_failure == usize::MAX {
+            solved.len()
+        } else {
+            first_failure + 1
+        };
+        if first_failure != usize::MAX {
+            return None;
+        }
         let mut solutions = Vec::with_capacity(solved.len());
         let mut total = 0.0;
         for s in solved {
@@ -2679,13 +2710,93 @@ mod tests {
         }
     }
 
+    /// A solver that fails (status `NumericalFailure`) every solve of a problem of `horizon`
+    /// knots and records the horizon of every problem it is asked to solve.
+    struct FailingOn {
+        horizon: usize,
+        inner: Box<dyn OcpSolver>,
+        asked: std::sync::Mutex<Vec<usize>>,
+    }
+
+    impl OcpSolver for FailingOn {
+        fn name(&self) -> &str {
+            "ddp"
+        }
+        fn solve(
+            &self,
+            problem: &OcpProblem,
+            warm_start: Option<&Trajectory>,
+            observer: &mut dyn FnMut(&crate::ocp::IterationReport),
+        ) -> OcpSolution {
+            self.asked.lock().unwrap().push(problem.horizon);
+            let mut solution = self.inner.solve(problem, warm_start, observer);
+            if problem.horizon == self.horizon {
+                solution.status = SolveStatus::NumericalFailure;
+            }
+            solution
+        }
+    }
+
+    /// A prediction set stops at its first failed solve in demonstration order: on one thread
+    /// the demonstrations after it are not solved, and the solves counted are those up to it
+    /// on any number of threads; a failure of the last demonstration, or none, leaves every
+    /// demonstration solved and counted.
+    #[test]
+    fn a_prediction_set_stops_at_its_first_failed_solve() {
+        let (demos, mut problems, _) = bent_demonstrations();
+        let w = DVector::from_vec(vec![2.0, 0.125, 2.0, 0.125]);
+        // horizons: demo0 30 knots, demo1 40; 0: no failure
+        for (fail, threads, asked, counted, some) in [
+            (30, 1, vec![30], 1, false),
+            (40, 1, vec![30, 40], 2, false),
+            (0, 1, vec![30, 40], 2, true),
+            (30, 2, vec![], 1, false),
+        ] {
+            let solver = FailingOn {
+                horizon: fail,
+                inner: crate::ocp::solver_by_name("ddp").unwrap(),
+                asked: Default::default(),
+            };
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut fit = two_window_fit(&demos, &mut problems, &solver);
+            let predicted = pool.install(|| fit.predict(&w, None));
+            assert_eq!(
+                predicted.is_some(),
+                some,
+                "failing on {fail}, {threads} threads"
+            );
+            assert_eq!(fit.solves, counted, "failing on {fail}, {threads} threads");
+            let mut seen = solver.asked.lock().unwrap().clone();
+            seen.sort_unstable();
+            if threads == 1 {
+                assert_eq!(seen, asked, "failing on {fail}");
+            } else {
+                // the first demonstration is always solved; the second may have started
+                assert_eq!(seen[0], 30);
+            }
+            // every problem holds the schedule asked for, solved or not
+            for p in fit.problems.iter() {
+                assert_eq!(p.weights.windows, vec![vec![1.0, 0.5], vec![1.0, 0.5]]);
+            }
+        }
+    }
+
     /// [`GradientIrlSettings::trial_iterations`]: every warm-started prediction of the default
     /// fit (trials, hints) goes to the solver's copy capped at 50 iterations, every cold one
     /// to the solver itself. With a cap of 1 iteration most trials cannot converge: they are
-    /// rejected like worse trials, and the fit still ends with a result (never an error).
+    /// rejected like worse trials, and the fit still ends with a result (never an error). On
+    /// one thread the solves counted are exactly the solver's (on more, a prediction set that
+    /// fails may have started solves past its first failure that it does not count).
     #[test]
     fn warm_started_predictions_are_capped_and_a_capped_failure_rejects_the_trial() {
         let (demos, mut problems, _) = bent_demonstrations();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
         for cap in [50, 1] {
             let solver = Counting::ddp();
             let irl = GradientIrl {
@@ -2695,8 +2806,8 @@ mod tests {
                     ..GradientIrlSettings::default()
                 },
             };
-            let fit = irl
-                .fit(&demos, &mut problems, &solver, &mut |_| {})
+            let fit = pool
+                .install(|| irl.fit(&demos, &mut problems, &solver, &mut |_| {}))
                 .unwrap();
             let (cold, warm) = (solver.counts.cold(), solver.counts.warm());
             let (capped_warm, capped_cold) = (solver.copies().warm(), solver.copies().cold());

@@ -52,18 +52,9 @@ const METHODS: [&str; 8] = [
 ];
 const FRACTIONS: [f64; 5] = [0.2, 0.4, 0.5, 0.6, 0.8];
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+/// The median of the finite values ([`moirl::data::signal::finite_median`]).
+fn median(v: Vec<f64>) -> f64 {
+    moirl::data::signal::finite_median(&v)
 }
 
 fn percentile(v: &[f64], p: f64) -> f64 {

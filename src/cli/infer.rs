@@ -713,18 +713,9 @@ fn to_csv(rows: &[Row]) -> String {
     s
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+/// The median of the finite values ([`moirl::data::signal::finite_median`]).
+fn median(v: Vec<f64>) -> f64 {
+    moirl::data::signal::finite_median(&v)
 }
 
 /// `x ≤ limit`, false when either is NaN.

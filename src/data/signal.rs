@@ -26,6 +26,12 @@ pub fn median(xs: &[f64]) -> f64 {
     }
 }
 
+/// [`median`] of the finite values of `xs` (NaN and ±∞ left out); `NaN` when none is finite.
+pub fn finite_median(xs: &[f64]) -> f64 {
+    let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    median(&finite)
+}
+
 /// Derivative `dx/dt` at every sample by three-point finite differences, exact for quadratics
 /// and valid on non-uniform times (`t` strictly increasing, `t.len() == x.len()`).
 ///
@@ -366,5 +372,10 @@ mod tests {
         }
         assert!(median(&[]).is_nan());
         assert_eq!(median(&[3.0, 1.0]), 2.0);
+        assert_eq!(
+            super::finite_median(&[f64::NAN, 3.0, f64::INFINITY, 1.0]),
+            2.0
+        );
+        assert!(super::finite_median(&[f64::NAN, f64::NEG_INFINITY]).is_nan());
     }
 }

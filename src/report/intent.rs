@@ -144,18 +144,9 @@ pub fn read_intent(dir: &Path) -> Result<Option<IntentResults>, ReportError> {
     fractions.sort_by(f64::total_cmp);
     fractions.dedup();
     let completions = read_completions(&dir.join(COMPLETIONS_FILE))?;
-    let median = |mut v: Vec<f64>| -> Option<f64> {
-        v.retain(|x| x.is_finite());
-        if v.is_empty() {
-            return None;
-        }
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        Some(if n % 2 == 1 {
-            v[n / 2]
-        } else {
-            0.5 * (v[n / 2 - 1] + v[n / 2])
-        })
+    // the median of the finite values, None when there are none
+    let median = |v: Vec<f64>| -> Option<f64> {
+        Some(crate::data::signal::finite_median(&v)).filter(|m| !m.is_nan())
     };
     let table = Table {
         id: "intent".into(),

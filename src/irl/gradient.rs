@@ -603,14 +603,11 @@ impl Fit<'_> {
             })
             .collect();
         let first_failure = first_failure.into_inner();
-        self.solves += if first_failure == usize::MAX {
-            solved.len()
-        } else {
-            first_failure + 1
-        };
         if first_failure != usize::MAX {
+            self.solves += first_failure + 1;
             return None;
         }
+        self.solves += solved.len();
         let mut solutions = Vec::with_capacity(solved.len());
         let mut total = 0.0;
         for s in solved {

@@ -241,6 +241,25 @@ fn protocol_results_do_not_depend_on_the_thread_count() {
             .collect::<Vec<_>>()
     };
     assert_eq!(schedules(&one), schedules(&two));
+    // every case's whole result: the predictions of its covered trials (solved in parallel)
+    // and their cost shares, gathered in the order of the case's trials
+    let cases = study::plan(Protocol::Sdpi, &demos, &settings);
+    let whole = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| study::fit_cases(&cases, &demos, &models, &settings, solver.as_ref(), &()))
+    };
+    let (one, two) = (whole(1), whole(2));
+    assert_eq!(one.len(), cases.len());
+    for (a, b) in one.iter().zip(&two) {
+        assert!(!a.predictions.is_empty());
+        assert_eq!(a.errors, b.errors);
+        assert_eq!(a.predictions, b.predictions);
+        assert_eq!(a.window_shares, b.window_shares);
+        assert_eq!(a.feature_totals, b.feature_totals);
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -1100,7 +1100,9 @@ fn oracle_case(
 
 /// Predictions of a case's covered trials under `schedule` (cold-started solves): one error
 /// row per trial (NaN when the solve fails), the converged predictions, and the mean cost
-/// shares per window and feature totals over them.
+/// shares per window and feature totals over them. The solves are independent (cold, one per
+/// trial) and run in parallel; their rows and shares are gathered in the order of
+/// `case.covered`, so the result is the same on any number of threads.
 #[allow(clippy::type_complexity)]
 fn predict_covered(
     case: &FitCase,
@@ -1115,28 +1117,49 @@ fn predict_covered(
     Vec<Vec<f64>>,
     Vec<f64>,
 ) {
+    use rayon::prelude::*;
     let names = settings.task.feature_names();
+    let shape = (schedule.n_windows(), names.len());
     let model_of = |d: &Recorded| models.get(&d.subject).cloned();
+    // per covered trial: its joints' RMSE (NaN unless converged), its prediction and its
+    // cost-share term
+    let solved: Vec<(Vec<f64>, Option<TrialPrediction>, Option<ShareTerm>)> = case
+        .covered
+        .par_iter()
+        .map(|&i| {
+            let d = &demos[i];
+            let mut rmse = vec![f64::NAN; d.n_joints()];
+            let problem = model_of(d).and_then(|m| {
+                task_problem(d, m, schedule.clone(), settings.rest, &settings.task).ok()
+            });
+            let Some(p) = problem else {
+                return (rmse, None, None);
+            };
+            let sol = solver.solve(&p, None, &mut |_| {});
+            if sol.status != SolveStatus::Converged {
+                return (rmse, None, None);
+            }
+            rmse = joints_rmse_deg(d, &sol.trajectory.xs);
+            let term = ShareTerm::of(&p, &sol.trajectory.xs, &sol.trajectory.us, shape);
+            let prediction = TrialPrediction {
+                subject: d.subject.clone(),
+                posture: d.posture.clone(),
+                trial: d.trial,
+                q: joint_angles(&sol.trajectory.xs, p.nv()),
+            };
+            (rmse, Some(prediction), term)
+        })
+        .collect();
     let mut errors = Vec::with_capacity(case.covered.len());
     let mut predictions = Vec::new();
-    let mut shares = CostShares::new(schedule.n_windows(), names.len());
-    for &i in &case.covered {
+    let mut shares = CostShares::new(shape.0, shape.1);
+    for (&i, (rmse, prediction, term)) in case.covered.iter().zip(solved) {
         let d = &demos[i];
-        let mut rmse = vec![f64::NAN; d.n_joints()];
-        let problem = model_of(d)
-            .and_then(|m| task_problem(d, m, schedule.clone(), settings.rest, &settings.task).ok());
-        if let Some(p) = problem {
-            let sol = solver.solve(&p, None, &mut |_| {});
-            if sol.status == SolveStatus::Converged {
-                rmse = joints_rmse_deg(d, &sol.trajectory.xs);
-                shares.add(&p, &sol.trajectory.xs, &sol.trajectory.us);
-                predictions.push(TrialPrediction {
-                    subject: d.subject.clone(),
-                    posture: d.posture.clone(),
-                    trial: d.trial,
-                    q: joint_angles(&sol.trajectory.xs, p.nv()),
-                });
+        if let Some(prediction) = prediction {
+            if let Some(term) = term {
+                shares.add(term);
             }
+            predictions.push(prediction);
         }
         errors.push(TrialError {
             protocol: case.protocol,
@@ -1161,6 +1184,47 @@ fn joint_angles(xs: &[DVector<f64>], nq: usize) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// One prediction's part of [`CostShares`]: its per-window cost shares (windows × features,
+/// [`WeightSchedule::window_shares`]) and its per-feature cost totals summed over the windows.
+struct ShareTerm {
+    shares: DMatrix<f64>,
+    totals: Vec<f64>,
+}
+
+impl ShareTerm {
+    /// The term of one prediction `(xs, us)` of `problem`; None when its features cannot be
+    /// evaluated or their windows × features are not `shape`.
+    fn of(
+        problem: &OcpProblem,
+        xs: &[DVector<f64>],
+        us: &[DVector<f64>],
+        shape: (usize, usize),
+    ) -> Option<ShareTerm> {
+        let xs: Vec<&[f64]> = xs.iter().map(|x| x.as_slice()).collect();
+        let us: Vec<&[f64]> = us.iter().map(|u| u.as_slice()).collect();
+        let totals = problem
+            .features
+            .totals(
+                problem.dynamics.model(),
+                problem.dynamics.dt(),
+                &xs,
+                &us,
+                &problem.u_init,
+                problem.weights.n_windows(),
+            )
+            .ok()?;
+        if totals.per_window.shape() != shape {
+            return None;
+        }
+        Some(ShareTerm {
+            shares: problem.weights.window_shares(&totals.per_window),
+            totals: (0..shape.1)
+                .map(|i| totals.per_window.column(i).sum())
+                .collect(),
+        })
+    }
+}
+
 /// Running sums of per-window cost shares and feature totals over predictions.
 struct CostShares {
     shares: DMatrix<f64>,
@@ -1177,27 +1241,11 @@ impl CostShares {
         }
     }
 
-    /// Adds one prediction of `problem` (a trajectory whose features cannot be evaluated is
-    /// left out).
-    fn add(&mut self, problem: &OcpProblem, xs: &[DVector<f64>], us: &[DVector<f64>]) {
-        let xs: Vec<&[f64]> = xs.iter().map(|x| x.as_slice()).collect();
-        let us: Vec<&[f64]> = us.iter().map(|u| u.as_slice()).collect();
-        let Ok(totals) = problem.features.totals(
-            problem.dynamics.model(),
-            problem.dynamics.dt(),
-            &xs,
-            &us,
-            &problem.u_init,
-            problem.weights.n_windows(),
-        ) else {
-            return;
-        };
-        if totals.per_window.shape() != self.shares.shape() {
-            return;
-        }
-        self.shares += problem.weights.window_shares(&totals.per_window);
-        for (i, t) in self.totals.iter_mut().enumerate() {
-            *t += totals.per_window.column(i).sum();
+    /// Adds one prediction's term.
+    fn add(&mut self, term: ShareTerm) {
+        self.shares += term.shares;
+        for (t, v) in self.totals.iter_mut().zip(&term.totals) {
+            *t += v;
         }
         self.count += 1;
     }

@@ -118,9 +118,10 @@ impl Feature for Geodesic {
         Curvature::GaussNewton
     }
 
-    /// The second-order term of `∇²φ = 2 Σ_i (J_iᵀ I_i J_i + (I_i v_i)·∇²v_i)`: entry (a, b) is
-    /// `2 Σ_i (I_i v_i)·∂J_i[:, a]/∂z_b`, the twist Jacobians' derivatives along each q and v
-    /// direction b from the dual-number tangents.
+    /// The second-order term of `∇²φ = 2 Σ_i (J_iᵀ I_i J_i + (I_i v_i)·∇²v_i)`: entry (a, q_b)
+    /// is `2 Σ_i (I_i v_i)·∂J_i[:, a]/∂q_b`, the twist Jacobians' derivatives along each q
+    /// direction b from the dual-number tangents; the v rows mirrored into row q_b (the q–v
+    /// block), and the v–v block zero (the twists are linear in v).
     fn accumulate_curvature_correction(
         &self,
         ctx: &KnotContext,
@@ -140,7 +141,11 @@ impl Feature for Geodesic {
                         t.body_twist_dv[i * n + a - n]
                     };
                     let eps = Motion::new(ta.angular.map(|x| x.eps), ta.linear.map(|x| x.eps));
-                    hessian[(a, b)] += 2.0 * weight * eps.dot(&h);
+                    let term = 2.0 * weight * eps.dot(&h);
+                    hessian[(a, b)] += term;
+                    if a >= n {
+                        hessian[(b, a)] += term;
+                    }
                 }
             }
         }

@@ -101,9 +101,10 @@ impl Feature for HandVelocity {
         Curvature::GaussNewton
     }
 
-    /// The second-order term of `∇²|ṗ|² = 2 JᵀJ + 2 Σ_c ṗ_c ∇²ṗ_c` over (q, v): column b is
-    /// `2 ṗᵀ ∂(∂ṗ/∂q, ∂ṗ/∂v)/∂z_b`, from the frame-velocity derivatives evaluated on the
-    /// dual-number tangents along each q and v direction b.
+    /// The second-order term of `∇²|ṗ|² = 2 JᵀJ + 2 Σ_c ṗ_c ∇²ṗ_c` over (q, v): column q_b is
+    /// `2 ṗᵀ ∂(∂ṗ/∂q, ∂ṗ/∂v)/∂q_b`, from the frame-velocity derivatives evaluated on the
+    /// dual-number tangents along each q direction b; its v rows mirrored into row q_b (the
+    /// q–v block), and the v–v block zero (ṗ is linear in v).
     fn accumulate_curvature_correction(
         &self,
         ctx: &KnotContext,
@@ -129,6 +130,7 @@ impl Feature for HandVelocity {
                 }
                 hessian[(a, b)] += 2.0 * weight * hq;
                 hessian[(n + a, b)] += 2.0 * weight * hv;
+                hessian[(b, n + a)] += 2.0 * weight * hv;
             }
         }
         true

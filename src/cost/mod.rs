@@ -73,8 +73,10 @@ pub trait Feature: Send + Sync + std::fmt::Debug {
     /// Exact second derivatives: adds `weight · (∇²φ − H)` to `hessian` (4·nv square, z order),
     /// `H` the curvature [`Feature::accumulate_derivatives`] adds, so that the two together are
     /// the exact Hessian `∇²φ` (indefinite in general). `tangents` holds the derivatives of the
-    /// knot's rigid-body quantities along each q and v direction (dual numbers, see
-    /// [`Tangents`]; `ctx.data` holds their values). Returns false if the feature has no exact
+    /// knot's rigid-body quantities along each q direction (dual numbers, see [`Tangents`];
+    /// `ctx.data` holds their values): the q–v entries are the q directions' derivatives of
+    /// the v-Jacobians (to be mirrored), and along v alone only the accelerations have second
+    /// derivatives ([`Tangents::acceleration_vv`]). Returns false if the feature has no exact
     /// second derivative; the default returns true (nothing to add) for
     /// [`Curvature::Exact`] features and false for the others, whose Hessian callers then take
     /// by finite differences of the gradients.

@@ -25,7 +25,7 @@
 
 use super::data::Data;
 use super::model::Model;
-use super::spatial::{mat_vec, Force, Motion, OriginInertia, Transform};
+use super::spatial::{mat_vec, Force, Motion};
 use nalgebra::{DMatrix, RealField, Vector3};
 use num_dual::Dual64;
 
@@ -218,15 +218,20 @@ impl Model {
 
 /// Directional derivatives of every rigid-body quantity at a knot `(q, v, τ)`, for exact second
 /// derivatives: `data[d]` is [`Data`] after [`Model::forward_dynamics_derivatives`] in dual
-/// numbers at `(q, v, τ) + ε e_d` for the directions `d = 0…n−1` (`q_d`) and `d = n…2n−1`
-/// (`v_{d−n}`). The real parts are the `f64` quantities, the `eps` parts their derivatives along
-/// `e_d`: e.g. `data[d].da_dq[(r, c)].eps = ∂²a_r/∂q_c∂z_d`. No τ directions are needed: `a` is
-/// affine in τ and nothing else depends on it, so `∂²a/∂τ² = 0` and
-/// `∂²a/∂τ_c∂z_d = ∂(M⁻¹)_{·c}/∂z_d` (from `data[d].mass_inverse`).
+/// numbers at `(q + ε e_d, v, τ)`, one per configuration direction `d = 0…nv−1`. The real parts
+/// are the `f64` quantities, the `eps` parts their derivatives along `q_d`: e.g.
+/// `data[d].da_dq[(r, c)].eps = ∂²a_r/∂q_c∂q_d` and `data[d].da_dv[(r, c)].eps = ∂²a_r/∂v_c∂q_d`.
 ///
-/// Along a v direction the quantities of q alone (kinematics, `M(q)`, its factor and inverse)
-/// have zero derivative: [`Model::tangents`] computes them once in `f64` and copies them into
-/// the n v-direction data (with `eps = 0`) instead of n dual passes of them.
+/// No v or τ directions are needed. A second derivative with one v or τ and one q is the
+/// q direction's derivative of a first derivative (the Hessians are symmetric), so
+/// `∂²/∂q_d∂v_c` and `∂²/∂q_d∂τ_c` come from `data[d]` (`da_dv`, `mass_inverse`,
+/// `body_twist_dv`, a frame velocity's `∂/∂v`). Along v and τ alone: every kinematic velocity
+/// (body twists, frame velocities) is linear in v and independent of τ, `a` is affine in τ, and
+/// `a = M⁻¹(τ − b)` with `b(q, v) = g(q) + Q(q, v)`, Q a quadratic form in v (the zero-gravity,
+/// zero-acceleration RNEA), so the only non-zero second derivative along v alone is
+/// `∂²a_r/∂v_c∂v_d = −(M⁻¹ ∂²Q/∂v_c∂v_d)_r`, in [`Tangents::acceleration_vv`]:
+/// `∂²Q/∂v_c∂v_d = Q(e_c + e_d) − Q(e_c) − Q(e_d)` for c ≠ d and `2 Q(e_c)` for c = d
+/// (`nv(nv+1)/2` RNEA passes in `f64`).
 ///
 /// For a planar serial chain (module `planar`, unless [`Tangents::use_general_algorithms`])
 /// the mass matrix of each q direction and the velocity part of each direction's forward
@@ -236,11 +241,14 @@ impl Model {
 /// momenta and wrenches (`a`, `a_parent`, `h`, `f`), which no exact Hessian reads.
 #[derive(Clone, Debug)]
 pub struct Tangents {
-    /// The dual-number data per direction (2·nv entries).
+    /// The dual-number data per configuration direction (nv entries).
     pub data: Vec<Data<Dual64>>,
-    /// The q-only quantities at the knot, in `f64`.
+    /// `∂²a_r/∂v_c∂v_d` at entry `r + nv·(c + nv·d)` (symmetric in c, d; rad/s² per (rad/s)²).
+    pub acceleration_vv: Vec<f64>,
+    /// Scratch for the `f64` passes of `acceleration_vv`.
     position: Data<f64>,
-    /// The dual velocities of each direction (`v + ε e_d` for the v directions).
+    vv_scratch: Vec<f64>,
+    /// The velocities of the q directions (v, with zero `eps`).
     pub v: Vec<Vec<Dual64>>,
     q: Vec<Dual64>,
     tau: Vec<Dual64>,
@@ -251,14 +259,16 @@ pub struct Tangents {
 }
 
 impl Tangents {
-    /// Buffers for `model` (2·nv dual [`Data`]).
+    /// Buffers for `model` (nv dual [`Data`]).
     pub fn new(model: &Model) -> Self {
         let n = model.nv();
         let zero = Dual64::from_re(0.0);
         Self {
-            data: (0..2 * n).map(|_| Data::new(model)).collect(),
+            data: (0..n).map(|_| Data::new(model)).collect(),
+            acceleration_vv: vec![0.0; n * n * n],
             position: Data::new(model),
-            v: vec![vec![zero; n]; 2 * n],
+            vv_scratch: Vec::new(),
+            v: vec![vec![zero; n]; n],
             q: vec![zero; n],
             tau: vec![zero; n],
             frame_scratch: std::cell::RefCell::new((
@@ -286,9 +296,9 @@ impl Model {
         for i in 0..n {
             t.tau[i] = Dual64::from_re(tau[i]);
         }
-        for d in 0..2 * n {
+        for d in 0..n {
             for i in 0..n {
-                t.v[d][i] = Dual64::new(v[i], if n + i == d { 1.0 } else { 0.0 });
+                t.v[d][i] = Dual64::from_re(v[i]);
             }
         }
         for d in 0..n {
@@ -308,50 +318,76 @@ impl Model {
                 return false;
             }
         }
-        // v directions: q is real, the q-only part from one f64 pass
-        if !self.forward_dynamics_position(&mut t.position, q) {
-            return false;
-        }
-        let real = |x: f64| Dual64::from_re(x);
-        let pos = &t.position;
-        for d in n..2 * n {
-            let data = &mut t.data[d];
-            for i in 0..n {
-                let (pm, wm, c) = (
-                    &pos.parent_m_body[i],
-                    &pos.world_m_body[i],
-                    &pos.composite[i],
-                );
-                data.parent_m_body[i] =
-                    Transform::new(pm.rotation.map(real), pm.translation.map(real));
-                data.world_m_body[i] =
-                    Transform::new(wm.rotation.map(real), wm.translation.map(real));
-                data.composite[i] = OriginInertia {
-                    mass: real(c.mass),
-                    first_moment: c.first_moment.map(real),
-                    inertia_origin: c.inertia_origin.map(real),
-                };
-            }
-            for (dst, src) in [
-                (&mut data.mass_matrix, &pos.mass_matrix),
-                (&mut data.mass_cholesky, &pos.mass_cholesky),
-                (&mut data.mass_inverse, &pos.mass_inverse),
-            ] {
-                for (a, b) in dst.iter_mut().zip(src.iter()) {
-                    *a = real(*b);
-                }
-            }
-            if !self.planar_forward_dynamics_velocity(data, &t.v[d], &t.tau) {
-                self.forward_dynamics_velocity(data, &t.v[d], &t.tau);
-            }
-            self.forward_dynamics_derivatives_tail(data, &t.v[d]);
-        }
+        self.acceleration_vv(t, q);
         true
+    }
+
+    /// [`Tangents::acceleration_vv`] at `q` from the quadratic form `Q(q, v)` of the
+    /// zero-gravity, zero-acceleration RNEA (see [`Tangents`]), after the q directions (whose
+    /// `M⁻¹` it uses).
+    fn acceleration_vv(&self, t: &mut Tangents, q: &[f64]) {
+        let n = self.nv();
+        let Tangents {
+            data,
+            acceleration_vv,
+            position: pos,
+            vv_scratch,
+            ..
+        } = t;
+        let Some(first) = data.first() else {
+            return;
+        };
+        self.forward_kinematics(pos, q);
+        let gravity = pos.gravity;
+        pos.gravity = Vector3::zeros();
+        // scratch: ∂²Q/∂v_c∂v_d (n³), Q(e_c) (n²), the velocity e and a zero acceleration
+        vv_scratch.clear();
+        vv_scratch.resize(n * n * n + n * n + 2 * n, 0.0);
+        let (quad, rest) = vv_scratch.split_at_mut(n * n * n);
+        let (single, rest) = rest.split_at_mut(n * n);
+        let (e, zero) = rest.split_at_mut(n);
+        for c in 0..n {
+            e[c] = 1.0;
+            let tau = self.rnea_pass(pos, e, zero);
+            single[c * n..(c + 1) * n].copy_from_slice(tau.as_slice());
+            e[c] = 0.0;
+        }
+        for c in 0..n {
+            for r in 0..n {
+                quad[r + n * (c + n * c)] = 2.0 * single[c * n + r];
+            }
+            for d in c + 1..n {
+                e[c] = 1.0;
+                e[d] = 1.0;
+                let tau = self.rnea_pass(pos, e, zero);
+                for r in 0..n {
+                    let m = tau[r] - single[c * n + r] - single[d * n + r];
+                    quad[r + n * (c + n * d)] = m;
+                    quad[r + n * (d + n * c)] = m;
+                }
+                e[c] = 0.0;
+                e[d] = 0.0;
+            }
+        }
+        pos.gravity = gravity;
+        // ∂²a/∂v_c∂v_d = −M⁻¹ ∂²Q/∂v_c∂v_d (M⁻¹ the real part of a q direction's)
+        let minv = first.mass_inverse.as_slice();
+        for cd in 0..n * n {
+            let col = &quad[cd * n..(cd + 1) * n];
+            for r in 0..n {
+                let mut s = 0.0;
+                for k in 0..n {
+                    s += minv[k * n + r].re * col[k];
+                }
+                acceleration_vv[cd * n + r] = -s;
+            }
+        }
     }
 
     /// Adds `scale · ∇²(wᵀa)` to `out`, with `a = FD(q, v, τ)` and `w` (nv) fixed, the Hessian
     /// over `(q, v, τ)` taken from the tangents `t` at the knot; the q, v and τ blocks of `out`
-    /// start at rows/columns 0, nv and `tau_offset`. Symmetric; its τ–τ block is zero.
+    /// start at rows/columns 0, nv and `tau_offset`. Symmetric; its τ–τ and v–τ blocks are
+    /// zero.
     pub fn add_acceleration_hessian(
         &self,
         t: &Tangents,
@@ -361,8 +397,8 @@ impl Model {
         out: &mut DMatrix<f64>,
     ) {
         let n = self.nv();
-        // column d ∈ (q, v) of ∇²(wᵀa): rows q_c, v_c, τ_c are Σ_r w_r ∂/∂z_d of
-        // (∂a_r/∂q_c, ∂a_r/∂v_c, M⁻¹_{rc})
+        // column q_d of ∇²(wᵀa): rows q_c, v_c, τ_c are Σ_r w_r ∂/∂q_d of
+        // (∂a_r/∂q_c, ∂a_r/∂v_c, M⁻¹_{rc}); the v_c and τ_c rows mirrored into row q_d
         for (d, data) in t.data.iter().enumerate() {
             for c in 0..n {
                 let (mut hq, mut hv, mut ht) = (0.0, 0.0, 0.0);
@@ -373,9 +409,17 @@ impl Model {
                 }
                 out[(c, d)] += scale * hq;
                 out[(n + c, d)] += scale * hv;
+                out[(d, n + c)] += scale * hv;
                 out[(tau_offset + c, d)] += scale * ht;
-                // the τ rows' mirror: the (z_d, τ_c) entry
                 out[(d, tau_offset + c)] += scale * ht;
+            }
+        }
+        // the v–v block
+        for d in 0..n {
+            for c in 0..n {
+                let col = &t.acceleration_vv[n * (c + n * d)..n * (c + n * d) + n];
+                let h: f64 = w.iter().zip(col).map(|(wr, a)| wr * a).sum();
+                out[(n + c, n + d)] += scale * h;
             }
         }
     }
@@ -617,11 +661,15 @@ mod tests {
         }
     }
 
-    /// The v-direction tangents, with their q-only part copied from one `f64` pass, equal full
-    /// dual-number passes of [`Model::forward_dynamics_derivatives`] to round-off (values and
-    /// derivatives, 1e-13 relative), on the 2-DOF arm, the UR5 and a branching tree.
+    /// What the q-direction tangents leave out equals full dual-number passes of
+    /// [`Model::forward_dynamics_derivatives`] along each v direction `v_d` (the former
+    /// tangents) to round-off, on the 2-DOF arm, the UR5 and a branching tree: the v–v second
+    /// derivatives of `a` (`acceleration_vv` against `∂(∂a/∂v)/∂v_d`, by the quadratic form of
+    /// the zero-gravity RNEA), and by symmetry the q–v ones from the q directions
+    /// (`∂(∂a/∂q_c)/∂v_d` against `∂(∂a/∂v_d)/∂q_c`, and the same for the body-twist
+    /// Jacobians); the twists' v–v second derivatives vanish.
     #[test]
-    fn v_directions_equal_full_dual_passes() {
+    fn the_q_directions_give_every_second_derivative_of_the_v_directions() {
         let root = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/robots/");
         for file in ["arm2dof.urdf", "ur5_robot.urdf", "tree_test.urdf"] {
             let model = load_urdf(format!("{root}{file}")).unwrap();
@@ -634,85 +682,56 @@ mod tests {
             let (q, v, tau) = (z(0, 1.2), z(1, 0.8), z(2, 3.0));
             let mut t = Tangents::new(&model);
             assert!(model.tangents(&mut t, &q, &v, &tau));
-            // equal to round-off: the dual numbers divide by multiplying with the reciprocal,
-            // so their real parts are not the f64 quotients to the last bit
-            let close = |x: f64, y: f64| (x - y).abs() <= 1e-13 * (1.0 + y.abs());
-            let same = |a: &[Dual64], b: &[Dual64]| {
-                a.len() == b.len()
-                    && a.iter()
-                        .zip(b)
-                        .all(|(x, y)| close(x.re, y.re) && close(x.eps, y.eps))
-            };
-            let motions = |m: &[Motion<Dual64>]| -> Vec<Dual64> {
-                m.iter()
-                    .flat_map(|m| m.angular.iter().chain(m.linear.iter()).copied())
-                    .collect()
-            };
-            let transforms = |m: &[Transform<Dual64>]| -> Vec<Dual64> {
-                m.iter()
-                    .flat_map(|m| m.rotation.iter().chain(m.translation.iter()).copied())
-                    .collect()
-            };
+            assert_eq!(t.data.len(), n);
+            let scale = t.acceleration_vv.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+            let close = |x: f64, y: f64, s: f64| (x - y).abs() <= 1e-11 * s.max(1.0);
             let qd: Vec<Dual64> = q.iter().map(|&x| Dual64::from_re(x)).collect();
             let td: Vec<Dual64> = tau.iter().map(|&x| Dual64::from_re(x)).collect();
-            for d in n..2 * n {
+            for d in 0..n {
                 let vd: Vec<Dual64> = (0..n)
-                    .map(|i| Dual64::new(v[i], if n + i == d { 1.0 } else { 0.0 }))
+                    .map(|i| Dual64::new(v[i], if i == d { 1.0 } else { 0.0 }))
                     .collect();
                 let mut full = Data::new(&model);
+                full.use_general_algorithms();
                 assert!(model.forward_dynamics_derivatives(&mut full, &qd, &vd, &td));
-                let a = &t.data[d];
-                for (what, x, y) in [
-                    ("da_dq", a.da_dq.as_slice(), full.da_dq.as_slice()),
-                    ("da_dv", a.da_dv.as_slice(), full.da_dv.as_slice()),
-                    (
-                        "mass_inverse",
-                        a.mass_inverse.as_slice(),
-                        full.mass_inverse.as_slice(),
-                    ),
-                    (
-                        "mass_matrix",
-                        a.mass_matrix.as_slice(),
-                        full.mass_matrix.as_slice(),
-                    ),
-                    ("ddq", a.ddq.as_slice(), full.ddq.as_slice()),
-                    ("nle", a.nle.as_slice(), full.nle.as_slice()),
-                    ("tau", a.tau.as_slice(), full.tau.as_slice()),
-                    ("did_dq", a.did_dq.as_slice(), full.did_dq.as_slice()),
-                    (
-                        "dkinetic_dq",
-                        a.dkinetic_dq.as_slice(),
-                        full.dkinetic_dq.as_slice(),
-                    ),
-                ] {
-                    assert!(same(x, y), "{file}, direction {d}: {what}\n{x:?}\n{y:?}");
-                }
-                // the RNEA accelerations are not part of a planar chain's tangents
-                let accelerations = if a.uses_planar_algorithms() {
-                    (Vec::new(), Vec::new())
-                } else {
-                    (motions(&a.a), motions(&full.a))
-                };
-                for (what, x, y) in [
-                    ("v", motions(&a.v), motions(&full.v)),
-                    ("a", accelerations.0, accelerations.1),
-                    (
-                        "body_twist_dq",
-                        motions(&a.body_twist_dq),
-                        motions(&full.body_twist_dq),
-                    ),
-                    (
-                        "body_twist_dv",
-                        motions(&a.body_twist_dv),
-                        motions(&full.body_twist_dv),
-                    ),
-                    (
-                        "world_m_body",
-                        transforms(&a.world_m_body),
-                        transforms(&full.world_m_body),
-                    ),
-                ] {
-                    assert!(same(&x, &y), "{file}, direction {d}: {what}");
+                for c in 0..n {
+                    for r in 0..n {
+                        let vv = t.acceleration_vv[r + n * (c + n * d)];
+                        let want = full.da_dv[(r, c)].eps;
+                        assert!(
+                            close(vv, want, scale),
+                            "{file}: a_vv[{r},{c},{d}] {vv} vs {want}"
+                        );
+                        let qv = t.data[c].da_dv[(r, d)].eps;
+                        let want = full.da_dq[(r, c)].eps;
+                        assert!(
+                            close(qv, want, want.abs()),
+                            "{file}: a_qv[{r},{c},{d}] {qv} vs {want}"
+                        );
+                        assert_eq!(full.mass_inverse[(r, c)].eps, 0.0);
+                    }
+                    for i in 0..n {
+                        let (x, y) = (
+                            t.data[c].body_twist_dv[i * n + d],
+                            full.body_twist_dq[i * n + c],
+                        );
+                        let (xv, yv) = (
+                            x.angular.iter().chain(x.linear.iter()),
+                            y.angular.iter().chain(y.linear.iter()),
+                        );
+                        for (a, b) in xv.zip(yv) {
+                            assert!(
+                                close(a.eps, b.eps, b.eps.abs()),
+                                "{file}: twist_qv body {i}, {c}, {d}"
+                            );
+                        }
+                        let w = full.body_twist_dv[i * n + c];
+                        assert!(w
+                            .angular
+                            .iter()
+                            .chain(w.linear.iter())
+                            .all(|x| x.eps == 0.0));
+                    }
                 }
             }
         }

@@ -725,7 +725,7 @@ mod tests {
     /// The dual-number tangents of a planar chain (the q directions' mass matrix by
     /// `planar_mass_matrix`, every direction's velocity part by
     /// `planar_forward_dynamics_velocity`) equal those of the general algorithms, along every q
-    /// and v direction, to round-off (1e-12 relative, values and derivatives): `a`, `∂a/∂(q,
+    /// direction (and their v–v accelerations), to round-off (1e-12 relative, values and derivatives): `a`, `∂a/∂(q,
     /// v)`, `M`, `M⁻¹`, `b`, `τ`, `∂ID/∂(q, v)`, `∂(vᵀMv)/∂q`, the body twists and their Jacobians,
     /// on the human arm, the 2-DOF test arm and the tilted chain (gravity out of the plane).
     #[test]
@@ -778,7 +778,7 @@ mod tests {
                 };
                 // the fields with a non-zero derivative along some direction
                 let mut moving = std::collections::BTreeSet::new();
-                for d in 0..2 * n {
+                for d in 0..n {
                     let (a, b) = (&fast.data[d], &general.data[d]);
                     assert!(a.uses_planar_algorithms() && !b.uses_planar_algorithms());
                     for ((what, x), (_, y)) in fields(a).into_iter().zip(fields(b)) {
@@ -798,6 +798,9 @@ mod tests {
                 // every field but τ (an input) moves along some direction
                 moving.insert("tau");
                 assert_eq!(moving.len(), 13, "{}: {moving:?}", model.name);
+                for (x, y) in fast.acceleration_vv.iter().zip(&general.acceleration_vv) {
+                    assert!((x - y).abs() <= 1e-12 * (1.0 + y.abs()), "{}", model.name);
+                }
             }
         }
     }

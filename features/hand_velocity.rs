@@ -121,7 +121,7 @@ impl Feature for HandVelocity {
         let (dq, dv) = &mut *scratch;
         for (b, t) in tangents.data.iter().enumerate() {
             ctx.model
-                .frame_velocity_derivatives(t, id, &tangents.v[b], dq, dv);
+                .frame_velocity_derivatives(t, id, &tangents.v, dq, dv);
             for a in 0..n {
                 let (mut hq, mut hv) = (0.0, 0.0);
                 for c in 0..3 {

@@ -248,8 +248,8 @@ pub struct Tangents {
     /// Scratch for the `f64` passes of `acceleration_vv`.
     position: Data<f64>,
     vv_scratch: Vec<f64>,
-    /// The velocities of the q directions (v, with zero `eps`).
-    pub v: Vec<Vec<Dual64>>,
+    /// The knot's velocity v in dual numbers (zero `eps`: no v directions).
+    pub v: Vec<Dual64>,
     q: Vec<Dual64>,
     tau: Vec<Dual64>,
     /// Two 3 × nv dual scratch matrices for frame-based features.
@@ -268,7 +268,7 @@ impl Tangents {
             acceleration_vv: vec![0.0; n * n * n],
             position: Data::new(model),
             vv_scratch: Vec::new(),
-            v: vec![vec![zero; n]; n],
+            v: vec![zero; n],
             q: vec![zero; n],
             tau: vec![zero; n],
             frame_scratch: std::cell::RefCell::new((
@@ -296,10 +296,8 @@ impl Model {
         for i in 0..n {
             t.tau[i] = Dual64::from_re(tau[i]);
         }
-        for d in 0..n {
-            for i in 0..n {
-                t.v[d][i] = Dual64::from_re(v[i]);
-            }
+        for i in 0..n {
+            t.v[i] = Dual64::from_re(v[i]);
         }
         for d in 0..n {
             for i in 0..n {
@@ -312,9 +310,9 @@ impl Model {
                 if !self.invert_mass_matrix(data) {
                     return false;
                 }
-                self.planar_forward_dynamics_velocity(data, &t.v[d], &t.tau);
-                self.forward_dynamics_derivatives_tail(data, &t.v[d]);
-            } else if !self.forward_dynamics_derivatives(data, &t.q, &t.v[d], &t.tau) {
+                self.planar_forward_dynamics_velocity(data, &t.v, &t.tau);
+                self.forward_dynamics_derivatives_tail(data, &t.v);
+            } else if !self.forward_dynamics_derivatives(data, &t.q, &t.v, &t.tau) {
                 return false;
             }
         }

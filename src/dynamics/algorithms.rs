@@ -254,6 +254,12 @@ impl Model {
     /// Forward dynamics `a = M(q)⁻¹ (τ − b(q, v))` into `data.ddq` (equal to ABA's result), with
     /// `M`, its factor and inverse, and `b` left in `data`, and the RNEA body quantities
     /// (`v`, `a`, `h`, `f`, `tau`) at `(q, v, ddq)`. Returns false if M is singular.
+    ///
+    /// For a chain whose body frames all keep the joint axes along one coordinate axis (module
+    /// `in_plane`, e.g. the human arm) `M`, `b`, `a` and the twists `v` are computed on the
+    /// recursions' three in-plane components, to the same bits; `tau` is then the given τ and
+    /// `a`, `a_parent`, `h`, `f` and `composite` are left as they were
+    /// ([`Data::use_general_algorithms`] restores the general algorithms).
     pub fn forward_dynamics<T: RealField + Copy>(
         &self,
         data: &mut Data<T>,
@@ -269,15 +275,18 @@ impl Model {
     }
 
     /// The part of [`Model::forward_dynamics`] that depends on `q` alone: forward kinematics,
-    /// `M(q)`, its factor and inverse (`parent_m_body`, `world_m_body`, `composite`,
-    /// `mass_matrix`, `mass_cholesky`, `mass_inverse`). Returns false if M is singular.
+    /// `M(q)`, its factor and inverse (`parent_m_body`, `world_m_body`, `composite` (not for
+    /// an in-plane chain), `mass_matrix`, `mass_cholesky`, `mass_inverse`). Returns false if M
+    /// is singular.
     pub(crate) fn forward_dynamics_position<T: RealField + Copy>(
         &self,
         data: &mut Data<T>,
         q: &[T],
     ) -> bool {
         self.forward_kinematics(data, q);
-        self.crba_pass(data);
+        if !self.in_plane_mass_matrix(data) {
+            self.crba_pass(data);
+        }
         self.invert_mass_matrix(data)
     }
 
@@ -289,8 +298,30 @@ impl Model {
         v: &[T],
         tau: &[T],
     ) {
-        self.nonlinear_effects_pass(data, v);
         let n = self.nv();
+        let mut in_plane = false;
+        if data.in_plane.is_some() {
+            data.tmp.fill(T::zero());
+            let zero = std::mem::take(&mut data.tmp);
+            in_plane = self.in_plane_rnea(data, v, zero.as_slice());
+            data.tmp = zero;
+        }
+        if in_plane {
+            data.nle.copy_from(&data.tau);
+            for i in 0..n {
+                data.tmp[i] = tau[i] - data.nle[i];
+            }
+            for i in 0..n {
+                let mut s = T::zero();
+                for k in 0..n {
+                    s += data.mass_inverse[(i, k)] * data.tmp[k];
+                }
+                data.ddq[i] = s;
+                data.tau[i] = tau[i];
+            }
+            return;
+        }
+        self.nonlinear_effects_pass(data, v);
         for i in 0..n {
             data.tmp[i] = tau[i] - data.nle[i];
         }

@@ -5,6 +5,7 @@
 //! convention; `a[i]` includes the fictitious base acceleration −g (so gravity enters as an
 //! acceleration of the base).
 
+use super::in_plane::InPlane;
 use super::model::{JointKind, Model};
 use super::planar::PlanarChain;
 use super::spatial::{cast3, Force, Motion, OriginInertia, SpatialInertia, Transform};
@@ -63,7 +64,9 @@ pub struct Data<T: RealField + Copy> {
     pub world_m_body: Vec<Transform<T>>,
     /// Body twists `v_i` (body frame).
     pub v: Vec<Motion<T>>,
-    /// Body spatial accelerations `a_i` including −g (body frame).
+    /// Body spatial accelerations `a_i` including −g (body frame). Like `a_parent`, `h`, `f`
+    /// and `composite`, left as it was by [`Model::forward_dynamics`] on a chain it runs in
+    /// plane (module `in_plane`); the RNEA and CRBA always fill them.
     pub a: Vec<Motion<T>>,
     /// The parent's acceleration expressed in body i's frame, `λM_i⁻¹ a_λ` (−g for the base).
     pub a_parent: Vec<Motion<T>>,
@@ -75,7 +78,8 @@ pub struct Data<T: RealField + Copy> {
     pub inertia_origin: Vec<OriginInertia<T>>,
     /// Composite rigid-body inertias of subtrees (CRBA), origin form.
     pub composite: Vec<OriginInertia<T>>,
-    /// Output of RNEA: joint torques τ (N·m or N).
+    /// Output of RNEA: joint torques τ (N·m or N); after the forward dynamics `M a + b`
+    /// (the given τ itself on a chain it runs in plane).
     pub tau: DVector<T>,
     /// Joint-space mass matrix M(q), full symmetric.
     pub mass_matrix: DMatrix<T>,
@@ -116,6 +120,11 @@ pub struct Data<T: RealField + Copy> {
     /// [`Data::use_general_algorithms`]. Taken from the model when the `Data` is allocated,
     /// like `inertia` and `placement`: editing those afterwards does not update it.
     pub(crate) planar: Option<PlanarChain<T>>,
+    /// The in-plane coordinates when the model's body frames all keep the joint axes along one
+    /// coordinate axis (module `in_plane`: the forward dynamics then runs the same recursions
+    /// on three components instead of six, to the same bits); `None` for every other model or
+    /// after [`Data::use_general_algorithms`].
+    pub(crate) in_plane: Option<InPlane<T>>,
 }
 
 impl<T: RealField + Copy> Data<T> {
@@ -177,13 +186,16 @@ impl<T: RealField + Copy> Data<T> {
             world: vec![WorldBody::zero(); n],
             tmp: DVector::zeros(n),
             planar: PlanarChain::detect(model).map(|c| c.cast()),
+            in_plane: InPlane::detect(model).map(|c| c.cast(n)),
         }
     }
 
-    /// Makes the derivative pass use the general (3-D) algorithms even where the model is a
-    /// planar serial chain: the same quantities to round-off, for comparisons and benchmarks.
+    /// Makes the derivative pass and the forward dynamics use the general (3-D) algorithms even
+    /// where the model is a planar serial chain: the same quantities to round-off (the forward
+    /// dynamics' to the bit), for comparisons and benchmarks.
     pub fn use_general_algorithms(&mut self) {
         self.planar = None;
+        self.in_plane = None;
     }
 
     /// True when the derivative pass runs in planar algebra (a planar serial chain).

@@ -346,7 +346,7 @@ impl Model {
         let (e, zero) = rest.split_at_mut(n);
         for c in 0..n {
             e[c] = 1.0;
-            let tau = self.rnea_pass(pos, e, zero);
+            let tau = self.velocity_rnea(pos, e, zero);
             single[c * n..(c + 1) * n].copy_from_slice(tau.as_slice());
             e[c] = 0.0;
         }
@@ -357,7 +357,7 @@ impl Model {
             for d in c + 1..n {
                 e[c] = 1.0;
                 e[d] = 1.0;
-                let tau = self.rnea_pass(pos, e, zero);
+                let tau = self.velocity_rnea(pos, e, zero);
                 for r in 0..n {
                     let m = tau[r] - single[c * n + r] - single[d * n + r];
                     quad[r + n * (c + n * d)] = m;
@@ -379,6 +379,22 @@ impl Model {
                 }
                 acceleration_vv[cd * n + r] = -s;
             }
+        }
+    }
+
+    /// `ID(q, v, a)` at the configuration of the last forward kinematics, into `data.tau`: the
+    /// in-plane recursion where `data` runs it (module `in_plane`, the same bits), else the
+    /// general RNEA pass.
+    fn velocity_rnea<'d>(
+        &self,
+        data: &'d mut Data<f64>,
+        v: &[f64],
+        a: &[f64],
+    ) -> &'d nalgebra::DVector<f64> {
+        if self.in_plane_rnea(data, v, a) {
+            &data.tau
+        } else {
+            self.rnea_pass(data, v, a)
         }
     }
 
@@ -623,7 +639,11 @@ mod tests {
                 }
                 // forward dynamics: the reference at a = ddq, and differences of FD
                 assert!(model.forward_dynamics_derivatives(&mut data, &q, &v, &tau));
-                let (rq, rv, _, _, _) = tangent_reference(&model, &data, &v);
+                // the reference reads the RNEA body quantities at (q, v, ddq), which the
+                // in-plane forward dynamics does not fill
+                let mut at_ddq = Data::<f64>::new(&model);
+                model.rnea(&mut at_ddq, &q, &v, data.ddq.as_slice());
+                let (rq, rv, _, _, _) = tangent_reference(&model, &at_ddq, &v);
                 let want_q = -(&data.mass_inverse * &rq);
                 let want_v = -(&data.mass_inverse * &rv);
                 for (x, y) in data

@@ -8,6 +8,7 @@ mod data;
 mod derivatives;
 mod frames;
 pub mod human_arm;
+mod in_plane;
 mod integrator;
 mod model;
 mod planar;

@@ -33,8 +33,12 @@ impl Model {
         }
     }
 
-    /// Forward kinematics: fills `parent_m_body` and `world_m_body` (`oM_i(q)`).
+    /// Forward kinematics: fills `parent_m_body` and `world_m_body` (`oM_i(q)`) — on a chain
+    /// of module `in_plane` from the entries its zero pattern leaves (the same bits).
     pub fn forward_kinematics<T: RealField + Copy>(&self, data: &mut Data<T>, q: &[T]) {
+        if self.in_plane_forward_kinematics(data, q) {
+            return;
+        }
         for i in 0..self.nv() {
             let li = self.joint_transform(data, i, q[i]);
             data.parent_m_body[i] = li;

@@ -1,6 +1,7 @@
-//! The body-frame recursions of [`super::algorithms`] (composite-rigid-body and Newton–Euler)
-//! restricted to their in-plane components, for chains whose body frames all keep one
-//! coordinate axis `e_k` along the joint axes — **the same bits** as the general algorithms.
+//! The body-frame recursions of [`super::algorithms`] (forward kinematics, composite-rigid-body
+//! and Newton–Euler) restricted to their in-plane components, for chains whose body frames all
+//! keep one coordinate axis `e_k` along the joint axes — **the same bits** as the general
+//! algorithms.
 //!
 //! A chain qualifies ([`InPlane::detect`]) when joint i's parent is joint i − 1 (joint 0 on the
 //! base), every joint is revolute about `σ_i e_k` (σ_i = ±1, the same coordinate k for all) and
@@ -18,24 +19,22 @@
 //! exactly-zero terms left out: `x + 0·y = x` and `x − 0 = x` exactly in IEEE arithmetic for
 //! finite y, and what is left of every sum has at most two terms, whose order does not matter.
 //! The results equal the general algorithms' bit for bit (up to the sign of a zero) for finite
-//! inputs: `M(q)`, `b(q, v)`, `τ` and the body twists. The dimensions dropped are those of a
-//! 3-D body frame, not a change of algebra: the planar world-origin algebra of
-//! [`super::planar`] reorders the sums, which moves the last bits (and once measured, DDP's
-//! robustness on random problems); this does not.
+//! inputs, in `f64` and in dual numbers (whose products are two-term sums of the same kind):
+//! the poses, `M(q)`, `b(q, v)`, `τ` and the body twists. The dimensions dropped are those of
+//! a 3-D body frame, not a change of algebra. A world-frame formulation of the same forward
+//! dynamics reorders the sums and moves the last bits, which was measured to change DDP's
+//! outcome on random problems (README, "Benchmarks", ninth step); this does not.
 
 use super::data::Data;
 use super::model::{JointKind, Model};
 use super::spatial::{Motion, Transform};
-use nalgebra::RealField;
+use nalgebra::{Matrix3, RealField};
 
-/// The coordinates of a qualifying chain ([`InPlane::detect`]): `k` the joint axes' coordinate
-/// and `(a, b)` the in-plane ones, `(a, b, k)` a cyclic order of (0, 1, 2) so that
-/// `(u × w)_k = u_a w_b − u_b w_a` is nalgebra's own expression.
+/// A qualifying chain's joint-axis coordinate `k` ([`InPlane::detect`]; the in-plane ones
+/// `(a, b)` follow by [`Plane`]) and the recursions' per-body scratch.
 #[derive(Clone, Debug)]
 pub(crate) struct InPlane<T: RealField + Copy> {
     k: usize,
-    a: usize,
-    b: usize,
     /// Per-body scratch of the recursions.
     bodies: Vec<InPlaneBody<T>>,
 }
@@ -82,8 +81,6 @@ impl InPlane<f64> {
         let k = k?;
         Some(Self {
             k,
-            a: (k + 1) % 3,
-            b: (k + 2) % 3,
             bodies: Vec::new(),
         })
     }
@@ -93,8 +90,6 @@ impl InPlane<f64> {
         let z = T::zero();
         InPlane {
             k: self.k,
-            a: self.a,
-            b: self.b,
             bodies: vec![
                 InPlaneBody {
                     v: [z; 3],
@@ -121,20 +116,136 @@ impl<T: RealField + Copy> InPlane<T> {
     }
 }
 
+/// The coordinates `(a, b, k)` of a plane as constants, so that the recursions compile to
+/// fixed-offset loads (one copy per plane).
+pub(crate) trait Plane {
+    /// The joint axes' coordinate.
+    const K: usize;
+    /// The in-plane coordinates, `(a, b, k)` cyclic, so that `(u × w)_k = u_a w_b − u_b w_a` is
+    /// nalgebra's own expression.
+    const A: usize;
+    /// See [`Plane::A`].
+    const B: usize;
+}
+
+/// Axes along x.
+pub(crate) struct PlaneX;
+/// Axes along y (the human arm).
+pub(crate) struct PlaneY;
+/// Axes along z.
+pub(crate) struct PlaneZ;
+
+impl Plane for PlaneX {
+    const K: usize = 0;
+    const A: usize = 1;
+    const B: usize = 2;
+}
+impl Plane for PlaneY {
+    const K: usize = 1;
+    const A: usize = 2;
+    const B: usize = 0;
+}
+impl Plane for PlaneZ {
+    const K: usize = 2;
+    const A: usize = 0;
+    const B: usize = 1;
+}
+
+/// Calls `$f::<P, T>` for the plane of `$data` (false when it runs no in-plane algorithms).
+macro_rules! by_plane {
+    ($self:ident, $data:ident, $f:ident ( $($arg:expr),* )) => {
+        match $data.in_plane.as_ref().map(|p| p.k) {
+            Some(0) => $self.$f::<PlaneX, T>($data, $($arg),*),
+            Some(1) => $self.$f::<PlaneY, T>($data, $($arg),*),
+            Some(_) => $self.$f::<PlaneZ, T>($data, $($arg),*),
+            None => false,
+        }
+    };
+}
+
 impl Model {
+    /// [`Model::forward_kinematics`] on the in-plane components (see `in_plane_forward_kinematics_in`).
+    pub(crate) fn in_plane_forward_kinematics<T: RealField + Copy>(
+        &self,
+        data: &mut Data<T>,
+        q: &[T],
+    ) -> bool {
+        by_plane!(self, data, in_plane_forward_kinematics_in(q))
+    }
+
+    /// The mass matrix on the in-plane components (see `in_plane_mass_matrix_in`).
+    pub(crate) fn in_plane_mass_matrix<T: RealField + Copy>(&self, data: &mut Data<T>) -> bool {
+        by_plane!(self, data, in_plane_mass_matrix_in())
+    }
+
+    /// The Newton–Euler recursion on the in-plane components (see `in_plane_rnea_in`).
+    pub(crate) fn in_plane_rnea<T: RealField + Copy>(
+        &self,
+        data: &mut Data<T>,
+        v: &[T],
+        acc: &[T],
+    ) -> bool {
+        by_plane!(self, data, in_plane_rnea_in(v, acc))
+    }
+}
+
+impl Model {
+    /// [`Model::forward_kinematics`] in its in-plane components (module doc): every joint
+    /// transform `λM_i(q) = (P_i J(q_i), p_i)` and pose `oM_i = oM_{i−1} λM_i` from the entries
+    /// the zero pattern leaves, with `J(q) = axis_angle(σ e_k, q)`: `J_aa = J_bb = cos q`,
+    /// `J_ab = −(σ sin q)`, `J_ba = σ sin q`, `J_kk = cos q + (1 − cos q)σσ` (the general
+    /// formula's terms with a zero factor left out) — the same bits. Returns false (nothing
+    /// done) unless `data` runs the in-plane algorithms.
+    fn in_plane_forward_kinematics_in<P: Plane, T: RealField + Copy>(
+        &self,
+        data: &mut Data<T>,
+        q: &[T],
+    ) -> bool {
+        let Some(ip) = data.in_plane.as_ref() else {
+            return false;
+        };
+        if !ip.pattern_holds_on(&data.placement) {
+            return false;
+        }
+        let (k, a, b) = (P::K, P::A, P::B);
+        for i in 0..self.nv() {
+            let place = &data.placement[i];
+            let sigma = data.motion_subspace[i].angular[k];
+            let (s, c) = q[i].sin_cos();
+            let t = T::one() - c;
+            let (jab, jba, jkk) = (-(s * sigma), s * sigma, c + t * sigma * sigma);
+            let p = &place.rotation;
+            // P J: two terms per in-plane entry
+            let mut rotation = Matrix3::zeros();
+            rotation[(a, a)] = p[(a, a)] * c + p[(a, b)] * jba;
+            rotation[(a, b)] = p[(a, a)] * jab + p[(a, b)] * c;
+            rotation[(b, a)] = p[(b, a)] * c + p[(b, b)] * jba;
+            rotation[(b, b)] = p[(b, a)] * jab + p[(b, b)] * c;
+            rotation[(k, k)] = p[(k, k)] * jkk;
+            let local = Transform::new(rotation, place.translation);
+            data.parent_m_body[i] = local;
+            data.world_m_body[i] = if i == 0 {
+                local
+            } else {
+                compose::<P, T>(&data.world_m_body[i - 1], &local)
+            };
+        }
+        true
+    }
+
     /// The composite-rigid-body mass matrix of [`Model::crba`] in its in-plane components (module
     /// doc) at the configuration of the last [`Model::forward_kinematics`], into
     /// `data.mass_matrix`: `I^C_i = I_i + Σ_children λX_c* I^C_c λX_c⁻¹`,
     /// `M_ji = S_j · (λX_{…}* I^C_i S_i)`. The same bits as the general pass; `data.composite` is
     /// left as it was. Returns false (nothing done) unless `data` runs the in-plane algorithms.
-    pub(crate) fn in_plane_mass_matrix<T: RealField + Copy>(&self, data: &mut Data<T>) -> bool {
+    fn in_plane_mass_matrix_in<P: Plane, T: RealField + Copy>(&self, data: &mut Data<T>) -> bool {
         let Some(ip) = data.in_plane.as_mut() else {
             return false;
         };
         if !ip.pattern_holds_on(&data.parent_m_body) {
             return false;
         }
-        let (k, a, b) = (ip.k, ip.a, ip.b);
+        let (k, a, b) = (P::K, P::A, P::B);
         let n = self.nv();
         for i in 0..n {
             let o = &data.inertia_origin[i];
@@ -174,7 +285,7 @@ impl Model {
             data.mass_matrix[(i, i)] = sigma * fn_;
             for j in (0..i).rev() {
                 let x = &data.parent_m_body[j + 1];
-                (fn_, fa, fb) = act_force(x, (k, a, b), (fn_, fa, fb));
+                (fn_, fa, fb) = act_force::<P, T>(x, (fn_, fa, fb));
                 let mji = data.motion_subspace[j].angular[k] * fn_;
                 data.mass_matrix[(j, i)] = mji;
                 data.mass_matrix[(i, j)] = mji;
@@ -189,7 +300,7 @@ impl Model {
     /// as the general pass. Unlike it, the other body quantities (accelerations, momenta,
     /// wrenches) are left as they were. Returns false (nothing done) unless `data` runs the
     /// in-plane algorithms.
-    pub(crate) fn in_plane_rnea<T: RealField + Copy>(
+    fn in_plane_rnea_in<P: Plane, T: RealField + Copy>(
         &self,
         data: &mut Data<T>,
         v: &[T],
@@ -201,7 +312,7 @@ impl Model {
         if !ip.pattern_holds_on(&data.parent_m_body) {
             return false;
         }
-        let (k, a, b) = (ip.k, ip.a, ip.b);
+        let (k, a, b) = (P::K, P::A, P::B);
         let n = self.nv();
         let z = T::zero();
         for i in 0..n {
@@ -211,8 +322,8 @@ impl Model {
             let (vp, ap) = if i > 0 {
                 let up = &ip.bodies[i - 1];
                 (
-                    act_inv_motion(x, (k, a, b), up.v),
-                    act_inv_motion(x, (k, a, b), up.acc),
+                    act_inv_motion::<P, T>(x, up.v),
+                    act_inv_motion::<P, T>(x, up.acc),
                 )
             } else {
                 let (g, r) = (&data.gravity, &x.rotation);
@@ -263,7 +374,7 @@ impl Model {
             data.tau[i] = data.motion_subspace[i].angular[k] * f[0];
             if i > 0 {
                 let x = &data.parent_m_body[i];
-                let (fn_, fa, fb) = act_force(x, (k, a, b), (f[0], f[1], f[2]));
+                let (fn_, fa, fb) = act_force::<P, T>(x, (f[0], f[1], f[2]));
                 let up = &mut ip.bodies[i - 1].f;
                 up[0] += fn_;
                 up[1] += fa;
@@ -274,13 +385,30 @@ impl Model {
     }
 }
 
+/// [`super::spatial::Transform::compose`] of two transforms with the zero pattern:
+/// `(R₁R₂, R₁p₂ + p₁)`, two terms per in-plane entry, `(R₁p₂)_k = R₁,kk p₂,k`.
+#[inline(always)]
+fn compose<P: Plane, T: RealField + Copy>(x: &Transform<T>, y: &Transform<T>) -> Transform<T> {
+    let (k, a, b) = (P::K, P::A, P::B);
+    let (r, s) = (&x.rotation, &y.rotation);
+    let mut rotation = Matrix3::zeros();
+    rotation[(a, a)] = r[(a, a)] * s[(a, a)] + r[(a, b)] * s[(b, a)];
+    rotation[(a, b)] = r[(a, a)] * s[(a, b)] + r[(a, b)] * s[(b, b)];
+    rotation[(b, a)] = r[(b, a)] * s[(a, a)] + r[(b, b)] * s[(b, a)];
+    rotation[(b, b)] = r[(b, a)] * s[(a, b)] + r[(b, b)] * s[(b, b)];
+    rotation[(k, k)] = r[(k, k)] * s[(k, k)];
+    let p = &y.translation;
+    let mut translation = x.translation;
+    translation[a] = (r[(a, a)] * p[a] + r[(a, b)] * p[b]) + translation[a];
+    translation[b] = (r[(b, a)] * p[a] + r[(b, b)] * p[b]) + translation[b];
+    translation[k] = r[(k, k)] * p[k] + translation[k];
+    Transform::new(rotation, translation)
+}
+
 /// [`super::spatial::Transform::act_force`] in-plane: `f' = R f`, `n'_k = R_kk n_k + (p × f')_k`.
 #[inline(always)]
-fn act_force<T: RealField + Copy>(
-    x: &Transform<T>,
-    (k, a, b): (usize, usize, usize),
-    (n, fa, fb): (T, T, T),
-) -> (T, T, T) {
+fn act_force<P: Plane, T: RealField + Copy>(x: &Transform<T>, (n, fa, fb): (T, T, T)) -> (T, T, T) {
+    let (k, a, b) = (P::K, P::A, P::B);
     let (r, p) = (&x.rotation, &x.translation);
     let la = r[(a, a)] * fa + r[(a, b)] * fb;
     let lb = r[(b, a)] * fa + r[(b, b)] * fb;
@@ -290,11 +418,8 @@ fn act_force<T: RealField + Copy>(
 /// [`super::spatial::Transform::act_inv_motion`] in-plane: `ω' = R_kk ω`,
 /// `v' = Rᵀ(v − p × ω)` with `(p × ω)_a = p_b ω`, `(p × ω)_b = −(p_a ω)`.
 #[inline(always)]
-fn act_inv_motion<T: RealField + Copy>(
-    x: &Transform<T>,
-    (k, a, b): (usize, usize, usize),
-    [w, va, vb]: [T; 3],
-) -> [T; 3] {
+fn act_inv_motion<P: Plane, T: RealField + Copy>(x: &Transform<T>, [w, va, vb]: [T; 3]) -> [T; 3] {
+    let (k, a, b) = (P::K, P::A, P::B);
     let (r, p) = (&x.rotation, &x.translation);
     let ua = va - p[b] * w;
     let ub = vb - (-(p[a] * w));
@@ -361,11 +486,11 @@ mod tests {
     #[test]
     fn chains_with_axes_along_one_coordinate_are_recognised() {
         let root = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/robots/");
-        let k = |m: &Model| InPlane::detect(m).map(|p| (p.k, p.a, p.b));
+        let k = |m: &Model| InPlane::detect(m).map(|p| p.k);
         let [arm, arm2, aligned] = <[Model; 3]>::try_from(models()).unwrap();
-        assert_eq!(k(&arm), Some((1, 2, 0)));
-        assert_eq!(k(&arm2), Some((1, 2, 0)));
-        assert_eq!(k(&aligned), Some((2, 0, 1)));
+        assert_eq!(k(&arm), Some(1));
+        assert_eq!(k(&arm2), Some(1));
+        assert_eq!(k(&aligned), Some(2));
         for other in ["ur5_robot.urdf", "tree_test.urdf"] {
             assert_eq!(
                 k(&load_urdf(format!("{root}{other}")).unwrap()),
@@ -403,9 +528,10 @@ mod tests {
     }
 
     /// `forward_dynamics_derivatives` in `f64` with the in-plane recursions gives exactly the
-    /// bits of the general ones (the same planar derivative pass after them): `M`, its factor
-    /// and inverse, `b`, `a`, the body twists and every derivative; the same in dual numbers
-    /// (values and derivatives along q_0 and v_1), on the two arms and the aligned chain.
+    /// bits of the general ones (the same planar derivative pass after them): the poses, `M`,
+    /// its factor and inverse, `b`, `a`, the body twists and every derivative; the same in dual
+    /// numbers (poses, `M⁻¹`, `b`, `a`: values and derivatives along q_0 and v_1), on the
+    /// two arms and the aligned chain.
     #[test]
     fn the_in_plane_forward_dynamics_has_the_bits_of_the_general_one() {
         for model in &models() {
@@ -415,7 +541,7 @@ mod tests {
                 let (mut fast, mut general) = (Data::<f64>::new(model), Data::<f64>::new(model));
                 general.in_plane = None;
                 // the in-plane recursions run (their zero pattern holds at q)
-                model.forward_kinematics(&mut fast, &q);
+                assert!(model.in_plane_forward_kinematics(&mut fast, &q));
                 assert!(model.in_plane_mass_matrix(&mut fast), "{}", model.name);
                 assert!(model.in_plane_rnea(&mut fast, &v, &tau), "{}", model.name);
                 assert!(model.forward_dynamics_derivatives(&mut fast, &q, &v, &tau));
@@ -443,6 +569,21 @@ mod tests {
                         assert!(same(*x, *y), "{} {what}: {x:e} vs {y:e}", model.name);
                     }
                 }
+                for (a, b) in fast
+                    .parent_m_body
+                    .iter()
+                    .zip(&general.parent_m_body)
+                    .chain(fast.world_m_body.iter().zip(&general.world_m_body))
+                {
+                    for (x, y) in a
+                        .rotation
+                        .iter()
+                        .chain(&a.translation)
+                        .zip(b.rotation.iter().chain(&b.translation))
+                    {
+                        assert!(same(*x, *y), "{} pose: {x:e} vs {y:e}", model.name);
+                    }
+                }
                 for (a, b) in fast.v.iter().zip(&general.v) {
                     for (x, y) in a
                         .angular
@@ -467,7 +608,21 @@ mod tests {
                 general.in_plane = None;
                 assert!(model.forward_dynamics(&mut fast, &qd, &vd, &td));
                 assert!(model.forward_dynamics(&mut general, &qd, &vd, &td));
+                let poses = |d: &Data<Dual64>| -> Vec<Dual64> {
+                    d.world_m_body
+                        .iter()
+                        .flat_map(|x| {
+                            x.rotation
+                                .iter()
+                                .chain(&x.translation)
+                                .copied()
+                                .collect::<Vec<_>>()
+                        })
+                        .collect()
+                };
+                let (pf, pg) = (poses(&fast), poses(&general));
                 for (what, a, b) in [
+                    ("world_m_body", &pf[..], &pg[..]),
                     (
                         "mass_inverse",
                         fast.mass_inverse.as_slice(),

@@ -303,25 +303,25 @@ impl Model {
         tau: &[T],
     ) {
         let n = self.nv();
-        let mut in_plane = false;
-        if data.in_plane.is_some() {
-            data.tmp.fill(T::zero());
-            let zero = std::mem::take(&mut data.tmp);
-            in_plane = self.in_plane_rnea(data, v, zero.as_slice());
-            data.tmp = zero;
-        }
-        if in_plane {
-            data.nle.copy_from(&data.tau);
+        if self.in_plane_bias(data, v) {
+            // the loops below on the column-major slices: the same operations in the same order
+            let (minv, nle, tmp) = (
+                data.mass_inverse.as_slice(),
+                data.nle.as_mut_slice(),
+                data.tmp.as_mut_slice(),
+            );
+            let (ddq, data_tau) = (data.ddq.as_mut_slice(), data.tau.as_mut_slice());
+            nle.copy_from_slice(data_tau);
             for i in 0..n {
-                data.tmp[i] = tau[i] - data.nle[i];
+                tmp[i] = tau[i] - nle[i];
             }
             for i in 0..n {
                 let mut s = T::zero();
                 for k in 0..n {
-                    s += data.mass_inverse[(i, k)] * data.tmp[k];
+                    s += minv[k * n + i] * tmp[k];
                 }
-                data.ddq[i] = s;
-                data.tau[i] = tau[i];
+                ddq[i] = s;
+                data_tau[i] = tau[i];
             }
             return;
         }

@@ -346,7 +346,7 @@ impl Model {
         let (e, zero) = rest.split_at_mut(n);
         for c in 0..n {
             e[c] = 1.0;
-            let tau = self.velocity_rnea(pos, e, zero);
+            let tau = self.bias_rnea(pos, e, zero);
             single[c * n..(c + 1) * n].copy_from_slice(tau.as_slice());
             e[c] = 0.0;
         }
@@ -357,7 +357,7 @@ impl Model {
             for d in c + 1..n {
                 e[c] = 1.0;
                 e[d] = 1.0;
-                let tau = self.velocity_rnea(pos, e, zero);
+                let tau = self.bias_rnea(pos, e, zero);
                 for r in 0..n {
                     let m = tau[r] - single[c * n + r] - single[d * n + r];
                     quad[r + n * (c + n * d)] = m;
@@ -382,19 +382,19 @@ impl Model {
         }
     }
 
-    /// `ID(q, v, a)` at the configuration of the last forward kinematics, into `data.tau`: the
-    /// in-plane recursion where `data` runs it (module `in_plane`, the same bits), else the
-    /// general RNEA pass.
-    fn velocity_rnea<'d>(
+    /// `b(q, v) = ID(q, v, 0)` at the configuration of the last forward kinematics, into
+    /// `data.tau`: the in-plane recursion where `data` runs it (module `in_plane`, the same
+    /// bits), else the general RNEA pass at the acceleration `zero` (nv zeros).
+    fn bias_rnea<'d>(
         &self,
         data: &'d mut Data<f64>,
         v: &[f64],
-        a: &[f64],
+        zero: &[f64],
     ) -> &'d nalgebra::DVector<f64> {
-        if self.in_plane_rnea(data, v, a) {
+        if self.in_plane_bias(data, v) {
             &data.tau
         } else {
-            self.rnea_pass(data, v, a)
+            self.rnea_pass(data, v, zero)
         }
     }
 

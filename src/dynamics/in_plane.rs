@@ -107,11 +107,11 @@ impl<T: RealField + Copy> InPlane<T> {
     /// True when every joint transform of the last forward kinematics keeps the zero pattern
     /// (module doc) — always for the model's own placements; checked so that a `Data` whose
     /// placements were edited falls back to the general algorithms.
-    fn pattern_holds_on(&self, parent_m_body: &[Transform<T>]) -> bool {
-        let (k, z) = (self.k, T::zero());
-        parent_m_body.iter().all(|x| {
+    fn pattern_holds_on<P: Plane>(transforms: &[Transform<T>]) -> bool {
+        let (k, a, b, z) = (P::K, P::A, P::B, T::zero());
+        transforms.iter().all(|x| {
             let r = &x.rotation;
-            (0..3).all(|j| j == k || (r[(k, j)] == z && r[(j, k)] == z))
+            r[(k, a)] == z && r[(k, b)] == z && r[(a, k)] == z && r[(b, k)] == z
         })
     }
 }
@@ -178,14 +178,9 @@ impl Model {
         by_plane!(self, data, in_plane_mass_matrix_in())
     }
 
-    /// The Newton–Euler recursion on the in-plane components (see `in_plane_rnea_in`).
-    pub(crate) fn in_plane_rnea<T: RealField + Copy>(
-        &self,
-        data: &mut Data<T>,
-        v: &[T],
-        acc: &[T],
-    ) -> bool {
-        by_plane!(self, data, in_plane_rnea_in(v, acc))
+    /// The nonlinear effects `b(q, v)` on the in-plane components (see `in_plane_bias_in`).
+    pub(crate) fn in_plane_bias<T: RealField + Copy>(&self, data: &mut Data<T>, v: &[T]) -> bool {
+        by_plane!(self, data, in_plane_bias_in(v))
     }
 }
 
@@ -201,10 +196,7 @@ impl Model {
         data: &mut Data<T>,
         q: &[T],
     ) -> bool {
-        let Some(ip) = data.in_plane.as_ref() else {
-            return false;
-        };
-        if !ip.pattern_holds_on(&data.placement) {
+        if data.in_plane.is_none() || !InPlane::pattern_holds_on::<P>(&data.placement) {
             return false;
         }
         let (k, a, b) = (P::K, P::A, P::B);
@@ -242,7 +234,7 @@ impl Model {
         let Some(ip) = data.in_plane.as_mut() else {
             return false;
         };
-        if !ip.pattern_holds_on(&data.parent_m_body) {
+        if !InPlane::pattern_holds_on::<P>(&data.parent_m_body) {
             return false;
         }
         let (k, a, b) = (P::K, P::A, P::B);
@@ -294,22 +286,17 @@ impl Model {
         true
     }
 
-    /// The Newton–Euler recursion of [`Model::rnea`] at `(v, a)` in its in-plane components
-    /// (module doc), at the configuration of the last [`Model::forward_kinematics`]:
-    /// `τ = ID(q, v, a)` into `data.tau` and the body twists `v_i` into `data.v` — the same bits
-    /// as the general pass. Unlike it, the other body quantities (accelerations, momenta,
-    /// wrenches) are left as they were. Returns false (nothing done) unless `data` runs the
-    /// in-plane algorithms.
-    fn in_plane_rnea_in<P: Plane, T: RealField + Copy>(
-        &self,
-        data: &mut Data<T>,
-        v: &[T],
-        acc: &[T],
-    ) -> bool {
+    /// The Newton–Euler recursion of [`Model::rnea`] at `(v, q̈ = 0)` in its in-plane
+    /// components (module doc), at the configuration of the last [`Model::forward_kinematics`]:
+    /// the nonlinear effects `b(q, v) = ID(q, v, 0)` into `data.tau` and the body twists `v_i`
+    /// into `data.v` — the same bits as the general pass (whose `S q̈` terms are `+ 0`). Unlike
+    /// it, the other body quantities (accelerations, momenta, wrenches) are left as they were.
+    /// Returns false (nothing done) unless `data` runs the in-plane algorithms.
+    fn in_plane_bias_in<P: Plane, T: RealField + Copy>(&self, data: &mut Data<T>, v: &[T]) -> bool {
         let Some(ip) = data.in_plane.as_mut() else {
             return false;
         };
-        if !ip.pattern_holds_on(&data.parent_m_body) {
+        if !InPlane::pattern_holds_on::<P>(&data.parent_m_body) {
             return false;
         }
         let (k, a, b) = (P::K, P::A, P::B);
@@ -338,10 +325,10 @@ impl Model {
                     ],
                 )
             };
-            // v_i = v_p + S q̇; a_i = a_p + S q̈ + (v_i × S) q̇ with v_i × S = (0; v_b σ, −(v_a σ))
+            // v_i = v_p + S q̇; a_i = a_p + (v_i × S) q̇ with v_i × S = (0; v_b σ, −(v_a σ))
             let vi = [vp[0] + sigma * v[i], vp[1], vp[2]];
             let ai = [
-                ap[0] + sigma * acc[i],
+                ap[0],
                 ap[1] + (vi[2] * sigma) * v[i],
                 ap[2] + (-(vi[1] * sigma)) * v[i],
             ];
@@ -543,7 +530,7 @@ mod tests {
                 // the in-plane recursions run (their zero pattern holds at q)
                 assert!(model.in_plane_forward_kinematics(&mut fast, &q));
                 assert!(model.in_plane_mass_matrix(&mut fast), "{}", model.name);
-                assert!(model.in_plane_rnea(&mut fast, &v, &tau), "{}", model.name);
+                assert!(model.in_plane_bias(&mut fast, &v), "{}", model.name);
                 assert!(model.forward_dynamics_derivatives(&mut fast, &q, &v, &tau));
                 assert!(model.forward_dynamics_derivatives(&mut general, &q, &v, &tau));
                 let matrices = [

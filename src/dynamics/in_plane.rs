@@ -420,6 +420,7 @@ fn act_inv_motion<P: Plane, T: RealField + Copy>(x: &Transform<T>, [w, va, vb]: 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dynamics::planar::tests::states;
     use crate::dynamics::{load_urdf, parse_urdf};
     use num_dual::Dual64;
 
@@ -498,15 +499,6 @@ mod tests {
             <child link="l1"/><origin xyz="0.1 0 0" rpy="{rpy}"/><axis xyz="0 0 1"/>
             <limit lower="-3" upper="3" velocity="10" effort="80"/></joint></robot>"#
         )
-    }
-
-    fn states(n: usize, k: usize) -> [Vec<f64>; 3] {
-        let z = |i: usize, s: f64| -> Vec<f64> {
-            (0..n)
-                .map(|j| s * (0.37 + 1.3 * (i + 3 * k + j) as f64).sin())
-                .collect()
-        };
-        [z(0, 2.0), z(1, 1.5), z(2, 3.0)]
     }
 
     /// Bit equality up to the sign of a zero.

@@ -541,7 +541,7 @@ impl Model {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::dynamics::{load_urdf, parse_urdf};
     use num_dual::Dual64;
@@ -590,7 +590,8 @@ mod tests {
         )
     }
 
-    fn states(n: usize, k: usize) -> [Vec<f64>; 3] {
+    /// Deterministic test states `(q, v, x)` of `n` coordinates, the k-th of a sequence.
+    pub(in crate::dynamics) fn states(n: usize, k: usize) -> [Vec<f64>; 3] {
         let z = |i: usize, s: f64| -> Vec<f64> {
             (0..n)
                 .map(|j| s * (0.37 + 1.3 * (i + 3 * k + j) as f64).sin())

@@ -303,38 +303,29 @@ impl Model {
         tau: &[T],
     ) {
         let n = self.nv();
-        if self.in_plane_bias(data, v) {
-            // the loops below on the column-major slices: the same operations in the same order
-            let (minv, nle, tmp) = (
-                data.mass_inverse.as_slice(),
-                data.nle.as_mut_slice(),
-                data.tmp.as_mut_slice(),
-            );
-            let (ddq, data_tau) = (data.ddq.as_mut_slice(), data.tau.as_mut_slice());
-            nle.copy_from_slice(data_tau);
-            for i in 0..n {
-                tmp[i] = tau[i] - nle[i];
-            }
-            for i in 0..n {
-                let mut s = T::zero();
-                for k in 0..n {
-                    s += minv[k * n + i] * tmp[k];
-                }
-                ddq[i] = s;
-                data_tau[i] = tau[i];
-            }
-            return;
+        let in_plane = self.in_plane_bias(data, v);
+        if in_plane {
+            data.nle.copy_from(&data.tau);
+        } else {
+            self.nonlinear_effects_pass(data, v);
         }
-        self.nonlinear_effects_pass(data, v);
+        // a = M⁻¹(τ − b) on the column-major slices (the same operations as indexing)
+        let (minv, nle) = (data.mass_inverse.as_slice(), data.nle.as_slice());
+        let (tmp, ddq) = (data.tmp.as_mut_slice(), data.ddq.as_mut_slice());
         for i in 0..n {
-            data.tmp[i] = tau[i] - data.nle[i];
+            tmp[i] = tau[i] - nle[i];
         }
         for i in 0..n {
             let mut s = T::zero();
             for k in 0..n {
-                s += data.mass_inverse[(i, k)] * data.tmp[k];
+                s += minv[k * n + i] * tmp[k];
             }
-            data.ddq[i] = s;
+            ddq[i] = s;
+        }
+        if in_plane {
+            // the body quantities at a = ddq are not formed (module `in_plane`)
+            data.tau.copy_from_slice(tau);
+            return;
         }
         // bring the RNEA body quantities from a = 0 to a = ddq
         let ddq = std::mem::replace(&mut data.ddq, nalgebra::DVector::zeros(0));

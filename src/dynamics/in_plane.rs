@@ -104,9 +104,21 @@ impl InPlane<f64> {
 }
 
 impl<T: RealField + Copy> InPlane<T> {
-    /// True when every joint transform of the last forward kinematics keeps the zero pattern
-    /// (module doc) — always for the model's own placements; checked so that a `Data` whose
-    /// placements were edited falls back to the general algorithms.
+    /// True when every rotation of `transforms` (the placements, or the joint transforms of the
+    /// last forward kinematics) keeps the zero pattern (module doc) — always for the model's
+    /// own; checked so that a `Data` whose placements were edited falls back to the general
+    /// algorithms.
+    /// The scratch of `in_plane` when there is one and the joint transforms `parent_m_body`
+    /// keep the zero pattern: the recursions after a forward kinematics may run.
+    fn posed<'a, P: Plane>(
+        in_plane: &'a mut Option<Self>,
+        parent_m_body: &[Transform<T>],
+    ) -> Option<&'a mut Self> {
+        in_plane
+            .as_mut()
+            .filter(|_| Self::pattern_holds_on::<P>(parent_m_body))
+    }
+
     fn pattern_holds_on<P: Plane>(transforms: &[Transform<T>]) -> bool {
         let (k, a, b, z) = (P::K, P::A, P::B, T::zero());
         transforms.iter().all(|x| {
@@ -231,12 +243,9 @@ impl Model {
     /// `M_ji = S_j · (λX_{…}* I^C_i S_i)`. The same bits as the general pass; `data.composite` is
     /// left as it was. Returns false (nothing done) unless `data` runs the in-plane algorithms.
     fn in_plane_mass_matrix_in<P: Plane, T: RealField + Copy>(&self, data: &mut Data<T>) -> bool {
-        let Some(ip) = data.in_plane.as_mut() else {
+        let Some(ip) = InPlane::posed::<P>(&mut data.in_plane, &data.parent_m_body) else {
             return false;
         };
-        if !InPlane::pattern_holds_on::<P>(&data.parent_m_body) {
-            return false;
-        }
         let (k, a, b) = (P::K, P::A, P::B);
         let n = self.nv();
         for i in 0..n {
@@ -293,12 +302,9 @@ impl Model {
     /// it, the other body quantities (accelerations, momenta, wrenches) are left as they were.
     /// Returns false (nothing done) unless `data` runs the in-plane algorithms.
     fn in_plane_bias_in<P: Plane, T: RealField + Copy>(&self, data: &mut Data<T>, v: &[T]) -> bool {
-        let Some(ip) = data.in_plane.as_mut() else {
+        let Some(ip) = InPlane::posed::<P>(&mut data.in_plane, &data.parent_m_body) else {
             return false;
         };
-        if !InPlane::pattern_holds_on::<P>(&data.parent_m_body) {
-            return false;
-        }
         let (k, a, b) = (P::K, P::A, P::B);
         let n = self.nv();
         let z = T::zero();

@@ -208,51 +208,12 @@ impl Model {
     /// without inertia).
     pub fn invert_mass_matrix<T: RealField + Copy>(&self, data: &mut Data<T>) -> bool {
         let n = self.nv();
-        // column-major slices: entry (r, c) at c·n + r (the same operations, in the same order,
-        // as indexing the matrices, without the per-entry bounds checks)
-        let (m, l) = (
+        let (m, l, inv) = (
             data.mass_matrix.as_slice(),
             data.mass_cholesky.as_mut_slice(),
+            data.mass_inverse.as_mut_slice(),
         );
-        for j in 0..n {
-            let mut d = m[j * n + j];
-            for k in 0..j {
-                let ljk = l[k * n + j];
-                d -= ljk * ljk;
-            }
-            if d <= T::zero() {
-                return false;
-            }
-            let d = d.sqrt();
-            l[j * n + j] = d;
-            for i in j + 1..n {
-                let mut s = m[j * n + i];
-                for k in 0..j {
-                    s -= l[k * n + i] * l[k * n + j];
-                }
-                l[j * n + i] = s / d;
-            }
-        }
-        // M⁻¹ = L⁻ᵀ L⁻¹: solve column by column.
-        let inv = data.mass_inverse.as_mut_slice();
-        for c in 0..n {
-            let col = &mut inv[c * n..c * n + n];
-            for i in 0..n {
-                let mut s = if i == c { T::one() } else { T::zero() };
-                for k in 0..i {
-                    s -= l[k * n + i] * col[k];
-                }
-                col[i] = s / l[i * n + i];
-            }
-            for i in (0..n).rev() {
-                let mut s = col[i];
-                for k in i + 1..n {
-                    s -= l[i * n + k] * col[k];
-                }
-                col[i] = s / l[i * n + i];
-            }
-        }
-        true
+        with_literal_nv!(n, cholesky_and_inverse(n, m, l, inv))
     }
 
     /// Forward dynamics `a = M(q)⁻¹ (τ − b(q, v))` into `data.ddq` (equal to ABA's result), with
@@ -309,19 +270,9 @@ impl Model {
         } else {
             self.nonlinear_effects_pass(data, v);
         }
-        // a = M⁻¹(τ − b) on the column-major slices (the same operations as indexing)
         let (minv, nle) = (data.mass_inverse.as_slice(), data.nle.as_slice());
         let (tmp, ddq) = (data.tmp.as_mut_slice(), data.ddq.as_mut_slice());
-        for i in 0..n {
-            tmp[i] = tau[i] - nle[i];
-        }
-        for i in 0..n {
-            let mut s = T::zero();
-            for k in 0..n {
-                s += minv[k * n + i] * tmp[k];
-            }
-            ddq[i] = s;
-        }
+        with_literal_nv!(n, solve_acceleration(n, minv, tau, nle, tmp, ddq));
         if in_plane {
             // the body quantities at a = ddq are not formed (module `in_plane`)
             data.tau.copy_from_slice(tau);
@@ -331,5 +282,80 @@ impl Model {
         let ddq = std::mem::replace(&mut data.ddq, nalgebra::DVector::zeros(0));
         self.rnea_add_acceleration(data, ddq.as_slice());
         data.ddq = ddq;
+    }
+}
+
+/// `M = L Lᵀ` of the column-major `n × n` slice `m` into `l` (lower triangle) and
+/// `M⁻¹ = L⁻ᵀ L⁻¹` into `inv`, column by column (entry (r, c) at c·n + r: the same operations, in
+/// the same order, as indexing the matrices). False if M is not positive definite.
+#[inline(always)]
+pub(super) fn cholesky_and_inverse<T: RealField + Copy>(
+    n: usize,
+    m: &[T],
+    l: &mut [T],
+    inv: &mut [T],
+) -> bool {
+    let (m, l, inv) = (&m[..n * n], &mut l[..n * n], &mut inv[..n * n]);
+    for j in 0..n {
+        let mut d = m[j * n + j];
+        for k in 0..j {
+            let ljk = l[k * n + j];
+            d -= ljk * ljk;
+        }
+        if d <= T::zero() {
+            return false;
+        }
+        let d = d.sqrt();
+        l[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = m[j * n + i];
+            for k in 0..j {
+                s -= l[k * n + i] * l[k * n + j];
+            }
+            l[j * n + i] = s / d;
+        }
+    }
+    for c in 0..n {
+        let col = &mut inv[c * n..c * n + n];
+        for i in 0..n {
+            let mut s = if i == c { T::one() } else { T::zero() };
+            for k in 0..i {
+                s -= l[k * n + i] * col[k];
+            }
+            col[i] = s / l[i * n + i];
+        }
+        for i in (0..n).rev() {
+            let mut s = col[i];
+            for k in i + 1..n {
+                s -= l[i * n + k] * col[k];
+            }
+            col[i] = s / l[i * n + i];
+        }
+    }
+    true
+}
+
+/// `a = M⁻¹(τ − b)`: `tmp ← τ − b`, then `a_i = Σ_k (M⁻¹)_{ik} tmp_k` summed in k order
+/// (`minv` column-major, n × n).
+#[inline(always)]
+pub(super) fn solve_acceleration<T: RealField + Copy>(
+    n: usize,
+    minv: &[T],
+    tau: &[T],
+    nle: &[T],
+    tmp: &mut [T],
+    ddq: &mut [T],
+) {
+    let (minv, tau, nle) = (&minv[..n * n], &tau[..n], &nle[..n]);
+    let (tmp, ddq) = (&mut tmp[..n], &mut ddq[..n]);
+    for i in 0..n {
+        tmp[i] = tau[i] - nle[i];
+    }
+    for i in 0..n {
+        let mut s = T::zero();
+        for k in 0..n {
+            s += minv[k * n + i] * tmp[k];
+        }
+        ddq[i] = s;
     }
 }

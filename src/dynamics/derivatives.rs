@@ -61,20 +61,7 @@ impl Model {
         let minv = data.mass_inverse.as_slice();
         let (did_dq, did_dv) = (data.did_dq.as_slice(), data.did_dv.as_slice());
         let (da_dq, da_dv) = (data.da_dq.as_mut_slice(), data.da_dv.as_mut_slice());
-        for c in 0..n {
-            let (gq, gv) = (&did_dq[c * n..c * n + n], &did_dv[c * n..c * n + n]);
-            let (oq, ov) = (&mut da_dq[c * n..c * n + n], &mut da_dv[c * n..c * n + n]);
-            for r in 0..n {
-                let (mut sq, mut sv) = (T::zero(), T::zero());
-                for k in 0..n {
-                    let m = minv[k * n + r];
-                    sq += m * gq[k];
-                    sv += m * gv[k];
-                }
-                oq[r] = -sq;
-                ov[r] = -sv;
-            }
-        }
+        with_literal_nv!(n, negated_products(n, minv, did_dq, did_dv, da_dq, da_dv));
     }
 
     /// Inverse dynamics at `(q, v, a)` and its derivatives `∂ID/∂q`, `∂ID/∂v` (into
@@ -459,6 +446,35 @@ impl Model {
             for c in 0..n {
                 out[(c, d)] += (0..3).map(|r| w[r] * t.jacobian6[(r, c)].eps).sum::<f64>();
             }
+        }
+    }
+}
+
+/// `oq = −M⁻¹ gq`, `ov = −M⁻¹ gv` for column-major n × n slices (`minv` = M⁻¹), each entry
+/// summed in k order.
+#[inline(always)]
+pub(super) fn negated_products<T: RealField + Copy>(
+    n: usize,
+    minv: &[T],
+    gq: &[T],
+    gv: &[T],
+    oq: &mut [T],
+    ov: &mut [T],
+) {
+    let (minv, gq, gv) = (&minv[..n * n], &gq[..n * n], &gv[..n * n]);
+    let (oq, ov) = (&mut oq[..n * n], &mut ov[..n * n]);
+    for c in 0..n {
+        let (gq, gv) = (&gq[c * n..c * n + n], &gv[c * n..c * n + n]);
+        let (oq, ov) = (&mut oq[c * n..c * n + n], &mut ov[c * n..c * n + n]);
+        for r in 0..n {
+            let (mut sq, mut sv) = (T::zero(), T::zero());
+            for k in 0..n {
+                let m = minv[k * n + r];
+                sq += m * gq[k];
+                sv += m * gv[k];
+            }
+            oq[r] = -sq;
+            ov[r] = -sv;
         }
     }
 }

@@ -165,14 +165,15 @@ impl Plane for PlaneZ {
 
 /// Calls `$f::<P, T>` for the plane of `$data` (false when it runs no in-plane algorithms).
 macro_rules! by_plane {
-    ($self:ident, $data:ident, $f:ident ( $($arg:expr),* )) => {
+    ($self:ident, $data:ident, $f:ident ( $($arg:expr),* )) => {{
+        let n = $self.nv();
         match $data.in_plane.as_ref().map(|p| p.k) {
-            Some(0) => $self.$f::<PlaneX, T>($data, $($arg),*),
-            Some(1) => $self.$f::<PlaneY, T>($data, $($arg),*),
-            Some(_) => $self.$f::<PlaneZ, T>($data, $($arg),*),
+            Some(0) => with_literal_nv!(n, $self.$f::<PlaneX, T>(n, $data, $($arg),*)),
+            Some(1) => with_literal_nv!(n, $self.$f::<PlaneY, T>(n, $data, $($arg),*)),
+            Some(_) => with_literal_nv!(n, $self.$f::<PlaneZ, T>(n, $data, $($arg),*)),
             None => false,
         }
-    };
+    }};
 }
 
 impl Model {
@@ -203,8 +204,10 @@ impl Model {
     /// `J_ab = −(σ sin q)`, `J_ba = σ sin q`, `J_kk = cos q + (1 − cos q)σσ` (the general
     /// formula's terms with a zero factor left out) — the same bits. Returns false (nothing
     /// done) unless `data` runs the in-plane algorithms.
+    #[inline(always)]
     fn in_plane_forward_kinematics_in<P: Plane, T: RealField + Copy>(
         &self,
+        n: usize,
         data: &mut Data<T>,
         q: &[T],
     ) -> bool {
@@ -212,7 +215,7 @@ impl Model {
             return false;
         }
         let (k, a, b) = (P::K, P::A, P::B);
-        for i in 0..self.nv() {
+        for i in 0..n {
             let place = &data.placement[i];
             let sigma = data.motion_subspace[i].angular[k];
             let (s, c) = q[i].sin_cos();
@@ -242,12 +245,16 @@ impl Model {
     /// `data.mass_matrix`: `I^C_i = I_i + Σ_children λX_c* I^C_c λX_c⁻¹`,
     /// `M_ji = S_j · (λX_{…}* I^C_i S_i)`. The same bits as the general pass; `data.composite` is
     /// left as it was. Returns false (nothing done) unless `data` runs the in-plane algorithms.
-    fn in_plane_mass_matrix_in<P: Plane, T: RealField + Copy>(&self, data: &mut Data<T>) -> bool {
+    #[inline(always)]
+    fn in_plane_mass_matrix_in<P: Plane, T: RealField + Copy>(
+        &self,
+        n: usize,
+        data: &mut Data<T>,
+    ) -> bool {
         let Some(ip) = InPlane::posed::<P>(&mut data.in_plane, &data.parent_m_body) else {
             return false;
         };
         let (k, a, b) = (P::K, P::A, P::B);
-        let n = self.nv();
         for i in 0..n {
             let o = &data.inertia_origin[i];
             ip.bodies[i].composite = [
@@ -301,12 +308,17 @@ impl Model {
     /// into `data.v` — the same bits as the general pass (whose `S q̈` terms are `+ 0`). Unlike
     /// it, the other body quantities (accelerations, momenta, wrenches) are left as they were.
     /// Returns false (nothing done) unless `data` runs the in-plane algorithms.
-    fn in_plane_bias_in<P: Plane, T: RealField + Copy>(&self, data: &mut Data<T>, v: &[T]) -> bool {
+    #[inline(always)]
+    fn in_plane_bias_in<P: Plane, T: RealField + Copy>(
+        &self,
+        n: usize,
+        data: &mut Data<T>,
+        v: &[T],
+    ) -> bool {
         let Some(ip) = InPlane::posed::<P>(&mut data.in_plane, &data.parent_m_body) else {
             return false;
         };
         let (k, a, b) = (P::K, P::A, P::B);
-        let n = self.nv();
         let z = T::zero();
         for i in 0..n {
             let x = &data.parent_m_body[i];

@@ -203,46 +203,20 @@ impl RigidBodyDynamics {
         match self.integrator {
             Integrator::SemiImplicitEuler => {
                 self.forward(&mut data.knot, x, u, derivatives)?;
-                let a = &data.knot.ddq;
-                for i in 0..n {
-                    let v_next = x[n + i] + a[i] * dt;
-                    x_next[n + i] = v_next;
-                    x_next[i] = x[i] + v_next * dt;
-                }
-                if let Some((fx, fu)) = jac {
-                    let rb = &data.knot;
-                    // column-major slices: fx (2n × 2n) column c at c·2n, fu (2n × n) likewise;
-                    // the same values as indexing entry by entry
-                    let nx = 2 * n;
-                    let (da_dq, da_dv) = (rb.da_dq.as_slice(), rb.da_dv.as_slice());
-                    let minv = rb.mass_inverse.as_slice();
-                    let (fx, fu) = (fx.as_mut_slice(), fu.as_mut_slice());
-                    for c in 0..n {
-                        let (av, mi) = (&da_dv[c * n..c * n + n], &minv[c * n..c * n + n]);
-                        let fvc = &mut fx[(n + c) * nx..(n + c) * nx + nx];
-                        for r in 0..n {
-                            let eye = if r == c { 1.0 } else { 0.0 };
-                            let dvv = dt * av[r] + eye;
-                            fvc[n + r] = dvv;
-                            fvc[r] = dt * dvv;
-                        }
-                        let fuc = &mut fu[c * nx..c * nx + nx];
-                        for r in 0..n {
-                            let dvu = dt * mi[r];
-                            fuc[n + r] = dvu;
-                            fuc[r] = dt * dvu;
-                        }
+                let rb = &data.knot;
+                let a = rb.ddq.as_slice();
+                match jac {
+                    Some((fx, fu)) => {
+                        let jacobians = EulerJacobians {
+                            da_dq: rb.da_dq.as_slice(),
+                            da_dv: rb.da_dv.as_slice(),
+                            minv: rb.mass_inverse.as_slice(),
+                            fx: fx.as_mut_slice(),
+                            fu: fu.as_mut_slice(),
+                        };
+                        with_literal_nv!(n, euler_step(n, dt, x, a, x_next, Some(jacobians)))
                     }
-                    for c in 0..n {
-                        let aq = &da_dq[c * n..c * n + n];
-                        let fqc = &mut fx[c * nx..c * nx + nx];
-                        for r in 0..n {
-                            let eye = if r == c { 1.0 } else { 0.0 };
-                            let dvq = dt * aq[r];
-                            fqc[n + r] = dvq;
-                            fqc[r] = eye + dt * dvq;
-                        }
-                    }
+                    None => with_literal_nv!(n, euler_step(n, dt, x, a, x_next, None)),
                 }
             }
             Integrator::Rk4 => {
@@ -422,5 +396,66 @@ impl Dynamics for RigidBodyDynamics {
         }
         self.model.add_acceleration_hessian(t, w, 1.0, 2 * n, out);
         Ok(true)
+    }
+}
+/// The slices of [`euler_step`]'s Jacobians: the knot's `∂a/∂q`, `∂a/∂v`, `M⁻¹` (n × n) and
+/// the outputs `F_x` (2n × 2n), `F_u` (2n × n), all column-major.
+pub(super) struct EulerJacobians<'a> {
+    pub(super) da_dq: &'a [f64],
+    pub(super) da_dv: &'a [f64],
+    pub(super) minv: &'a [f64],
+    pub(super) fx: &'a mut [f64],
+    pub(super) fu: &'a mut [f64],
+}
+
+/// The semi-implicit Euler step `v⁺ = v + a·dt`, `q⁺ = q + v⁺·dt`, and with `jac` its
+/// Jacobians `∂v⁺/∂(q, v, τ) = (dt ∂a/∂q, I + dt ∂a/∂v, dt M⁻¹)`, `∂q⁺/∂· = dt ∂v⁺/∂·`
+/// (plus I on `∂q⁺/∂q`).
+#[inline(always)]
+pub(super) fn euler_step(
+    n: usize,
+    dt: f64,
+    x: &[f64],
+    a: &[f64],
+    x_next: &mut [f64],
+    jac: Option<EulerJacobians>,
+) {
+    let (x, a, x_next) = (&x[..2 * n], &a[..n], &mut x_next[..2 * n]);
+    for i in 0..n {
+        let v_next = x[n + i] + a[i] * dt;
+        x_next[n + i] = v_next;
+        x_next[i] = x[i] + v_next * dt;
+    }
+    let Some(j) = jac else {
+        return;
+    };
+    let nx = 2 * n;
+    let (da_dq, da_dv, minv) = (&j.da_dq[..n * n], &j.da_dv[..n * n], &j.minv[..n * n]);
+    let (fx, fu) = (&mut j.fx[..nx * nx], &mut j.fu[..nx * n]);
+    for c in 0..n {
+        let (av, mi) = (&da_dv[c * n..c * n + n], &minv[c * n..c * n + n]);
+        let fvc = &mut fx[(n + c) * nx..(n + c) * nx + nx];
+        for r in 0..n {
+            let eye = if r == c { 1.0 } else { 0.0 };
+            let dvv = dt * av[r] + eye;
+            fvc[n + r] = dvv;
+            fvc[r] = dt * dvv;
+        }
+        let fuc = &mut fu[c * nx..c * nx + nx];
+        for r in 0..n {
+            let dvu = dt * mi[r];
+            fuc[n + r] = dvu;
+            fuc[r] = dt * dvu;
+        }
+    }
+    for c in 0..n {
+        let aq = &da_dq[c * n..c * n + n];
+        let fqc = &mut fx[c * nx..c * nx + nx];
+        for r in 0..n {
+            let eye = if r == c { 1.0 } else { 0.0 };
+            let dvq = dt * aq[r];
+            fqc[n + r] = dvq;
+            fqc[r] = eye + dt * dvq;
+        }
     }
 }

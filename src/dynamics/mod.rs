@@ -3,6 +3,47 @@
 //!
 //! Arrows point one way: `irl → ocp → cost → dynamics`; nothing here knows about costs.
 
+/// Evaluates `$call` with the variable `$n` (a joint count) rebound to a literal when it is
+/// 1…7 (the arm's 2, the UR5's 6, a 7-DOF arm), else with its runtime value. An
+/// `#[inline(always)]` callee then has its loops over `0..n` unrolled and its bounds checks
+/// folded by the compiler. The source is the same, so the operations and their order are the
+/// same: the result is bit-identical to the call with the runtime `n`.
+macro_rules! with_literal_nv {
+    ($n:ident, $call:expr) => {
+        match $n {
+            1 => {
+                let $n = 1usize;
+                $call
+            }
+            2 => {
+                let $n = 2usize;
+                $call
+            }
+            3 => {
+                let $n = 3usize;
+                $call
+            }
+            4 => {
+                let $n = 4usize;
+                $call
+            }
+            5 => {
+                let $n = 5usize;
+                $call
+            }
+            6 => {
+                let $n = 6usize;
+                $call
+            }
+            7 => {
+                let $n = 7usize;
+                $call
+            }
+            _ => $call,
+        }
+    };
+}
+
 mod algorithms;
 mod data;
 mod derivatives;
@@ -88,5 +129,73 @@ impl std::fmt::Debug for dyn Dynamics {
             self.nu(),
             self.dt()
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::hint::black_box;
+
+    /// The small dense kernels give the same bits with the literal sizes of
+    /// `with_literal_nv!` (unrolled) as with a runtime size the compiler cannot see
+    /// (`black_box`), for every size it specialises and one above.
+    #[test]
+    fn literal_sizes_give_the_bits_of_runtime_sizes() {
+        let val = |i: usize, s: f64| (0.37 * i as f64 + s).sin() * (1.0 + 0.1 * i as f64);
+        for size in 1..=8usize {
+            let n = size;
+            // an SPD matrix A Aᵀ + n I, and other entries
+            let a: Vec<f64> = (0..n * n).map(|i| val(i, 0.4)).collect();
+            let mut m = vec![0.0; n * n];
+            for r in 0..n {
+                for c in 0..n {
+                    m[c * n + r] = (0..n).map(|k| a[k * n + r] * a[k * n + c]).sum::<f64>()
+                        + if r == c { n as f64 } else { 0.0 };
+                }
+            }
+            let (gq, gv): (Vec<f64>, Vec<f64>) = (
+                (0..n * n).map(|i| val(i, 1.3)).collect(),
+                (0..n * n).map(|i| val(i, -2.1)).collect(),
+            );
+            let (tau, nle): (Vec<f64>, Vec<f64>) = (
+                (0..n).map(|i| val(i, 0.9)).collect(),
+                (0..n).map(|i| val(i, 3.3)).collect(),
+            );
+            let x: Vec<f64> = (0..2 * n).map(|i| val(i, 0.2)).collect();
+            let run = |n: usize, literal: bool| {
+                let (mut l, mut inv) = (vec![0.0; n * n], vec![0.0; n * n]);
+                let (mut tmp, mut ddq) = (vec![0.0; n], vec![0.0; n]);
+                let (mut oq, mut ov) = (vec![0.0; n * n], vec![0.0; n * n]);
+                let (mut xn, mut fx, mut fu) =
+                    (vec![0.0; 2 * n], vec![0.0; 4 * n * n], vec![0.0; 2 * n * n]);
+                let dt = 0.01;
+                let mut go = |n: usize| {
+                    assert!(super::algorithms::cholesky_and_inverse(
+                        n, &m, &mut l, &mut inv
+                    ));
+                    super::algorithms::solve_acceleration(n, &inv, &tau, &nle, &mut tmp, &mut ddq);
+                    super::derivatives::negated_products(n, &inv, &gq, &gv, &mut oq, &mut ov);
+                    let jac = super::integrator::EulerJacobians {
+                        da_dq: &oq,
+                        da_dv: &ov,
+                        minv: &inv,
+                        fx: &mut fx,
+                        fu: &mut fu,
+                    };
+                    super::integrator::euler_step(n, dt, &x, &ddq, &mut xn, Some(jac));
+                };
+                if literal {
+                    with_literal_nv!(n, go(n));
+                } else {
+                    go(black_box(n));
+                }
+                [l, inv, tmp, ddq, oq, ov, xn, fx, fu]
+            };
+            let (literal, runtime) = (run(size, true), run(size, false));
+            for (p, q) in literal.iter().zip(&runtime) {
+                let bits = |v: &Vec<f64>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(p), bits(q), "n = {size}");
+            }
+        }
     }
 }

@@ -448,6 +448,19 @@ impl Model {
         a: &[T],
     ) {
         let n = self.nv();
+        with_literal_nv!(n, self.planar_derivatives_pass_n(n, data, v, a));
+    }
+
+    /// [`Model::planar_derivatives_pass`] for `n = self.nv()` (a literal where the caller
+    /// dispatches on it).
+    #[inline(always)]
+    fn planar_derivatives_pass_n<T: RealField + Copy>(
+        &self,
+        n: usize,
+        data: &mut Data<T>,
+        v: &[T],
+        a: &[T],
+    ) {
         let two = T::one() + T::one();
         let Data {
             world_m_body,

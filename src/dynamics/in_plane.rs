@@ -163,7 +163,8 @@ impl Plane for PlaneZ {
     const B: usize = 1;
 }
 
-/// Calls `$f::<P, T>` for the plane of `$data` (false when it runs no in-plane algorithms).
+/// Calls `$f::<P, T>(n, $data, …)` for the plane of `$data`, with `n = nv` (a literal for
+/// 1–7, `with_literal_nv!`); false when `$data` runs no in-plane algorithms.
 macro_rules! by_plane {
     ($self:ident, $data:ident, $f:ident ( $($arg:expr),* )) => {{
         let n = $self.nv();

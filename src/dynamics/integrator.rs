@@ -398,6 +398,7 @@ impl Dynamics for RigidBodyDynamics {
         Ok(true)
     }
 }
+
 /// The slices of [`euler_step`]'s Jacobians: the knot's `∂a/∂q`, `∂a/∂v`, `M⁻¹` (n × n) and
 /// the outputs `F_x` (2n × 2n), `F_u` (2n × n), all column-major.
 pub(super) struct EulerJacobians<'a> {

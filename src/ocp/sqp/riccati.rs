@@ -97,7 +97,15 @@ impl Riccati {
         self.m.view_mut((0, 0), (nx, nx)).copy_from(fx);
         self.m.view_mut((0, nx), (nx, nu)).copy_from(fu);
         with_literal_sizes!(nx, nu, self.propagate(nx, nu, k, h.as_mut_slice(), g, q));
-        // Q̃_uu = V max(Λ, …) Vᵀ and its inverse
+        let changed = self.floor_eigenvalues(h, floor);
+        with_literal_sizes!(nx, nu, self.close(nx, nu, k, h.as_mut_slice(), changed));
+    }
+
+    /// The eigen-decomposition `Q_uu = V Λ Vᵀ` of the u block of `h` (Λ into `quu`'s
+    /// diagonal, V into `vecs`), the eigenvalues below `floor · max|λ|` replaced by
+    /// `max(|λ|, floor · max|λ|)`; true (and [`Riccati::modified`] counted) if one was.
+    fn floor_eigenvalues(&mut self, h: &DMatrix<f64>, floor: f64) -> bool {
+        let (nx, nu) = (self.nx, self.nu);
         self.quu.copy_from(&h.view((nx, nx), (nu, nu)));
         jacobi_eigen(&mut self.quu, &mut self.vecs);
         let scale = (0..nu).map(|i| self.quu[(i, i)].abs()).fold(0.0, f64::max);
@@ -113,7 +121,7 @@ impl Riccati {
         if changed {
             self.modified += 1;
         }
-        with_literal_sizes!(nx, nu, self.close(nx, nu, k, h.as_mut_slice(), changed));
+        changed
     }
 
     /// The first part of [`Riccati::step`] on column-major slices (entry (i, j) of an r-row
@@ -226,8 +234,8 @@ impl Riccati {
 mod tests {
     use super::*;
 
-    /// [`Riccati::step`] as first written, on nalgebra indexing: the oracle of the slice
-    /// kernels.
+    /// [`Riccati::step`] as first written, on nalgebra indexing (its eigenvalue floor the
+    /// shared [`Riccati::floor_eigenvalues`]): the oracle of the slice kernels.
     #[allow(clippy::too_many_arguments)]
     fn indexed_step(
         r: &mut Riccati,
@@ -276,21 +284,8 @@ mod tests {
             }
             q[j] += acc;
         }
-        r.quu.copy_from(&h.view((nx, nx), (nu, nu)));
-        jacobi_eigen(&mut r.quu, &mut r.vecs);
-        let scale = (0..nu).map(|i| r.quu[(i, i)].abs()).fold(0.0, f64::max);
-        let lo = (floor * scale).max(f64::MIN_POSITIVE);
-        let mut changed = false;
-        for i in 0..nu {
-            let l = r.quu[(i, i)];
-            if l < lo {
-                r.quu[(i, i)] = l.abs().max(lo);
-                changed = true;
-            }
-        }
-        if changed {
-            r.modified += 1;
-        }
+        // the eigenvalue floor is shared: the oracle checks the index arithmetic around it
+        let changed = r.floor_eigenvalues(h, floor);
         for j in 0..nu {
             for i in 0..=j {
                 let (mut a, mut b) = (0.0, 0.0);

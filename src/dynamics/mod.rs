@@ -134,13 +134,15 @@ impl std::fmt::Debug for dyn Dynamics {
 
 #[cfg(test)]
 mod tests {
+    use nalgebra::DMatrix;
     use std::hint::black_box;
 
-    /// The small dense kernels give the same bits with the literal sizes of
-    /// `with_literal_nv!` (unrolled) as with a runtime size the compiler cannot see
-    /// (`black_box`), for every size it specialises and one above.
+    /// The small dense kernels, for every size `with_literal_nv!` specialises and one above:
+    /// their results equal nalgebra's own products and inverse (`L Lᵀ = M`, `M M⁻¹ = I`,
+    /// `a = M⁻¹(τ − b)`, `−M⁻¹ G`, the Euler step and its Jacobians), and the literal sizes
+    /// (unrolled) give the bits of a runtime size the compiler cannot see (`black_box`).
     #[test]
-    fn literal_sizes_give_the_bits_of_runtime_sizes() {
+    fn the_small_kernels_are_right_and_literal_sizes_keep_the_bits() {
         let val = |i: usize, s: f64| (0.37 * i as f64 + s).sin() * (1.0 + 0.1 * i as f64);
         for size in 1..=8usize {
             let n = size;
@@ -162,13 +164,13 @@ mod tests {
                 (0..n).map(|i| val(i, 3.3)).collect(),
             );
             let x: Vec<f64> = (0..2 * n).map(|i| val(i, 0.2)).collect();
+            let dt = 0.01;
             let run = |n: usize, literal: bool| {
                 let (mut l, mut inv) = (vec![0.0; n * n], vec![0.0; n * n]);
                 let (mut tmp, mut ddq) = (vec![0.0; n], vec![0.0; n]);
                 let (mut oq, mut ov) = (vec![0.0; n * n], vec![0.0; n * n]);
                 let (mut xn, mut fx, mut fu) =
                     (vec![0.0; 2 * n], vec![0.0; 4 * n * n], vec![0.0; 2 * n * n]);
-                let dt = 0.01;
                 let mut go = |n: usize| {
                     assert!(super::algorithms::cholesky_and_inverse(
                         n, &m, &mut l, &mut inv
@@ -196,6 +198,47 @@ mod tests {
                 let bits = |v: &Vec<f64>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(p), bits(q), "n = {size}");
             }
+            // against nalgebra
+            let mat = |v: &[f64], r: usize, c: usize| DMatrix::from_column_slice(r, c, v);
+            let [l, inv, _, ddq, oq, ov, xn, fx, fu] = literal;
+            let (mm, ll, mi) = (
+                mat(&m, n, n),
+                mat(&l, n, n).lower_triangle(),
+                mat(&inv, n, n),
+            );
+            let close = |p: &DMatrix<f64>, q: &DMatrix<f64>, what: &str| {
+                let err = (p - q).amax();
+                assert!(
+                    err <= 1e-12 * (1.0 + q.amax()),
+                    "{what}, n = {size}: {err:e}"
+                );
+            };
+            close(&(&ll * ll.transpose()), &mm, "L Lᵀ");
+            close(&(&mm * &mi), &DMatrix::identity(n, n), "M M⁻¹");
+            let rhs = mat(&tau, n, 1) - mat(&nle, n, 1);
+            close(&mat(&ddq, n, 1), &(&mi * &rhs), "a");
+            let (aq, av) = (-&mi * mat(&gq, n, n), -&mi * mat(&gv, n, n));
+            close(&mat(&oq, n, n), &aq, "∂a/∂q");
+            close(&mat(&ov, n, n), &av, "∂a/∂v");
+            let (q, v) = (mat(&x[..n], n, 1), mat(&x[n..], n, 1));
+            let v_next = &v + mat(&ddq, n, 1) * dt;
+            let q_next = &q + &v_next * dt;
+            close(&mat(&xn[..n], n, 1), &q_next, "q⁺");
+            close(&mat(&xn[n..], n, 1), &v_next, "v⁺");
+            let eye = DMatrix::<f64>::identity(n, n);
+            let (dvq, dvv, dvu) = (&aq * dt, &eye + &av * dt, &mi * dt);
+            let mut fx_ref = DMatrix::zeros(2 * n, 2 * n);
+            fx_ref
+                .view_mut((0, 0), (n, n))
+                .copy_from(&(&eye + &dvq * dt));
+            fx_ref.view_mut((n, 0), (n, n)).copy_from(&dvq);
+            fx_ref.view_mut((0, n), (n, n)).copy_from(&(&dvv * dt));
+            fx_ref.view_mut((n, n), (n, n)).copy_from(&dvv);
+            let mut fu_ref = DMatrix::zeros(2 * n, n);
+            fu_ref.view_mut((0, 0), (n, n)).copy_from(&(&dvu * dt));
+            fu_ref.view_mut((n, 0), (n, n)).copy_from(&dvu);
+            close(&mat(&fx, 2 * n, 2 * n), &fx_ref, "F_x");
+            close(&mat(&fu, 2 * n, n), &fu_ref, "F_u");
         }
     }
 }

@@ -43,6 +43,7 @@ macro_rules! with_literal_nv {
         }
     };
 }
+pub(crate) use with_literal_nv;
 
 mod algorithms;
 mod data;

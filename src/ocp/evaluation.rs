@@ -14,7 +14,7 @@
 use super::problem::OcpProblem;
 use super::{KktResidual, Trajectory};
 use crate::cost::KnotContext;
-use crate::dynamics::{DynamicsData, Tangents};
+use crate::dynamics::{with_literal_nv, DynamicsData, Tangents};
 use crate::error::DynamicsError;
 use nalgebra::{DMatrix, DVector};
 use std::cell::RefCell;
@@ -113,6 +113,82 @@ fn z_target(a: usize, n: usize) -> (bool, usize) {
         1 => (true, a),
         2 => (false, a - 2 * n),
         _ => (true, a - n), // u_prev = p at x[2n..3n]
+    }
+}
+
+/// The dynamics part of a running knot's [`KnotDerivatives`] from the step's `(q, v)` blocks
+/// (`n` joints, `x_qv⁺`, `f_x` 2n × 2n, `f_u` 2n × n): `x⁺ = (x_qv⁺, u)`, `F_x = [[f_x, 0],
+/// [0, 0]]` and `F_u = [[f_u], [I]]` (the p = u_prev rows and columns of the augmented state),
+/// column by column through slices (nalgebra's element iterators cost ~10 instructions an
+/// entry). `#[inline(always)]` for `with_literal_nv!`: copies of literal length.
+#[inline(always)]
+fn augment_dynamics(
+    n: usize,
+    x_next_qv: &[f64],
+    fx_qv: &DMatrix<f64>,
+    fu_qv: &DMatrix<f64>,
+    u: &[f64],
+    out: &mut KnotDerivatives,
+) {
+    out.x_next.as_mut_slice()[..2 * n].copy_from_slice(&x_next_qv[..2 * n]);
+    out.x_next.as_mut_slice()[2 * n..3 * n].copy_from_slice(&u[..n]);
+    let nx = 3 * n;
+    let (fx, fu) = (out.fx.as_mut_slice(), out.fu.as_mut_slice());
+    let (fx_src, fu_src) = (fx_qv.as_slice(), fu_qv.as_slice());
+    for j in 0..2 * n {
+        let col = &mut fx[j * nx..(j + 1) * nx];
+        col[..2 * n].copy_from_slice(&fx_src[j * 2 * n..(j + 1) * 2 * n]);
+        col[2 * n..].fill(0.0);
+    }
+    fx[2 * n * nx..nx * nx].fill(0.0);
+    for j in 0..n {
+        let col = &mut fu[j * nx..(j + 1) * nx];
+        col[..2 * n].copy_from_slice(&fu_src[j * 2 * n..(j + 1) * 2 * n]);
+        col[2 * n..].fill(0.0);
+        col[2 * n + j] = 1.0;
+    }
+}
+
+/// Zeroes the feature gradient (4n) and Hessian (4n × 4n) of the knot variables
+/// `z = (q, v, u, u_prev)` before the features accumulate into them.
+#[inline(always)]
+fn clear_cost_derivatives(n: usize, grad: &mut DVector<f64>, hess: &mut DMatrix<f64>) {
+    grad.as_mut_slice()[..4 * n].fill(0.0);
+    hess.as_mut_slice()[..16 * n * n].fill(0.0);
+}
+
+/// The cost part of a running knot's [`KnotDerivatives`] from the features' gradient and
+/// Hessian in `z = (q, v, u, u_prev)` (`n` joints): `z → x = (q, v, p = u_prev)` and `u`, by
+/// blocks of n, into `l_x`, `l_u`, `l_xx`, `l_ux`, `l_uu` (copies only).
+#[inline(always)]
+fn split_cost_derivatives(
+    n: usize,
+    grad: &DVector<f64>,
+    hess: &DMatrix<f64>,
+    out: &mut KnotDerivatives,
+) {
+    let zn = 4 * n;
+    let (g, h) = (grad.as_slice(), hess.as_slice());
+    let z_of_x = |i: usize| if i < 2 * n { i } else { i + n };
+    let (lx, lu) = (out.lx.as_mut_slice(), out.lu.as_mut_slice());
+    lx[..2 * n].copy_from_slice(&g[..2 * n]);
+    lx[2 * n..3 * n].copy_from_slice(&g[3 * n..4 * n]);
+    lu[..n].copy_from_slice(&g[2 * n..3 * n]);
+    let (lxx, lux, luu) = (
+        out.lxx.as_mut_slice(),
+        out.lux.as_mut_slice(),
+        out.luu.as_mut_slice(),
+    );
+    for j in 0..3 * n {
+        let hj = &h[z_of_x(j) * zn..(z_of_x(j) + 1) * zn];
+        let lxx_j = &mut lxx[j * 3 * n..(j + 1) * 3 * n];
+        lxx_j[..2 * n].copy_from_slice(&hj[..2 * n]);
+        lxx_j[2 * n..].copy_from_slice(&hj[3 * n..]);
+        lux[j * n..(j + 1) * n].copy_from_slice(&hj[2 * n..3 * n]);
+    }
+    for j in 0..n {
+        let hj = &h[(2 * n + j) * zn..(2 * n + j + 1) * zn];
+        luu[j * n..(j + 1) * n].copy_from_slice(&hj[2 * n..3 * n]);
     }
 }
 
@@ -225,25 +301,7 @@ impl OcpProblem {
         } = ws;
         self.dynamics
             .step_derivatives(dynamics, &x[..2 * n], u, x_next_qv, fx_qv, fu_qv)?;
-        out.x_next.as_mut_slice()[..2 * n].copy_from_slice(x_next_qv);
-        out.x_next.as_mut_slice()[2 * n..].copy_from_slice(u);
-        // F_x = [[f_x, 0], [0, 0]] and F_u = [[f_u], [I]] (the p rows and columns), column by
-        // column through slices (nalgebra's element iterators cost ~10 instructions an entry)
-        let nx = 3 * n;
-        let (fx, fu) = (out.fx.as_mut_slice(), out.fu.as_mut_slice());
-        let (fx_src, fu_src) = (fx_qv.as_slice(), fu_qv.as_slice());
-        for j in 0..2 * n {
-            let col = &mut fx[j * nx..(j + 1) * nx];
-            col[..2 * n].copy_from_slice(&fx_src[j * 2 * n..(j + 1) * 2 * n]);
-            col[2 * n..].fill(0.0);
-        }
-        fx[2 * n * nx..].fill(0.0);
-        for j in 0..n {
-            let col = &mut fu[j * nx..(j + 1) * nx];
-            col[..2 * n].copy_from_slice(&fu_src[j * 2 * n..(j + 1) * 2 * n]);
-            col[2 * n..].fill(0.0);
-            col[2 * n + j] = 1.0;
-        }
+        with_literal_nv!(n, augment_dynamics(n, x_next_qv, fx_qv, fu_qv, u, out));
         let model = self.dynamics.model();
         let (q, v, p) = (&x[..n], &x[n..2 * n], &x[2 * n..3 * n]);
         let ctx = KnotContext {
@@ -256,8 +314,7 @@ impl OcpProblem {
             dt: self.dynamics.dt(),
             frame_scratch,
         };
-        grad.as_mut_slice().fill(0.0);
-        hess.as_mut_slice().fill(0.0);
+        with_literal_nv!(n, clear_cost_derivatives(n, grad, hess));
         let mut cost = 0.0;
         for (i, f) in self.features.features.iter().enumerate() {
             let w = self.cost_weight(k, i);
@@ -266,30 +323,7 @@ impl OcpProblem {
             }
         }
         out.cost = cost;
-        // z = (q, v, u, u_prev) → x = (q, v, p = u_prev) and u, by blocks of n
-        let zn = 4 * n;
-        let (g, h) = (grad.as_slice(), hess.as_slice());
-        let z_of_x = |i: usize| if i < 2 * n { i } else { i + n };
-        let (lx, lu) = (out.lx.as_mut_slice(), out.lu.as_mut_slice());
-        lx[..2 * n].copy_from_slice(&g[..2 * n]);
-        lx[2 * n..].copy_from_slice(&g[3 * n..]);
-        lu.copy_from_slice(&g[2 * n..3 * n]);
-        let (lxx, lux, luu) = (
-            out.lxx.as_mut_slice(),
-            out.lux.as_mut_slice(),
-            out.luu.as_mut_slice(),
-        );
-        for j in 0..3 * n {
-            let hj = &h[z_of_x(j) * zn..(z_of_x(j) + 1) * zn];
-            let lxx_j = &mut lxx[j * 3 * n..(j + 1) * 3 * n];
-            lxx_j[..2 * n].copy_from_slice(&hj[..2 * n]);
-            lxx_j[2 * n..].copy_from_slice(&hj[3 * n..]);
-            lux[j * n..(j + 1) * n].copy_from_slice(&hj[2 * n..3 * n]);
-        }
-        for j in 0..n {
-            let hj = &h[(2 * n + j) * zn..(2 * n + j + 1) * zn];
-            luu[j * n..(j + 1) * n].copy_from_slice(&hj[2 * n..3 * n]);
-        }
+        with_literal_nv!(n, split_cost_derivatives(n, grad, hess, out));
         Ok(())
     }
 

@@ -476,18 +476,46 @@ impl Prior {
         }
     }
 
-    /// Value, gradient and Hessian at `w` (N_w windows of `nf` features).
-    fn terms(&self, w: &DVector<f64>, nf: usize) -> (f64, DVector<f64>, DMatrix<f64>) {
+    /// The window count of `w` (N_w windows of `nf` features, at least 1).
+    fn windows(w: &DVector<f64>, nf: usize) -> usize {
+        (w.len() / nf.max(1)).max(1)
+    }
+
+    /// The value at `w` (N_w windows of `nf` features): the sums of [`Prior::terms`] without
+    /// its gradient and Hessian (the same terms in the same order, so the same bits).
+    fn value(&self, w: &DVector<f64>, nf: usize) -> f64 {
         let n = w.len();
-        let n_w = (n / nf.max(1)).max(1);
-        let mut g = DVector::zeros(n);
-        let mut h = DMatrix::zeros(n, n);
+        let n_w = Self::windows(w, nf);
         let mut value = 0.0;
         if let Some(r) = self.reference.as_ref().filter(|_| self.ridge > 0.0) {
             let c = self.ridge / n_w as f64;
             for j in 0..n {
                 let d = w[j] - r[j];
                 value += c * d * d;
+            }
+        }
+        let c = self.roughness * n_w as f64 + self.smoothness;
+        if c > 0.0 {
+            for s in 0..n_w - 1 {
+                for i in 0..nf {
+                    let d = w[(s + 1) * nf + i] - w[s * nf + i];
+                    value += c * d * d;
+                }
+            }
+        }
+        value
+    }
+
+    /// Value, gradient and Hessian at `w` (N_w windows of `nf` features).
+    fn terms(&self, w: &DVector<f64>, nf: usize) -> (f64, DVector<f64>, DMatrix<f64>) {
+        let n = w.len();
+        let n_w = Self::windows(w, nf);
+        let mut g = DVector::zeros(n);
+        let mut h = DMatrix::zeros(n, n);
+        if let Some(r) = self.reference.as_ref().filter(|_| self.ridge > 0.0) {
+            let c = self.ridge / n_w as f64;
+            for j in 0..n {
+                let d = w[j] - r[j];
                 g[j] += 2.0 * c * d;
                 h[(j, j)] += 2.0 * c;
             }
@@ -498,7 +526,6 @@ impl Prior {
                 for i in 0..nf {
                     let (a, b) = (s * nf + i, (s + 1) * nf + i);
                     let d = w[b] - w[a];
-                    value += c * d * d;
                     g[b] += 2.0 * c * d;
                     g[a] -= 2.0 * c * d;
                     h[(a, a)] += 2.0 * c;
@@ -508,7 +535,7 @@ impl Prior {
                 }
             }
         }
-        (value, g, h)
+        (self.value(w, nf), g, h)
     }
 }
 
@@ -989,7 +1016,7 @@ impl GradientIrl {
         let nf = fit.scale.len();
         let n = w.len();
         let n_windows = fit.n_windows;
-        let objective = |pred: &Predictions, w: &DVector<f64>| pred.merit + prior.terms(w, nf).0;
+        let objective = |pred: &Predictions, w: &DVector<f64>| pred.merit + prior.value(w, nf);
         let mut lambda = fit
             .start_dampings
             .pop_front()
@@ -1159,7 +1186,7 @@ impl GradientIrl {
                 let nf = fit.scale.len();
                 if let Some(pred) = fit.predict(h, Some(&current.solutions)) {
                     // the fixed weights sit at the prior's reference: objective m1
-                    if pred.merit + prior.terms(h, nf).0 < m1 {
+                    if pred.merit + prior.value(h, nf) < m1 {
                         w = h.clone();
                         current = pred;
                     }
@@ -1780,7 +1807,7 @@ impl GradientIrl {
                     normalise(&mut hint, target);
                     if let Some(pred) = fit.predict(&hint, Some(&current.solutions)) {
                         // the fixed weights sit at the prior's reference: objective m1
-                        if pred.merit + prior.terms(&hint, nf).0 < m1 {
+                        if pred.merit + prior.value(&hint, nf) < m1 {
                             w = hint;
                             current = pred;
                         }

@@ -23,6 +23,10 @@ pub(crate) struct KnotInputs<'a> {
     pub lux: &'a [f64],
     pub luu: &'a [f64],
     pub fx: &'a [f64],
+    /// The leading block of `F_x` outside which it is zero: rows `..fx_rows`, columns
+    /// `..fx_cols` (the dynamic path's `Run::fx_rows`, `Run::fx_cols`).
+    pub fx_rows: usize,
+    pub fx_cols: usize,
     pub fu: &'a [f64],
     pub gx: &'a [f64],
     pub hx: &'a [f64],
@@ -70,14 +74,29 @@ fn mul_nn<const R: usize, const K: usize, const N: usize>(
     b: &Mat<K, N>,
     zero: bool,
 ) {
-    for j in 0..N {
+    mul_nn_block(c, a, b, zero, R, K, N);
+}
+
+/// [`mul_nn`] on leading blocks (`gemm_nn_block`): `C[..m, ..n] += A[..m, ..k] B[..k, ..n]`
+/// (with `zero`, columns `..n` of C cleared first); the other entries of C are left.
+#[inline(always)]
+fn mul_nn_block<const R: usize, const K: usize, const N: usize>(
+    c: &mut Mat<R, N>,
+    a: &Mat<R, K>,
+    b: &Mat<K, N>,
+    zero: bool,
+    m: usize,
+    k: usize,
+    n: usize,
+) {
+    for j in 0..n {
         if zero {
             c[j] = [0.0; R];
         }
-        for p in 0..K {
+        for p in 0..k {
             let s = b[j][p];
             if s != 0.0 {
-                for i in 0..R {
+                for i in 0..m {
                     c[j][i] += s * a[p][i];
                 }
             }
@@ -92,9 +111,24 @@ fn mul_tn<const K: usize, const M: usize, const N: usize>(
     b: &Mat<K, N>,
     zero: bool,
 ) {
-    for j in 0..N {
-        for i in 0..M {
-            let d: f64 = a[i].iter().zip(&b[j]).map(|(x, y)| x * y).sum();
+    mul_tn_block(c, a, b, zero, M, K, N);
+}
+
+/// [`mul_tn`] on leading blocks (`gemm_tn_block`): `C[..m, ..n] ← A[..k, ..m]ᵀ B[..k, ..n]
+/// (+ C[..m, ..n])`; the other entries of C are left.
+#[inline(always)]
+fn mul_tn_block<const K: usize, const M: usize, const N: usize>(
+    c: &mut Mat<M, N>,
+    a: &Mat<K, M>,
+    b: &Mat<K, N>,
+    zero: bool,
+    m: usize,
+    k: usize,
+    n: usize,
+) {
+    for j in 0..n {
+        for i in 0..m {
+            let d: f64 = a[i][..k].iter().zip(&b[j][..k]).map(|(x, y)| x * y).sum();
             c[j][i] = if zero { d } else { d + c[j][i] };
         }
     }
@@ -149,8 +183,12 @@ fn neg_solve<const N: usize, const C: usize>(l: &Mat<N, N>, b: &mut Mat<N, C>) {
 }
 
 /// One knot of the backward pass (see the module doc); false if `Q_uu` is not positive
-/// definite or `V_x` is not finite. Slices must have the sizes of `NX`, `NU`.
-pub(crate) fn backward_knot<const NX: usize, const NU: usize>(
+/// definite or `V_x` is not finite. Slices must have the sizes of `NX`, `NU`. `F_x` is zero
+/// outside its leading `NQ × NQ` block (`i.fx_rows`, `i.fx_cols` ≤ NQ; NQ = 2·nv, the (q, v)
+/// rows and columns of the augmented state: `p⁺ = u` does not depend on x), and the products
+/// with it run on that block, as the dynamic path's block products do: the terms left out
+/// are exact zeros, so only the sign of a zero result can differ from the full products.
+pub(crate) fn backward_knot<const NX: usize, const NU: usize, const NQ: usize>(
     i: &KnotInputs,
     o: &mut KnotOutputs,
 ) -> bool {
@@ -166,23 +204,23 @@ pub(crate) fn backward_knot<const NX: usize, const NU: usize>(
     for (q, g) in qx[0].iter_mut().zip(i.gx) {
         *q += g;
     }
-    mul_tn(&mut qx, &fx, &vplus, false);
+    mul_tn_block(&mut qx, &fx, &vplus, false, NQ, NQ, 1);
     let mut qu: Mat<NU, 1> = load(i.lu);
     for (q, g) in qu[0].iter_mut().zip(i.gu) {
         *q += g;
     }
     mul_tn(&mut qu, &fu, &vplus, false);
     let mut va = [[0.0; NX]; NX];
-    mul_nn(&mut va, &vxx_next, &fx, true);
+    mul_nn_block(&mut va, &vxx_next, &fx, true, NX, NQ, NQ);
     let mut vb = [[0.0; NX]; NU];
     mul_nn(&mut vb, &vxx_next, &fu, true);
     let mut qxx: Mat<NX, NX> = load(i.lxx);
-    mul_tn(&mut qxx, &fx, &va, false);
+    mul_tn_block(&mut qxx, &fx, &va, false, NQ, NQ, NQ);
     for a in 0..NX {
         qxx[a][a] += i.hx[a];
     }
     let mut qux: Mat<NU, NX> = load(i.lux);
-    mul_tn(&mut qux, &fu, &va, false);
+    mul_tn_block(&mut qux, &fu, &va, false, NU, NX, NQ);
     let mut quu: Mat<NU, NU> = load(i.luu);
     mul_tn(&mut quu, &fu, &vb, false);
     for a in 0..NU {
@@ -222,12 +260,23 @@ pub(crate) fn backward_knot_dispatch(
     i: &KnotInputs,
     o: &mut KnotOutputs,
 ) -> Option<bool> {
+    // the products on F_x's (q, v) block when its non-zero entries lie there (always, for
+    // the augmented state), else on all of it
+    macro_rules! run {
+        ($nx:literal, $nu:literal, $nq:literal) => {
+            if i.fx_rows <= $nq && i.fx_cols <= $nq {
+                backward_knot::<$nx, $nu, $nq>(i, o)
+            } else {
+                backward_knot::<$nx, $nu, $nx>(i, o)
+            }
+        };
+    }
     Some(match (nx, nu) {
-        (3, 1) => backward_knot::<3, 1>(i, o),
-        (6, 2) => backward_knot::<6, 2>(i, o),
-        (9, 3) => backward_knot::<9, 3>(i, o),
-        (18, 6) => backward_knot::<18, 6>(i, o),
-        (21, 7) => backward_knot::<21, 7>(i, o),
+        (3, 1) => run!(3, 1, 2),
+        (6, 2) => run!(6, 2, 4),
+        (9, 3) => run!(9, 3, 6),
+        (18, 6) => run!(18, 6, 12),
+        (21, 7) => run!(21, 7, 14),
         _ => return None,
     })
 }
@@ -237,9 +286,10 @@ pub(crate) fn backward_knot_dispatch(
 /// `∂V_x(k)/∂μ = F_xᵀ∂V_x(k+1)/∂μ + K_kᵀF_uᵀ∂V_x(k+1)/∂μ`; forward `δx_0 = f̄_0`,
 /// `δu_k = k_k + K_kδx_k`, `δx_{k+1} = F_xδx_k + F_uδu_k + f̄_{k+1}` and its μ-derivative
 /// `X_{k+1} = F_xX_k + F_u(∂k_k/∂μ + K_kX_k)`, `X_0 = 0`. Writes `δx_T` into `dx` and `X_T`
-/// (nx × m) into `xmu`.
+/// (nx × m) into `xmu`. The products with `F_x` run on its leading `NQ × NQ` block, as in
+/// [`backward_knot`].
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn terminal_sweeps<const NX: usize, const NU: usize, const M: usize>(
+pub(crate) fn terminal_sweeps<const NX: usize, const NU: usize, const M: usize, const NQ: usize>(
     kd: &[KnotDerivatives],
     chol: &[DMatrix<f64>],
     kff: &[DVector<f64>],
@@ -268,7 +318,7 @@ pub(crate) fn terminal_sweeps<const NX: usize, const NU: usize, const M: usize>(
         neg_solve(&l, &mut km);
         store(&km, kmu[k].as_mut_slice());
         let mut next = [[0.0; NX]; M];
-        mul_tn(&mut next, &fx, &vmu, true);
+        mul_tn_block(&mut next, &fx, &vmu, true, NQ, NQ, M);
         mul_tn(&mut next, &gain, &qumu, false);
         vmu = next;
     }
@@ -283,11 +333,11 @@ pub(crate) fn terminal_sweeps<const NX: usize, const NU: usize, const M: usize>(
         let mut um: Mat<NU, M> = load(kmu[k].as_slice());
         mul_nn(&mut um, &gain, &xm, false);
         let mut next: Mat<NX, 1> = load(gaps[k + 1].as_slice());
-        mul_nn(&mut next, &fx, &x, false);
+        mul_nn_block(&mut next, &fx, &x, false, NQ, NQ, 1);
         mul_nn(&mut next, &fu, &du, false);
         x = next;
         let mut xm2 = [[0.0; NX]; M];
-        mul_nn(&mut xm2, &fx, &xm, true);
+        mul_nn_block(&mut xm2, &fx, &xm, true, NQ, NQ, M);
         mul_nn(&mut xm2, &fu, &um, false);
         xm = xm2;
     }
@@ -297,9 +347,11 @@ pub(crate) fn terminal_sweeps<const NX: usize, const NU: usize, const M: usize>(
 
 /// [`terminal_sweeps`] for the arm's sizes (nx = 6, nu = 2) with m = 1 (hand coordinate) or
 /// m = 3 (and v_T = 0), and nv = 6 with m ≤ 3 or 9; false for other sizes (the caller uses the
-/// dynamic path).
+/// dynamic path). `F_x` is zero outside rows `..fx_rows` and columns `..fx_cols`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn terminal_sweeps_dispatch(
+    fx_rows: usize,
+    fx_cols: usize,
     kd: &[KnotDerivatives],
     chol: &[DMatrix<f64>],
     kff: &[DVector<f64>],
@@ -313,7 +365,13 @@ pub(crate) fn terminal_sweeps_dispatch(
     let (nx, nu, m) = (cx.ncols(), kff.first().map_or(0, |k| k.len()), cx.nrows());
     macro_rules! run {
         ($nx:literal, $nu:literal, $m:literal) => {
-            terminal_sweeps::<$nx, $nu, $m>(kd, chol, kff, kfb, gaps, cx, kmu, dx, xmu)
+            if fx_rows <= 2 * $nu && fx_cols <= 2 * $nu {
+                terminal_sweeps::<$nx, $nu, $m, { 2 * $nu }>(
+                    kd, chol, kff, kfb, gaps, cx, kmu, dx, xmu,
+                )
+            } else {
+                terminal_sweeps::<$nx, $nu, $m, $nx>(kd, chol, kff, kfb, gaps, cx, kmu, dx, xmu)
+            }
         };
     }
     match (nx, nu, m) {
@@ -392,8 +450,8 @@ mod tests {
         };
         let mut mat = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| rnd());
         let spd = |a: DMatrix<f64>| &a * a.transpose() + DMatrix::identity(a.nrows(), a.nrows());
-        for with_gap in [false, true] {
-            let m = vec![
+        for (with_gap, structured) in [(false, false), (true, false), (false, true), (true, true)] {
+            let mut m = vec![
                 mat(nx, 1),
                 spd(mat(nx, nx)),
                 mat(nx, 1),
@@ -408,6 +466,22 @@ mod tests {
                 mat(nu, 1),
                 mat(nu, 1).abs(),
             ];
+            let nq = 2 * nu;
+            if structured {
+                // the augmented state's F_x = [[f_x, 0], [0, 0]], F_u = [[f_u], [I]]
+                for r in 0..nx {
+                    for c in 0..nx {
+                        if r >= nq || c >= nq {
+                            m[7][(r, c)] = 0.0;
+                        }
+                    }
+                    for c in 0..nu {
+                        if r >= nq {
+                            m[8][(r, c)] = if r - nq == c { 1.0 } else { 0.0 };
+                        }
+                    }
+                }
+            }
             let gap = mat(nx, 1).column(0).into_owned();
             let gap = with_gap.then_some(&gap);
             let want = reference(nx, nu, &m, gap, 1e-3).expect("positive definite");
@@ -421,6 +495,8 @@ mod tests {
                 lux: m[5].as_slice(),
                 luu: m[6].as_slice(),
                 fx: m[7].as_slice(),
+                fx_rows: if structured { nq } else { nx },
+                fx_cols: if structured { nq } else { nx },
                 fu: m[8].as_slice(),
                 gx: m[9].as_slice(),
                 hx: m[10].as_slice(),
@@ -428,24 +504,30 @@ mod tests {
                 hu: m[12].as_slice(),
                 reg: 1e-3,
             };
-            let (mut chol, mut kff, mut kfb, mut vx, mut vxx) = (
-                vec![0.0; nu * nu],
-                vec![0.0; nu],
-                vec![0.0; nu * nx],
-                vec![0.0; nx],
-                vec![0.0; nx * nx],
-            );
-            let mut outputs = KnotOutputs {
-                chol: &mut chol,
-                kff: &mut kff,
-                kfb: &mut kfb,
-                vx: &mut vx,
-                vxx: &mut vxx,
+            let run = |inputs: &KnotInputs, block: bool| {
+                let (mut chol, mut kff, mut kfb, mut vx, mut vxx) = (
+                    vec![0.0; nu * nu],
+                    vec![0.0; nu],
+                    vec![0.0; nu * nx],
+                    vec![0.0; nx],
+                    vec![0.0; nx * nx],
+                );
+                let mut outputs = KnotOutputs {
+                    chol: &mut chol,
+                    kff: &mut kff,
+                    kfb: &mut kfb,
+                    vx: &mut vx,
+                    vxx: &mut vxx,
+                };
+                let ok = if block {
+                    backward_knot_dispatch(nx, nu, inputs, &mut outputs)
+                } else {
+                    Some(backward_knot::<6, 2, 6>(inputs, &mut outputs))
+                };
+                assert_eq!(ok, Some(true));
+                (chol, kff, kfb, vx, vxx)
             };
-            assert_eq!(
-                backward_knot_dispatch(nx, nu, &inputs, &mut outputs),
-                Some(true)
-            );
+            let (chol, kff, kfb, vx, vxx) = run(&inputs, true);
             let close = |a: &[f64], b: &[f64]| {
                 a.iter()
                     .zip(b)
@@ -455,6 +537,18 @@ mod tests {
             assert!(close(&kfb, want.1.as_slice()), "K");
             assert!(close(&vx, want.2.as_slice()), "V_x");
             assert!(close(&vxx, want.3.as_slice()), "V_xx");
+            // on F_x's (q, v) block, the same numbers as the products over all of it (the
+            // terms left out are exact zeros: at most the sign of a zero differs, which `==`
+            // does not see)
+            let full = run(&inputs, false);
+            assert!(
+                chol == full.0 && kff == full.1 && kfb == full.2,
+                "gains, structured {structured}"
+            );
+            assert!(
+                vx == full.3 && vxx == full.4,
+                "value function, structured {structured}"
+            );
         }
         // an indefinite Q_uu is refused
         let mut m = vec![DMatrix::zeros(nx, 1); 13];
@@ -476,6 +570,8 @@ mod tests {
             lux: m[5].as_slice(),
             luu: m[6].as_slice(),
             fx: m[7].as_slice(),
+            fx_rows: nx,
+            fx_cols: nx,
             fu: m[8].as_slice(),
             gx: m[9].as_slice(),
             hx: m[10].as_slice(),
@@ -502,5 +598,113 @@ mod tests {
             Some(false)
         );
         assert_eq!(backward_knot_dispatch(5, 2, &inputs, &mut outputs), None);
+    }
+
+    /// The terminal sweeps against the formulas of their doc on nalgebra matrices, for the
+    /// augmented state's structure (F_x zero outside its (q, v) block, F_u's p rows I), on
+    /// the block and on all of F_x (the same numbers, up to the sign of zeros).
+    #[test]
+    fn terminal_sweeps_match_the_formulas() {
+        let (nx, nu, m, t) = (6, 2, 3, 5);
+        let nq = 2 * nu;
+        let mut seed = 11u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let mut mat = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| rnd());
+        let mut kd = Vec::new();
+        let (mut chol, mut kff, mut kfb, mut gaps) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..t {
+            let mut fx = mat(nx, nx);
+            let mut fu = mat(nx, nu);
+            for r in 0..nx {
+                for c in 0..nx {
+                    if r >= nq || c >= nq {
+                        fx[(r, c)] = 0.0;
+                    }
+                }
+                for c in 0..nu {
+                    if r >= nq {
+                        fu[(r, c)] = if r - nq == c { 1.0 } else { 0.0 };
+                    }
+                }
+            }
+            kd.push(KnotDerivatives {
+                cost: 0.0,
+                lx: DVector::zeros(nx),
+                lu: DVector::zeros(nu),
+                lxx: DMatrix::zeros(nx, nx),
+                lux: DMatrix::zeros(nu, nx),
+                luu: DMatrix::zeros(nu, nu),
+                x_next: DVector::zeros(nx),
+                fx,
+                fu,
+            });
+            // a lower-triangular Cholesky factor with a positive diagonal
+            let mut l = mat(nu, nu);
+            for i in 0..nu {
+                l[(i, i)] = 1.0 + l[(i, i)].abs();
+                for j in i + 1..nu {
+                    l[(i, j)] = 0.0;
+                }
+            }
+            chol.push(l);
+            kff.push(mat(nu, 1).column(0).into_owned());
+            kfb.push(mat(nu, nx));
+        }
+        for _ in 0..=t {
+            gaps.push(mat(nx, 1).column(0).into_owned());
+        }
+        let cx = mat(m, nx);
+        // the formulas
+        let mut vmu = cx.transpose();
+        let mut kmu_want = vec![DMatrix::zeros(nu, m); t];
+        for k in (0..t).rev() {
+            let quu_inv = (&chol[k] * chol[k].transpose())
+                .try_inverse()
+                .expect("invertible");
+            let qumu = kd[k].fu.transpose() * &vmu;
+            kmu_want[k] = -&quu_inv * &qumu;
+            vmu = kd[k].fx.transpose() * &vmu + kfb[k].transpose() * &qumu;
+        }
+        let mut x = gaps[0].clone();
+        let mut xm = DMatrix::zeros(nx, m);
+        for k in 0..t {
+            let du = &kff[k] + &kfb[k] * &x;
+            let um = &kmu_want[k] + &kfb[k] * &xm;
+            x = &gaps[k + 1] + &kd[k].fx * &x + &kd[k].fu * du;
+            xm = &kd[k].fx * &xm + &kd[k].fu * um;
+        }
+        let sweep = |rows: usize| {
+            let mut kmu = vec![DMatrix::zeros(nu, m); t];
+            let (mut dx, mut xmu) = (vec![0.0; nx], vec![0.0; nx * m]);
+            assert!(terminal_sweeps_dispatch(
+                rows, rows, &kd, &chol, &kff, &kfb, &gaps, &cx, &mut kmu, &mut dx, &mut xmu
+            ));
+            (kmu, dx, xmu)
+        };
+        let close = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .all(|(x, y)| (x - y).abs() <= 1e-11 * (1.0 + y.abs()))
+        };
+        let (kmu, dx, xmu) = sweep(nq);
+        for k in 0..t {
+            assert!(
+                close(kmu[k].as_slice(), kmu_want[k].as_slice()),
+                "dk/dmu at {k}"
+            );
+        }
+        assert!(close(&dx, x.as_slice()), "dx_T {dx:?} vs {x}");
+        assert!(close(&xmu, xm.as_slice()), "dx_T/dmu");
+        let full = sweep(nx);
+        assert!(
+            kmu == full.0 && dx == full.1 && xmu == full.2,
+            "block against full"
+        );
     }
 }

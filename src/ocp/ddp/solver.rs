@@ -1136,6 +1136,8 @@ impl<'a> Run<'a> {
                     lux: kd.lux.as_slice(),
                     luu: kd.luu.as_slice(),
                     fx: kd.fx.as_slice(),
+                    fx_rows: r,
+                    fx_cols: c,
                     fu: kd.fu.as_slice(),
                     gx: self.b.mgx[k].as_slice(),
                     hx: self.b.mhx[k].as_slice(),
@@ -1244,6 +1246,8 @@ impl<'a> Run<'a> {
     fn terminal_step(&mut self) {
         self.b.dmu.fill(0.0);
         let fixed = terminal_sweeps_dispatch(
+            self.fx_rows,
+            self.fx_cols,
             &self.b.kd,
             &self.b.luu,
             &self.b.kff,

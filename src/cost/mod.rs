@@ -19,7 +19,7 @@ pub use context::{KnotContext, KnotVariables};
 pub use feature_set::{registered_feature_names, FeatureSet, FeatureTotals};
 pub use schedule::{resample_windows, WeightSchedule};
 
-use crate::dynamics::{Model, Tangents};
+use crate::dynamics::{with_literal_nv, Model, Tangents};
 use crate::error::CostError;
 use nalgebra::{DMatrix, DVector};
 
@@ -98,7 +98,8 @@ pub trait Feature: Send + Sync + std::fmt::Debug {
 }
 
 /// Adds `weight · 2 Jᵀ r` to the gradient and `weight · 2 JᵀJ` to the Hessian, where `J` (m × 4nv)
-/// is the residual Jacobian, given by its non-zero column blocks `(offset, block)`.
+/// is the residual Jacobian, given by its non-zero column blocks `(offset, block)` (each block's
+/// first m rows are used).
 pub fn accumulate_gauss_newton(
     residual: &[f64],
     blocks: &[(usize, &DMatrix<f64>)],
@@ -106,20 +107,39 @@ pub fn accumulate_gauss_newton(
     gradient: &mut DVector<f64>,
     hessian: &mut DMatrix<f64>,
 ) {
-    // residual lengths of the features on the arms (3: a frame's velocity; nv ∈ {1, 2, 3, 6, 7}:
-    // the joint accelerations) on a fixed-size dot product, the same sums in the same order
-    match residual.len() {
-        1 => gauss_newton_fixed::<1>(residual, blocks, weight, gradient, hessian),
-        2 => gauss_newton_fixed::<2>(residual, blocks, weight, gradient, hessian),
-        3 => gauss_newton_fixed::<3>(residual, blocks, weight, gradient, hessian),
-        6 => gauss_newton_fixed::<6>(residual, blocks, weight, gradient, hessian),
-        7 => gauss_newton_fixed::<7>(residual, blocks, weight, gradient, hessian),
-        _ => gauss_newton_dynamic(residual, blocks, weight, gradient, hessian),
+    // The residual lengths of the features on the arms (3: a frame's velocity; nv ∈ {1, 2, 3,
+    // 6, 7}: the joint accelerations) and, when every block is n columns wide (the Jacobians
+    // in q, v, u), n as literals, so that the loops unroll; one source, the same operations in
+    // the same order: the same bits for every size.
+    let m = residual.len();
+    let n = blocks.first().map_or(0, |b| b.1.ncols());
+    macro_rules! by_length {
+        ($width:expr) => {
+            match m {
+                1 => gauss_newton_kernel(1, $width, residual, blocks, weight, gradient, hessian),
+                2 => gauss_newton_kernel(2, $width, residual, blocks, weight, gradient, hessian),
+                3 => gauss_newton_kernel(3, $width, residual, blocks, weight, gradient, hessian),
+                6 => gauss_newton_kernel(6, $width, residual, blocks, weight, gradient, hessian),
+                7 => gauss_newton_kernel(7, $width, residual, blocks, weight, gradient, hessian),
+                _ => gauss_newton_kernel(m, $width, residual, blocks, weight, gradient, hessian),
+            }
+        };
+    }
+    if (1..=7).contains(&n) && blocks.iter().all(|b| b.1.ncols() == n) {
+        with_literal_nv!(n, by_length!(Some(n)))
+    } else {
+        by_length!(None)
     }
 }
 
-/// [`accumulate_gauss_newton`] for any residual length.
-fn gauss_newton_dynamic(
+/// [`accumulate_gauss_newton`] for residuals of length `m` and blocks of `width` columns each
+/// (`None`: each block's own): the gradient's entries block by block, then each pair of blocks
+/// (and of columns within a block) once, added to both of its mirror entries; the dot
+/// products summed in order. `#[inline(always)]`, so that literal `m` and `width` unroll.
+#[inline(always)]
+fn gauss_newton_kernel(
+    m: usize,
+    width: Option<usize>,
     residual: &[f64],
     blocks: &[(usize, &DMatrix<f64>)],
     weight: f64,
@@ -127,97 +147,31 @@ fn gauss_newton_dynamic(
     hessian: &mut DMatrix<f64>,
 ) {
     let two_w = 2.0 * weight;
-    let m = residual.len();
+    let r = &residual[..m];
     let ldh = hessian.nrows();
     let h = hessian.as_mut_slice();
+    let g = gradient.as_mut_slice();
+    let columns = |j: &DMatrix<f64>| width.unwrap_or(j.ncols());
     // column c of a block: its first m rows (column-major storage)
     fn column(j: &DMatrix<f64>, c: usize, m: usize) -> &[f64] {
         let ld = j.nrows();
         &j.as_slice()[c * ld..c * ld + m]
     }
-    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let dot = |a: &[f64], b: &[f64]| a[..m].iter().zip(&b[..m]).map(|(x, y)| x * y).sum::<f64>();
     for (ia, &(oa, ja)) in blocks.iter().enumerate() {
-        for c in 0..ja.ncols() {
-            gradient[oa + c] += two_w * dot(column(ja, c, m), residual);
+        for c in 0..columns(ja) {
+            g[oa + c] += two_w * dot(column(ja, c, m), r);
         }
-        // JᵀJ is symmetric: each pair of blocks (and of columns within a block) once, added
-        // to both of its mirror entries
         for (ib, &(ob, jb)) in blocks[ia..].iter().enumerate() {
             let same = ib == 0;
-            for ca in 0..ja.ncols() {
+            for ca in 0..columns(ja) {
                 let col_a = column(ja, ca, m);
                 let first = if same { ca } else { 0 };
-                for cb in first..jb.ncols() {
+                for cb in first..columns(jb) {
                     let v = two_w * dot(col_a, column(jb, cb, m));
                     let (i, j) = (oa + ca, ob + cb);
                     h[j * ldh + i] += v;
                     if i != j || !same {
-                        h[i * ldh + j] += v;
-                    }
-                }
-            }
-        }
-    }
-}
-
-/// [`gauss_newton_dynamic`] for residuals of length `M`: the columns gathered once as
-/// `&[f64; M]` (flat, block by block), so that the dot products unroll. The same products summed
-/// in the same order, each Hessian entry updated by the same `+=`s in the same order (the loops
-/// run over the blocks as in the dynamic path): bit-identical (unit test). More than
-/// `MAX_COLUMNS` columns or `MAX_BLOCKS` blocks take the dynamic path.
-fn gauss_newton_fixed<const M: usize>(
-    residual: &[f64],
-    blocks: &[(usize, &DMatrix<f64>)],
-    weight: f64,
-    gradient: &mut DVector<f64>,
-    hessian: &mut DMatrix<f64>,
-) {
-    const MAX_COLUMNS: usize = 32;
-    const MAX_BLOCKS: usize = 8;
-    let total: usize = blocks.iter().map(|b| b.1.ncols()).sum();
-    if total > MAX_COLUMNS || blocks.len() > MAX_BLOCKS || blocks.iter().any(|b| b.1.nrows() < M) {
-        return gauss_newton_dynamic(residual, blocks, weight, gradient, hessian);
-    }
-    let two_w = 2.0 * weight;
-    let r: &[f64; M] = residual.try_into().expect("residual of length M");
-    let zero = [0.0; M];
-    let mut cols: [&[f64; M]; MAX_COLUMNS] = [&zero; MAX_COLUMNS];
-    let mut index = [0usize; MAX_COLUMNS];
-    // columns of block b: start[b]..start[b + 1]
-    let mut start = [0usize; MAX_BLOCKS + 1];
-    let mut c = 0;
-    for (b, &(o, j)) in blocks.iter().enumerate() {
-        let ld = j.nrows();
-        for (jc, col) in j.as_slice().chunks_exact(ld).enumerate() {
-            cols[c] = col[..M].try_into().expect("M rows");
-            index[c] = o + jc;
-            c += 1;
-        }
-        start[b + 1] = c;
-    }
-    fn dot<const M: usize>(a: &[f64; M], b: &[f64; M]) -> f64 {
-        a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>()
-    }
-    let ldh = hessian.nrows();
-    let h = hessian.as_mut_slice();
-    let g = gradient.as_mut_slice();
-    let nb = blocks.len();
-    for ia in 0..nb {
-        for ca in start[ia]..start[ia + 1] {
-            g[index[ca]] += two_w * dot(cols[ca], r);
-        }
-        for ib in ia..nb {
-            let same = ib == ia;
-            for ca in start[ia]..start[ia + 1] {
-                let (col_a, i) = (cols[ca], index[ca]);
-                let first = if same { ca } else { start[ib] };
-                for cb in first..start[ib + 1] {
-                    let v = two_w * dot(col_a, cols[cb]);
-                    let j = index[cb];
-                    h[j * ldh + i] += v;
-                    // the dynamic path's `i != j || !same`: another column of the block, or
-                    // another block
-                    if cb != ca {
                         h[i * ldh + j] += v;
                     }
                 }
@@ -246,33 +200,80 @@ pub fn accumulate_squared_block(
 mod tests {
     use super::*;
 
-    /// The fixed-size Gauss–Newton accumulation equals the dynamic one bit for bit, for every
-    /// residual length it serves, with blocks of several widths and row counts above `m`.
+    /// The Gauss–Newton accumulation against nalgebra's `Jᵀr` and `JᵀJ` of the dense Jacobian
+    /// assembled from the blocks, for every residual length with a literal path and one
+    /// without (4), blocks of one width n = 1…8 (8 on the runtime path) and of several widths,
+    /// with row counts above m; and the bits of the literal sizes against sizes hidden from
+    /// the compiler (`black_box`).
     #[test]
-    fn gauss_newton_fixed_equals_dynamic_bitwise() {
+    fn gauss_newton_matches_dense_products() {
         let val = |i: usize, s: f64| (0.37 * i as f64 + s).sin() * (1.0 + 0.1 * i as f64);
-        for m in [1, 2, 3, 6, 7] {
-            let n = 7;
-            let residual: Vec<f64> = (0..m).map(|i| val(i, 0.3)).collect();
-            let a = DMatrix::from_fn(m + 1, n, |r, c| val(r * n + c, 1.1));
-            let b = DMatrix::from_fn(m, n, |r, c| val(r * n + c, 2.3));
-            let c = DMatrix::from_fn(m, 3, |r, c| val(r * 3 + c, -0.7));
-            let blocks = [(0, &a), (n, &b), (2 * n, &c)];
-            let dim = 3 * n + 3;
-            let start_g = DVector::from_fn(dim, |i, _| val(i, 0.9));
-            let start_h = DMatrix::from_fn(dim, dim, |r, c| val(r * dim + c, 0.2));
-            let (mut g1, mut h1) = (start_g.clone(), start_h.clone());
-            let (mut g2, mut h2) = (start_g.clone(), start_h.clone());
-            gauss_newton_dynamic(&residual, &blocks, 0.8, &mut g1, &mut h1);
-            accumulate_gauss_newton(&residual, &blocks, 0.8, &mut g2, &mut h2);
-            let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-            assert_eq!(
-                bits(g1.as_slice()),
-                bits(g2.as_slice()),
-                "m = {m}: gradient"
-            );
-            assert_eq!(bits(h1.as_slice()), bits(h2.as_slice()), "m = {m}: Hessian");
-            assert_ne!(h1, start_h, "m = {m}: the Hessian was updated");
+        for m in [1, 2, 3, 4, 6, 7] {
+            for (n, widths) in (1..=8)
+                .map(|n| (n, [n, n, n]))
+                .chain([(7, [7, 7, 3]), (3, [3, 2, 3])])
+            {
+                let residual: Vec<f64> = (0..m).map(|i| val(i, 0.3)).collect();
+                let blocks: Vec<DMatrix<f64>> = widths
+                    .iter()
+                    .enumerate()
+                    .map(|(b, &w)| {
+                        DMatrix::from_fn(m + b % 2, w, |r, c| val(r * w + c, 1.1 + b as f64))
+                    })
+                    .collect();
+                // q, v and u blocks of z = (q, v, u, u_prev)
+                let offsets = [0, n, 2 * n];
+                let pairs: Vec<(usize, &DMatrix<f64>)> =
+                    offsets.iter().copied().zip(blocks.iter()).collect();
+                let dim = 4 * n;
+                let mut jac = DMatrix::zeros(m, dim);
+                for (&o, b) in offsets.iter().zip(&blocks) {
+                    jac.view_mut((0, o), (m, b.ncols()))
+                        .copy_from(&b.rows(0, m));
+                }
+                let r = DVector::from_column_slice(&residual);
+                let start_g = DVector::from_fn(dim, |i, _| val(i, 0.9));
+                let start_h = DMatrix::from_fn(dim, dim, |r, c| val(r * dim + c, 0.2));
+                let want_g = &start_g + 2.0 * 0.8 * jac.transpose() * &r;
+                let want_h = &start_h + 2.0 * 0.8 * jac.transpose() * &jac;
+                let (mut g, mut h) = (start_g.clone(), start_h.clone());
+                accumulate_gauss_newton(&residual, &pairs, 0.8, &mut g, &mut h);
+                let close = |a: &[f64], b: &[f64]| {
+                    a.iter()
+                        .zip(b)
+                        .all(|(x, y)| (x - y).abs() <= 1e-13 * (1.0 + y.abs()))
+                };
+                assert!(
+                    close(g.as_slice(), want_g.as_slice()),
+                    "m = {m}, {widths:?}: gradient"
+                );
+                assert!(
+                    close(h.as_slice(), want_h.as_slice()),
+                    "m = {m}, {widths:?}: Hessian"
+                );
+                // the runtime sizes
+                let (mut g2, mut h2) = (start_g.clone(), start_h.clone());
+                gauss_newton_kernel(
+                    std::hint::black_box(m),
+                    std::hint::black_box(None),
+                    &residual,
+                    &pairs,
+                    0.8,
+                    &mut g2,
+                    &mut h2,
+                );
+                let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(g.as_slice()),
+                    bits(g2.as_slice()),
+                    "m = {m}, {widths:?}"
+                );
+                assert_eq!(
+                    bits(h.as_slice()),
+                    bits(h2.as_slice()),
+                    "m = {m}, {widths:?}"
+                );
+            }
         }
     }
 }

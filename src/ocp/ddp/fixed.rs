@@ -388,6 +388,110 @@ pub(crate) fn terminal_sweeps_dispatch(
     true
 }
 
+/// `aᵀb` in the order of nalgebra's `Matrix::dot` on dynamic vectors (eight partial sums over
+/// the chunks of eight, combined as `(s₀ + s₄) + (s₁ + s₅) + …`, then the remaining products in
+/// order), so that a stack kernel gives the dynamic path's bits.
+#[inline(always)]
+fn nalgebra_dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let mut res = 0.0;
+    let mut acc = [0.0; 8];
+    let mut i = 0;
+    while n - i >= 8 {
+        for (l, s) in acc.iter_mut().enumerate() {
+            *s += a[i + l] * b[i + l];
+        }
+        i += 8;
+    }
+    res += acc[0] + acc[4];
+    res += acc[1] + acc[5];
+    res += acc[2] + acc[6];
+    res += acc[3] + acc[7];
+    for k in i..n {
+        res += a[k] * b[k];
+    }
+    res
+}
+
+/// The linear rollout of `Run::rollout_linear` with stack matrices: `δx_0 = f̄_0`,
+/// `δu_k = k_k + K_k δx_k`, `δx_{k+1} = F_x δx_k + F_u δu_k + f̄_{k+1}` (the products with F_x on
+/// its leading `NQ × NQ` block, as in [`backward_knot`]) into `dx`, `du`; returns the smooth
+/// part of the merit model's sums over the knots, `d1 = Σ (l_xᵀδx + l_uᵀδu)` and
+/// `d2 = Σ (δxᵀl_xxδx + 2δuᵀl_uxδx + δuᵀl_uuδu)`, in the dynamic path's order.
+pub(crate) fn linear_rollout<const NX: usize, const NU: usize, const NQ: usize>(
+    kd: &[KnotDerivatives],
+    kff: &[DVector<f64>],
+    kfb: &[DMatrix<f64>],
+    gaps: &[DVector<f64>],
+    dx: &mut [DVector<f64>],
+    du: &mut [DVector<f64>],
+) -> (f64, f64) {
+    let (mut d1, mut d2) = (0.0, 0.0);
+    let mut x: Mat<NX, 1> = load(gaps[0].as_slice());
+    store(&x, dx[0].as_mut_slice());
+    for k in 0..kd.len() {
+        let knot = &kd[k];
+        let gain: Mat<NU, NX> = load(kfb[k].as_slice());
+        let mut u: Mat<NU, 1> = load(kff[k].as_slice());
+        mul_nn(&mut u, &gain, &x, false);
+        d1 += nalgebra_dot(knot.lx.as_slice(), &x[0]) + nalgebra_dot(knot.lu.as_slice(), &u[0]);
+        let lxx: Mat<NX, NX> = load(knot.lxx.as_slice());
+        let mut tx = [[0.0; NX]; 1];
+        mul_nn(&mut tx, &lxx, &x, true);
+        d2 += nalgebra_dot(&x[0], &tx[0]);
+        let lux: Mat<NU, NX> = load(knot.lux.as_slice());
+        let mut tu = [[0.0; NU]; 1];
+        mul_nn(&mut tu, &lux, &x, true);
+        d2 += 2.0 * nalgebra_dot(&u[0], &tu[0]);
+        let luu: Mat<NU, NU> = load(knot.luu.as_slice());
+        mul_nn(&mut tu, &luu, &u, true);
+        d2 += nalgebra_dot(&u[0], &tu[0]);
+        let fx: Mat<NX, NX> = load(knot.fx.as_slice());
+        let fu: Mat<NX, NU> = load(knot.fu.as_slice());
+        let mut next: Mat<NX, 1> = load(gaps[k + 1].as_slice());
+        mul_nn_block(&mut next, &fx, &x, false, NQ, NQ, 1);
+        mul_nn(&mut next, &fu, &u, false);
+        store(&u, du[k].as_mut_slice());
+        store(&next, dx[k + 1].as_mut_slice());
+        x = next;
+    }
+    (d1, d2)
+}
+
+/// [`linear_rollout`] for the sizes with a stack kernel (those of [`backward_knot_dispatch`]);
+/// `None` for other sizes (the caller uses the dynamic path). `F_x` is zero outside rows
+/// `..fx_rows` and columns `..fx_cols`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn linear_rollout_dispatch(
+    fx_rows: usize,
+    fx_cols: usize,
+    kd: &[KnotDerivatives],
+    kff: &[DVector<f64>],
+    kfb: &[DMatrix<f64>],
+    gaps: &[DVector<f64>],
+    dx: &mut [DVector<f64>],
+    du: &mut [DVector<f64>],
+) -> Option<(f64, f64)> {
+    let (nx, nu) = (gaps.first()?.len(), kff.first()?.len());
+    macro_rules! run {
+        ($nx:literal, $nu:literal, $nq:literal) => {
+            if fx_rows <= $nq && fx_cols <= $nq {
+                linear_rollout::<$nx, $nu, $nq>(kd, kff, kfb, gaps, dx, du)
+            } else {
+                linear_rollout::<$nx, $nu, $nx>(kd, kff, kfb, gaps, dx, du)
+            }
+        };
+    }
+    Some(match (nx, nu) {
+        (3, 1) => run!(3, 1, 2),
+        (6, 2) => run!(6, 2, 4),
+        (9, 3) => run!(9, 3, 6),
+        (18, 6) => run!(18, 6, 12),
+        (21, 7) => run!(21, 7, 14),
+        _ => return None,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -704,6 +808,109 @@ mod tests {
         let full = sweep(nx);
         assert!(
             kmu == full.0 && dx == full.1 && xmu == full.2,
+            "block against full"
+        );
+    }
+
+    /// The dot product in nalgebra's order gives nalgebra's own bits for every length, on
+    /// both sides of its chunks of eight.
+    #[test]
+    fn nalgebra_dot_has_nalgebras_bits() {
+        for n in 0..=20 {
+            let a = DVector::from_fn(n, |i, _| {
+                (0.7 * i as f64 + 0.3).sin() * 1e3_f64.powf((i % 3) as f64 - 1.0)
+            });
+            let b = DVector::from_fn(n, |i, _| (1.3 * i as f64 - 0.2).cos());
+            assert_eq!(
+                nalgebra_dot(a.as_slice(), b.as_slice()).to_bits(),
+                a.dot(&b).to_bits(),
+                "n = {n}"
+            );
+        }
+    }
+
+    /// The linear rollout against its formulas on nalgebra matrices, for the augmented
+    /// state's structure, on F_x's block and on all of it (the same numbers).
+    #[test]
+    fn linear_rollout_matches_the_formulas() {
+        let (nx, nu, t) = (6, 2, 5);
+        let nq = 2 * nu;
+        let mut seed = 5u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let mut mat = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| rnd());
+        let mut kd = Vec::new();
+        let (mut kff, mut kfb, mut gaps) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..t {
+            let mut fx = mat(nx, nx);
+            let mut fu = mat(nx, nu);
+            for r in nq..nx {
+                fx.row_mut(r).fill(0.0);
+                fx.column_mut(r).fill(0.0);
+                fu.row_mut(r).fill(0.0);
+                fu[(r, r - nq)] = 1.0;
+            }
+            kd.push(KnotDerivatives {
+                cost: 0.0,
+                lx: mat(nx, 1).column(0).into_owned(),
+                lu: mat(nu, 1).column(0).into_owned(),
+                lxx: mat(nx, nx),
+                lux: mat(nu, nx),
+                luu: mat(nu, nu),
+                x_next: DVector::zeros(nx),
+                fx,
+                fu,
+            });
+            kff.push(mat(nu, 1).column(0).into_owned());
+            kfb.push(mat(nu, nx));
+        }
+        for _ in 0..=t {
+            gaps.push(mat(nx, 1).column(0).into_owned());
+        }
+        let (mut d1, mut d2) = (0.0, 0.0);
+        let mut x = gaps[0].clone();
+        let (mut xs, mut us) = (vec![x.clone()], Vec::new());
+        for k in 0..t {
+            let u = &kff[k] + &kfb[k] * &x;
+            d1 += kd[k].lx.dot(&x) + kd[k].lu.dot(&u);
+            d2 += x.dot(&(&kd[k].lxx * &x))
+                + 2.0 * u.dot(&(&kd[k].lux * &x))
+                + u.dot(&(&kd[k].luu * &u));
+            x = &gaps[k + 1] + &kd[k].fx * &x + &kd[k].fu * &u;
+            us.push(u);
+            xs.push(x.clone());
+        }
+        let roll = |rows: usize| {
+            let (mut dx, mut du) = (vec![DVector::zeros(nx); t + 1], vec![DVector::zeros(nu); t]);
+            let d = linear_rollout_dispatch(rows, rows, &kd, &kff, &kfb, &gaps, &mut dx, &mut du)
+                .expect("a stack size");
+            (d, dx, du)
+        };
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-11 * (1.0 + b.abs());
+        let ((r1, r2), dx, du) = roll(nq);
+        assert!(
+            close(r1, d1) && close(r2, d2),
+            "d1, d2: {r1}, {r2} vs {d1}, {d2}"
+        );
+        for k in 0..=t {
+            assert!(
+                dx[k].iter().zip(xs[k].iter()).all(|(a, b)| close(*a, *b)),
+                "dx at {k}"
+            );
+        }
+        for k in 0..t {
+            assert!(
+                du[k].iter().zip(us[k].iter()).all(|(a, b)| close(*a, *b)),
+                "du at {k}"
+            );
+        }
+        let full = roll(nx);
+        assert!(
+            (r1, r2) == full.0 && dx == full.1 && du == full.2,
             "block against full"
         );
     }

@@ -2,7 +2,10 @@
 //! passes, and the outer multiplier/penalty loop. See the parent module for the maths.
 
 use super::augmented::Augmented;
-use super::fixed::{backward_knot_dispatch, terminal_sweeps_dispatch, KnotInputs, KnotOutputs};
+use super::fixed::{
+    backward_knot_dispatch, linear_rollout_dispatch, terminal_sweeps_dispatch, KnotInputs,
+    KnotOutputs,
+};
 use super::linalg::{
     cholesky_in_place, cholesky_solve, gemm_nn, gemm_nn_block, gemm_tn, gemm_tn_block, gemv_n,
     gemv_t, neg_solve_matrix, neg_solve_vector, psd_part, symmetrize,
@@ -1363,32 +1366,45 @@ impl<'a> Run<'a> {
     /// (C_xᵀ(μ + δμ + ρ_e c))ᵀδx_T`, `d2 = Σ δzᵀ∇²l δz + δx_Tᵀ H_T δx_T` (unregularised).
     fn rollout_linear(&mut self) {
         let t = self.horizon;
-        let (mut d1, mut d2) = (0.0, 0.0);
-        self.b.lin_dx[0].copy_from(&self.b.gaps[0]);
-        for k in 0..t {
-            let kd = &self.b.kd[k];
-            let (dxh, dxt) = self.b.lin_dx.split_at_mut(k + 1);
-            let dx = &dxh[k];
-            let du = &mut self.b.lin_du[k];
-            du.copy_from(&self.b.kff[k]);
-            gemv_n(du.as_mut_slice(), 1.0, &self.b.kfb[k], dx.as_slice(), 1.0);
-            d1 += kd.lx.dot(dx) + kd.lu.dot(du);
-            gemv_n(self.b.tx.as_mut_slice(), 1.0, &kd.lxx, dx.as_slice(), 0.0);
-            d2 += dx.dot(&self.b.tx);
-            gemv_n(self.b.tu.as_mut_slice(), 1.0, &kd.lux, dx.as_slice(), 0.0);
-            d2 += 2.0 * du.dot(&self.b.tu);
-            gemv_n(self.b.tu.as_mut_slice(), 1.0, &kd.luu, du.as_slice(), 0.0);
-            d2 += du.dot(&self.b.tu);
-            let xn = &mut dxt[0];
-            xn.copy_from(&self.b.gaps[k + 1]);
-            gemv_n(
-                &mut xn.as_mut_slice()[..self.fx_rows],
-                1.0,
-                &kd.fx,
-                &dx.as_slice()[..self.fx_cols],
-                1.0,
-            );
-            gemv_n(xn.as_mut_slice(), 1.0, &kd.fu, du.as_slice(), 1.0);
+        // the stack kernel for the common sizes, else the dynamic path below
+        let fixed = linear_rollout_dispatch(
+            self.fx_rows,
+            self.fx_cols,
+            &self.b.kd,
+            &self.b.kff,
+            &self.b.kfb,
+            &self.b.gaps,
+            &mut self.b.lin_dx,
+            &mut self.b.lin_du,
+        );
+        let (mut d1, mut d2) = fixed.unwrap_or((0.0, 0.0));
+        if fixed.is_none() {
+            self.b.lin_dx[0].copy_from(&self.b.gaps[0]);
+            for k in 0..t {
+                let kd = &self.b.kd[k];
+                let (dxh, dxt) = self.b.lin_dx.split_at_mut(k + 1);
+                let dx = &dxh[k];
+                let du = &mut self.b.lin_du[k];
+                du.copy_from(&self.b.kff[k]);
+                gemv_n(du.as_mut_slice(), 1.0, &self.b.kfb[k], dx.as_slice(), 1.0);
+                d1 += kd.lx.dot(dx) + kd.lu.dot(du);
+                gemv_n(self.b.tx.as_mut_slice(), 1.0, &kd.lxx, dx.as_slice(), 0.0);
+                d2 += dx.dot(&self.b.tx);
+                gemv_n(self.b.tu.as_mut_slice(), 1.0, &kd.lux, dx.as_slice(), 0.0);
+                d2 += 2.0 * du.dot(&self.b.tu);
+                gemv_n(self.b.tu.as_mut_slice(), 1.0, &kd.luu, du.as_slice(), 0.0);
+                d2 += du.dot(&self.b.tu);
+                let xn = &mut dxt[0];
+                xn.copy_from(&self.b.gaps[k + 1]);
+                gemv_n(
+                    &mut xn.as_mut_slice()[..self.fx_rows],
+                    1.0,
+                    &kd.fx,
+                    &dx.as_slice()[..self.fx_cols],
+                    1.0,
+                );
+                gemv_n(xn.as_mut_slice(), 1.0, &kd.fu, du.as_slice(), 1.0);
+            }
         }
         let dxt = &self.b.lin_dx[t];
         for (i, ci) in self.b.c.iter().enumerate() {

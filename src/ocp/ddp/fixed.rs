@@ -1,8 +1,11 @@
-//! One knot of the Riccati backward pass with stack (fixed-size) matrices, for the common
-//! sizes (nv ≤ 7 joints: nx = 3·nv, nu = nv): the same formulas as the dynamic path of
-//! `Run::backward`, with every product unrolled by the compiler and no bounds checks.
+//! DDP's per-knot loops with stack (fixed-size) matrices, for the common sizes (nv ≤ 7
+//! joints: nx = 3·nv, nu = nv): one knot of the Riccati backward pass ([`backward_knot`]), the
+//! exact terminal step's two sweeps ([`terminal_sweeps`]) and the linear rollout
+//! ([`linear_rollout`]); the same formulas as the dynamic paths of `Run`, with every product
+//! unrolled by the compiler and no bounds checks, and the products with `F_x` on its (q, v)
+//! block.
 //!
-//! With `V' = V_x(k+1)`, `V'' = V_xx(k+1)` and the gap `f̄` (FDDP): `V⁺ = V' + V'' f̄`,
+//! The backward knot: with `V' = V_x(k+1)`, `V'' = V_xx(k+1)` and the gap `f̄` (FDDP): `V⁺ = V' + V'' f̄`,
 //! `Q_x = l_x + g_x + F_xᵀV⁺`, `Q_u = l_u + g_u + F_uᵀV⁺`, `Q_xx = l_xx + F_xᵀV''F_x + diag(h_x)`,
 //! `Q_ux = l_ux + F_uᵀV''F_x`, `Q_uu = l_uu + F_uᵀV''F_u + diag(h_u) + r·I` (`g`, `h` the bound
 //! pieces of the LQ model, `r` the regularisation), `Q_uu = LLᵀ`, `k = −Q_uu⁻¹Q_u`,

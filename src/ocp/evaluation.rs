@@ -60,7 +60,11 @@ pub struct KnotDerivatives {
 impl KnotDerivatives {
     /// Zeroed buffers for a problem.
     pub fn new(problem: &OcpProblem) -> Self {
-        let (nx, nu) = (problem.nx(), problem.nu());
+        Self::zeros(problem.nx(), problem.nu())
+    }
+
+    /// Zeroed buffers for a state of dimension `nx` and a control of dimension `nu`.
+    pub fn zeros(nx: usize, nu: usize) -> Self {
         Self {
             cost: 0.0,
             lx: DVector::zeros(nx),

@@ -499,6 +499,29 @@ pub(crate) fn linear_rollout_dispatch(
 mod tests {
     use super::*;
 
+    /// Matrices of uniform entries in [−0.5, 0.5) from a seeded linear congruential generator.
+    fn random_matrices(mut seed: u64) -> impl FnMut(usize, usize) -> DMatrix<f64> {
+        move |r, c| {
+            DMatrix::from_fn(r, c, |_, _| {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+            })
+        }
+    }
+
+    /// Gives `fx`, `fu` the augmented state's structure: `F_x = [[f_x, 0], [0, 0]]` (zero
+    /// outside its leading `nq × nq` block) and `F_u = [[f_u], [I]]`.
+    fn make_augmented(fx: &mut DMatrix<f64>, fu: &mut DMatrix<f64>, nq: usize) {
+        for r in nq..fx.nrows() {
+            fx.row_mut(r).fill(0.0);
+            fx.column_mut(r).fill(0.0);
+            fu.row_mut(r).fill(0.0);
+            fu[(r, r - nq)] = 1.0;
+        }
+    }
+
     /// The formulas of the module doc with dynamic nalgebra matrices.
     #[allow(clippy::type_complexity)]
     fn reference(
@@ -548,14 +571,7 @@ mod tests {
     #[test]
     fn stack_kernel_matches_the_dynamic_formulas() {
         let (nx, nu) = (6, 2);
-        let mut seed = 7u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
-        let mut mat = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| rnd());
+        let mut mat = random_matrices(7);
         let spd = |a: DMatrix<f64>| &a * a.transpose() + DMatrix::identity(a.nrows(), a.nrows());
         for (with_gap, structured) in [(false, false), (true, false), (false, true), (true, true)] {
             let mut m = vec![
@@ -575,19 +591,8 @@ mod tests {
             ];
             let nq = 2 * nu;
             if structured {
-                // the augmented state's F_x = [[f_x, 0], [0, 0]], F_u = [[f_u], [I]]
-                for r in 0..nx {
-                    for c in 0..nx {
-                        if r >= nq || c >= nq {
-                            m[7][(r, c)] = 0.0;
-                        }
-                    }
-                    for c in 0..nu {
-                        if r >= nq {
-                            m[8][(r, c)] = if r - nq == c { 1.0 } else { 0.0 };
-                        }
-                    }
-                }
+                let (head, tail) = m.split_at_mut(8);
+                make_augmented(&mut head[7], &mut tail[0], nq);
             }
             let gap = mat(nx, 1).column(0).into_owned();
             let gap = with_gap.then_some(&gap);
@@ -714,42 +719,17 @@ mod tests {
     fn terminal_sweeps_match_the_formulas() {
         let (nx, nu, m, t) = (6, 2, 3, 5);
         let nq = 2 * nu;
-        let mut seed = 11u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
-        let mut mat = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| rnd());
+        let mut mat = random_matrices(11);
         let mut kd = Vec::new();
         let (mut chol, mut kff, mut kfb, mut gaps) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for _ in 0..t {
-            let mut fx = mat(nx, nx);
-            let mut fu = mat(nx, nu);
-            for r in 0..nx {
-                for c in 0..nx {
-                    if r >= nq || c >= nq {
-                        fx[(r, c)] = 0.0;
-                    }
-                }
-                for c in 0..nu {
-                    if r >= nq {
-                        fu[(r, c)] = if r - nq == c { 1.0 } else { 0.0 };
-                    }
-                }
-            }
+            let (mut fx, mut fu) = (mat(nx, nx), mat(nx, nu));
+            make_augmented(&mut fx, &mut fu, nq);
             kd.push(KnotDerivatives {
-                cost: 0.0,
-                lx: DVector::zeros(nx),
-                lu: DVector::zeros(nu),
-                lxx: DMatrix::zeros(nx, nx),
-                lux: DMatrix::zeros(nu, nx),
-                luu: DMatrix::zeros(nu, nu),
-                x_next: DVector::zeros(nx),
                 fx,
                 fu,
+                ..KnotDerivatives::zeros(nx, nu)
             });
             // a lower-triangular Cholesky factor with a positive diagonal
             let mut l = mat(nu, nu);
@@ -838,25 +818,12 @@ mod tests {
     fn linear_rollout_matches_the_formulas() {
         let (nx, nu, t) = (6, 2, 5);
         let nq = 2 * nu;
-        let mut seed = 5u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
-        let mut mat = |r: usize, c: usize| DMatrix::from_fn(r, c, |_, _| rnd());
+        let mut mat = random_matrices(5);
         let mut kd = Vec::new();
         let (mut kff, mut kfb, mut gaps) = (Vec::new(), Vec::new(), Vec::new());
         for _ in 0..t {
-            let mut fx = mat(nx, nx);
-            let mut fu = mat(nx, nu);
-            for r in nq..nx {
-                fx.row_mut(r).fill(0.0);
-                fx.column_mut(r).fill(0.0);
-                fu.row_mut(r).fill(0.0);
-                fu[(r, r - nq)] = 1.0;
-            }
+            let (mut fx, mut fu) = (mat(nx, nx), mat(nx, nu));
+            make_augmented(&mut fx, &mut fu, nq);
             kd.push(KnotDerivatives {
                 cost: 0.0,
                 lx: mat(nx, 1).column(0).into_owned(),

@@ -41,6 +41,9 @@
 //!   trial predictions capped at X iterations instead of 50 (0: the solver's own limit),
 //!   `gradient_ddec_X` / `gradient_dinc_X` with the Levenberg–Marquardt damping multiplied by
 //!   X after an accepted step instead of 0.3 / after a rejected one instead of 10,
+//!   `gradient_kfold_kheld_N` K-fold scored until N demonstrations are held out instead of 5,
+//!   `gradient_vfrac_X` with a share X of the demonstrations held out to choose λ instead of
+//!   0.25, `gradient_vseed_S` with the held-out choice seeded by S instead of 1,
 //!   a `_<setting>_X` suffix changes one setting of any gradient variant, e.g.
 //!   `gradient_kfold_mtol_0.001`)
 //! - `--variants rest,free` (default both)
@@ -157,6 +160,33 @@ fn algorithm(name: &str) -> Result<Algorithm, String> {
                 },
                 "ptol" => GradientIrlSettings {
                     prediction_tolerance: x,
+                    ..base
+                },
+                "kheld" => GradientIrlSettings {
+                    selection: match base.selection {
+                        Selection::KFold {
+                            folds,
+                            one_standard_error,
+                            ..
+                        } => Selection::KFold {
+                            folds,
+                            one_standard_error,
+                            min_held: value
+                                .parse()
+                                .map_err(|e| format!("--algorithms {other}: {e}"))?,
+                        },
+                        _ => return Err(format!("--algorithms {other}: not a K-fold variant")),
+                    },
+                    ..base
+                },
+                "vfrac" => GradientIrlSettings {
+                    validation_fraction: x,
+                    ..base
+                },
+                "vseed" => GradientIrlSettings {
+                    validation_seed: value
+                        .parse()
+                        .map_err(|e| format!("--algorithms {other}: {e}"))?,
                     ..base
                 },
                 "ddec" => GradientIrlSettings {

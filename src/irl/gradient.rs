@@ -662,15 +662,7 @@ impl Fit<'_> {
         let terms: Vec<Option<(DVector<f64>, DMatrix<f64>)>> = self
             .residuals(pred, settings)
             .into_par_iter()
-            .map(|t| {
-                // one transpose for both products; doubling is exact, so these are the bits
-                // of 2·(Jᵀr) and 2·(JᵀJ)
-                t.map(|(r, jac)| {
-                    let mut jt = jac.transpose();
-                    jt *= 2.0;
-                    (&jt * &r, &jt * &jac)
-                })
-            })
+            .map(|t| t.map(|(r, jac)| doubled_normal_equations(&r, &jac)))
             .collect();
         let mut g = DVector::zeros(n);
         let mut gn = DMatrix::zeros(n, n);
@@ -749,6 +741,44 @@ impl Fit<'_> {
     }
 }
 
+/// Column blocks of [`doubled_normal_equations`]'s Gram matrix.
+const GRAM_BLOCKS: usize = 4;
+
+/// `(2Jᵀr, 2JᵀJ)`, the gradient and Gauss–Newton matrix of `‖r‖²` for the residual `r` and
+/// its Jacobian `J` (rows × n). `2JᵀJ` is symmetric, so its upper block triangle is computed —
+/// [`GRAM_BLOCKS`] column blocks, block b's columns against the columns up to its end — and
+/// mirrored: about 5/8 of the full product's work. Doubling is exact and an entry and its
+/// mirror are the same products (`(2a)·b = (2b)·a`), and each block runs through the same
+/// matrix-multiply kernel as the full product (nalgebra hands both to `matrixmultiply` when
+/// every dimension exceeds 5; blocks only then), whose every entry is the same sequence of
+/// operations over the rows of `J` wherever it lies: so the bits of `2·(Jᵀr)` and `2·(JᵀJ)`
+/// computed whole.
+fn doubled_normal_equations(r: &DVector<f64>, jac: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
+    let mut jt = jac.transpose();
+    jt *= 2.0;
+    let g = &jt * r;
+    let n = jac.ncols();
+    let width = n.div_ceil(GRAM_BLOCKS);
+    // nalgebra runs its own loops, not matrixmultiply, when a dimension is 5 or less: then the
+    // full product (the last block is the narrowest)
+    const SMALL: usize = 5;
+    if jac.nrows() <= SMALL || width <= SMALL || n - (n - 1) / width * width <= SMALL {
+        let h = &jt * jac;
+        return (g, h);
+    }
+    let mut h = DMatrix::zeros(n, n);
+    for c0 in (0..n).step_by(width) {
+        let c1 = (c0 + width).min(n);
+        // rows 0…c1 of the columns c0…c1 (the diagonal block whole), and their mirror left of
+        // the diagonal block
+        let block = jt.rows(0, c1) * jac.columns(c0, c1 - c0);
+        h.view_mut((0, c0), (c1, c1 - c0)).copy_from(&block);
+        h.view_mut((c0, 0), (c1 - c0, c0))
+            .copy_from(&block.rows(0, c0).transpose());
+    }
+    (g, h)
+}
+
 /// Rescales `w` to `Σ w = n_windows` (the DOC is invariant to a common factor).
 fn normalise(w: &mut DVector<f64>, n_windows: usize) {
     let total = w.sum();
@@ -787,7 +817,7 @@ fn approximate_loo(
     let mut h_all = DMatrix::zeros(n, n);
     let per: Vec<(DVector<f64>, DMatrix<f64>)> = terms
         .iter()
-        .map(|(r, j)| (2.0 * j.transpose() * r, 2.0 * j.transpose() * j))
+        .map(|(r, j)| doubled_normal_equations(r, j))
         .collect();
     for (g, h) in &per {
         g_all += g;
@@ -1978,6 +2008,53 @@ mod tests {
                 assert!(((gp.1[k] - gm.1[k]) / (2.0 * eps) - h[(j, k)]).abs() < 1e-6);
             }
         }
+    }
+
+    /// `doubled_normal_equations` gives the bits of the whole products `2·(Jᵀr)` and
+    /// `2·(JᵀJ)` (nalgebra's, what the fits used before), for shapes on both sides of the
+    /// small-dimension switch, with a last block narrower than the others, and with more rows
+    /// than matrixmultiply's depth blocking (256) and columns beyond one of its panels; and it
+    /// is symmetric with the mirrored entries the computed ones.
+    #[test]
+    fn the_blocked_normal_equations_are_the_whole_products() {
+        use rand::{rngs::StdRng, RngExt, SeedableRng};
+        let mut rng = StdRng::seed_from_u64(11);
+        let mut next = || rng.random_range(-1.0..1.0);
+        let mut blocked_shapes = 0;
+        for &(rows, n) in &[
+            (1, 1),
+            (4, 30),
+            (30, 4),
+            (12, 23),
+            (12, 24),
+            (12, 26),
+            (12, 27),
+            (40, 37),
+            (320, 280),
+            (613, 91),
+            (7, 300),
+        ] {
+            let jac = DMatrix::from_fn(rows, n, |_, _| next());
+            let r = DVector::from_fn(rows, |_, _| next());
+            let (g, h) = doubled_normal_equations(&r, &jac);
+            let mut jt = jac.transpose();
+            jt *= 2.0;
+            let (g_whole, h_whole) = (&jt * &r, &jt * &jac);
+            let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                g.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                g_whole.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                "{rows} × {n}: gradient"
+            );
+            assert_eq!(bits(&h), bits(&h_whole), "{rows} × {n}: Gram matrix");
+            assert_eq!(h, h.transpose(), "{rows} × {n}");
+            let width = n.div_ceil(GRAM_BLOCKS);
+            if rows > 5 && width > 5 && n - (n - 1) / width * width > 5 {
+                blocked_shapes += 1;
+            }
+        }
+        // the blocked path ran (not only the fallback to the whole product)
+        assert!(blocked_shapes >= 5, "{blocked_shapes}");
     }
 
     /// Linear residuals `r_e = A_e w − b_e` with a ridge prior: the constrained (Σ w = 1)

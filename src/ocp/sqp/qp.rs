@@ -107,6 +107,13 @@ pub(crate) struct QpSubproblem {
     pub(crate) prof: Profiler,
 }
 
+/// Clarabel's Ruiz equilibration passes over the KKT data of each QP (its default 10). The
+/// OCP's QPs are already scaled by their units (rad, rad/s, N·m): with 3 passes the 16 reference
+/// DOCs take 6.7 % fewer instructions in SQP (the median ones 4 %, b_strong 8 %) and as many of
+/// 993 random reachable problems converge from the default guess (965); 1 or 2 passes, or none,
+/// save 6–9 % but lose one to three of them ("Benchmarks", twenty-second step).
+const EQUILIBRATION_PASSES: u32 = 3;
+
 /// CSC matrix from triplets (no duplicates) and, for every triplet, its position in `nzval`.
 fn csc_from_triplets(
     m: usize,
@@ -245,6 +252,7 @@ impl QpSubproblem {
             tol_ktratio: tolerance.sqrt().min(1e-6),
             max_iter,
             iterative_refinement_enable: refine,
+            equilibrate_max_iter: EQUILIBRATION_PASSES,
             ..DefaultSettings::default()
         };
         Self {

@@ -10,7 +10,9 @@ use serde::{Deserialize, Serialize};
 /// `φ = vᵀ M(q) v = Σ_i v_iᵀ I_i v_i` (J): the body twists `v_i(q, v)` weighted by the body
 /// spatial inertias. Gradient `2 Σ_i J_iᵀ I_i v_i = (∂(vᵀMv)/∂q, 2Mv)`, with `J_i = ∂v_i/∂(q, v)`
 /// the body-twist Jacobians of the derivative pass. Gauss–Newton curvature `2 Σ_i J_iᵀ I_i J_i`,
-/// i.e. of the residual `r = (I_i^{1/2} v_i)_i`.
+/// i.e. of the residual `r = (I_i^{1/2} v_i)_i`. On a planar serial chain (the arm) the same
+/// gradient and curvature come from the derivative pass's subtree inertias in planar algebra
+/// (`Model::planar_kinetic_gauss_newton`), equal to round-off.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Geodesic {}
@@ -63,6 +65,17 @@ impl Feature for Geodesic {
         let z = ctx.variables();
         let n = z.nv;
         let d = ctx.data;
+        let ld = hessian.nrows();
+        // a planar chain (the arm): the same sums in planar algebra over subtree inertias
+        if ctx.model.planar_kinetic_gauss_newton(
+            d,
+            weight,
+            gradient.as_mut_slice(),
+            hessian.as_mut_slice(),
+            ld,
+        ) {
+            return self.value(ctx);
+        }
         // column a < n: ∂/∂q_a, a ≥ n: ∂/∂v_(a−n); z.q() = 0 and z.v() = n, so z-index = a
         let twist = |i: usize, a: usize| {
             if a < n {
@@ -76,7 +89,6 @@ impl Feature for Geodesic {
         // the sums unchanged — they start at +0 and a sum of finite floats is never −0 — so they
         // are skipped: per body, the directions that move it are gathered first.
         const MAX_DIRECTIONS: usize = 16;
-        let ld = hessian.nrows();
         let (g, hs) = (gradient.as_mut_slice(), hessian.as_mut_slice());
         let mut dirs = [(0usize, Motion::zero()); MAX_DIRECTIONS];
         for i in 0..n {

@@ -505,9 +505,11 @@ fn bits(m: &[f64]) -> Vec<u64> {
 /// joints that are neither the body's nor its ancestors'). Its gradient and Hessian are the
 /// dense sum over every body and direction pair (the former loop, written out here) to the
 /// bit, starting from zero buffers and from buffers holding other features' sums, on a chain
-/// (the arm, the UR5) and a branching tree.
+/// (the UR5) and a branching tree; on a planar chain (the arm), which sums over subtree
+/// inertias in planar algebra instead (`Model::planar_kinetic_gauss_newton`), to round-off
+/// (1e-13 of the largest entry), its Hessian exactly symmetric.
 #[test]
-fn geodesic_sparse_accumulation_equals_the_dense_sum_bitwise() {
+fn geodesic_accumulation_equals_the_dense_sum() {
     let mut rng = StdRng::seed_from_u64(19);
     let geodesic = feature("geodesic");
     for robot in ["arm2dof.urdf", "ur5_robot.urdf", "tree_test.urdf"] {
@@ -552,6 +554,21 @@ fn geodesic_sparse_accumulation_equals_the_dense_sum_bitwise() {
                 (g, h, wg, wh)
             });
             let tag = format!("{robot} #{trial}");
+            if Data::<f64>::new(&model).uses_planar_algorithms() {
+                let scale = want_h.amax().max(want_g.amax());
+                assert!(
+                    (&got_g - &want_g).amax() <= 1e-13 * scale,
+                    "{tag}: gradient {got_g} against {want_g}"
+                );
+                assert!(
+                    (&got_h - &want_h).amax() <= 1e-13 * scale,
+                    "{tag}: Hessian {got_h} against {want_h}"
+                );
+                assert_eq!(got_h, got_h.transpose(), "{tag}: symmetry");
+                // the planar sums are not the dense ones' bits (else this test checks nothing)
+                assert_ne!(bits(got_h.as_slice()), bits(want_h.as_slice()), "{tag}");
+                continue;
+            }
             assert_eq!(
                 bits(got_g.as_slice()),
                 bits(want_g.as_slice()),

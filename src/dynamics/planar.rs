@@ -334,6 +334,42 @@ impl<T: RealField + Copy> PlanarChain<T> {
     }
 }
 
+impl PlanarChain<f64> {
+    /// [`Model::planar_kinetic_gauss_newton`] for `n` bodies (a literal where the caller
+    /// dispatches on it).
+    #[inline(always)]
+    fn kinetic_gauss_newton_n(
+        &self,
+        n: usize,
+        weight: f64,
+        gradient: &mut [f64],
+        hessian: &mut [f64],
+        ld: usize,
+    ) {
+        let two_w = 2.0 * weight;
+        // direction a < n: q_a (twist β_a), else q̇_(a−n) (twist S_(a−n)); its joint
+        let direction = |a: usize| {
+            if a < n {
+                (self.bodies[a].beta, a)
+            } else {
+                (self.bodies[a - n].s, a - n)
+            }
+        };
+        for a in 0..2 * n {
+            let (ta, ja) = direction(a);
+            gradient[a] += two_w * ta.dot(self.bodies[ja].h);
+            for b in a..2 * n {
+                let (tb, jb) = direction(b);
+                let v = two_w * ta.dot(self.bodies[ja.max(jb)].composite.mul(tb));
+                hessian[a * ld + b] += v;
+                if a != b {
+                    hessian[b * ld + a] += v;
+                }
+            }
+        }
+    }
+}
+
 impl Model {
     /// The joint-space mass matrix of a planar serial chain in planar algebra, at the
     /// configuration of the last [`Model::forward_kinematics`]: `M_ji = M_ij = S_j·(I^C_i S_i)`
@@ -434,6 +470,36 @@ impl Model {
             ddq[i] = a;
             data_tau[i] = tau[i];
         }
+        true
+    }
+
+    /// The Gauss–Newton derivatives of the kinetic metric `φ = vᵀM(q)v = Σ_i v_i·(I_i v_i)` of a
+    /// planar serial chain, from the last [`Model::planar_derivatives_pass`] on `data` (at the
+    /// knot's `(q, v)`): in the world basis the twist Jacobians are `∂v_i/∂q_j = β_j` and
+    /// `∂v_i/∂q̇_j = S_j` for every body i of joint j's subtree (zero otherwise), so with the
+    /// subtree inertias `I^C_j = Σ_{l≥j} I_l` and momenta `H_j = Σ_{l≥j} I_l v_l` of the pass,
+    /// the gradient is `2 β_j·H_j` (q_j) and `2 S_j·H_j` (q̇_j), and the Gauss–Newton matrix
+    /// `2 Σ_i J_iᵀ I_i J_i` has the entry `2 t_a·(I^C_k t_b)` for directions a, b (twists
+    /// `t_a`, `t_b` of joints `j_a`, `j_b`) with `k = max(j_a, j_b)`. Adds `weight` times them
+    /// to `gradient[..2n]` and to the leading 2n × 2n block of `hessian` (column-major, leading
+    /// dimension `ld`), both triangles the same numbers. Returns false (nothing added) unless
+    /// `data` runs the planar algorithms.
+    pub(crate) fn planar_kinetic_gauss_newton(
+        &self,
+        data: &Data<f64>,
+        weight: f64,
+        gradient: &mut [f64],
+        hessian: &mut [f64],
+        ld: usize,
+    ) -> bool {
+        let Some(chain) = data.planar.as_ref() else {
+            return false;
+        };
+        let n = self.nv();
+        with_literal_nv!(
+            n,
+            chain.kinetic_gauss_newton_n(n, weight, gradient, hessian, ld)
+        );
         true
     }
 

@@ -565,7 +565,7 @@ fn geodesic_accumulation_equals_the_dense_sum() {
                     "{tag}: Hessian {got_h} against {want_h}"
                 );
                 assert_eq!(got_h, got_h.transpose(), "{tag}: symmetry");
-                // the planar sums are not the dense ones' bits (else this test checks nothing)
+                // the planar path ran: its sums are not the dense loop's bits
                 assert_ne!(bits(got_h.as_slice()), bits(want_h.as_slice()), "{tag}");
                 continue;
             }

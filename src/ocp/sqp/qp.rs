@@ -109,7 +109,7 @@ pub(crate) struct QpSubproblem {
 
 /// Clarabel's Ruiz equilibration passes over the KKT data of each QP (its default 10). The
 /// OCP's QPs are already scaled by their units (rad, rad/s, N·m): with 3 passes the 16 reference
-/// DOCs take 6.7 % fewer instructions in SQP (the median ones 4 %, b_strong 8 %) and as many of
+/// DOCs take 6.5 % fewer instructions in SQP (the median ones 4 %, b_strong 8 %) and as many of
 /// 993 random reachable problems converge from the default guess (965); 1 or 2 passes, or none,
 /// save 6–9 % but lose one to three of them ("Benchmarks", twenty-second step).
 const EQUILIBRATION_PASSES: u32 = 3;

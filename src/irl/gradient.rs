@@ -759,10 +759,7 @@ fn doubled_normal_equations(r: &DVector<f64>, jac: &DMatrix<f64>) -> (DVector<f6
     let g = &jt * r;
     let n = jac.ncols();
     let width = n.div_ceil(GRAM_BLOCKS);
-    // nalgebra runs its own loops, not matrixmultiply, when a dimension is 5 or less: then the
-    // full product (the last block is the narrowest)
-    const SMALL: usize = 5;
-    if jac.nrows() <= SMALL || width <= SMALL || n - (n - 1) / width * width <= SMALL {
+    if !gram_in_blocks(jac.nrows(), n) {
         let h = &jt * jac;
         return (g, h);
     }
@@ -777,6 +774,16 @@ fn doubled_normal_equations(r: &DVector<f64>, jac: &DMatrix<f64>) -> (DVector<f6
             .copy_from(&block.rows(0, c0).transpose());
     }
     (g, h)
+}
+
+/// Whether [`doubled_normal_equations`] splits the Gram matrix of a `rows × n` Jacobian into
+/// column blocks: only when every product dimension exceeds 5 (below that nalgebra runs its own
+/// loops, not matrixmultiply, so blocks would not keep the bits); the last block is the
+/// narrowest.
+fn gram_in_blocks(rows: usize, n: usize) -> bool {
+    const SMALL: usize = 5;
+    let width = n.div_ceil(GRAM_BLOCKS);
+    rows > SMALL && width > SMALL && n - (n - 1) / width * width > SMALL
 }
 
 /// Rescales `w` to `Σ w = n_windows` (the DOC is invariant to a common factor).
@@ -2048,8 +2055,7 @@ mod tests {
             );
             assert_eq!(bits(&h), bits(&h_whole), "{rows} × {n}: Gram matrix");
             assert_eq!(h, h.transpose(), "{rows} × {n}");
-            let width = n.div_ceil(GRAM_BLOCKS);
-            if rows > 5 && width > 5 && n - (n - 1) / width * width > 5 {
+            if gram_in_blocks(rows, n) {
                 blocked_shapes += 1;
             }
         }

@@ -52,6 +52,32 @@ pub fn mat_t_vec<T: RealField + Copy>(m: &Matrix3<T>, x: &Vector3<T>) -> Vector3
     )
 }
 
+/// The parallel-axis term `m (|d|² 1 − d dᵀ)` (kg·m²) of a rotational inertia moved by `d` (m),
+/// written out entry by entry as nalgebra's `(1·|d|² − d dᵀ)·m` computes it (the same bits in
+/// `f64`). Not left to nalgebra's outer product: built for x86-64-v3 (`-C target-cpu`) by
+/// rustc 1.95 / LLVM 22, that product came out with `d_z²` in place of `d_y d_z` where it was
+/// inlined into the model's set-up (the UR5's inertias about the joint origins wrong; with
+/// LLVM's SLP vectoriser off it was right): README, "Install".
+#[inline(always)]
+pub fn parallel_axis<T: RealField + Copy>(d: &Vector3<T>, m: T) -> Matrix3<T> {
+    let dd = d.dot(d);
+    let entry = |a: usize, b: usize| {
+        let diagonal = if a == b { dd } else { T::zero() };
+        (diagonal - d[a] * d[b]) * m
+    };
+    Matrix3::new(
+        entry(0, 0),
+        entry(0, 1),
+        entry(0, 2),
+        entry(1, 0),
+        entry(1, 1),
+        entry(1, 2),
+        entry(2, 0),
+        entry(2, 1),
+        entry(2, 2),
+    )
+}
+
 /// `a b` column by column with [`mat_vec`].
 #[inline(always)]
 pub fn mat_mat<T: RealField + Copy>(a: &Matrix3<T>, b: &Matrix3<T>) -> Matrix3<T> {
@@ -377,7 +403,7 @@ impl<T: RealField + Copy> SpatialInertia<T> {
             };
         }
         let com = (self.com * self.mass + other.com * other.mass) / mass;
-        let shift = |d: Vector3<T>, m: T| (Matrix3::identity() * d.dot(&d) - d * d.transpose()) * m;
+        let shift = |d: Vector3<T>, m: T| parallel_axis(&d, m);
         SpatialInertia {
             mass,
             com,
@@ -390,9 +416,7 @@ impl<T: RealField + Copy> SpatialInertia<T> {
 
     /// Rotational inertia about the frame's origin: `I_o = I_c + m(|c|² 1 − c cᵀ)`.
     pub fn inertia_about_origin(&self) -> Matrix3<T> {
-        self.inertia_com
-            + (Matrix3::identity() * self.com.dot(&self.com) - self.com * self.com.transpose())
-                * self.mass
+        self.inertia_com + parallel_axis(&self.com, self.mass)
     }
 
     /// Casts an `f64` inertia into scalar type `T`.
@@ -543,8 +567,9 @@ fn symmetric_from<T: RealField + Copy>(entry: impl Fn(usize, usize) -> T) -> Mat
 mod tests {
     use super::*;
 
-    /// The written-out products are nalgebra's to the bit in `f64` (so replacing them changed no
-    /// result), on random matrices and vectors over several magnitudes.
+    /// The written-out products (and the parallel-axis term) are nalgebra's to the bit in `f64`
+    /// (so replacing them changed no result), on random matrices and vectors over several
+    /// magnitudes.
     #[test]
     fn written_out_products_equal_nalgebra_bitwise() {
         let mut seed = 7u64;
@@ -566,6 +591,19 @@ mod tests {
                 bits((a.transpose() * x).as_slice())
             );
             assert_eq!(bits(mat_mat(&a, &b).as_slice()), bits((a * b).as_slice()));
+            // the parallel-axis term, also with zero components (a centre of mass on an axis)
+            let m = next().abs();
+            for d in [
+                x,
+                Vector3::new(0.0, 0.0, x[2]),
+                Vector3::new(-0.0, x[1], 0.0),
+            ] {
+                let nalgebra = (Matrix3::identity() * d.dot(&d) - d * d.transpose()) * m;
+                assert_eq!(
+                    bits(parallel_axis(&d, m).as_slice()),
+                    bits(nalgebra.as_slice())
+                );
+            }
         }
     }
 

@@ -129,3 +129,38 @@ fn double_pendulum_matches_pinocchio() {
 fn tree_test_matches_pinocchio() {
     check_robot("tree_test_dynamics.json");
 }
+
+/// The inertias about the joint origins that `Data::new` sets up (the derivative pass's
+/// `I_o = I_c + m(|c|² 1 − c cᵀ)`, kg·m²) equal that formula summed in plain loops, on every
+/// test robot and the human arm. (Built for x86-64-v3 by rustc 1.95, nalgebra's outer product
+/// `c cᵀ` there came out with `c_z²` in place of `c_y c_z`: README, "Benchmarks", twenty-third
+/// step; this names the quantity that was wrong.)
+#[test]
+fn origin_inertias_are_the_parallel_axis_formula() {
+    let human_arm = concat!(env!("CARGO_MANIFEST_DIR"), "/robots/human_arm_planar.urdf");
+    for file in [
+        data_path("robots/arm2dof.urdf"),
+        data_path("robots/ur5_robot.urdf"),
+        data_path("robots/tree_test.urdf"),
+        human_arm.into(),
+    ] {
+        let model = load_urdf(&file).unwrap();
+        let data = Data::<f64>::new(&model);
+        for (i, (body, origin)) in data.inertia.iter().zip(&data.inertia_origin).enumerate() {
+            let c = body.com;
+            let cc: f64 = (0..3).map(|k| c[k] * c[k]).sum();
+            for a in 0..3 {
+                for b in 0..3 {
+                    let delta = if a == b { 1.0 } else { 0.0 };
+                    let want = body.inertia_com[(a, b)] + body.mass * (delta * cc - c[a] * c[b]);
+                    let got = origin.inertia_origin[(a, b)];
+                    assert!(
+                        (got - want).abs() <= 1e-12 * (1.0 + want.abs()),
+                        "{}: body {i} entry ({a}, {b}): {got} against {want}",
+                        file.display()
+                    );
+                }
+            }
+        }
+    }
+}

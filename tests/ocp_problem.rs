@@ -140,6 +140,17 @@ fn bad_values_name_the_file_and_key() {
         ),
         ("horizon = 100", "horizon = 100\nhorizn = 3", &["horizn"]),
         ("horizon = 100", "horizon = 0", &["horizon"]),
+        // a horizon the solvers could not allocate is refused up front (it aborted before)
+        (
+            "horizon = 100",
+            "horizon = 1000000000000",
+            &["horizon", "at most 100000"],
+        ),
+        (
+            "horizon = 100",
+            "horizon = 100001",
+            &["horizon", "at most 100000"],
+        ),
     ];
     for (from, to, needles) in cases {
         assert!(VALID.contains(from), "test case pattern {from}");
@@ -155,6 +166,13 @@ fn bad_values_name_the_file_and_key() {
         "windows = [[1, 1, 1, 1, 1, 1, 1], [1, 1, 1, 1, 1, 1, 1]]",
     );
     assert!(load(&many).unwrap_err().contains("windows"));
+    // the longest horizon accepted
+    let longest = load(&VALID.replace(
+        "horizon = 100",
+        &format!("horizon = {}", moirl::ocp::MAX_HORIZON),
+    ))
+    .unwrap();
+    assert_eq!(longest.horizon, 100_000);
     // a malformed robot
     let err = load(&VALID.replace("ROBOT", "/nonexistent/arm.urdf")).unwrap_err();
     assert!(err.contains("/nonexistent/arm.urdf"), "{err}");

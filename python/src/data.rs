@@ -8,7 +8,7 @@ use moirl::cli::{LearnArgs, Progress, RunControl};
 use moirl::data::simulate::{default_postures, OutputFormat, Preset};
 use moirl::data::{Anthropometrics, Recording, SimulateOptions};
 use moirl::study::{LoadedRun, StudyConfig, StudyModel};
-use pyo3::exceptions::{PyRuntimeWarning, PyValueError};
+use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeWarning, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
 use std::path::PathBuf;
@@ -374,6 +374,14 @@ pub fn learn(
         Some(p) => protocol_names(p)?,
         None => vec!["sipi".to_string()],
     };
+    for (argument, path) in [("dataset", Some(&dataset)), ("study", study.as_ref())] {
+        if let Some(path) = path.filter(|p| !p.exists()) {
+            return Err(PyFileNotFoundError::new_err(format!(
+                "{argument}: {}: no such file or folder",
+                path.display()
+            )));
+        }
+    }
     let args = LearnArgs {
         dataset: dataset.clone(),
         protocol: protocols,

@@ -299,6 +299,19 @@ pub fn human_arm(sex: &str, mass: f64, upper_arm: f64, forearm: f64, hand: f64) 
             )))
         }
     };
+    // the arguments' own names in the errors (the model's check names its fields)
+    for (argument, value, unit) in [
+        ("mass", mass, "kg"),
+        ("upper_arm", upper_arm, "m"),
+        ("forearm", forearm, "m"),
+        ("hand", hand, "m"),
+    ] {
+        if !(value.is_finite() && value > 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "{argument}: {value} {unit}: must be finite and positive"
+            )));
+        }
+    }
     let a = ArmAnthropometrics {
         sex,
         body_mass: mass,

@@ -16,7 +16,7 @@ use numpy::ndarray::{ArrayD, IxDyn};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayDyn};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyString};
+use pyo3::types::{PyBytes, PyDict, PyMapping, PyString};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
@@ -37,6 +37,17 @@ fn model_of(p: &OcpProblem) -> &Model {
 
 /// A feature list from Python: dicts `{"type": name, parameters…}` or bare names.
 fn feature_set(features: &Bound<'_, PyAny>) -> PyResult<FeatureSet> {
+    // a str or bytes iterates over its characters and a mapping over its keys (its values,
+    // the parameters, would be dropped): only a sequence of items is a feature list
+    if features.is_instance_of::<PyString>()
+        || features.is_instance_of::<PyBytes>()
+        || features.cast::<PyMapping>().is_ok()
+    {
+        return Err(PyValueError::new_err(format!(
+            "features: expected a list of dicts or names, got a {}",
+            features.get_type().name()?
+        )));
+    }
     let mut list = Vec::new();
     for (i, item) in features
         .try_iter()

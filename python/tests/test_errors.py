@@ -102,3 +102,22 @@ def test_a_malformed_file_is_a_value_error_with_the_rust_text(tmp_path):
     bad.write_text('robot = "x.urdf"\ndt = "fast"\n')
     with pytest.raises(ValueError, match="bad.toml"):
         moirl.Problem.from_toml(bad)
+
+
+def test_arguments_that_were_accepted_wrongly(tmp_path):
+    # a horizon the solvers cannot allocate: an error, not an aborted interpreter
+    with pytest.raises(ValueError, match="horizon.*at most 100000"):
+        moirl.Problem(**kwargs(horizon=10**12))
+    # a dict would have given its keys and dropped the parameters; a str its characters
+    with pytest.raises(ValueError, match="^features: expected a list of dicts or names, got a dict"):
+        moirl.Problem(**kwargs(features={"energy": {"epsilon": 0.5}, "torque": {}}))
+    with pytest.raises(ValueError, match="^features: expected a list of dicts or names, got a str"):
+        moirl.Problem(**kwargs(features="torque", weights=[1.0]))
+    # the keyword's own name in the error
+    with pytest.raises(ValueError, match="^mass: 0 kg: must be finite and positive"):
+        moirl.human_arm(sex="male", mass=0.0, upper_arm=0.3, forearm=0.25, hand=0.18)
+    # a missing study file is a missing file; no protocol is an error, not an empty run
+    with pytest.raises(FileNotFoundError, match="^study: .*missing.toml"):
+        moirl.learn(tmp_path, "sipi", out=tmp_path / "run", study=tmp_path / "missing.toml", quiet=True)
+    with pytest.raises(ValueError, match="name at least one of sdpd"):
+        moirl.learn(tmp_path, [], out=tmp_path / "run2", quiet=True)

@@ -17,6 +17,7 @@ pub mod sqp;
 pub use evaluation::{KnotDerivatives, Multipliers, ProblemWorkspace};
 pub use problem::{
     axis_index, axis_name, parse_axes, Bounds, OcpProblem, TargetValue, TerminalConstraint,
+    MAX_HORIZON,
 };
 pub use profile::SolveProfile;
 pub use registry::{solver_by_name, SolverChoice, SOLVER_NAMES};

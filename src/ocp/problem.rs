@@ -122,6 +122,12 @@ pub struct Bounds {
 
 /// A direct optimal control problem over T running knots of `dynamics`.
 ///
+/// The longest horizon [`OcpProblem::new`] accepts, in running knots: 100 s at 1 kHz. A bound
+/// on what the solvers allocate (their buffers grow linearly with T), so that a mistyped
+/// horizon is an error naming the field rather than an allocation failure that aborts the
+/// process.
+pub const MAX_HORIZON: usize = 100_000;
+
 /// The solver state is `(q, v, p)` with `p` the previous torque (`p⁺ = u`,
 /// `p_0 = rnea(q0, v0, 0)`, `g(q0)` at rest), so torque change is Markovian;
 /// `x_0 = (q0, v0, p_0)`.
@@ -341,7 +347,7 @@ impl OcpProblem {
         Ok(problem)
     }
 
-    /// Builds and validates a problem: dimensions, finiteness, `q_lower ≤ q0 ≤ q_upper`,
+    /// Builds and validates a problem: `1 ≤ T ≤` [`MAX_HORIZON`], dimensions, finiteness, `q_lower ≤ q0 ≤ q_upper`,
     /// positive speed and torque limits, `1 ≤ N_w ≤ T`, non-negative weights matching the features.
     /// Errors use the file label `<problem>`.
     pub fn new(
@@ -364,6 +370,12 @@ impl OcpProblem {
             return Err(field(
                 "horizon",
                 "at least one running knot is needed".into(),
+            ));
+        }
+        if horizon > MAX_HORIZON {
+            return Err(field(
+                "horizon",
+                format!("{horizon} knots: at most {MAX_HORIZON}"),
             ));
         }
         model

@@ -217,6 +217,42 @@ fn every_mistake_names_the_file_and_key() {
             "[algorithm.gradient]\nshrinkage = { validated = [0.1, -1.0] }",
             &["algorithm.gradient.shrinkage"],
         ),
+        // settings of another algorithm than the named one
+        (
+            "[algorithm]\nname = \"gradient\"\nall_samples = true",
+            &["algorithm.all_samples", "MO-IRL"],
+        ),
+        (
+            "[algorithm]\nname = \"bilevel\"\nsmoothness = 0.5",
+            &["algorithm.smoothness", "gradient IRL"],
+        ),
+        // the sensitivity settings of gradient IRL are checked
+        (
+            "[algorithm.gradient]\nsensitivity = { stationarity_tolerance = -1.0 }",
+            &["algorithm.gradient", "sensitivity.stationarity_tolerance"],
+        ),
+        (
+            "[algorithm.gradient]\nsensitivity = { hessian_step = 0.0 }",
+            &["algorithm.gradient", "sensitivity.hessian_step"],
+        ),
+        (
+            "[algorithm.gradient]\nsensitivity = { pivot_tolerance = nan }",
+            &["algorithm.gradient", "sensitivity.pivot_tolerance"],
+        ),
+        // a misspelt key inside the K-fold selection
+        (
+            "[algorithm.gradient]\nselection = { k_fold = { folds = 3, one_standard_eror = true } }",
+            &["algorithm.gradient", "one_standard_eror"],
+        ),
+        // a non-finite feature parameter: the feature's own check, with its index
+        (
+            "[[features]]\ntype = \"torque\"\n[[features]]\ntype = \"energy\"\nepsilon = nan",
+            &["features", "epsilon", "NaN"],
+        ),
+        (
+            "[[features]]\ntype = \"energy\"\nepsilon = inf",
+            &["features", "epsilon", "inf"],
+        ),
         ("[simulate]\nseed = 1", &["study.toml", "simulate"]),
         ("not toml at all", &["study.toml"]),
     ];
@@ -1073,6 +1109,9 @@ fn a_gradient_table_sets_gradient_irl_over_its_defaults() {
     use moirl::irl::{GradientIrlSettings, Selection, Shrinkage, VelocityWeight};
     let read = |text: &str| parse(text).unwrap().algorithm.gradient;
     assert_eq!(read("[algorithm]\nname = \"gradient\""), None);
+    // gradient IRL has a smoothness too
+    let smooth = parse("[algorithm]\nname = \"gradient\"\nsmoothness = 0.5").unwrap();
+    assert_eq!(smooth.algorithm.smoothness, Some(0.5));
     let set = read(
         "[algorithm]\nname = \"gradient\"\n[algorithm.gradient]\n\
          velocity_weight = { fixed = 1.0 }\nshrinkage = { fixed = 0.1 }\n\
@@ -1093,4 +1132,74 @@ fn a_gradient_table_sets_gradient_irl_over_its_defaults() {
     // an empty table is the default algorithm, not the pre-prior one serde's defaults give
     assert_eq!(read("[algorithm.gradient]\n").unwrap(), default);
     assert_ne!(default, GradientIrlSettings::unregularised());
+}
+
+/// A study file's algorithm settings that the algorithm which runs would not use are refused
+/// by `learn`, naming the key (or the flag) and the algorithm; they were ignored or blamed on
+/// a flag nobody passed before.
+#[test]
+fn learn_refuses_settings_of_another_algorithm() {
+    let data = tiny_dataset("algorithm-checks");
+    let dir = temp("algorithm-checks-study");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cases: &[(&str, &[&str], &[&str])] = &[
+        // no name: the default, gradient IRL, runs
+        (
+            "[algorithm]\nvariant = \"literal\"\n",
+            &[],
+            &["study.toml: algorithm.variant", "MO-IRL", "gradient"],
+        ),
+        (
+            "[algorithm]\nall_samples = true\n",
+            &[],
+            &["study.toml: algorithm.all_samples", "MO-IRL"],
+        ),
+        (
+            "[algorithm.gradient]\nlength_scale = 0.2\n",
+            &["--algorithm", "moirl"],
+            &[
+                "study.toml: algorithm.gradient",
+                "gradient IRL",
+                "--algorithm",
+            ],
+        ),
+        (
+            "[algorithm]\nname = \"moirl\"\nsmoothness = 0.5\n",
+            &["--algorithm", "bilevel"],
+            &["study.toml: algorithm.smoothness", "bilevel"],
+        ),
+        (
+            "[task]\nrest = true\n",
+            &["--all-samples"],
+            &["--all-samples", "MO-IRL"],
+        ),
+        (
+            "[task]\nrest = true\n",
+            &["--algorithm", "bilevel", "--smoothness", "0.5"],
+            &["--smoothness", "bilevel"],
+        ),
+    ];
+    for (i, (text, flags, needles)) in cases.iter().enumerate() {
+        let study = dir.join("study.toml");
+        std::fs::write(&study, text).unwrap();
+        let out = dir.join(format!("run{i}"));
+        let mut args = vec![
+            "learn",
+            "--dataset",
+            s(&data),
+            "--protocol",
+            "sipi",
+            "--study",
+            s(&study),
+            "--out",
+            s(&out),
+            "--quiet",
+        ];
+        args.extend_from_slice(flags);
+        let err = refused(&args);
+        for n in *needles {
+            assert!(err.contains(n), "{text} {flags:?}: '{n}' not in: {err}");
+        }
+        assert!(!out.join("run.json").exists(), "{text}: a run was started");
+    }
 }

@@ -617,7 +617,7 @@ pub fn finish_run(out: &Path, run: &LoadedRun, control: &RunControl) -> CliResul
     Ok(())
 }
 
-/// The protocols of `--protocol` (and `--baseline`), in order, without repeats.
+/// The protocols of `--protocol` (and `--baseline`), in order, without repeats; at least one.
 pub fn parse_protocols(names: &[String], baseline: bool) -> Result<Vec<Protocol>, String> {
     let mut protocols: Vec<Protocol> = Vec::new();
     for n in names {
@@ -638,6 +638,9 @@ pub fn parse_protocols(names: &[String], baseline: bool) -> Result<Vec<Protocol>
     if baseline && !protocols.contains(&Protocol::Baseline) {
         protocols.push(Protocol::Baseline);
     }
+    if protocols.is_empty() {
+        return Err("--protocol: name at least one of sdpd, sdpi, sipi, baseline".into());
+    }
     Ok(protocols)
 }
 
@@ -648,7 +651,16 @@ pub fn run_learn(args: LearnArgs) -> CliResult {
         if !args.control.quiet {
             println!("{}", study::run_summary(&run));
         }
-        failed_fits(&run)?;
+        match args.shard {
+            // a shard's task does not fail for a failed fit (its own or another shard's
+            // that shares the folder): the merge job reports them (README, "On a cluster")
+            Some(shard) if shard != Shard::ALL => {
+                if let Err(e) = failed_fits(&run) {
+                    eprintln!("warning: {e}");
+                }
+            }
+            _ => failed_fits(&run)?,
+        }
     }
     Ok(())
 }
@@ -669,7 +681,7 @@ pub fn learn(
     // a flag wins over the study file; the study file's keys are named in its errors
     let source = |flag: bool, key: &str| {
         if flag {
-            format!("--{key}")
+            format!("--{}", key.replace('_', "-"))
         } else {
             format!("{}algorithm.{key}", study.label())
         }
@@ -707,11 +719,38 @@ pub fn learn(
         .clone()
         .or_else(|| choice.name.clone())
         .unwrap_or_else(|| "gradient".into());
-    if variant_name != "robust" && algorithm_name != "moirl" {
-        return Err(format!(
-            "--variant {variant_name}: a variant of MO-IRL; add --algorithm moirl (the default algorithm is gradient)"
+    // settings of another algorithm than the one that runs are refused, not ignored
+    let not_for = |key: &str, flag: bool, owner: &str| -> Box<dyn std::error::Error> {
+        format!(
+            "{}: a setting of {owner}, but the algorithm is {algorithm_name} ({}; the default algorithm is gradient)",
+            source(flag, key),
+            if args.algorithm.is_some() {
+                "--algorithm".to_string()
+            } else if choice.name.is_some() {
+                format!("{}algorithm.name", study.label())
+            } else {
+                "neither --algorithm nor algorithm.name given".to_string()
+            }
         )
-        .into());
+        .into()
+    };
+    if algorithm_name != "moirl" {
+        if args.variant.is_some() || choice.variant.is_some() {
+            return Err(not_for("variant", args.variant.is_some(), "MO-IRL"));
+        }
+        if args.all_samples || choice.all_samples.is_some() {
+            return Err(not_for("all_samples", args.all_samples, "MO-IRL"));
+        }
+    }
+    if algorithm_name == "bilevel" && (args.smoothness.is_some() || choice.smoothness.is_some()) {
+        return Err(not_for(
+            "smoothness",
+            args.smoothness.is_some(),
+            "MO-IRL and gradient IRL",
+        ));
+    }
+    if algorithm_name != "gradient" && choice.gradient.is_some() {
+        return Err(not_for("gradient", false, "gradient IRL"));
     }
     let algorithm = match algorithm_name.as_str() {
         "moirl" => Algorithm::Moirl(MoIrlSettings {

@@ -274,7 +274,7 @@ pub struct GradientIrlSettings {
 
 /// How [`Shrinkage::Validated`] scores the candidate λ (module documentation).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum Selection {
     /// Fit stages 1–2 on all but a seeded share of the demonstrations
     /// ([`GradientIrlSettings::validation_fraction`], [`GradientIrlSettings::validation_seed`]),
@@ -344,7 +344,8 @@ impl GradientIrlSettings {
     /// Checks every setting's range: at least one iteration (and path iteration), damping
     /// μ > 0 growing by a factor > 1 and shrinking by one in (0, 1], finite non-negative
     /// tolerances, smoothness, length scale and λ (each candidate), a validation fraction in
-    /// (0, 1). The error names the setting.
+    /// (0, 1), the sensitivity settings ([`SensitivitySettings::check`]). The error names the
+    /// setting.
     pub fn check(&self) -> Result<(), IrlError> {
         let bad = |field: &str, reason: String| {
             Err(IrlError::Settings {
@@ -422,6 +423,9 @@ impl GradientIrlSettings {
                 "validation_fraction",
                 format!("{} is not in (0, 1)", self.validation_fraction),
             );
+        }
+        if let Err((field, reason)) = self.sensitivity.check() {
+            return bad(&format!("sensitivity.{field}"), reason);
         }
         Ok(())
     }

@@ -446,6 +446,13 @@ impl StudyConfig {
                 Some(c)
             }
         };
+        // the model the task is checked on: the URDF's, or (human arms) the reference arm,
+        // whose frames every generated arm has
+        let check_model = match &urdf_model {
+            Some(m) => m.clone(),
+            None => crate::dynamics::human_arm::human_arm_model(&REFERENCE_ARM)
+                .map_err(|e| key("model", e.to_string()))?,
+        };
         let mut rest = false;
         if let Some(t) = raw.task {
             if let Some(names) = t.axes {
@@ -469,18 +476,18 @@ impl StudyConfig {
                     ));
                 }
             }
+            // the parameters are checked on the parsed features, before JSON (which has no
+            // NaN or infinity: a non-finite parameter would come back as null)
+            let mut parsed =
+                FeatureSet::from_toml_value(&features, file).map_err(|e| e.to_string())?;
+            parsed
+                .prepare(&check_model)
+                .map_err(|e| key("features", e.to_string()))?;
             task.features =
                 serde_json::to_value(&set.features).map_err(|e| key("features", e.to_string()))?;
         }
-        match &urdf_model {
-            Some(m) => task.check_model(m).map_err(|r| format!("{file}: {r}"))?,
-            None => {
-                // human arms: the frames every generated arm has
-                let arm = crate::dynamics::human_arm::human_arm_model(&REFERENCE_ARM)
-                    .map_err(|e| key("model", e.to_string()))?;
-                task.check_model(&arm).map_err(|r| format!("{file}: {r}"))?;
-            }
-        }
+        task.check_model(&check_model)
+            .map_err(|r| format!("{file}: {r}"))?;
         let n_windows = match raw.weights.and_then(|w| w.n_windows) {
             Some(0) => return Err(key("weights.n_windows", "at least one window".into())),
             n => n,
@@ -503,16 +510,31 @@ impl StudyConfig {
                     ));
                 }
             }
-            let moirl = a.name.as_deref().is_none_or(|n| n == "moirl");
-            for (k, given) in [
-                ("variant", a.variant.is_some()),
-                ("smoothness", a.smoothness.is_some()),
-                ("all_samples", a.all_samples.is_some()),
+            // a setting of another algorithm than the named one is refused here; without a
+            // name, `moirl learn` checks it against the algorithm that runs (a flag may name it)
+            let named = |owners: &[&str]| a.name.as_deref().is_none_or(|n| owners.contains(&n));
+            for (k, given, owners, owner) in [
+                ("variant", a.variant.is_some(), &["moirl"][..], "MO-IRL"),
+                (
+                    "all_samples",
+                    a.all_samples.is_some(),
+                    &["moirl"][..],
+                    "MO-IRL",
+                ),
+                (
+                    "smoothness",
+                    a.smoothness.is_some(),
+                    &["moirl", "gradient"][..],
+                    "MO-IRL and gradient IRL",
+                ),
             ] {
-                if given && !moirl {
+                if given && !named(owners) {
                     return Err(key(
                         &format!("algorithm.{k}"),
-                        "a setting of MO-IRL (algorithm.name = \"moirl\")".into(),
+                        format!(
+                            "a setting of {owner}, not of algorithm.name = \"{}\"",
+                            a.name.as_deref().unwrap_or_default()
+                        ),
                     ));
                 }
             }

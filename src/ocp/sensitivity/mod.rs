@@ -91,6 +91,31 @@ pub struct SensitivitySettings {
     pub pivot_tolerance: f64,
 }
 
+impl SensitivitySettings {
+    /// Checks every setting's range: the five tolerances finite and ≥ 0, the Hessian step
+    /// finite and > 0. The error is `(field, reason)`.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        for (field, v) in [
+            ("active_tolerance", self.active_tolerance),
+            ("multiplier_tolerance", self.multiplier_tolerance),
+            ("stationarity_tolerance", self.stationarity_tolerance),
+            ("feasibility_tolerance", self.feasibility_tolerance),
+            ("pivot_tolerance", self.pivot_tolerance),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err((field, format!("{v} is not finite and ≥ 0")));
+            }
+        }
+        if !(self.hessian_step.is_finite() && self.hessian_step > 0.0) {
+            return Err((
+                "hessian_step",
+                format!("{} is not a finite step > 0", self.hessian_step),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for SensitivitySettings {
     fn default() -> Self {
         Self {

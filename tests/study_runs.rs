@@ -328,6 +328,31 @@ fn demo_shards_merge_resume_and_plot() {
     let mut case: serde_json::Value = serde_json::from_str(&good_case).unwrap();
     case["outcome"]["error"] = "injected failure".into();
     std::fs::write(&victim, case.to_string()).unwrap();
+    // One folder shared by the shards (the README's cluster recipe), shard 1's copy of a case
+    // failed: the task of shard 2, which completes the run, still succeeds (the merge job
+    // reports the failure); it failed before.
+    let shared = temp("shared");
+    copy_run(&failing, &shared);
+    for e in std::fs::read_dir(b.join("cases")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), shared.join("cases").join(e.file_name())).unwrap();
+    }
+    let last = learn(
+        &shared,
+        &[
+            "--protocol",
+            ALL,
+            "--seed",
+            "3",
+            "--shard",
+            "2/2",
+            "--quiet",
+        ],
+    );
+    let message = String::from_utf8_lossy(&last.stderr);
+    assert!(last.status.success(), "{message}");
+    assert!(message.contains("injected failure"), "{message}");
+    assert!(shared.join("rmse.csv").is_file(), "the tables are written");
     let merged_failing = temp("merged-failing");
     let with_failure = merge(&[&failing, &b], &merged_failing, &["--quiet"]);
     assert!(!with_failure.status.success());
@@ -342,6 +367,17 @@ fn demo_shards_merge_resume_and_plot() {
     assert!(merged_failing.join("rmse.csv").is_file(), "tables written");
     succeeded(merge(&[&failing, &a, &b], &merged_failing, &["--quiet"]));
     assert_eq!(read(&merged_failing.join("rmse.csv")), rmse);
+    // the merge job run again with the failed shard: --out's successful copy is kept (it was
+    // overwritten by the failed one, and the tables lost the fit)
+    succeeded(merge(&[&failing, &b], &merged_failing, &["--quiet"]));
+    assert_eq!(read(&merged_failing.join("rmse.csv")), rmse);
+    let kept: serde_json::Value = serde_json::from_str(&read(
+        &merged_failing
+            .join("cases")
+            .join(victim.file_name().unwrap()),
+    ))
+    .unwrap();
+    assert!(kept["outcome"]["error"].is_null(), "{kept}");
     let resumed = learn(
         &failing,
         &["--protocol", ALL, "--seed", "3", "--shard", "1/2"],
@@ -387,6 +423,37 @@ fn demo_shards_merge_resume_and_plot() {
         message.contains("run.json") && message.contains("'settings'"),
         "{message}"
     );
+
+    // Tables over part of a run say so at the top of summary.md.
+    let partial = temp("partial");
+    succeeded(merge(&[&a], &partial, &["--allow-partial", "--quiet"]));
+    let summary = read(&partial.join("summary.md"));
+    assert!(summary.starts_with("**Partial results: "), "{summary}");
+    // infer on the partial run: refused, naming the fits without a result
+    let intent = moirl(&[
+        "infer",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--run",
+        a.to_str().unwrap(),
+        "--protocol",
+        "sdpd",
+        "--out",
+        temp("intent-partial").to_str().unwrap(),
+    ]);
+    assert!(!intent.status.success());
+    let message = String::from_utf8_lossy(&intent.stderr);
+    assert!(message.contains("have no result"), "{message}");
+
+    // The case files an interrupted discard leaves (no run.json): --force fits them again
+    // rather than taking them up under the new run's settings.
+    let leftover = temp("leftover");
+    copy_run(&a, &leftover);
+    std::fs::remove_file(leftover.join("run.json")).unwrap();
+    let forced = learn(&leftover, &["--protocol", "sdpd", "--seed", "3", "--force"]);
+    let message = String::from_utf8_lossy(&forced.stderr);
+    assert!(forced.status.success(), "{message}");
+    assert!(!message.contains("resuming"), "{message}");
 
     // --force with --shard would delete the other shards' results: refused.
     let run_file = read(&a.join("run.json"));
@@ -443,7 +510,33 @@ fn demo_shards_merge_resume_and_plot() {
     assert!(!stale.status.success());
     let message = String::from_utf8_lossy(&stale.stderr);
     assert!(message.contains("'dataset_digest'"), "{message}");
-    for dir in [&demo, &a, &b, &merged, &other, &failing, &merged_failing] {
+    // so is an inference from that run on it (the same trial ids, other arms)
+    let intent = moirl(&[
+        "infer",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--run",
+        merged.to_str().unwrap(),
+        "--protocol",
+        "sipi",
+        "--out",
+        temp("intent-stale").to_str().unwrap(),
+    ]);
+    assert!(!intent.status.success());
+    let message = String::from_utf8_lossy(&intent.stderr);
+    assert!(message.contains("dataset_digest"), "{message}");
+    for dir in [
+        &demo,
+        &a,
+        &b,
+        &merged,
+        &other,
+        &failing,
+        &merged_failing,
+        &shared,
+        &partial,
+        &leftover,
+    ] {
         std::fs::remove_dir_all(dir).ok();
     }
 }

@@ -341,6 +341,36 @@ fn plan(args: &InferArgs, demos: &[Demonstration]) -> Result<Vec<Job>, Box<dyn s
         )
         .into());
     }
+    let digest = study::results::dataset_digest(demos);
+    if digest != run.manifest.dataset_digest {
+        return Err(format!(
+            "{}: dataset_digest {} but the dataset {} gives {digest}: the same trial ids with other recordings or arms (give the run's dataset)",
+            dir.join(study::results::RUN_FILE).display(),
+            run.manifest.dataset_digest,
+            args.dataset.display()
+        )
+        .into());
+    }
+    // a run whose fits of this protocol are not all finished (another shard's, or cut off)
+    // would leave the trials of the missing fits out of every median
+    let unfinished: Vec<String> = run
+        .manifest
+        .cases
+        .iter()
+        .filter(|c| c.protocol.name() == args.protocol)
+        .filter(|c| !run.cases.iter().any(|r| r.outcome.case.id == c.id))
+        .map(|c| c.id.clone())
+        .collect();
+    if !unfinished.is_empty() {
+        return Err(format!(
+            "{}: {} fit(s) of protocol '{}' have no result ({}): finish the run (or merge its shards) first",
+            dir.display(),
+            unfinished.len(),
+            args.protocol,
+            unfinished.join(", ")
+        )
+        .into());
+    }
     let cases: Vec<_> = run
         .cases
         .iter()

@@ -31,7 +31,19 @@ pub struct MergeArgs {
 /// Runs `moirl merge`.
 pub fn run(args: MergeArgs) -> CliResult {
     args.control.init_threads()?;
-    let run = study::merge(&args.dirs)?;
+    let is_input = args.dirs.iter().any(|d| {
+        d == &args.out
+            || (d.canonicalize().ok()).is_some_and(|c| args.out.canonicalize().ok() == Some(c))
+    });
+    let mut run = study::merge(&args.dirs)?;
+    // an --out that already holds this run (a merge run again after a retry wrote into it) is
+    // merged too, so that its cases are kept, a successful one over a failed copy; one that
+    // holds another run is refused (unless --force)
+    if !is_input && !args.force && study::results::holds_run(&args.out, &run.manifest)? {
+        let mut dirs = args.dirs.clone();
+        dirs.push(args.out.clone());
+        run = study::merge(&dirs)?;
+    }
     let missing = run.missing();
     if !missing.is_empty() {
         let error = ResultsError::Incomplete {
@@ -51,10 +63,6 @@ pub fn run(args: MergeArgs) -> CliResult {
             eprintln!("warning: {error}");
         }
     }
-    let is_input = args.dirs.iter().any(|d| {
-        d == &args.out
-            || (d.canonicalize().ok()).is_some_and(|c| args.out.canonicalize().ok() == Some(c))
-    });
     if !is_input {
         moirl::output::check_output_dir(&args.out, study::results::RUN_FILE, "merge", args.force)?;
     }

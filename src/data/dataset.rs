@@ -363,22 +363,12 @@ impl Dataset {
         for (i, s) in manifest.subjects.iter().enumerate() {
             let before = errors.len();
             let p = |f: &'static str| [Seg::Key("subjects"), Seg::Index(i), Seg::Key(f)];
-            if s.id.trim().is_empty() {
+            if let Some(reason) = id_part_problem(&s.id) {
                 errors.push(DataError::invalid(
                     &mfile,
                     at(&p("id")),
                     key(&p("id")),
-                    "empty id",
-                ));
-            } else if s.id.contains('/') {
-                errors.push(DataError::invalid(
-                    &mfile,
-                    at(&p("id")),
-                    key(&p("id")),
-                    format!(
-                        "'{}' contains '/', which separates the parts of trial and fit ids",
-                        s.id
-                    ),
+                    reason,
                 ));
             }
             if let Some(first) = subject_index.insert(&s.id, i) {
@@ -460,15 +450,12 @@ impl Dataset {
                     ),
                 ));
             }
-            if t.posture.trim().is_empty() || t.posture.contains('/') {
+            if let Some(reason) = id_part_problem(&t.posture) {
                 errors.push(DataError::invalid(
                     &mfile,
                     at(&p("posture")),
                     key(&p("posture")),
-                    format!(
-                        "'{}': a posture label must be non-empty and without '/' (it is part of trial and fit ids)",
-                        t.posture
-                    ),
+                    format!("posture label {reason}"),
                 ));
             }
             if let Some(first) = seen.insert((&t.subject, &t.posture, t.trial), i) {
@@ -861,4 +848,35 @@ impl<'i> Spans<'i> {
         }
         line
     }
+}
+
+/// Why `id` cannot be a part of trial and fit ids (a subject id, a posture label), if it
+/// cannot: empty; `/` (it separates the parts, `S01/P1/3`); `--` (it stands for `/` in the
+/// case file names, `cases/sdpd--S01--P1.json`, so `A--P1` / `P1` and `A` / `P1--P1` would
+/// share one file); `,`, `"` or a control character (the CSV tables, `rmse.csv`,
+/// `predictions.csv`, write ids unquoted).
+pub fn id_part_problem(id: &str) -> Option<String> {
+    if id.trim().is_empty() {
+        return Some("empty id".into());
+    }
+    if id.contains('/') {
+        return Some(format!(
+            "'{id}' contains '/', which separates the parts of trial and fit ids"
+        ));
+    }
+    if id.contains("--") {
+        return Some(format!(
+            "'{id}' contains '--', which stands for '/' in the case file names (cases/sdpd--S01--P1.json): two fits could share one file"
+        ));
+    }
+    if let Some(c) = id
+        .chars()
+        .find(|c| matches!(c, ',' | '"') || c.is_control())
+    {
+        return Some(format!(
+            "'{}' contains {c:?}, which the CSV tables (rmse.csv, predictions.csv) do not quote",
+            id.escape_debug()
+        ));
+    }
+    None
 }

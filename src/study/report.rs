@@ -253,8 +253,8 @@ pub fn compare_report(runs: &[(&str, &StudyResult, f64)]) -> (String, String) {
 /// Writes the tables of a run into `out`, each atomically: `rmse.csv`, `weights.json`,
 /// `history.json` (per fit: protocol, id, history, OCP solves, time), `summary.md`, and, when
 /// the run has both SDPI (MO-IRL) and the baseline — which learn from the same demonstrations —
-/// `compare.md` and `curves.csv` ([`compare_report`], wall time = summed fit times). Returns
-/// the paths written.
+/// `compare.md` and `curves.csv` ([`compare_report`], wall time = summed fit times; otherwise
+/// an earlier write's copies are removed). Returns the paths written.
 pub fn write_tables(
     out: &std::path::Path,
     run: &super::results::LoadedRun,
@@ -299,6 +299,18 @@ pub fn write_tables(
             ),
         ));
         files.push(("curves.csv", curves));
+    } else {
+        // an earlier write's comparison no longer describes these cases (a run merged anew
+        // without its SDPI or baseline cases): gone rather than left beside the new tables
+        for name in ["compare.md", "curves.csv"] {
+            let path = out.join(name);
+            if path.exists() {
+                std::fs::remove_file(&path).map_err(|e| crate::error::ResultsError::Io {
+                    file: path.display().to_string(),
+                    reason: e.to_string(),
+                })?;
+            }
+        }
     }
     let mut written = Vec::new();
     for (name, text) in files {
@@ -327,11 +339,23 @@ pub fn history_json(fits: &[FitOutcome]) -> Value {
     )
 }
 
-/// `summary.md` of a run: [`summary_markdown`], then, when the run has an oracle case (a
-/// dataset with a ground truth), [`truth_markdown`].
+/// `summary.md` of a run: a line naming the cases without a result when there are any,
+/// [`summary_markdown`], then, when the run has an oracle case (a dataset with a ground
+/// truth), [`truth_markdown`].
 pub fn run_summary(run: &LoadedRun) -> String {
     let result = run.study_result();
-    let mut out = summary_markdown(&result.fits, &result.errors);
+    let mut out = String::new();
+    let missing = run.missing();
+    if !missing.is_empty() {
+        // tables over part of the run (`merge --allow-partial`) say so first
+        out.push_str(&format!(
+            "**Partial results: {} of {} cases have no result** ({}); the tables below are over the others.\n\n",
+            missing.len(),
+            run.manifest.cases.len(),
+            missing.join(", ")
+        ));
+    }
+    out.push_str(&summary_markdown(&result.fits, &result.errors));
     if let Some(truth) = truth_markdown(&run.cases) {
         out.push('\n');
         out.push_str(&truth);

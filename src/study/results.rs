@@ -515,19 +515,23 @@ pub const TABLE_FILES: [&str; 6] = [
 /// The figures folder of a run folder.
 pub const FIGURES_DIR: &str = "figures";
 
-/// Removes the run held in `path`, if it holds one (a `run.json`): run.json, recordings.json,
-/// cases/, the tables, the CSV exports, report.html and our figures in figures/ (the folder
-/// itself when that empties it).
+/// Removes the run held in `path`, if it holds one (a `run.json`, or the `cases/` folder an
+/// interrupted discard leaves): recordings.json, cases/, the tables, the CSV exports,
+/// report.html, our figures in figures/ (the folder itself when that empties it) and, last,
+/// run.json.
 /// Nothing else goes: a dataset or other files in the folder stay, and a folder without a
-/// run.json is left untouched.
+/// run.json or cases/ is left untouched.
 pub fn discard_run(path: &Path) -> Result<(), ResultsError> {
-    if !path.join(RUN_FILE).is_file() {
+    // a cases/ folder without run.json is what an interrupted discard leaves: its case files
+    // would be taken up by the next run (they name their case, not its settings)
+    if !path.join(RUN_FILE).is_file() && !path.join(CASES_DIR).is_dir() {
         return Ok(());
     }
+    // run.json goes last: until it has gone, the folder is still recognisably a run
     for f in TABLE_FILES
         .iter()
         .chain(&super::export::EXPORT_FILES)
-        .chain(&[RECORDINGS_FILE, RUN_FILE, crate::report::REPORT_FILE])
+        .chain(&[RECORDINGS_FILE, crate::report::REPORT_FILE])
     {
         let p = path.join(f);
         if p.exists() {
@@ -545,6 +549,10 @@ pub fn discard_run(path: &Path) -> Result<(), ResultsError> {
     })?;
     // only if empty: other files stay
     std::fs::remove_dir(&figures).ok();
+    let run_file = path.join(RUN_FILE);
+    if run_file.exists() {
+        std::fs::remove_file(&run_file).map_err(|e| io_error(&run_file, e))?;
+    }
     Ok(())
 }
 
@@ -680,19 +688,26 @@ pub fn merge(dirs: &[PathBuf]) -> Result<LoadedRun, ResultsError> {
     })
 }
 
+/// Whether the folder `out` holds the run of `manifest` (its run.json is that run's): false
+/// without a run.json, an error naming the field when it holds another run.
+pub fn holds_run(out: &Path, manifest: &RunManifest) -> Result<bool, ResultsError> {
+    let run_file = out.join(RUN_FILE);
+    if !run_file.exists() {
+        return Ok(false);
+    }
+    let existing = read_manifest(&run_file)?;
+    manifest.check_same_run(&existing, &run_file.display().to_string())?;
+    Ok(true)
+}
+
 /// Writes a merged run into `out` (run.json, recordings.json and every case file), so that
 /// `out` is a run folder of its own. A folder that holds another run is refused, unless
 /// `discard` (which removes that run's files first).
 pub fn write_run(out: &Path, run: &LoadedRun, discard: bool) -> Result<(), ResultsError> {
-    let run_file = out.join(RUN_FILE);
-    if run_file.exists() {
-        if discard {
-            discard_run(out)?;
-        } else {
-            let existing = read_manifest(&run_file)?;
-            run.manifest
-                .check_same_run(&existing, &run_file.display().to_string())?;
-        }
+    if discard {
+        discard_run(out)?;
+    } else {
+        holds_run(out, &run.manifest)?;
     }
     write_json(&out.join(RUN_FILE), &run.manifest)?;
     write_json(&out.join(RECORDINGS_FILE), &run.recordings)?;

@@ -588,8 +588,39 @@ fn manifest_errors_name_line_and_key() {
         MANIFEST_FILE,
         Location::Line(line),
         "trials[0].posture",
-        "without '/'",
+        "contains '/'",
     );
+    // '--' stands for '/' in the case file names, and the CSV tables write ids unquoted.
+    for (from, to, field, needle) in [
+        (
+            "posture = \"P1\"",
+            "posture = \"P1--P1\"",
+            "trials[0].posture",
+            "'--'",
+        ),
+        (
+            "posture = \"P1\"",
+            "posture = \"P,1\"",
+            "trials[0].posture",
+            "','",
+        ),
+        (
+            "id = \"S01\"",
+            "id = \"S\\\"01\"",
+            "subjects[0].id",
+            r#"'"'"#,
+        ),
+        ("id = \"S01\"", "id = \"S01\\t\"", "subjects[0].id", r"'\t'"),
+    ] {
+        let mut text = manifest_with(LENGTHS_TOML, &trial("S01", 1, "good.csv", "joints"))
+            .replacen(from, to, 1);
+        if from.starts_with("id") {
+            text = text.replace("subject = \"S01\"", &to.replace("id = ", "subject = "));
+        }
+        assert!(text.contains(to), "{to}");
+        let e = load_err("m-id", &text).to_string();
+        assert!(e.contains(field) && e.contains(needle), "{to}: {e}");
+    }
     // Type and key errors come from the TOML parser with their line.
     let text = manifest_with(LENGTHS_TOML, &trial("S01", 1, "good.csv", "video"));
     let e = load_err("m-kind", &text);

@@ -10,7 +10,7 @@ use data_common::{manifest_with, scratch, Reach};
 use moirl::data::dataset::MANIFEST_FILE;
 use moirl::data::{
     read_c3d, read_joint_csv, read_marker_csv, read_trc, write_c3d, write_joint_csv,
-    write_marker_csv, write_trc, Anthropometrics, DataError, Dataset, LengthUnit, Location,
+    write_marker_csv, write_trc, Anthropometrics, Axis, DataError, Dataset, LengthUnit, Location,
     MarkerConfig, MarkerSamples, PipelineConfig,
 };
 use std::path::{Path, PathBuf};
@@ -306,7 +306,20 @@ fn c3d_and_trc_errors() {
         &read_c3d(&p, &cfg).unwrap_err(),
         "mm.c3d",
         Location::Frame(1),
-        "RSHO x",
+        "RSHO X",
+        "millimetres",
+    );
+    // the file's column is named, not the world axis (the laboratory's Y forward here)
+    let y_forward = MarkerConfig {
+        forward: Axis::Y,
+        ..cfg.clone()
+    };
+    write_c3d(&p, &mm, &y_forward, LengthUnit::Metre).unwrap();
+    assert_error(
+        &read_c3d(&p, &y_forward).unwrap_err(),
+        "mm.c3d",
+        Location::Frame(1),
+        "RSHO Y",
         "millimetres",
     );
     // Not a C3D file, and a truncated one: errors, not panics.
@@ -340,6 +353,21 @@ fn c3d_and_trc_errors() {
         Location::Line(row + 1),
         "RELB Y",
         "gap",
+    );
+    // a gap written by moirl's TRC writer reads back as a gap (c3dio wrote it as 0 0 0, a
+    // valid marker at the laboratory's origin)
+    let p = dir.join("written-gap.trc");
+    write_trc(&p, &gappy, &cfg, LengthUnit::Millimetre).unwrap();
+    let e = read_trc(&p, &cfg).unwrap_err();
+    assert!(
+        e.to_string().contains("RELB") && e.to_string().contains("gap"),
+        "{e}"
+    );
+    // a byte-order mark before the first line is not part of it
+    let p = write(&dir, "bom.trc", &format!("\u{feff}{text}"));
+    assert_eq!(
+        read_trc(&p, &cfg).unwrap(),
+        read_trc(&dir.join("t.trc"), &cfg).unwrap()
     );
     let p = write(&dir, "bad.trc", "hello\n");
     assert_error(

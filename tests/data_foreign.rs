@@ -239,3 +239,71 @@ fn a_marker_the_c3d_package_wrote_as_not_reconstructed_is_a_gap_named_by_frame()
         "{e}"
     );
 }
+
+/// A C3D point's fourth word (cameras and residual) read by its sign, as the specification
+/// has it: negative is not reconstructed. The foreign files patched byte by byte (Intel order;
+/// the offsets from the header: word 1 the parameter block, words 2 and 3 the points and analog
+/// samples per frame, word 7 the scale, whose sign marks float points, word 9 the data block):
+/// −256.0 and the int16 0x8000 (whose low byte is 0) are gaps, a residual of 200.0 (whose low
+/// byte read as signed is −56) is valid; c3dio's own residual called the first two valid and
+/// the third a gap. A file cut short of the frames its header declares is an error.
+#[test]
+fn the_fourth_word_sign_decides_a_gap_and_a_truncated_file_is_refused() {
+    let config = Dataset::load(foreign().join("c3d"))
+        .unwrap()
+        .manifest
+        .markers;
+    let dir = std::env::temp_dir().join(format!("moirl-c3d-words-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let u16_at = |b: &[u8], word: usize| u16::from_le_bytes([b[2 * word], b[2 * word + 1]]);
+    // the byte offset of the fourth word of point `marker` in frame `frame` (from 0)
+    let fourth_word = |b: &[u8], frame: usize, marker: usize| {
+        let points = usize::from(u16_at(b, 1));
+        let analog = usize::from(u16_at(b, 2));
+        let scale = f32::from_le_bytes([b[12], b[13], b[14], b[15]]);
+        let word = if scale < 0.0 { 4 } else { 2 };
+        let start = (usize::from(u16_at(b, 8)) - 1) * 512;
+        start + frame * (points * 4 * word + analog * word) + marker * 4 * word + 3 * word
+    };
+    let source = std::fs::read(foreign().join("c3d/reach_yforward.c3d")).unwrap();
+    let reach = read_c3d(&foreign().join("c3d/reach_yforward.c3d"), &config).unwrap();
+    // the elbow's point: the files hold C7, RSHO, RELB, … in this order (the errors below
+    // name RELB)
+    let elbow = 2;
+    let read = |name: &str, bytes: &[u8]| {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        read_c3d(&p, &config)
+    };
+    // float: −256.0 in frames 61–63 (1-based)
+    let mut gap = source.clone();
+    for frame in 60..63 {
+        let at = fourth_word(&gap, frame, elbow);
+        gap[at..at + 4].copy_from_slice(&(-256.0f32).to_le_bytes());
+    }
+    let e = read("neg256.c3d", &gap).unwrap_err().to_string();
+    assert!(
+        e.contains("frame 61") && e.contains("RELB") && e.contains("gap"),
+        "{e}"
+    );
+    // float: a residual of 200 in every frame is valid, and the points are the same
+    let mut valid = source.clone();
+    for frame in 0..reach.len() {
+        let at = fourth_word(&valid, frame, elbow);
+        valid[at..at + 4].copy_from_slice(&200.0f32.to_le_bytes());
+    }
+    let read_back = read("res200.c3d", &valid).unwrap();
+    assert_eq!(read_back, reach);
+    // integer points: 0x8000 in frame 61
+    let int = std::fs::read(foreign().join("c3d/reach_yforward_int.c3d")).unwrap();
+    let mut gap = int.clone();
+    let at = fourth_word(&gap, 60, elbow);
+    gap[at..at + 2].copy_from_slice(&0x8000u16.to_le_bytes());
+    let e = read("int8000.c3d", &gap).unwrap_err().to_string();
+    assert!(e.contains("frame 61") && e.contains("RELB"), "{e}");
+    // cut ten frames short of the header's last frame
+    let cut = fourth_word(&source, reach.len() - 10, 0) - 12;
+    let e = read("cut.c3d", &source[..cut]).unwrap_err().to_string();
+    assert!(e.contains("truncated") && e.contains("cut.c3d"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -10,9 +10,12 @@
 //! - time: C3D frame `i` (0-based among the stored frames) is at `t = i / POINT:RATE`; TRC
 //!   rows carry their own `Time`.
 //!
-//! A marker sample that is not reconstructed — a C3D residual < 0 (the C3D convention for an
-//! invalid point), a non-finite coordinate, an empty TRC field — is a gap and an error naming
-//! the file, the frame (C3D) or line (TRC) and the marker label.
+//! A marker sample that is not reconstructed — a C3D point whose fourth word (cameras and
+//! residual) is negative (the C3D convention for an invalid point; read from the file's bytes,
+//! since `c3dio` keeps only the word's low byte), a non-finite coordinate, an empty TRC field —
+//! is a gap and an error naming the file, the frame (C3D) or line (TRC) and the marker label.
+//! A C3D file whose data section holds fewer frames than its header declares is truncated and
+//! an error. Value errors name the file's column (`RSHO Y`: the laboratory axis).
 
 use super::error::{DataError, Location};
 use super::samples::{check_marker_values, check_time, Marker, MarkerSamples};
@@ -372,8 +375,10 @@ pub fn check_sagittal_plane(
     Ok(())
 }
 
-fn world_column(label: &str, axis: usize) -> String {
-    format!("{label} {}", ["x", "y", "z"][axis])
+/// The file's column of a marker's world coordinate `axis` (0 forward, 1 lateral, 2 up): the
+/// laboratory axis it is read from (`RSHO Y` with the laboratory's Y forward).
+fn file_column(config: &MarkerConfig, label: &str, axis: usize) -> String {
+    format!("{label} {}", ["X", "Y", "Z"][config.lab_axis(axis).index()])
 }
 
 /// Reads the shoulder, elbow, wrist (and, if labelled, finger) markers of a C3D file with
@@ -416,22 +421,36 @@ pub fn read_c3d(path: &Path, config: &MarkerConfig) -> Result<MarkerSamples, Dat
         ));
     }
     let scale = unit.metres();
+    let words = C3dPointWords::locate(&bytes, &c3d, cols).map_err(malformed)?;
+    if words.frames < frames {
+        return Err(malformed(format!(
+            "the data section holds {} complete frames, fewer than the {frames} read",
+            words.frames
+        )));
+    }
+    let declared = usize::from(points.last_frame) + 1;
+    let declared = declared.saturating_sub(usize::from(points.first_frame));
+    if points.last_frame < u16::MAX && frames < declared {
+        return Err(malformed(format!(
+            "truncated: the header declares frames {}–{} ({declared}), the data section holds {frames}",
+            points.first_frame, points.last_frame
+        )));
+    }
     let mut out: [Vec<[f64; 3]>; 4] = Default::default();
     for (k, m) in Marker::ALL.iter().enumerate() {
         let Some(c) = idx[k] else { continue };
         for i in 0..frames {
             let p: &MarkerPoint = &points.points[(i, c)];
             let xyz = [p[0], p[1], p[2]].map(f64::from);
-            if p.residual < 0.0 || xyz.iter().any(|x| !x.is_finite()) {
+            if words.invalid(&bytes, i, c) || xyz.iter().any(|x| !x.is_finite()) {
                 return Err(DataError::invalid(
                     &file,
                     Location::Frame(i + 1),
                     config.label(*m),
                     format!(
-                        "the {} marker is missing in this frame (not reconstructed: residual {}): \
-                         a gap in the recording",
+                        "the {} marker is missing in this frame (not reconstructed: a negative \
+                         residual word): a gap in the recording",
                         m.name(),
-                        p.residual
                     ),
                 ));
             }
@@ -449,10 +468,84 @@ pub fn read_c3d(path: &Path, config: &MarkerConfig) -> Result<MarkerSamples, Dat
     let locations: Vec<Location> = (1..=frames).map(Location::Frame).collect();
     check_time(&samples.time, &locations, &file, "frames")?;
     check_marker_values(&samples, &locations, &file, &|m, a| {
-        world_column(config.label(m), a)
+        file_column(config, config.label(m), a)
     })?;
     check_sagittal_plane(&samples, config, &file, &locations)?;
     Ok(samples)
+}
+
+/// Where the points' fourth words (cameras and residual) lie in a C3D file's bytes. The C3D
+/// specification marks a point invalid (not reconstructed) when that word is negative: an
+/// int16, or in float files a float32 holding an integer. `c3dio` keeps only the word's low
+/// byte as a signed residual, so it reads −256 (0xFF00) or 0x8000 as a residual of 0 (valid)
+/// and a valid residual of 200 as −56 (invalid); the sign is read here from the bytes instead.
+struct C3dPointWords {
+    /// Byte offset of the data section (block `header[16..18]`, 512-byte blocks from 1).
+    start: usize,
+    /// Bytes per frame: the points' 4 words and the analog samples.
+    frame_bytes: usize,
+    /// Bytes per point (4 words of 4 bytes in float files, of 2 in integer files).
+    point_bytes: usize,
+    /// Offset, within a point, of the byte that holds the fourth word's sign bit (bit 7):
+    /// its most significant byte (IEEE float and int16 little-endian on Intel, big-endian on
+    /// SGI MIPS; DEC floats keep the sign in the word's second byte).
+    sign_byte: usize,
+    /// Frames the data section holds whole.
+    frames: usize,
+}
+
+impl C3dPointWords {
+    /// The layout of the points of `c3d`, parsed from `bytes`, with `cols` points per frame.
+    fn locate(bytes: &[u8], c3d: &C3d, cols: usize) -> Result<Self, String> {
+        let byte = |i: usize| {
+            bytes
+                .get(i)
+                .copied()
+                .ok_or_else(|| format!("malformed C3D file (byte {i} is past its end)"))
+        };
+        let parameter_block = usize::from(byte(0)?);
+        // the processor type is the fourth byte of the parameter section: 84 Intel, 85 DEC,
+        // 86 SGI MIPS
+        let processor = byte((parameter_block.max(1) - 1) * 512 + 3)?;
+        let big_endian = processor == 0x56;
+        let (lo, hi) = (byte(16)?, byte(17)?);
+        let data_block = usize::from(if big_endian {
+            u16::from_be_bytes([lo, hi])
+        } else {
+            u16::from_le_bytes([lo, hi])
+        });
+        let start = data_block.max(1).saturating_sub(1) * 512;
+        let (word, sign_byte) = match c3d.points.format {
+            c3dio::DataFormat::Float => (
+                4,
+                match processor {
+                    0x55 => 13,
+                    0x56 => 12,
+                    _ => 15,
+                },
+            ),
+            c3dio::DataFormat::Integer => (2, if big_endian { 6 } else { 7 }),
+        };
+        let point_bytes = 4 * word;
+        let frame_bytes = cols * point_bytes + usize::from(c3d.analog.samples_per_frame) * word;
+        let frames = match frame_bytes {
+            0 => 0,
+            n => bytes.len().saturating_sub(start) / n,
+        };
+        Ok(Self {
+            start,
+            frame_bytes,
+            point_bytes,
+            sign_byte,
+            frames,
+        })
+    }
+
+    /// Whether point `c` of frame `i` (from 0) is invalid: its fourth word is negative.
+    fn invalid(&self, bytes: &[u8], i: usize, c: usize) -> bool {
+        let at = self.start + i * self.frame_bytes + c * self.point_bytes + self.sign_byte;
+        bytes.get(at).is_none_or(|b| b & 0x80 != 0)
+    }
 }
 
 /// The `c3dio` structure holding `samples` (world frame, m) as a float-format C3D in
@@ -463,7 +556,7 @@ fn build_c3d(
     samples: &MarkerSamples,
     config: &MarkerConfig,
     unit: LengthUnit,
-) -> Result<C3d, DataError> {
+) -> Result<(C3d, Vec<(usize, usize)>), DataError> {
     samples
         .check_lengths()
         .map_err(|reason| DataError::invalid(file, Location::File, "markers", reason))?;
@@ -483,16 +576,19 @@ fn build_c3d(
         ));
     }
     let mut c3d = C3d::new();
+    let mut gaps = Vec::new();
     for i in 0..n {
         let row: Vec<MarkerPoint> = markers
             .iter()
-            .map(|m| {
+            .enumerate()
+            .map(|(c, m)| {
                 let lab = config
                     .to_lab(samples.marker(*m).expect("present")[i])
                     .map(|x| x / unit.metres());
                 if lab.iter().all(|x| x.is_finite()) {
                     MarkerPoint::new(lab[0] as f32, lab[1] as f32, lab[2] as f32)
                 } else {
+                    gaps.push((i, c));
                     let mut invalid = MarkerPoint::new(0.0, 0.0, 0.0);
                     invalid.residual = -1.0;
                     invalid
@@ -528,7 +624,7 @@ fn build_c3d(
     pts.scale_factor = 1.0;
     pts.first_frame = 1;
     pts.last_frame = n as u16;
-    Ok(c3d)
+    Ok((c3d, gaps))
 }
 
 /// Writes `samples` (world frame, m) as a C3D file with `c3dio`: float format, laboratory axes
@@ -543,10 +639,30 @@ pub fn write_c3d(
     unit: LengthUnit,
 ) -> Result<(), DataError> {
     let file = path.display().to_string();
-    let c3d = build_c3d(&file, samples, config, unit)?;
+    let (c3d, gaps) = build_c3d(&file, samples, config, unit)?;
+    let write_error = |e: std::io::Error| DataError::write(&file, e);
     c3d.write_path(path.to_path_buf())
-        .map(|_| ())
-        .map_err(|e| DataError::write(&file, std::io::Error::other(format!("{e:?}"))))
+        .map_err(|e| write_error(std::io::Error::other(format!("{e:?}"))))?;
+    if gaps.is_empty() {
+        return Ok(());
+    }
+    // c3dio writes a residual of −1 as the float +255 (its cameras byte and the residual's
+    // low byte as one int16): the gaps' fourth words are set to −1.0 here, as the
+    // specification has them (float points, Intel byte order: what c3dio writes)
+    let mut bytes = std::fs::read(path).map_err(write_error)?;
+    let words = C3dPointWords::locate(&bytes, &c3d, c3d.points.size().1)
+        .map_err(|e| write_error(std::io::Error::other(e)))?;
+    for (i, c) in gaps {
+        let at = words.start + i * words.frame_bytes + c * words.point_bytes + 12;
+        let word = bytes.get_mut(at..at + 4).ok_or_else(|| {
+            write_error(std::io::Error::other(format!(
+                "frame {} is past the file's end",
+                i + 1
+            )))
+        })?;
+        word.copy_from_slice(&(-1.0f32).to_le_bytes());
+    }
+    std::fs::write(path, bytes).map_err(write_error)
 }
 
 /// Writes `samples` as a TRC file with `c3dio`'s writer (same conventions as [`write_c3d`];
@@ -558,10 +674,39 @@ pub fn write_trc(
     unit: LengthUnit,
 ) -> Result<(), DataError> {
     let file = path.display().to_string();
-    let c3d = build_c3d(&file, samples, config, unit)?;
+    let (c3d, gaps) = build_c3d(&file, samples, config, unit)?;
+    let write_error = |e: std::io::Error| DataError::write(&file, e);
     Trc::from_c3d(&c3d)
         .write(path.to_path_buf())
-        .map_err(|e| DataError::write(&file, std::io::Error::other(format!("{e:?}"))))
+        .map_err(|e| write_error(std::io::Error::other(format!("{e:?}"))))?;
+    if gaps.is_empty() {
+        return Ok(());
+    }
+    // c3dio writes an invalid point's coordinates (0, 0, 0), a valid marker at the origin to
+    // any reader: the gaps' three fields are emptied here (frame i's row is the data row
+    // whose Frame# is i + 1; its fields are Frame#, Time, then x, y, z per marker)
+    let text = std::fs::read_to_string(path).map_err(write_error)?;
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    for (i, c) in gaps {
+        let frame = (i + 1).to_string();
+        let line = lines
+            .iter_mut()
+            .skip(5)
+            .find(|l| l.split('\t').next() == Some(frame.as_str()))
+            .ok_or_else(|| {
+                write_error(std::io::Error::other(format!("no row of frame {frame}")))
+            })?;
+        let mut fields: Vec<&str> = line.split('\t').collect();
+        for f in fields.iter_mut().skip(2 + 3 * c).take(3) {
+            *f = "";
+        }
+        *line = fields.join("\t");
+    }
+    let mut out = lines.join("\n");
+    if text.ends_with('\n') {
+        out.push('\n');
+    }
+    std::fs::write(path, out).map_err(write_error)
 }
 
 /// Reads a TRC file (tab-separated text: `PathFileType` line, a line of header keys and one of
@@ -572,6 +717,8 @@ pub fn write_trc(
 pub fn read_trc(path: &Path, config: &MarkerConfig) -> Result<MarkerSamples, DataError> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| DataError::read(&file, e))?;
+    // a byte-order mark (spreadsheet exports write one) is not part of the first line
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let lines: Vec<&str> = text.lines().collect();
     let bad = |line: usize, field: &str, reason: String| {
         DataError::invalid(&file, Location::Line(line), field, reason)
@@ -670,7 +817,7 @@ pub fn read_trc(path: &Path, config: &MarkerConfig) -> Result<MarkerSamples, Dat
     };
     check_time(&samples.time, &rows, &file, "Time")?;
     check_marker_values(&samples, &rows, &file, &|m, a| {
-        world_column(config.label(m), a)
+        file_column(config, config.label(m), a)
     })?;
     check_sagittal_plane(&samples, config, &file, &rows)?;
     Ok(samples)

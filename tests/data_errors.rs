@@ -618,6 +618,17 @@ fn manifest_errors_name_line_and_key() {
         "trials[0].posture",
         "contains '/'",
     );
+    // A trial's own target beyond ±3 m: millimetres, named with the hint (it was accepted,
+    // and the fits failed or scaled the arm by ×925).
+    let text = format!(
+        "{}target = 650.0\n",
+        manifest_with(LENGTHS_TOML, &trial("S01", 1, "good.csv", "joints"))
+    );
+    let e = load_err("m-trial-target", &text).to_string();
+    assert!(
+        e.contains("trials[0].target") && e.contains("did you mean 0.65 m"),
+        "{e}"
+    );
     // '--' stands for '/' in the case file names, and the CSV tables write ids unquoted.
     for (from, to, field, needle) in [
         (

@@ -80,11 +80,21 @@ pub fn run(args: ValidateArgs) -> CliResult {
         match process_recording(&t.recording, subject, &t.entry, &file, pipeline) {
             Ok(d) => {
                 let end = d.final_hand_x();
+                // the trial's own target when it has one along x (the default task axis),
+                // else the subject's bar distance
+                let along_x = config.task.axes == [0];
+                let target = match &d.trial_target {
+                    Some(v) if v.len() == 1 && along_x => v[0],
+                    Some(_) => f64::NAN,
+                    None => d.target,
+                };
                 let check = if !end.is_finite() {
                     "ok (no arm: end point not checked)".to_string()
-                } else if (end - d.target).abs() > END_POINT_TOLERANCE {
+                } else if !target.is_finite() {
+                    "ok (a per-trial target off the x axis: end point not checked)".to_string()
+                } else if (end - target).abs() > END_POINT_TOLERANCE {
                     warned += 1;
-                    format!("end point {:.3} m from the target", (end - d.target).abs())
+                    format!("end point {:.3} m from the target", (end - target).abs())
                 } else {
                     "ok".to_string()
                 };
@@ -96,7 +106,7 @@ pub fn run(args: ValidateArgs) -> CliResult {
                     d.duration(),
                     d.t_d(),
                     d.movement.peak_speed,
-                    d.target
+                    target
                 ));
                 processed.push(d);
             }

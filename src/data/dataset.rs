@@ -488,6 +488,26 @@ impl Dataset {
                         key(&p("target")),
                         format!("entry {j} = {} is not finite", values[j]),
                     ));
+                } else if let Some(j) = values.iter().position(|v| v.abs() > MAX_TARGET) {
+                    // a world coordinate (m) of the frame at the end: as implausible beyond
+                    // the subject-level bar distance's bound
+                    let v = values[j];
+                    let hint = if (v / 1000.0).abs() <= MAX_TARGET {
+                        format!(
+                            " (it looks like millimetres: did you mean {} m?)",
+                            v / 1000.0
+                        )
+                    } else {
+                        String::new()
+                    };
+                    errors.push(DataError::invalid(
+                        &mfile,
+                        at(&p("target")),
+                        key(&p("target")),
+                        format!(
+                            "entry {j} = {v} m is beyond ±{MAX_TARGET} m: coordinates are in metres{hint}"
+                        ),
+                    ));
                 }
             }
             let path = dir.join(&t.file);

@@ -448,7 +448,7 @@ fn learn_with_bilevel_sqp_and_rest_records_and_uses_them() {
     )
     .into_owned();
     assert!(
-        e.contains("--variant literal") && e.contains("--algorithm moirl"),
+        e.contains("--variant: a setting of MO-IRL") && e.contains("the algorithm is gradient"),
         "{e}"
     );
     let e = String::from_utf8_lossy(

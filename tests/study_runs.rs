@@ -429,20 +429,24 @@ fn demo_shards_merge_resume_and_plot() {
     succeeded(merge(&[&a], &partial, &["--allow-partial", "--quiet"]));
     let summary = read(&partial.join("summary.md"));
     assert!(summary.starts_with("**Partial results: "), "{summary}");
+    // `moirl infer` from RUN's PROTOCOL fits, refused: its error
+    let refused_inference = |run: &Path, protocol: &str, out: &str| {
+        let intent = moirl(&[
+            "infer",
+            "--dataset",
+            data.to_str().unwrap(),
+            "--run",
+            run.to_str().unwrap(),
+            "--protocol",
+            protocol,
+            "--out",
+            temp(out).to_str().unwrap(),
+        ]);
+        assert!(!intent.status.success());
+        String::from_utf8_lossy(&intent.stderr).into_owned()
+    };
     // infer on the partial run: refused, naming the fits without a result
-    let intent = moirl(&[
-        "infer",
-        "--dataset",
-        data.to_str().unwrap(),
-        "--run",
-        a.to_str().unwrap(),
-        "--protocol",
-        "sdpd",
-        "--out",
-        temp("intent-partial").to_str().unwrap(),
-    ]);
-    assert!(!intent.status.success());
-    let message = String::from_utf8_lossy(&intent.stderr);
+    let message = refused_inference(&a, "sdpd", "intent-partial");
     assert!(message.contains("have no result"), "{message}");
 
     // The case files an interrupted discard leaves (no run.json): --force fits them again
@@ -511,19 +515,7 @@ fn demo_shards_merge_resume_and_plot() {
     let message = String::from_utf8_lossy(&stale.stderr);
     assert!(message.contains("'dataset_digest'"), "{message}");
     // so is an inference from that run on it (the same trial ids, other arms)
-    let intent = moirl(&[
-        "infer",
-        "--dataset",
-        data.to_str().unwrap(),
-        "--run",
-        merged.to_str().unwrap(),
-        "--protocol",
-        "sipi",
-        "--out",
-        temp("intent-stale").to_str().unwrap(),
-    ]);
-    assert!(!intent.status.success());
-    let message = String::from_utf8_lossy(&intent.stderr);
+    let message = refused_inference(&merged, "sipi", "intent-stale");
     assert!(message.contains("dataset_digest"), "{message}");
     for dir in [
         &demo,

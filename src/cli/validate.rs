@@ -71,6 +71,8 @@ pub fn run(args: ValidateArgs) -> CliResult {
     let mut failed = 0;
     let mut warned = 0;
     let mut processed: Vec<moirl::data::Demonstration> = Vec::new();
+    // a one-value per-trial target is the end's x only when the task constrains x alone
+    let along_x = config.task.axes == [0];
     for t in &dataset.trials {
         let subject = &dataset.subjects[t.subject];
         let file = t.path.display().to_string();
@@ -82,7 +84,6 @@ pub fn run(args: ValidateArgs) -> CliResult {
                 let end = d.final_hand_x();
                 // the trial's own target when it has one along x (the default task axis),
                 // else the subject's bar distance
-                let along_x = config.task.axes == [0];
                 let target = match &d.trial_target {
                     Some(v) if v.len() == 1 && along_x => v[0],
                     Some(_) => f64::NAN,

@@ -492,20 +492,13 @@ impl Dataset {
                     // a world coordinate (m) of the frame at the end: as implausible beyond
                     // the subject-level bar distance's bound
                     let v = values[j];
-                    let hint = if (v / 1000.0).abs() <= MAX_TARGET {
-                        format!(
-                            " (it looks like millimetres: did you mean {} m?)",
-                            v / 1000.0
-                        )
-                    } else {
-                        String::new()
-                    };
                     errors.push(DataError::invalid(
                         &mfile,
                         at(&p("target")),
                         key(&p("target")),
                         format!(
-                            "entry {j} = {v} m is beyond ±{MAX_TARGET} m: coordinates are in metres{hint}"
+                            "entry {j} = {v} m is beyond ±{MAX_TARGET} m: coordinates are in metres{}",
+                            millimetre_hint(v)
                         ),
                     ));
                 }
@@ -677,19 +670,25 @@ fn check_target(t: f64) -> Result<(), String> {
         return Err(format!("{t} m must be a positive distance"));
     }
     if t > MAX_TARGET {
-        let hint = if t / 1000.0 <= MAX_TARGET {
-            format!(
-                " (it looks like millimetres: did you mean {} m?)",
-                t / 1000.0
-            )
-        } else {
-            String::new()
-        };
         return Err(format!(
-            "{t} m exceeds {MAX_TARGET} m: distances are in metres{hint}"
+            "{t} m exceeds {MAX_TARGET} m: distances are in metres{}",
+            millimetre_hint(t)
         ));
     }
     Ok(())
+}
+
+/// For a length `v` (m) beyond [`MAX_TARGET`]: the hint that it reads as millimetres when
+/// `v / 1000` is within the bound, else nothing.
+fn millimetre_hint(v: f64) -> String {
+    if (v / 1000.0).abs() <= MAX_TARGET {
+        format!(
+            " (it looks like millimetres: did you mean {} m?)",
+            v / 1000.0
+        )
+    } else {
+        String::new()
+    }
 }
 
 /// Resolves a subject's lengths and target (see the module documentation); `(field, reason)`
@@ -875,7 +874,7 @@ impl<'i> Spans<'i> {
 /// case file names, `cases/sdpd--S01--P1.json`, so `A--P1` / `P1` and `A` / `P1--P1` would
 /// share one file); `,`, `"` or a control character (the CSV tables, `rmse.csv`,
 /// `predictions.csv`, write ids unquoted).
-pub fn id_part_problem(id: &str) -> Option<String> {
+fn id_part_problem(id: &str) -> Option<String> {
     if id.trim().is_empty() {
         return Some("empty id".into());
     }

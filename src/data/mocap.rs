@@ -422,12 +422,7 @@ pub fn read_c3d(path: &Path, config: &MarkerConfig) -> Result<MarkerSamples, Dat
     }
     let scale = unit.metres();
     let words = C3dPointWords::locate(&bytes, &c3d, cols).map_err(malformed)?;
-    if words.frames < frames {
-        return Err(malformed(format!(
-            "the data section holds {} complete frames, fewer than the {frames} read",
-            words.frames
-        )));
-    }
+    // c3dio reads as many frames as the data section holds whole
     let declared = usize::from(points.last_frame) + 1;
     let declared = declared.saturating_sub(usize::from(points.first_frame));
     if points.last_frame < u16::MAX && frames < declared {
@@ -484,14 +479,12 @@ struct C3dPointWords {
     start: usize,
     /// Bytes per frame: the points' 4 words and the analog samples.
     frame_bytes: usize,
-    /// Bytes per point (4 words of 4 bytes in float files, of 2 in integer files).
-    point_bytes: usize,
-    /// Offset, within a point, of the byte that holds the fourth word's sign bit (bit 7):
-    /// its most significant byte (IEEE float and int16 little-endian on Intel, big-endian on
-    /// SGI MIPS; DEC floats keep the sign in the word's second byte).
+    /// Bytes per word: 4 in float files, 2 in integer files (a point is 4 words).
+    word: usize,
+    /// Offset, within the fourth word, of the byte that holds its sign bit (bit 7): its most
+    /// significant byte (IEEE float and int16 little-endian on Intel, big-endian on SGI MIPS;
+    /// DEC floats keep the sign in the word's second byte).
     sign_byte: usize,
-    /// Frames the data section holds whole.
-    frames: usize,
 }
 
 impl C3dPointWords {
@@ -519,31 +512,30 @@ impl C3dPointWords {
             c3dio::DataFormat::Float => (
                 4,
                 match processor {
-                    0x55 => 13,
-                    0x56 => 12,
-                    _ => 15,
+                    0x55 => 1,
+                    0x56 => 0,
+                    _ => 3,
                 },
             ),
-            c3dio::DataFormat::Integer => (2, if big_endian { 6 } else { 7 }),
+            c3dio::DataFormat::Integer => (2, usize::from(!big_endian)),
         };
-        let point_bytes = 4 * word;
-        let frame_bytes = cols * point_bytes + usize::from(c3d.analog.samples_per_frame) * word;
-        let frames = match frame_bytes {
-            0 => 0,
-            n => bytes.len().saturating_sub(start) / n,
-        };
+        let frame_bytes = (4 * cols + usize::from(c3d.analog.samples_per_frame)) * word;
         Ok(Self {
             start,
             frame_bytes,
-            point_bytes,
+            word,
             sign_byte,
-            frames,
         })
+    }
+
+    /// Byte offset of the fourth word of point `c` in frame `i` (both from 0).
+    fn fourth_word(&self, i: usize, c: usize) -> usize {
+        self.start + i * self.frame_bytes + (4 * c + 3) * self.word
     }
 
     /// Whether point `c` of frame `i` (from 0) is invalid: its fourth word is negative.
     fn invalid(&self, bytes: &[u8], i: usize, c: usize) -> bool {
-        let at = self.start + i * self.frame_bytes + c * self.point_bytes + self.sign_byte;
+        let at = self.fourth_word(i, c) + self.sign_byte;
         bytes.get(at).is_none_or(|b| b & 0x80 != 0)
     }
 }
@@ -653,7 +645,7 @@ pub fn write_c3d(
     let words = C3dPointWords::locate(&bytes, &c3d, c3d.points.size().1)
         .map_err(|e| write_error(std::io::Error::other(e)))?;
     for (i, c) in gaps {
-        let at = words.start + i * words.frame_bytes + c * words.point_bytes + 12;
+        let at = words.fourth_word(i, c);
         let word = bytes.get_mut(at..at + 4).ok_or_else(|| {
             write_error(std::io::Error::other(format!(
                 "frame {} is past the file's end",

@@ -403,14 +403,13 @@ impl<T: RealField + Copy> SpatialInertia<T> {
             };
         }
         let com = (self.com * self.mass + other.com * other.mass) / mass;
-        let shift = |d: Vector3<T>, m: T| parallel_axis(&d, m);
         SpatialInertia {
             mass,
             com,
             inertia_com: self.inertia_com
                 + other.inertia_com
-                + shift(self.com - com, self.mass)
-                + shift(other.com - com, other.mass),
+                + parallel_axis(&(self.com - com), self.mass)
+                + parallel_axis(&(other.com - com), other.mass),
         }
     }
 

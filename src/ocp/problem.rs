@@ -120,14 +120,14 @@ pub struct Bounds {
     pub tau_max: Vec<f64>,
 }
 
-/// A direct optimal control problem over T running knots of `dynamics`.
-///
 /// The longest horizon [`OcpProblem::new`] accepts, in running knots: 100 s at 1 kHz. A bound
 /// on what the solvers allocate (their buffers grow linearly with T), so that a mistyped
 /// horizon is an error naming the field rather than an allocation failure that aborts the
 /// process.
 pub const MAX_HORIZON: usize = 100_000;
 
+/// A direct optimal control problem over T running knots of `dynamics`.
+///
 /// The solver state is `(q, v, p)` with `p` the previous torque (`p⁺ = u`,
 /// `p_0 = rnea(q0, v0, 0)`, `g(q0)` at rest), so torque change is Markovian;
 /// `x_0 = (q0, v0, p_0)`.

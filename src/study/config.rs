@@ -476,15 +476,13 @@ impl StudyConfig {
                     ));
                 }
             }
-            // the parameters are checked on the parsed features, before JSON (which has no
-            // NaN or infinity: a non-finite parameter would come back as null)
-            let mut parsed =
-                FeatureSet::from_toml_value(&features, file).map_err(|e| e.to_string())?;
-            parsed
-                .prepare(&check_model)
-                .map_err(|e| key("features", e.to_string()))?;
             task.features =
                 serde_json::to_value(&set.features).map_err(|e| key("features", e.to_string()))?;
+            // the parameters are checked on the parsed features, not on their JSON (which has
+            // no NaN or infinity: a non-finite parameter would come back as null)
+            let mut set = set;
+            set.prepare(&check_model)
+                .map_err(|e| key("features", e.to_string()))?;
         }
         task.check_model(&check_model)
             .map_err(|r| format!("{file}: {r}"))?;

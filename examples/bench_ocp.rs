@@ -5,10 +5,16 @@
 //! wall-time profile of one DDP and one SQP solve per case by phase
 //! ([`moirl::ocp::SolveProfile`]) and the per-knot cost of the evaluations.
 //!
+//! Every case is solved `--repeats N` times (default 5) per solver in each of `--rounds R`
+//! rounds (default 5) over all the cases, so that a slow phase of a shared machine falls on every
+//! case instead of a few; printed per case and solver: the median of its R·N solves and the
+//! fastest (what the machine gives when nothing else runs: the issue's targets are for an idle
+//! machine), and over the cases the median of each.
+//!
 //! Run: `cargo run --release --example bench_ocp [-- --solver ddp|sqp --case TEXT --repeats N
-//! --no-profile]`; for instruction counts (repeatable on a loaded machine):
+//! --rounds R --no-profile]`; for instruction counts (repeatable on a loaded machine):
 //! `valgrind --tool=callgrind --toggle-collect='*OcpSolver*solve*' target/release/examples/bench_ocp
-//! --solver ddp --repeats 1 --no-profile --case 'free [1.5'`. `--checksum` prints, per solve, the
+//! --solver ddp --repeats 1 --rounds 1 --no-profile --case 'free [1.5'`. `--checksum` prints, per solve, the
 //! bits of the cost and KKT residual and a hash of the trajectory's bits (compare two builds'
 //! outputs to check bit-identical iterates); `--trace` prints every iteration of the first
 //! solve per case and solver (step, cost, KKT residual).
@@ -156,9 +162,10 @@ fn main() {
     };
     let repeats: usize = arg("--repeats").map_or(5, |r| r.parse().expect("--repeats N"));
     let case_filter = arg("--case");
-    // --no-profile: only the timed solves (for callgrind: one solve per case with --repeats 1)
+    // --no-profile: only the timed solves (for callgrind: one solve per case with --repeats 1
+    // --rounds 1)
     let profile = !args.iter().any(|a| a == "--no-profile");
-    // --checksum: a line per solve with the bits of the cost, the KKT residual and a hash of
+    // --checksum: a line per solve of the first round with the bits of the cost, the KKT residual and a hash of
     // the trajectory's bits (to check that a change left the iterates bit-identical)
     let checksum = args.iter().any(|a| a == "--checksum");
     // --trace: every iteration of the first solve per case and solver (step, cost, KKT)
@@ -166,16 +173,16 @@ fn main() {
     let solvers: Vec<String> = arg("--solver").map_or(vec!["ddp".into(), "sqp".into()], |s| {
         s.split(',').map(String::from).collect()
     });
-    println!(
-        "{:<30} | {:>9} {:>9} | {:>9} {:>9} | {:>13} {:>13}",
-        "case", "DDP it", "DDP ms", "SQP it", "SQP ms", "CSQP it/ms", "BoxFDDP it/ms"
-    );
-    let (mut worst_ddp, mut worst_sqp, mut all_converged) = (0.0f64, 0.0f64, true);
-    let (mut ddp_profile, mut sqp_profile, mut profiled) =
-        (SolveProfile::default(), SolveProfile::default(), 0);
-    let mut first_problem = None;
-    // per case: DDP ms, SQP ms, CSQP ms (recorded), DDP iterations
-    let mut ratios: Vec<(f64, f64, f64, usize)> = Vec::new();
+    let rounds: usize = arg("--rounds").map_or(5, |r| r.parse().expect("--rounds N"));
+    // the cases, each with its recorded Crocoddyl / mim_solvers rows
+    struct Case {
+        label: String,
+        problem: OcpProblem,
+        csqp: String,
+        boxfddp: String,
+        csqp_ms: f64,
+    }
+    let mut cases = Vec::new();
     for file in ["ocp_solutions.json", "ocp_active_bounds.json"] {
         let doc: Value = serde_json::from_str(
             &std::fs::read_to_string(root.join("tests/data").join(file)).unwrap(),
@@ -200,40 +207,61 @@ fn main() {
             {
                 continue;
             }
-            let problem = problem_of(row, root);
             let peer = |solver: &str| {
-                rows.iter()
-                    .find(|r| {
-                        r["solver"] == solver
-                            && r["q0"] == row["q0"]
-                            && r["variant"] == row["variant"]
-                            && r["weights"] == row["weights"]
-                            && r.get("case") == row.get("case")
-                    })
-                    .map(|r| {
+                rows.iter().find(|r| {
+                    r["solver"] == solver
+                        && r["q0"] == row["q0"]
+                        && r["variant"] == row["variant"]
+                        && r["weights"] == row["weights"]
+                        && r.get("case") == row.get("case")
+                })
+            };
+            let cell = |solver: &str| {
+                peer(solver).map_or_else(
+                    || "-".into(),
+                    |r| {
                         format!(
                             "{}/{:.0}",
                             r["iterations"],
                             r["time_s_median"].as_f64().unwrap_or(f64::NAN) * 1e3
                         )
-                    })
-                    .unwrap_or_else(|| "-".into())
+                    },
+                )
             };
-            let mut cells = Vec::new();
-            for name in ["ddp", "sqp"] {
-                if !solvers.iter().any(|s| s == name) {
-                    cells.push((0, f64::NAN));
+            cases.push(Case {
+                label,
+                problem: problem_of(row, root),
+                csqp: cell("csqp"),
+                boxfddp: cell("boxfddp"),
+                csqp_ms: peer("csqp")
+                    .and_then(|r| r["time_s_median"].as_f64())
+                    .map_or(f64::NAN, |t| t * 1e3),
+            });
+        }
+    }
+    // Every case is solved `repeats` times per solver in each of `rounds` rounds over all the
+    // cases, so that a slow phase of a shared machine falls on every case rather than on a
+    // few: per case and solver the median of all its solves and the fastest one (the machine's
+    // uncontended speed, what an idle machine gives).
+    let names = ["ddp", "sqp"];
+    let mut times = vec![[Vec::new(), Vec::new()]; cases.len()];
+    let mut iterations = vec![[0usize; 2]; cases.len()];
+    let mut all_converged = true;
+    for round in 0..rounds {
+        for (c, case) in cases.iter().enumerate() {
+            for (s, name) in names.iter().enumerate() {
+                if !solvers.iter().any(|x| x == name) {
                     continue;
                 }
                 let solver = solver_by_name(name).unwrap();
-                let mut times = Vec::new();
-                let mut iterations = 0;
                 for repeat in 0..repeats {
+                    let first = round == 0 && repeat == 0;
                     let start = Instant::now();
-                    let sol = solver.solve(&problem, None, &mut |it| {
-                        if trace && repeat == 0 {
+                    let sol = solver.solve(&case.problem, None, &mut |it| {
+                        if trace && first {
                             println!(
-                                "trace {label} {name}: iteration {:>3} step {:.3e} cost {:.6e} stationarity {:.2e} constraints {:.2e} dynamics {:.2e}",
+                                "trace {} {name}: iteration {:>3} step {:.3e} cost {:.6e} stationarity {:.2e} constraints {:.2e} dynamics {:.2e}",
+                                case.label,
                                 it.iteration,
                                 it.step,
                                 it.cost,
@@ -243,89 +271,122 @@ fn main() {
                             );
                         }
                     });
-                    times.push(start.elapsed().as_secs_f64() * 1e3);
-                    iterations = sol.iterations;
+                    times[c][s].push(start.elapsed().as_secs_f64() * 1e3);
+                    iterations[c][s] = sol.iterations;
                     all_converged &= sol.status == SolveStatus::Converged;
-                    if checksum {
-                        println!("checksum {label} {name}: {}", solution_checksum(&sol));
+                    if checksum && round == 0 {
+                        println!(
+                            "checksum {} {name}: {}",
+                            case.label,
+                            solution_checksum(&sol)
+                        );
                     }
                 }
-                times.sort_by(f64::total_cmp);
-                let median = times[times.len() / 2];
-                if name == "ddp" {
-                    worst_ddp = worst_ddp.max(median);
-                } else {
-                    worst_sqp = worst_sqp.max(median);
-                }
-                cells.push((iterations, median));
             }
-            let csqp_ms = rows
-                .iter()
-                .find(|r| {
-                    r["solver"] == "csqp"
-                        && r["q0"] == row["q0"]
-                        && r["variant"] == row["variant"]
-                        && r["weights"] == row["weights"]
-                        && r.get("case") == row.get("case")
-                })
-                .and_then(|r| r["time_s_median"].as_f64())
-                .map_or(f64::NAN, |t| t * 1e3);
-            ratios.push((cells[0].1, cells[1].1, csqp_ms, cells[0].0));
-            if profile && solvers.iter().any(|s| s == "ddp") {
-                ddp_profile.merge(&DdpSolver::default().solve_profiled(&problem, None).1);
-            }
-            if profile && solvers.iter().any(|s| s == "sqp") {
-                sqp_profile.merge(&SqpSolver::default().solve_profiled(&problem, None).1);
-            }
-            profiled += 1;
-            println!(
-                "{label:<30} | {:>9} {:>9.2} | {:>9} {:>9.2} | {:>13} {:>13}",
-                cells[0].0,
-                cells[0].1,
-                cells[1].0,
-                cells[1].1,
-                peer("csqp"),
-                peer("boxfddp")
-            );
-            first_problem.get_or_insert(problem);
         }
     }
-    println!(
-        "\nall converged: {all_converged}; slowest DDP {worst_ddp:.2} ms (target 10), slowest SQP {worst_sqp:.2} ms (target 50)"
-    );
     let median = |mut v: Vec<f64>| {
         v.retain(|x| x.is_finite());
         v.sort_by(f64::total_cmp);
         v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
     };
-    let ddp_median = median(ratios.iter().map(|r| r.0).collect());
-    let sqp_median = median(ratios.iter().map(|r| r.1).collect());
+    let fastest = |v: &[f64]| v.iter().copied().fold(f64::NAN, f64::min);
     println!(
-        "median per solve: DDP {ddp_median:.2} ms (target 1.5), SQP {sqp_median:.2} ms (target 7); \
-         DDP per iteration {:.3} ms (median over cases); CSQP (mim_solvers, recorded) / DDP: median \
-         {:.0}×, CSQP / SQP: median {:.0}×",
-        median(ratios.iter().map(|r| r.0 / r.3.max(1) as f64).collect()),
-        median(ratios.iter().map(|r| r.2 / r.0).collect()),
-        median(ratios.iter().map(|r| r.2 / r.1).collect()),
+        "{:<30} | {:>5} {:>7} {:>7} | {:>5} {:>7} {:>7} | {:>13} {:>13}",
+        "case",
+        "DDP",
+        "median",
+        "fastest",
+        "SQP",
+        "median",
+        "fastest",
+        "CSQP it/ms",
+        "BoxFDDP it/ms"
     );
-    if !profile {
-        return;
+    println!(
+        "{:<30} | {:>5} {:>7} {:>7} | {:>5} {:>7} {:>7} |",
+        "", "it", "ms", "ms", "it", "ms", "ms"
+    );
+    // per case and solver: median ms, fastest ms
+    let mut per_case = Vec::new();
+    for (c, case) in cases.iter().enumerate() {
+        let m = [median(times[c][0].clone()), median(times[c][1].clone())];
+        let f = [fastest(&times[c][0]), fastest(&times[c][1])];
+        println!(
+            "{:<30} | {:>5} {:>7.2} {:>7.2} | {:>5} {:>7.2} {:>7.2} | {:>13} {:>13}",
+            case.label,
+            iterations[c][0],
+            m[0],
+            f[0],
+            iterations[c][1],
+            m[1],
+            f[1],
+            case.csqp,
+            case.boxfddp
+        );
+        per_case.push((m, f));
     }
+    let worst = |of: &dyn Fn(&([f64; 2], [f64; 2])) -> f64| {
+        per_case.iter().map(of).fold(f64::NAN, f64::max)
+    };
+    println!(
+        "\nall converged: {all_converged}; {rounds} rounds × {repeats} solves per case and solver; \
+         slowest DDP {:.2} ms median, {:.2} ms fastest (target 10); slowest SQP {:.2} ms median, \
+         {:.2} ms fastest (target 50)",
+        worst(&|p| p.0[0]),
+        worst(&|p| p.1[0]),
+        worst(&|p| p.0[1]),
+        worst(&|p| p.1[1]),
+    );
+    let over_cases = |of: &dyn Fn(usize) -> f64| median((0..cases.len()).map(of).collect());
+    println!(
+        "median over the cases, per solve: DDP {:.2} ms, each case's fastest {:.2} ms (target 1.5); \
+         SQP {:.2} ms, each case's fastest {:.2} ms (target 7); DDP per iteration {:.3} ms (median \
+         over cases); CSQP (mim_solvers, recorded) / DDP: median {:.0}×, CSQP / SQP: median {:.0}×",
+        over_cases(&|c| per_case[c].0[0]),
+        over_cases(&|c| per_case[c].1[0]),
+        over_cases(&|c| per_case[c].0[1]),
+        over_cases(&|c| per_case[c].1[1]),
+        over_cases(&|c| per_case[c].0[0] / iterations[c][0].max(1) as f64),
+        over_cases(&|c| cases[c].csqp_ms / per_case[c].0[0]),
+        over_cases(&|c| cases[c].csqp_ms / per_case[c].0[1]),
+    );
+    if profile {
+        let (mut ddp_profile, mut sqp_profile) = (SolveProfile::default(), SolveProfile::default());
+        for case in &cases {
+            if solvers.iter().any(|s| s == "ddp") {
+                ddp_profile.merge(&DdpSolver::default().solve_profiled(&case.problem, None).1);
+            }
+            if solvers.iter().any(|s| s == "sqp") {
+                sqp_profile.merge(&SqpSolver::default().solve_profiled(&case.problem, None).1);
+            }
+        }
+        print_profiles(&solvers, &ddp_profile, &sqp_profile, cases.len());
+        if let Some(case) = cases.first() {
+            print_knot_costs(&case.problem);
+        }
+    }
+}
+
+/// The wall-time profiles of one DDP and one SQP solve per case, phases summed over the cases.
+fn print_profiles(solvers: &[String], ddp: &SolveProfile, sqp: &SolveProfile, cases: usize) {
     // where an iteration goes: one profiled solve per case, phases summed over the cases
     println!("\nprofile (one solve per case, phases summed over the cases; wall time)");
     if solvers.iter().any(|s| s == "ddp") {
-        print_profile("DDP", &ddp_profile, profiled);
+        print_profile("DDP", ddp, cases);
     }
     if solvers.iter().any(|s| s == "sqp") {
-        print_profile("SQP", &sqp_profile, profiled);
+        print_profile("SQP", sqp, cases);
     }
-    if let Some(problem) = first_problem {
-        let (calc, calc_diff, dynamics) = knot_costs(&problem);
-        println!(
-            "\nper knot (first case, median): calc {calc:.2} µs, calc_diff {calc_diff:.2} µs \
-             (of which dynamics with Jacobians {dynamics:.2} µs, cost derivatives and \
-             assembly {:.2} µs)",
-            calc_diff - dynamics
-        );
-    }
+}
+
+/// The per-knot cost of the evaluations on `problem`'s solution.
+fn print_knot_costs(problem: &OcpProblem) {
+    let (calc, calc_diff, dynamics) = knot_costs(problem);
+    println!(
+        "\nper knot (first case, median): calc {calc:.2} µs, calc_diff {calc_diff:.2} µs \
+         (of which dynamics with Jacobians {dynamics:.2} µs, cost derivatives and \
+         assembly {:.2} µs)",
+        calc_diff - dynamics
+    );
 }

@@ -456,8 +456,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     values: protocols.iter().map(|&p| held(&all, p)).collect(),
                 });
             }
+            // a dataset given by its path: the figure's file name from the path's characters
+            let stem: String = name
+                .chars()
+                .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+                .collect();
             box_figure(
-                &out.join(format!("heldout_{name}_{variant}")),
+                &out.join(format!("heldout_{}_{variant}", stem.trim_matches('_'))),
                 &format!("{name}, DOC {variant}: held-out RMSE per trial"),
                 "RMSE (deg)",
                 &groups,

@@ -307,7 +307,11 @@ fn main() {
         "{:<30} | {:>5} {:>7} {:>7} | {:>5} {:>7} {:>7} |",
         "", "it", "ms", "ms", "it", "ms", "ms"
     );
-    // per case and solver: median ms, fastest ms
+    // per case, per solver (DDP, SQP): the median and the fastest solve (ms)
+    struct Timing {
+        median: [f64; 2],
+        fastest: [f64; 2],
+    }
     let mut per_case = Vec::new();
     for (c, case) in cases.iter().enumerate() {
         let m = [median(times[c][0].clone()), median(times[c][1].clone())];
@@ -324,32 +328,33 @@ fn main() {
             case.csqp,
             case.boxfddp
         );
-        per_case.push((m, f));
+        per_case.push(Timing {
+            median: m,
+            fastest: f,
+        });
     }
-    let worst = |of: &dyn Fn(&([f64; 2], [f64; 2])) -> f64| {
-        per_case.iter().map(of).fold(f64::NAN, f64::max)
-    };
+    let worst = |of: &dyn Fn(&Timing) -> f64| per_case.iter().map(of).fold(f64::NAN, f64::max);
     println!(
         "\nall converged: {all_converged}; {rounds} rounds × {repeats} solves per case and solver; \
          slowest DDP {:.2} ms median, {:.2} ms fastest (target 10); slowest SQP {:.2} ms median, \
          {:.2} ms fastest (target 50)",
-        worst(&|p| p.0[0]),
-        worst(&|p| p.1[0]),
-        worst(&|p| p.0[1]),
-        worst(&|p| p.1[1]),
+        worst(&|p| p.median[0]),
+        worst(&|p| p.fastest[0]),
+        worst(&|p| p.median[1]),
+        worst(&|p| p.fastest[1]),
     );
     let over_cases = |of: &dyn Fn(usize) -> f64| median((0..cases.len()).map(of).collect());
     println!(
         "median over the cases, per solve: DDP {:.2} ms, each case's fastest {:.2} ms (target 1.5); \
          SQP {:.2} ms, each case's fastest {:.2} ms (target 7); DDP per iteration {:.3} ms (median \
          over cases); CSQP (mim_solvers, recorded) / DDP: median {:.0}×, CSQP / SQP: median {:.0}×",
-        over_cases(&|c| per_case[c].0[0]),
-        over_cases(&|c| per_case[c].1[0]),
-        over_cases(&|c| per_case[c].0[1]),
-        over_cases(&|c| per_case[c].1[1]),
-        over_cases(&|c| per_case[c].0[0] / iterations[c][0].max(1) as f64),
-        over_cases(&|c| cases[c].csqp_ms / per_case[c].0[0]),
-        over_cases(&|c| cases[c].csqp_ms / per_case[c].0[1]),
+        over_cases(&|c| per_case[c].median[0]),
+        over_cases(&|c| per_case[c].fastest[0]),
+        over_cases(&|c| per_case[c].median[1]),
+        over_cases(&|c| per_case[c].fastest[1]),
+        over_cases(&|c| per_case[c].median[0] / iterations[c][0].max(1) as f64),
+        over_cases(&|c| cases[c].csqp_ms / per_case[c].median[0]),
+        over_cases(&|c| cases[c].csqp_ms / per_case[c].median[1]),
     );
     if profile {
         let (mut ddp_profile, mut sqp_profile) = (SolveProfile::default(), SolveProfile::default());

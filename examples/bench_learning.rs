@@ -461,8 +461,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .chars()
                 .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
                 .collect();
+            let stem = match stem.trim_matches('_') {
+                "" => "dataset",
+                s => s,
+            };
             box_figure(
-                &out.join(format!("heldout_{}_{variant}", stem.trim_matches('_'))),
+                &out.join(format!("heldout_{stem}_{variant}")),
                 &format!("{name}, DOC {variant}: held-out RMSE per trial"),
                 "RMSE (deg)",
                 &groups,

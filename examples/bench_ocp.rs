@@ -14,9 +14,9 @@
 //! Run: `cargo run --release --example bench_ocp [-- --solver ddp|sqp --case TEXT --repeats N
 //! --rounds R --no-profile]`; for instruction counts (repeatable on a loaded machine):
 //! `valgrind --tool=callgrind --toggle-collect='*OcpSolver*solve*' target/release/examples/bench_ocp
-//! --solver ddp --repeats 1 --rounds 1 --no-profile --case 'free [1.5'`. `--checksum` prints, per solve, the
-//! bits of the cost and KKT residual and a hash of the trajectory's bits (compare two builds'
-//! outputs to check bit-identical iterates); `--trace` prints every iteration of the first
+//! --solver ddp --repeats 1 --rounds 1 --no-profile --case 'free [1.5'`. `--checksum` prints,
+//! per solve of the first round, the bits of the cost and KKT residual and a hash of the
+//! trajectory's bits (compare two builds' outputs to check bit-identical iterates); `--trace` prints every iteration of the first
 //! solve per case and solver (step, cost, KKT residual).
 
 #[path = "common/reference.rs"]
@@ -285,10 +285,15 @@ fn main() {
             }
         }
     }
+    // the median (of an even count, the mean of the two middle values)
     let median = |mut v: Vec<f64>| {
         v.retain(|x| x.is_finite());
         v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        match v.len() {
+            0 => f64::NAN,
+            n if n % 2 == 1 => v[n / 2],
+            n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+        }
     };
     let fastest = |v: &[f64]| v.iter().copied().fold(f64::NAN, f64::min);
     println!(

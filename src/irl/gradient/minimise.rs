@@ -1,6 +1,7 @@
 //! The projected Levenberg–Marquardt iteration on `merit + prior`, one stage from a starting
-//! schedule, and the two stages (fixed weights, then time-varying along the λ path) every
-//! selection runs; the history entries they record.
+//! schedule, and the two stages (fixed weights, then time-varying along the λ path) that the
+//! held-out and K-fold selections and the final fit run (the approximate leave-one-out selection
+//! runs its own path of stages); the history entries they record.
 
 use super::fit::{normalise, spread, Fit, Predictions};
 use super::prior::Prior;

@@ -16,8 +16,8 @@
 //! `valgrind --tool=callgrind --toggle-collect='*OcpSolver*solve*' target/release/examples/bench_ocp
 //! --solver ddp --repeats 1 --rounds 1 --no-profile --case 'free [1.5'`. `--checksum` prints,
 //! per solve of the first round, the bits of the cost and KKT residual and a hash of the
-//! trajectory's bits (compare two builds' outputs to check bit-identical iterates); `--trace` prints every iteration of the first
-//! solve per case and solver (step, cost, KKT residual).
+//! trajectory's bits (compare two builds' outputs to check bit-identical iterates); `--trace`
+//! prints every iteration of the first solve per case and solver (step, cost, KKT residual).
 
 #[path = "common/reference.rs"]
 mod reference;
@@ -165,8 +165,9 @@ fn main() {
     // --no-profile: only the timed solves (for callgrind: one solve per case with --repeats 1
     // --rounds 1)
     let profile = !args.iter().any(|a| a == "--no-profile");
-    // --checksum: a line per solve of the first round with the bits of the cost, the KKT residual and a hash of
-    // the trajectory's bits (to check that a change left the iterates bit-identical)
+    // --checksum: a line per solve of the first round with the bits of the cost, the KKT
+    // residual and a hash of the trajectory's bits (to check that a change left the iterates
+    // bit-identical)
     let checksum = args.iter().any(|a| a == "--checksum");
     // --trace: every iteration of the first solve per case and solver (step, cost, KKT)
     let trace = args.iter().any(|a| a == "--trace");

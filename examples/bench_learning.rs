@@ -364,8 +364,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             r.per_subject
                                 .iter()
                                 .zip(&b.per_subject)
-                                .filter(|((_, v), (_, bv))| v > bv)
-                                .map(|((s, v), (_, bv))| format!("{s} (+{:.2})", v - bv))
+                                .filter_map(|((s, v), (_, bv))| match (v, bv) {
+                                    (Some(v), Some(bv)) if v > bv => {
+                                        Some(format!("{s} (+{:.2})", v - bv))
+                                    }
+                                    _ => None,
+                                })
                                 .collect()
                         }
                         _ => Vec::new(),
@@ -443,7 +447,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let cells: Vec<String> = r
                         .per_subject
                         .iter()
-                        .map(|(s, v)| format!("{s} {}", cell(*v)))
+                        .map(|(s, v)| format!("{s} {}", v.map_or("—".into(), cell)))
                         .collect();
                     per_subject.push_str(&format!(
                         "| {name} | {variant} | {label} | {} | {} |\n",

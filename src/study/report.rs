@@ -250,6 +250,42 @@ pub fn compare_report(runs: &[(&str, &StudyResult, f64)]) -> (String, String) {
     (table, curves)
 }
 
+/// The SDPI and baseline cases of the subjects that have both (the two learn from the same
+/// demonstrations, so only such pairs compare), and the subjects left out, each with the
+/// protocol it lacks (a partial run). A case's subject is its id's part after `protocol/`.
+fn same_subjects(cases: &[CaseResult]) -> (Vec<&CaseResult>, Vec<&CaseResult>, Vec<String>) {
+    let subject = |c: &CaseResult| {
+        c.outcome
+            .case
+            .id
+            .split_once('/')
+            .map(|(_, s)| s.to_string())
+    };
+    let of = |p: Protocol| -> std::collections::BTreeSet<String> {
+        cases
+            .iter()
+            .filter(|c| c.outcome.case.protocol == p)
+            .filter_map(subject)
+            .collect()
+    };
+    let (sdpi, baseline) = (of(Protocol::Sdpi), of(Protocol::Baseline));
+    let keep = |p: Protocol| -> Vec<&CaseResult> {
+        cases
+            .iter()
+            .filter(|c| c.outcome.case.protocol == p)
+            .filter(|c| subject(c).is_some_and(|s| sdpi.contains(&s) && baseline.contains(&s)))
+            .collect()
+    };
+    let left_out = sdpi
+        .symmetric_difference(&baseline)
+        .map(|s| {
+            let lacks = if sdpi.contains(s) { "baseline" } else { "sdpi" };
+            format!("{s} (no {lacks})")
+        })
+        .collect();
+    (keep(Protocol::Sdpi), keep(Protocol::Baseline), left_out)
+}
+
 /// Writes the tables of a run into `out`, each atomically: `rmse.csv`, `weights.json`,
 /// `history.json` (per fit: protocol, id, history, OCP solves, time), `summary.md`, and, when
 /// the run has both SDPI (MO-IRL) and the baseline — which learn from the same demonstrations —
@@ -269,17 +305,13 @@ pub fn write_tables(
         ("history.json", pretty(&history_json(&result.fits))),
         ("summary.md", run_summary(run)),
     ];
-    let of = |p: Protocol| {
-        let cases: Vec<_> = run
-            .cases
-            .iter()
-            .filter(|c| c.outcome.case.protocol == p)
-            .collect();
+    let (sdpi_cases, baseline_cases, left_out) = same_subjects(&run.cases);
+    let of = |cases: &[&CaseResult]| {
         let result = StudyResult::from_cases(cases.iter().copied());
         let time: f64 = result.fits.iter().map(|f| f.time_s).sum();
         (result, time)
     };
-    let (sdpi, baseline) = (of(Protocol::Sdpi), of(Protocol::Baseline));
+    let (sdpi, baseline) = (of(&sdpi_cases), of(&baseline_cases));
     if !sdpi.0.fits.is_empty() && !baseline.0.fits.is_empty() {
         let name = match run.manifest.settings.algorithm {
             super::Algorithm::Moirl(_) => "sdpi (moirl)",
@@ -291,10 +323,20 @@ pub fn write_tables(
             ("baseline (bilevel, N_w = 1)", &baseline.0, baseline.1),
         ];
         let (table, curves) = compare_report(&runs);
+        // a subject with only one of the two fits (a partial run) would compare different
+        // demonstrations: left out, and said
+        let partial = if left_out.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "**Partial: subjects with only one of the two fits are left out** ({}).\n\n",
+                left_out.join(", ")
+            )
+        };
         files.push((
             "compare.md",
             format!(
-                "# SDPI against the bilevel baseline (same demonstrations, solver {})\n\nWall time: fit times summed over fits. Each final merit is its algorithm's own objective (gradient IRL's weighs the velocity residuals by its `velocity_weight` β, by default (0.3·T_d·dt)²; bilevel and MO-IRL add rad and rad/s as they are): compare the algorithms by the RMSE columns.\n\n{table}",
+                "# SDPI against the bilevel baseline (same demonstrations, solver {})\n\n{partial}Wall time: fit times summed over fits. Each final merit is its algorithm's own objective (gradient IRL's weighs the velocity residuals by its `velocity_weight` β, by default (0.3·T_d·dt)²; bilevel and MO-IRL add rad and rad/s as they are): compare the algorithms by the RMSE columns.\n\n{table}",
                 run.manifest.solver
             ),
         ));
@@ -432,11 +474,19 @@ pub fn profile_correlation(learned: &[Vec<f64>], truth: &[Vec<f64>], scale: &[f6
 pub struct TruthRow {
     /// The protocol (the first row is the oracle's own).
     pub protocol: Protocol,
-    /// Mean held-out RMSE (deg, mean of q1 and q2).
+    /// Mean held-out RMSE (deg, mean over the joints) over the held-out trials it predicted
+    /// (NaN when it holds out none or every prediction failed).
     pub held_out_rmse: f64,
-    /// Its ratio to the oracle's RMSE on the same trials.
+    /// The trials it holds out, predicted or not.
+    pub held_out_trials: usize,
+    /// Of those, the ones without a prediction (a failed solve or a failed fit).
+    pub failed_trials: usize,
+    /// Its fits that failed (no weights).
+    pub failed_fits: usize,
+    /// Its ratio to the oracle's RMSE on the trials both predicted.
     pub vs_oracle: f64,
-    /// Its ratio to the baseline's on the trials both hold out (NaN without a baseline).
+    /// Its ratio to the baseline's on the trials both hold out and predicted (NaN without a
+    /// baseline).
     pub vs_baseline: f64,
     /// Mean in-sample RMSE (trials fitted on; NaN for the oracle).
     pub in_sample_rmse: f64,
@@ -449,8 +499,9 @@ pub struct TruthRow {
     pub solves_in_all: f64,
     /// Mean wall time per fit (s).
     pub time_per_fit_s: f64,
-    /// Held-out RMSE per subject, in subject order (NaN where it has none).
-    pub per_subject: Vec<(String, f64)>,
+    /// Held-out RMSE per subject, in subject order: None where it holds out no trial of the
+    /// subject, NaN where every such prediction failed.
+    pub per_subject: Vec<(String, Option<f64>)>,
     /// Per subject, in subject order, the paired comparison with the baseline on the trials
     /// both hold out (empty for the oracle's and the baseline's rows and without a baseline).
     pub paired_vs_baseline: Vec<(String, PairedDifference)>,
@@ -543,28 +594,50 @@ pub fn truth_rows(cases: &[CaseResult]) -> Option<Vec<TruthRow>> {
     let mut subjects: Vec<String> = errors.iter().map(|e| e.subject.clone()).collect();
     subjects.sort();
     subjects.dedup();
-    let baseline_held = held_by(Protocol::Baseline);
+    // the trials a protocol holds out and predicted (a failed prediction or fit has none)
+    let predicted_by = |p: Protocol| -> std::collections::BTreeSet<(String, String, u32)> {
+        errors
+            .iter()
+            .filter(|e| e.protocol == p && e.held_out && e.mean_deg().is_finite())
+            .map(|e| key(e))
+            .collect()
+    };
+    let oracle_predicted = predicted_by(Protocol::Oracle);
+    let baseline_predicted = predicted_by(Protocol::Baseline);
     // the baseline's held-out RMSE by trial, for the paired comparisons
     let baseline_by_trial: std::collections::BTreeMap<(String, String, u32), f64> = errors
         .iter()
         .filter(|e| e.protocol == Protocol::Baseline && e.held_out && e.mean_deg().is_finite())
         .map(|e| (key(e), e.mean_deg()))
         .collect();
+    // the ratio of `p`'s mean to `other`'s over the trials both predicted (NaN when none)
+    let ratio_on = |p: Protocol, other: Protocol, both: &std::collections::BTreeSet<_>| {
+        if both.is_empty() {
+            return f64::NAN;
+        }
+        let (a, _) = held_mean(&errors, p, &|e| both.contains(&key(e)));
+        let (b, _) = held_mean(&errors, other, &|e| both.contains(&key(e)));
+        a / b
+    };
     let rows = protocols
         .iter()
         .map(|&p| {
             let held = held_by(p);
+            let predicted = predicted_by(p);
             let (rmse, _) = held_mean(&errors, p, &|_| true);
-            let (o, _) = held_mean(&errors, Protocol::Oracle, &|e| held.contains(&key(e)));
-            let both: std::collections::BTreeSet<_> =
-                held.intersection(&baseline_held).cloned().collect();
-            let vs_baseline = if both.is_empty() {
-                f64::NAN
-            } else {
-                let (a, _) = held_mean(&errors, p, &|e| both.contains(&key(e)));
-                let (b, _) = held_mean(&errors, Protocol::Baseline, &|e| both.contains(&key(e)));
-                a / b
-            };
+            let vs_oracle = ratio_on(
+                p,
+                Protocol::Oracle,
+                &predicted.intersection(&oracle_predicted).cloned().collect(),
+            );
+            let vs_baseline = ratio_on(
+                p,
+                Protocol::Baseline,
+                &predicted
+                    .intersection(&baseline_predicted)
+                    .cloned()
+                    .collect(),
+            );
             let (in_sample, _) = mean(
                 errors
                     .iter()
@@ -596,7 +669,10 @@ pub fn truth_rows(cases: &[CaseResult]) -> Option<Vec<TruthRow>> {
             TruthRow {
                 protocol: p,
                 held_out_rmse: rmse,
-                vs_oracle: rmse / o,
+                held_out_trials: held.len(),
+                failed_trials: held.len() - predicted.len(),
+                failed_fits: fits.iter().filter(|c| c.outcome.schedule.is_none()).count(),
+                vs_oracle,
                 vs_baseline,
                 in_sample_rmse: if p == Protocol::Oracle {
                     f64::NAN
@@ -609,7 +685,14 @@ pub fn truth_rows(cases: &[CaseResult]) -> Option<Vec<TruthRow>> {
                 time_per_fit_s: time,
                 per_subject: subjects
                     .iter()
-                    .map(|s| (s.clone(), held_mean(&errors, p, &|e| &e.subject == s).0))
+                    .map(|s| {
+                        let held = errors
+                            .iter()
+                            .filter(|e| e.protocol == p && e.held_out && &e.subject == s)
+                            .count();
+                        let mean = held_mean(&errors, p, &|e| &e.subject == s).0;
+                        (s.clone(), if held == 0 { None } else { Some(mean) })
+                    })
                     .collect(),
                 paired_vs_baseline: if p == Protocol::Oracle
                     || p == Protocol::Baseline
@@ -644,7 +727,16 @@ pub fn truth_rows(cases: &[CaseResult]) -> Option<Vec<TruthRow>> {
 /// [`PairedDifference`] against it per subject (`*`: above by more than two standard errors).
 /// None without an oracle case.
 pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
-    let rows = truth_rows(cases)?;
+    let Some(rows) = truth_rows(cases) else {
+        // an oracle case without weights (its calibration or its truth failed): say so
+        let oracle = cases
+            .iter()
+            .find(|c| c.outcome.case.protocol == Protocol::Oracle)?;
+        return Some(format!(
+            "## Against the truth\n\nThe oracle case has no result ({}): nothing to compare with the truth.\n",
+            oracle.outcome.error.as_deref().unwrap_or("no weights")
+        ));
+    };
     let cell = |v: f64| {
         if v.is_finite() {
             format!("{v:.2}")
@@ -652,14 +744,22 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
             String::new()
         }
     };
+    // a protocol without held-out trials has "—", one whose every prediction failed NaN
+    let held_cell = |r: &TruthRow, v: f64| {
+        if r.held_out_trials == 0 {
+            NO_TRIALS.to_string()
+        } else {
+            format!("{v:.2}")
+        }
+    };
     let mut out = String::from(
-        "## Against the truth\n\nThe oracle predicts every trial with the dataset's true profile (truth/profile.json) under the run's DOC. RMSE: mean of q1 and q2 (deg) over held-out trials; \"/ oracle\": ratio to the oracle's RMSE on the same trials; \"/ baseline\": ratio to the baseline's on the trials both hold out. Profile correlation: Pearson over (window, feature) entries of the scaled weights w_si·c_i (c_i: feature i's mean total over the oracle's predictions), the learned profile resampled by phase onto the truth's windows; mean (lowest) over the protocol's fits.\n\n| protocol | held-out RMSE | / oracle | / baseline | in-sample RMSE | profile correlation | OCP solves per fit | time per fit (s) |\n|---|---|---|---|---|---|---|---|\n",
+        "## Against the truth\n\nThe oracle predicts every trial with the dataset's true profile (truth/profile.json) under the run's DOC. RMSE: mean over the joints (deg) over held-out trials; \"/ oracle\": ratio to the oracle's RMSE on the same trials; \"/ baseline\": ratio to the baseline's on the trials both hold out (each ratio over the trials both sides predicted). Profile correlation: Pearson over (window, feature) entries of the scaled weights w_si·c_i (c_i: feature i's mean total over the oracle's predictions), the learned profile resampled by phase onto the truth's windows; mean (lowest) over the protocol's fits.\n\n| protocol | held-out RMSE | / oracle | / baseline | in-sample RMSE | profile correlation | OCP solves per fit | time per fit (s) |\n|---|---|---|---|---|---|---|---|\n",
     );
     for r in &rows {
         if r.protocol == Protocol::Oracle {
             out.push_str(&format!(
-                "| oracle | {:.2} | 1.00 | {} | | 1.00 | 0 | |\n",
-                r.held_out_rmse,
+                "| oracle | {} | 1.00 | {} | | 1.00 | 0 | |\n",
+                held_cell(r, r.held_out_rmse),
                 cell(
                     1.0 / rows
                         .iter()
@@ -675,39 +775,73 @@ pub fn truth_markdown(cases: &[CaseResult]) -> Option<String> {
             String::from("–")
         };
         out.push_str(&format!(
-            "| {} | {:.2} | {:.2} | {} | {:.2} | {corr} | {:.0} | {:.1} |\n",
+            "| {} | {} | {} | {} | {:.2} | {corr} | {:.0} | {:.1} |\n",
             r.protocol.name(),
-            r.held_out_rmse,
-            r.vs_oracle,
+            held_cell(r, r.held_out_rmse),
+            held_cell(r, r.vs_oracle),
             cell(r.vs_baseline),
             r.in_sample_rmse,
             r.solves_per_fit,
             r.time_per_fit_s
         ));
     }
+    let failures: Vec<String> = rows
+        .iter()
+        .filter(|r| r.failed_trials > 0 || r.failed_fits > 0)
+        .map(|r| {
+            format!(
+                "{}: {} of {} held-out trials without a prediction{}",
+                r.protocol.name(),
+                r.failed_trials,
+                r.held_out_trials,
+                if r.failed_fits > 0 {
+                    format!(", {} failed fit(s)", r.failed_fits)
+                } else {
+                    String::new()
+                }
+            )
+        })
+        .collect();
+    if !failures.is_empty() {
+        out.push_str(&format!(
+            "\nFailures ({}): the RMSE is over the trials predicted, each ratio over the trials both sides predicted, the profile correlation over the fits with weights.\n",
+            failures.join("; ")
+        ));
+    }
+    let oracle = cases
+        .iter()
+        .find(|c| c.outcome.case.protocol == Protocol::Oracle);
+    let truth_features = oracle
+        .and_then(|c| c.outcome.schedule.as_ref())
+        .map_or(0, |s| s.n_features());
+    if oracle.is_some_and(|c| c.feature_totals.len() != truth_features) {
+        out.push_str("\nThe oracle's predictions gave no feature totals: the profile correlation is over the weights unscaled.\n");
+    }
     let protocols: Vec<&TruthRow> = rows
         .iter()
         .filter(|r| r.protocol != Protocol::Oracle)
         .collect();
     out.push_str(
-        "\n### Held-out RMSE per subject (deg; `*`: above the baseline)\n\n| subject | oracle |",
+        "\n### Held-out RMSE per subject (deg; `*`: above the baseline, each over its own held-out trials)\n\n| subject | oracle |",
     );
     for p in &protocols {
         out.push_str(&format!(" {} |", p.protocol.name()));
     }
     out.push_str(&format!("\n|---|---|{}\n", "---|".repeat(protocols.len())));
     let baseline = rows.iter().find(|r| r.protocol == Protocol::Baseline);
+    let subject_cell = |v: Option<f64>| v.map_or(NO_TRIALS.to_string(), |v| format!("{v:.2}"));
     for (i, (s, o)) in rows[0].per_subject.iter().enumerate() {
-        out.push_str(&format!("| {s} | {o:.2} |"));
-        let b = baseline.map_or(f64::NAN, |b| b.per_subject[i].1);
+        out.push_str(&format!("| {s} | {} |", subject_cell(*o)));
+        let b = baseline.and_then(|b| b.per_subject[i].1);
         for p in &protocols {
             let v = p.per_subject[i].1;
-            let mark = if p.protocol != Protocol::Baseline && b.is_finite() && v > b {
+            let above = matches!((v, b), (Some(v), Some(b)) if b.is_finite() && v > b);
+            let mark = if p.protocol != Protocol::Baseline && above {
                 "*"
             } else {
                 ""
             };
-            out.push_str(&format!(" {v:.2}{mark} |"));
+            out.push_str(&format!(" {}{mark} |", subject_cell(v)));
         }
         out.push('\n');
     }
@@ -874,6 +1008,87 @@ mod tests {
         assert!(rows[0].paired_vs_baseline.is_empty());
         assert!(md.contains("| S1 | +0.50 (1) |"), "{md}");
         assert!(md.contains("| S2 | -1.00 (1) |"), "{md}");
+    }
+
+    #[test]
+    fn truth_ratios_are_over_the_trials_both_sides_predicted() {
+        let cases = [
+            case(
+                Protocol::Oracle,
+                "oracle",
+                &[("S1", 1, true, 1.0), ("S1", 2, true, 4.0)],
+            ),
+            // SDPI's prediction of S1/2 failed
+            case(
+                Protocol::Sdpi,
+                "sdpi/S1",
+                &[("S1", 1, true, 2.0), ("S1", 2, true, f64::NAN)],
+            ),
+            // SIPI predicted both, the baseline only S1/1
+            case(
+                Protocol::Sipi,
+                "sipi",
+                &[("S1", 1, true, 2.0), ("S1", 2, true, 3.0)],
+            ),
+            case(
+                Protocol::Baseline,
+                "baseline/S1",
+                &[("S1", 1, true, 1.0), ("S1", 2, true, f64::NAN)],
+            ),
+        ];
+        let rows = truth_rows(&cases).unwrap();
+        let row = |p: Protocol| rows.iter().find(|r| r.protocol == p).unwrap();
+        // SDPI against the oracle on S1/1 only: 2.0 / 1.0 (not 2.0 / 2.5 over both trials)
+        assert_eq!(row(Protocol::Sdpi).vs_oracle, 2.0);
+        assert_eq!(row(Protocol::Sdpi).held_out_trials, 2);
+        assert_eq!(row(Protocol::Sdpi).failed_trials, 1);
+        // SIPI against the baseline on S1/1 only: 2.0 / 1.0 (not 2.5 / 1.0)
+        assert_eq!(row(Protocol::Sipi).vs_baseline, 2.0);
+        assert_eq!(row(Protocol::Sipi).vs_oracle, 2.5 / 2.5);
+        let md = truth_markdown(&cases).unwrap();
+        assert!(
+            md.contains("Failures (sdpi: 1 of 2 held-out trials without a prediction; baseline: 1 of 2 held-out trials without a prediction)"),
+            "{md}"
+        );
+    }
+
+    #[test]
+    fn a_protocol_without_held_out_trials_shows_a_dash_and_a_failed_oracle_is_said() {
+        let cases = [
+            case(Protocol::Oracle, "oracle", &[("S1", 1, true, 1.0)]),
+            // SDPD trained on the only trial: nothing held out
+            case(Protocol::Sdpd, "sdpd/S1/P1", &[("S1", 1, false, 0.5)]),
+        ];
+        let md = truth_markdown(&cases).unwrap();
+        assert!(md.contains("| sdpd | — | — |  | 0.50 |"), "{md}");
+        assert!(md.contains("| S1 | 1.00 | — |"), "{md}");
+        assert!(!md.contains("NaN"), "{md}");
+        let mut failed = case(Protocol::Oracle, "oracle", &[]);
+        failed.outcome.schedule = None;
+        failed.outcome.error = Some("calibration: no end posture".into());
+        let md = truth_markdown(&[failed, cases[1].clone()]).unwrap();
+        assert!(
+            md.contains("The oracle case has no result (calibration: no end posture)"),
+            "{md}"
+        );
+    }
+
+    #[test]
+    fn the_comparison_keeps_the_subjects_with_both_fits() {
+        let cases = [
+            case(Protocol::Sdpi, "sdpi/S1", &[]),
+            case(Protocol::Sdpi, "sdpi/S2", &[]),
+            case(Protocol::Baseline, "baseline/S2", &[]),
+            case(Protocol::Baseline, "baseline/S3", &[]),
+            case(Protocol::Sipi, "sipi", &[]),
+        ];
+        let (sdpi, baseline, left_out) = same_subjects(&cases);
+        let ids = |v: &[&CaseResult]| -> Vec<String> {
+            v.iter().map(|c| c.outcome.case.id.clone()).collect()
+        };
+        assert_eq!(ids(&sdpi), ["sdpi/S2"]);
+        assert_eq!(ids(&baseline), ["baseline/S2"]);
+        assert_eq!(left_out, ["S1 (no baseline)", "S3 (no sdpi)"]);
     }
 
     #[test]

@@ -293,3 +293,236 @@ fn infer_calibrates_the_arm_from_the_training_trials() {
         "{err}"
     );
 }
+
+/// What a review of `moirl infer` found, each refused or mended:
+/// - a trial's own manifest target is what its estimate is scored against (it was the subject's);
+/// - a weights file is read by feature name (its columns reversed give the same estimates; a
+///   missing column is an error naming the file);
+/// - `--fractions` given twice and `--protocol oracle` (no training trials) are refused;
+/// - with `--run`, the DOC the run learned with is used (its `--rest`; `--rest` on a run learned
+///   without it is an error);
+/// - a second inference into the same folder removes the first one's figures.
+#[test]
+fn infer_scores_own_targets_reads_weights_by_name_and_follows_the_run() {
+    let data = temp("review");
+    let out = moirl(&[
+        "simulate",
+        "--out",
+        s(&data),
+        "--subjects",
+        "2",
+        "--postures",
+        "1",
+        "--trials",
+        "3",
+        "--seed",
+        "5",
+        "--format",
+        "joints",
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // S01's subject target moved 10 cm, its trials given the true bar as their own target
+    let manifest = data.join("manifest.toml");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    let bar: f64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix("target = "))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let mut edited = Vec::new();
+    let mut subject = String::new();
+    let mut first_target = true;
+    for l in text.lines() {
+        if let Some(v) = l.strip_prefix("subject = ") {
+            subject = v.to_string();
+        }
+        if l.starts_with("target = ") && first_target {
+            first_target = false;
+            edited.push(format!("target = {}", bar - 0.1));
+            continue;
+        }
+        edited.push(l.to_string());
+        if l == "kind = \"joints\"" && subject == "\"S01\"" {
+            edited.push(format!("target = {bar}"));
+        }
+    }
+    std::fs::write(&manifest, edited.join("\n")).unwrap();
+    let profile = data.join("truth/profile.json");
+    let infer = |dir: &Path, extra: &[&str]| {
+        let mut a = vec!["infer", "--dataset", s(&data), "--out", s(dir)];
+        a.extend_from_slice(extra);
+        moirl(&a)
+    };
+    let dir = temp("review-out");
+    let base = [
+        "--weights",
+        s(&profile),
+        "--rest",
+        "--methods",
+        "prior_mean",
+        "--fractions",
+        "0.5",
+    ];
+    let out = infer(&dir, &base);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let column = |dir: &Path, name: &str| -> Vec<(String, f64)> {
+        let csv = std::fs::read_to_string(dir.join("intent.csv")).unwrap();
+        let mut lines = csv.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let at = header.iter().position(|h| *h == name).unwrap();
+        lines
+            .map(|l| {
+                let c: Vec<&str> = l.split(',').collect();
+                (c[0].to_string(), c[at].parse().unwrap_or(f64::NAN))
+            })
+            .collect()
+    };
+    for (subject, target) in column(&dir, "target_true") {
+        if subject == "S01" {
+            assert!(
+                (target - bar).abs() < 1e-6,
+                "{subject}: {target} against the bar {bar}"
+            );
+        }
+    }
+    assert!(dir.join("figures/intent_S01_P1_1.svg").is_file());
+    // the same profile with its columns reversed: the same estimates
+    let raw: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&profile).unwrap()).unwrap();
+    let mut features: Vec<serde_json::Value> = raw["features"].as_array().unwrap().clone();
+    features.reverse();
+    let windows: Vec<serde_json::Value> = raw["windows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| {
+            let mut w = w.as_array().unwrap().clone();
+            w.reverse();
+            serde_json::Value::Array(w)
+        })
+        .collect();
+    let reversed = data.join("reversed.json");
+    std::fs::write(
+        &reversed,
+        serde_json::json!({"features": features, "windows": windows}).to_string(),
+    )
+    .unwrap();
+    let dir2 = temp("review-reversed");
+    let mut args = base.to_vec();
+    args[1] = s(&reversed);
+    args[4] = "moirl";
+    let mut first = base.to_vec();
+    first[4] = "moirl";
+    let a = infer(&dir2, &first);
+    assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
+    let estimates = column(&dir2, "target_est");
+    let b = infer(&dir2, &args);
+    assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
+    assert_eq!(column(&dir2, "target_est"), estimates);
+    // a weights file without one of the features: an error naming the file
+    let partial = data.join("partial.json");
+    std::fs::write(
+        &partial,
+        serde_json::json!({"features": ["energy"], "windows": [[1.0]]}).to_string(),
+    )
+    .unwrap();
+    let mut args = base.to_vec();
+    args[1] = s(&partial);
+    let out = infer(&temp("review-partial"), &args);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("partial.json") && err.contains("no column 'hand_velocity'"),
+        "{err}"
+    );
+    for (extra, want) in [
+        (&["--fractions", "0.5,0.5"][..], "0.5 is given twice"),
+        (&["--protocol", "oracle"][..], "'oracle' is not one of"),
+    ] {
+        let mut args = base.to_vec();
+        args.retain(|a| *a != "--fractions" && *a != "0.5");
+        args.extend_from_slice(extra);
+        let out = infer(&temp("review-refused"), &args);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(want), "{err}");
+    }
+    // a second inference into the folder, drawing no trial: the first one's figure is gone
+    let mut args = base.to_vec();
+    args.extend_from_slice(&["--figure-trials", "0"]);
+    let out = infer(&dir, &args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!dir.join("figures/intent_S01_P1_1.svg").exists());
+    // a run learned with --rest is inferred with it
+    let run = temp("review-run");
+    let out = moirl(&[
+        "learn",
+        "--dataset",
+        s(&data),
+        "--protocol",
+        "sipi",
+        "--rest",
+        "--out",
+        s(&run),
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let with_run = [
+        "--run",
+        s(&run),
+        "--methods",
+        "prior_mean",
+        "--fractions",
+        "0.5",
+    ];
+    let out = infer(&temp("review-run-infer"), &with_run);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("learned with --rest: inferring with v_T = 0"),
+        "{err}"
+    );
+    let md = std::fs::read_to_string(temp_keep("review-run-infer").join("intent.md")).unwrap();
+    assert!(md.contains(", rest at T"), "{md}");
+    // the same run as if learned without --rest: --rest is refused
+    let run_json = run.join("run.json");
+    let text = std::fs::read_to_string(&run_json).unwrap();
+    assert!(text.contains("\"rest\":true"), "{text}");
+    std::fs::write(&run_json, text.replace("\"rest\":true", "\"rest\":false")).unwrap();
+    let mut args = with_run.to_vec();
+    args.push("--rest");
+    let out = infer(&temp("review-run-rest"), &args);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--rest: the run") && err.contains("learned without --rest"),
+        "{err}"
+    );
+}
+
+/// The temporary folder `temp(name)` names, without removing it.
+fn temp_keep(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("moirl-infer-{}-{name}", std::process::id()))
+}

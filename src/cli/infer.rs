@@ -38,7 +38,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 /// Arguments of `moirl infer`.
-#[derive(Args, Debug)]
+#[derive(Args, Clone, Debug)]
 pub struct InferArgs {
     /// The dataset folder (with manifest.toml).
     #[arg(long)]
@@ -64,7 +64,8 @@ pub struct InferArgs {
         default_value = "moirl,moirl_prior,prior_mean,min_jerk,promp,promp_all"
     )]
     pub(crate) methods: Vec<String>,
-    /// Require v_T = 0 in every DOC.
+    /// Require v_T = 0 in every DOC. With --run, the run's own choice is used (this flag
+    /// on a run learned without it is an error).
     #[arg(long)]
     pub(crate) rest: bool,
     /// ddp or sqp.
@@ -72,9 +73,11 @@ pub struct InferArgs {
     pub(crate) solver: String,
     /// off (the default: the manifest's segment lengths) or end_posture (the subject's arm
     /// scaled by the factor that puts its training trials' end postures on their targets,
-    /// `study::calibration`; with --run, the factor the trial's fit learned on). The calibration reads the training trials' targets: where a
-    /// subject reaches one target in every trial that is the answer inference is asked for
-    /// (the prior's mean lands on it), so it is not the default here.
+    /// `study::calibration`; with --run, the arm the trial's fit learned on: its factor, or
+    /// the manifest's arm for a run learned without calibration). The calibration reads the
+    /// training trials' targets: where a subject reaches one target in every trial that is
+    /// the answer inference is asked for (the prior's mean lands on it), so it is not the
+    /// default here.
     #[arg(long, default_value = "off", value_parser = parse_calibration)]
     pub(crate) calibration: study::Calibration,
     /// The DOC methods' completion: `replan` (the optimal continuation from the last observed
@@ -121,6 +124,15 @@ fn parse_completion(s: &str) -> Result<Completion, String> {
 /// The file that marks an output folder of `moirl infer`.
 pub const INTENT_FILE: &str = "intent.csv";
 
+/// The protocols whose fits `--run` can infer with (each fit has training trials; the oracle
+/// has none).
+const PROTOCOLS: [&str; 4] = ["sdpd", "sdpi", "sipi", "baseline"];
+
+/// The DOC setting a run learned with, which its inference follows.
+struct Learned {
+    rest: bool,
+}
+
 const METHODS: [&str; 6] = [
     "moirl",
     "moirl_prior",
@@ -140,7 +152,8 @@ struct Job {
     schedule: Result<WeightSchedule, String>,
     training: Vec<usize>,
     all_training: Vec<usize>,
-    /// With `--run`: the factor the trial's fit calibrated the subject's arm by (if it did).
+    /// With `--run`: the factor the trial's fit calibrated the subject's arm by (1 for a fit
+    /// learned on the manifest's arm); None with `--weights` (fitted to the training trials).
     arm_scale: Option<f64>,
 }
 
@@ -174,8 +187,19 @@ pub fn run(args: InferArgs) -> CliResult {
 /// Runs the inference of `args` and writes intent.csv, intent.md and figures/; returns the
 /// markdown of intent.md.
 pub(crate) fn execute(args: &InferArgs) -> Result<String, Box<dyn std::error::Error>> {
-    for &f in &args.fractions {
+    for (i, &f) in args.fractions.iter().enumerate() {
         Observation::samples_at_fraction(f, 3).map_err(|e| format!("--fractions: {e}"))?;
+        if args.fractions[..i].contains(&f) {
+            return Err(format!("--fractions: {f} is given twice").into());
+        }
+    }
+    if !PROTOCOLS.contains(&args.protocol.as_str()) {
+        return Err(format!(
+            "--protocol: '{}' is not one of {} (the protocols whose fits have training trials)",
+            args.protocol,
+            PROTOCOLS.join(", ")
+        )
+        .into());
     }
     if !(args.correlation_time.is_finite() && args.correlation_time >= 0.0) {
         return Err(format!(
@@ -200,7 +224,26 @@ pub(crate) fn execute(args: &InferArgs) -> Result<String, Box<dyn std::error::Er
     check_output_dir(&args.out, INTENT_FILE, "infer", args.force)?;
     let solver = solver_by_name(&args.solver).map_err(|e| format!("--solver: {e}"))?;
     let (demos, models) = super::learn::load(&args.dataset)?;
-    let mut jobs = plan(args, &demos)?;
+    let (mut jobs, learned) = plan(args, &demos)?;
+    // the DOC and the arms the run learned with, unless the flags say otherwise (an error)
+    let mut args = args.clone();
+    if let Some(learned) = learned {
+        let run_dir = args
+            .run
+            .as_ref()
+            .map_or(String::new(), |d| d.display().to_string());
+        if args.rest && !learned.rest {
+            return Err(format!(
+                "--rest: the run {run_dir} was learned without --rest (v_T free): infer with its DOC (drop --rest)"
+            )
+            .into());
+        }
+        if learned.rest && !args.rest {
+            eprintln!("infer: the run {run_dir} was learned with --rest: inferring with v_T = 0");
+            args.rest = true;
+        }
+    }
+    let args = &args;
     if let Some(n) = args.max_trials.filter(|&n| n < jobs.len()) {
         let total = jobs.len();
         let keep: Vec<usize> = (0..n).map(|i| i * total / n).collect();
@@ -250,6 +293,10 @@ pub(crate) fn execute(args: &InferArgs) -> Result<String, Box<dyn std::error::Er
             .then(method_rank(a.method).cmp(&method_rank(b.method)))
     });
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
+    if args.out.join(INTENT_FILE).is_file() {
+        // an earlier inference's folder (not a folder written into with --force)
+        remove_earlier_outputs(&args.out)?;
+    }
     let csv = to_csv(&rows);
     let md = summary(&rows, &methods, args);
     draw_figures(
@@ -288,6 +335,27 @@ pub(crate) fn execute(args: &InferArgs) -> Result<String, Box<dyn std::error::Er
     Ok(md)
 }
 
+/// Removes what an earlier inference into `out` wrote that this one may not write again: its
+/// report page (written only with `--run`) and its figures (`figures/intent_*`: another trial
+/// selection draws other trials), so that nothing in `out` describes another inference.
+fn remove_earlier_outputs(out: &std::path::Path) -> Result<(), String> {
+    let remove = |path: &std::path::Path| match std::fs::remove_file(path) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(format!("{}: {e}", path.display())),
+    };
+    remove(&out.join(moirl::report::REPORT_FILE))?;
+    let figures = out.join("figures");
+    if let Ok(entries) = std::fs::read_dir(&figures) {
+        for e in entries.filter_map(|e| e.ok()) {
+            if e.file_name().to_string_lossy().starts_with("intent_") {
+                remove(&e.path())?;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Appends the completions of one trial to `completions.csv`: per (method, fraction) the
 /// predicted knots from the cut (the last observed sample) on, rad.
 fn push_completions(out: &mut String, d: &Demonstration, completions: &Completions) {
@@ -314,11 +382,21 @@ fn method_rank(m: &str) -> usize {
 }
 
 /// The trials to infer, their schedules and training trials.
-fn plan(args: &InferArgs, demos: &[Demonstration]) -> Result<Vec<Job>, Box<dyn std::error::Error>> {
+#[allow(clippy::type_complexity)]
+fn plan(
+    args: &InferArgs,
+    demos: &[Demonstration],
+) -> Result<(Vec<Job>, Option<Learned>), Box<dyn std::error::Error>> {
     if let Some(path) = &args.weights {
-        let schedule =
-            WeightSchedule::from_file(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        return Ok((0..demos.len())
+        let file = path.display().to_string();
+        let raw = WeightSchedule::from_file(path).map_err(|e| format!("{file}: {e}"))?;
+        // the columns by feature name, in the reaching study's order (the DOC's)
+        let schedule = study::schedule_in_order(
+            raw,
+            &moirl::cost::FeatureSet::reaching_study().names(),
+            &file,
+        )?;
+        let jobs = (0..demos.len())
             .map(|i| Job {
                 demo: i,
                 schedule: Ok(schedule.clone()),
@@ -328,7 +406,8 @@ fn plan(args: &InferArgs, demos: &[Demonstration]) -> Result<Vec<Job>, Box<dyn s
                 all_training: (0..demos.len()).filter(|&j| j != i).collect(),
                 arm_scale: None,
             })
-            .collect());
+            .collect();
+        return Ok((jobs, None));
     }
     let dir = args.run.as_ref().ok_or("give --run or --weights")?;
     let run = study::results::load_run(dir)?;
@@ -417,12 +496,22 @@ fn plan(args: &InferArgs, demos: &[Demonstration]) -> Result<Vec<Job>, Box<dyn s
                     .filter(|&j| demos[j].subject == demos[i].subject)
                     .collect(),
                 all_training: all_training.clone(),
-                arm_scale: c.outcome.arm_scales.get(&demos[i].subject).copied(),
+                // a fit without a factor learned on the manifest's arm
+                arm_scale: Some(
+                    c.outcome
+                        .arm_scales
+                        .get(&demos[i].subject)
+                        .copied()
+                        .unwrap_or(1.0),
+                ),
             });
         }
     }
     jobs.sort_by_key(|j| j.demo);
-    Ok(jobs)
+    let learned = Learned {
+        rest: run.manifest.settings.rest,
+    };
+    Ok((jobs, Some(learned)))
 }
 
 impl Clone for Job {
@@ -460,12 +549,16 @@ fn infer_trial(
         q: d.q.iter().map(|q| q.to_vec()).collect(),
         v: d.v.iter().map(|v| v.to_vec()).collect(),
     };
-    let t_max = job
-        .training
-        .iter()
-        .map(|&j| demos[j].t_d())
-        .max()
-        .map_or(3 * d.t_d(), |t| (3 * t).div_ceil(2));
+    // the longest training reach of the subject (else of every training trial) bounds the
+    // durations searched; never this trial's own, which inference is asked for
+    let longest = |which: &[usize]| which.iter().map(|&j| demos[j].t_d()).max();
+    let t_max = longest(&job.training)
+        .or_else(|| longest(&job.all_training))
+        .map(|t| (3 * t).div_ceil(2));
+    let t_max = t_max.unwrap_or(0);
+    // the trial's own target when the manifest gives one, else its subject's (scoring only)
+    let target_true =
+        study::trial_target(d, &study::StudyTask::default()).map_or(f64::NAN, |t| t[0]);
     let row = |fraction: f64,
                method: &'static str,
                p: Option<&Prediction>,
@@ -478,7 +571,7 @@ fn infer_trial(
         fraction,
         method,
         target_est: p.map_or(f64::NAN, |p| p.target),
-        target_true: d.target,
+        target_true,
         end_time_est_s: p.map_or(f64::NAN, |p| p.end_time_s),
         end_time_true_s: d.t_d() as f64 * d.dt,
         remainder_rmse_deg: p.map_or(f64::NAN, |p| {
@@ -500,6 +593,13 @@ fn infer_trial(
             }
         }
     };
+    if t_max == 0 {
+        fail_all(
+            &mut rows,
+            "no training trial to bound the reach's duration".into(),
+        );
+        return (rows, completions);
+    }
     let Some(model) = models.get(&d.subject).cloned() else {
         fail_all(&mut rows, "no model for the subject".into());
         return (rows, completions);
@@ -781,6 +881,7 @@ fn summary(rows: &[Row], methods: &[&'static str], args: &InferArgs) -> String {
         }
     );
     s.push_str("| method | fraction | target error (cm) | end-time error (s) | remainder RMSE (deg) | latency (ms) | failed |\n|---|---|---|---|---|---|---|\n");
+    // the medians of a method at a fraction over the trials it estimated
     let cell = |m: &str, f: f64| -> (f64, f64) {
         let sel: Vec<&Row> = rows
             .iter()
@@ -793,6 +894,27 @@ fn summary(rows: &[Row], methods: &[&'static str], args: &InferArgs) -> String {
                     .collect(),
             ),
             median(sel.iter().map(|r| r.remainder_rmse_deg).collect()),
+        )
+    };
+    // for the verdicts: the medians over every trial, a failed estimate counted as the worst
+    // (so two methods are compared on the same trials, and failing does not help)
+    let verdict_cell = |m: &str, f: f64| -> (f64, f64) {
+        let worst = |v: f64| if v.is_finite() { v } else { f64::INFINITY };
+        let sel: Vec<&Row> = rows
+            .iter()
+            .filter(|r| r.method == m && r.fraction == f)
+            .collect();
+        (
+            moirl::data::signal::median(
+                &sel.iter()
+                    .map(|r| worst(100.0 * (r.target_est - r.target_true).abs()))
+                    .collect::<Vec<_>>(),
+            ),
+            moirl::data::signal::median(
+                &sel.iter()
+                    .map(|r| worst(r.remainder_rmse_deg))
+                    .collect::<Vec<_>>(),
+            ),
         )
     };
     for &m in methods {
@@ -838,15 +960,15 @@ fn summary(rows: &[Row], methods: &[&'static str], args: &InferArgs) -> String {
         if baselines.is_empty() {
             break;
         }
-        s.push_str(&format!("\n**{doc} against the baselines** (median target error ≤ 2 cm, ≤ half of min_jerk's, below the ProMPs'; remainder RMSE below every baseline):\n\n"));
+        s.push_str(&format!("\n**{doc} against the baselines** (median target error ≤ 2 cm, ≤ half of min_jerk's, at most the ProMPs'; remainder RMSE below every baseline; the medians over every trial, a failed estimate counted as the worst):\n\n"));
         for &f in &args.fractions {
-            let (te, rr) = cell(doc, f);
+            let (te, rr) = verdict_cell(doc, f);
             let mut fails = Vec::new();
             if !at_most(te, 2.0) {
                 fails.push(format!("target error {te:.2} cm > 2 cm"));
             }
             for &b in &baselines {
-                let (bt, br) = cell(b, f);
+                let (bt, br) = verdict_cell(b, f);
                 let limit = if b == "min_jerk" { 0.5 * bt } else { bt };
                 if !at_most(te, limit) {
                     fails.push(format!(
@@ -854,7 +976,7 @@ fn summary(rows: &[Row], methods: &[&'static str], args: &InferArgs) -> String {
                         if b == "min_jerk" {
                             "≤ half of"
                         } else {
-                            "below"
+                            "at most"
                         }
                     ));
                 }
@@ -870,4 +992,78 @@ fn summary(rows: &[Row], methods: &[&'static str], args: &InferArgs) -> String {
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    /// `moirl infer`'s arguments as the command line gives them.
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        infer: InferArgs,
+    }
+
+    fn row(trial: u32, method: &'static str, target_error: f64, remainder: f64) -> Row {
+        Row {
+            subject: "S01".into(),
+            posture: "P1".into(),
+            trial,
+            fraction: 0.5,
+            method,
+            target_est: 0.6 + target_error,
+            target_true: 0.6,
+            end_time_est_s: 0.7,
+            end_time_true_s: 0.7,
+            remainder_rmse_deg: remainder,
+            latency_ms: 1.0,
+            status: String::new(),
+        }
+    }
+
+    /// The verdict compares the medians over every trial, a failed estimate counted as the
+    /// worst: a DOC method that failed on the trials where it would have lost is not "met".
+    #[test]
+    fn a_failed_estimate_counts_as_the_worst_in_the_verdict() {
+        let args = Cli::parse_from([
+            "infer",
+            "--dataset",
+            "d",
+            "--weights",
+            "w.json",
+            "--out",
+            "o",
+            "--fractions",
+            "0.5",
+        ])
+        .infer;
+        let methods = ["moirl", "min_jerk"];
+        let mut rows = vec![
+            // moirl: 0.5 cm on trial 1, failed on trials 2 and 3
+            row(1, "moirl", 0.005, 1.0),
+            row(2, "moirl", f64::NAN, f64::NAN),
+            row(3, "moirl", f64::NAN, f64::NAN),
+            // min_jerk: 5 cm everywhere
+            row(1, "min_jerk", 0.05, 3.0),
+            row(2, "min_jerk", 0.05, 3.0),
+            row(3, "min_jerk", 0.05, 3.0),
+        ];
+        rows[1].target_est = f64::NAN;
+        rows[2].target_est = f64::NAN;
+        let md = summary(&rows, &methods, &args);
+        // the table's medians are over the estimates made (moirl's 0.50 cm, 2 of 3 failed) ...
+        assert!(md.contains("| moirl | 0.5 | 0.50 |"), "{md}");
+        assert!(md.contains("| 2/3 |"), "{md}");
+        // ... but the verdict's over every trial: moirl's median is a failure's
+        assert!(md.contains("- fraction 0.5: NOT met"), "{md}");
+        assert!(md.contains("target error inf cm > 2 cm"), "{md}");
+        // with every estimate made it is met
+        let made: Vec<Row> = (1..=3)
+            .map(|t| row(t, "moirl", 0.005, 1.0))
+            .chain((1..=3).map(|t| row(t, "min_jerk", 0.05, 3.0)))
+            .collect();
+        assert!(summary(&made, &methods, &args).contains("- fraction 0.5: met"));
+    }
 }

@@ -311,13 +311,24 @@ pub fn truth_profile_for(
     }
     let file = path.display().to_string();
     let raw = WeightSchedule::from_file(&path).map_err(|e| e.to_string())?;
+    schedule_in_order(raw, names, &file).map(Some)
+}
+
+/// `raw` (read from `file`) with its columns put in the order of `names` (a study's features):
+/// a schedule without feature names must have exactly those columns; one with names must name
+/// each of `names` (the error names the file and the missing column).
+pub fn schedule_in_order(
+    raw: WeightSchedule,
+    names: &[String],
+    file: &str,
+) -> Result<WeightSchedule, String> {
     let names = names.to_vec();
     if raw.features.is_empty() {
         raw.validate(&names).map_err(|e| format!("{file}: {e}"))?;
-        return Ok(Some(WeightSchedule {
+        return Ok(WeightSchedule {
             features: names,
             windows: raw.windows,
-        }));
+        });
     }
     let columns: Vec<usize> = names
         .iter()
@@ -327,14 +338,14 @@ pub fn truth_profile_for(
             })
         })
         .collect::<Result<_, _>>()?;
-    Ok(Some(WeightSchedule {
+    Ok(WeightSchedule {
         windows: raw
             .windows
             .iter()
             .map(|row| columns.iter().map(|&c| row[c]).collect())
             .collect(),
         features: names,
-    }))
+    })
 }
 
 /// The DOC of a recorded trial: the subject's arm, the recorded start posture, the subject's

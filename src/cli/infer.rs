@@ -225,7 +225,7 @@ pub(crate) fn execute(args: &InferArgs) -> Result<String, Box<dyn std::error::Er
     let solver = solver_by_name(&args.solver).map_err(|e| format!("--solver: {e}"))?;
     let (demos, models) = super::learn::load(&args.dataset)?;
     let (mut jobs, learned) = plan(args, &demos)?;
-    // the DOC and the arms the run learned with, unless the flags say otherwise (an error)
+    // the DOC the run learned with: its --rest (a contradicting flag is an error)
     let mut args = args.clone();
     if let Some(learned) = learned {
         let run_dir = args

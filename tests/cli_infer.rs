@@ -17,15 +17,17 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-#[test]
-fn infer_scores_three_methods_and_refuses_bad_input() {
-    let data = temp("data");
+/// A joint-angle dataset of `subjects` subjects × 1 posture × 3 trials (seed 5) simulated into
+/// `temp(name)`, with its truth.
+fn simulated(name: &str, subjects: usize) -> PathBuf {
+    let data = temp(name);
+    let subjects = subjects.to_string();
     let out = moirl(&[
         "simulate",
         "--out",
         s(&data),
         "--subjects",
-        "1",
+        &subjects,
         "--postures",
         "1",
         "--trials",
@@ -41,6 +43,12 @@ fn infer_scores_three_methods_and_refuses_bad_input() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    data
+}
+
+#[test]
+fn infer_scores_three_methods_and_refuses_bad_input() {
+    let data = simulated("data", 1);
     let profile = data.join("truth/profile.json");
     let dir = temp("out");
     let args = |extra: &[&str]| -> Vec<String> {
@@ -192,28 +200,7 @@ fn infer_scores_three_methods_and_refuses_bad_input() {
 /// targets, here the inferred trial's own.
 #[test]
 fn infer_calibrates_the_arm_from_the_training_trials() {
-    let data = temp("short-arm");
-    let out = moirl(&[
-        "simulate",
-        "--out",
-        s(&data),
-        "--subjects",
-        "1",
-        "--postures",
-        "1",
-        "--trials",
-        "3",
-        "--seed",
-        "5",
-        "--format",
-        "joints",
-        "--quiet",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let data = simulated("short-arm", 1);
     let manifest = data.join("manifest.toml");
     let text = std::fs::read_to_string(&manifest).unwrap();
     let shorter: Vec<String> = text
@@ -304,28 +291,7 @@ fn infer_calibrates_the_arm_from_the_training_trials() {
 /// - a second inference into the same folder removes the first one's figures.
 #[test]
 fn infer_scores_own_targets_reads_weights_by_name_and_follows_the_run() {
-    let data = temp("review");
-    let out = moirl(&[
-        "simulate",
-        "--out",
-        s(&data),
-        "--subjects",
-        "2",
-        "--postures",
-        "1",
-        "--trials",
-        "3",
-        "--seed",
-        "5",
-        "--format",
-        "joints",
-        "--quiet",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let data = simulated("review", 2);
     // S01's subject target moved 10 cm, its trials given the true bar as their own target
     let manifest = data.join("manifest.toml");
     let text = std::fs::read_to_string(&manifest).unwrap();

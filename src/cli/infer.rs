@@ -382,7 +382,6 @@ fn method_rank(m: &str) -> usize {
 }
 
 /// The trials to infer, their schedules and training trials.
-#[allow(clippy::type_complexity)]
 fn plan(
     args: &InferArgs,
     demos: &[Demonstration],
